@@ -1,0 +1,310 @@
+//! The context: real transitions of one environment, their normalisation, and every
+//! layer's keys and values, computed once (SPEC §2, §3, §6).
+
+use crate::config::ModelConfig;
+use crate::error::Error;
+use crate::model::{BranchScratch, LayerScratch, Model};
+use crate::normalisation::FeatureStats;
+use alloc::vec::Vec;
+
+/// The action space of the environment the context comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ActionSpace {
+    /// A box of `dims` real actions.
+    Continuous { dims: usize },
+    /// `n` actions; the single action feature holds the index as a float.
+    Discrete { n: usize },
+}
+
+impl ActionSpace {
+    /// Number of action features.
+    pub fn dims(self) -> usize {
+        match self {
+            ActionSpace::Continuous { dims } => dims,
+            ActionSpace::Discrete { .. } => 1,
+        }
+    }
+
+    /// Checks one action row; `row` names it in the error.
+    pub(crate) fn check(self, row: usize, action: &[f32]) -> Result<(), Error> {
+        if action.len() != self.dims() {
+            return Err(Error::RowLength { what: "action", row, expected: self.dims(), found: action.len() });
+        }
+        if action.iter().any(|v| !v.is_finite()) {
+            return Err(Error::NonFinite { what: "action", row });
+        }
+        if let ActionSpace::Discrete { n } = self {
+            let a = action[0];
+            if a < 0.0 || a >= n as f32 || a != libm::floorf(a) {
+                return Err(Error::BadDiscreteAction { row, value: a, n });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Real transitions `(s, a) -> (s', r)`, row by row, with the episode starts marked.
+#[derive(Debug, Clone)]
+pub struct Transitions {
+    state_dims: usize,
+    action_space: ActionSpace,
+    states: Vec<f32>,
+    actions: Vec<f32>,
+    next_states: Vec<f32>,
+    rewards: Vec<f32>,
+    episode_starts: Vec<usize>,
+}
+
+pub(crate) fn check_state(what: &'static str, row: usize, dims: usize, s: &[f32]) -> Result<(), Error> {
+    if s.len() != dims {
+        return Err(Error::RowLength { what, row, expected: dims, found: s.len() });
+    }
+    if s.iter().any(|v| !v.is_finite()) {
+        return Err(Error::NonFinite { what, row });
+    }
+    Ok(())
+}
+
+impl Transitions {
+    /// An empty set for `state_dims` state features (1..=11 for the paper's model; checked
+    /// against the model when the context is encoded) and the given action space.
+    pub fn new(state_dims: usize, action_space: ActionSpace) -> Result<Self, Error> {
+        if state_dims == 0 {
+            return Err(Error::DimsOutOfRange { what: "state", dims: 0, max: usize::MAX });
+        }
+        if action_space.dims() == 0 || matches!(action_space, ActionSpace::Discrete { n: 0 }) {
+            return Err(Error::DimsOutOfRange { what: "action", dims: 0, max: usize::MAX });
+        }
+        Ok(Transitions {
+            state_dims,
+            action_space,
+            states: Vec::new(),
+            actions: Vec::new(),
+            next_states: Vec::new(),
+            rewards: Vec::new(),
+            episode_starts: Vec::new(),
+        })
+    }
+
+    /// Appends one transition; `episode_start` marks `state` as the first state of an episode.
+    pub fn push(
+        &mut self,
+        state: &[f32],
+        action: &[f32],
+        next_state: &[f32],
+        reward: f32,
+        episode_start: bool,
+    ) -> Result<(), Error> {
+        let row = self.len();
+        check_state("state", row, self.state_dims, state)?;
+        self.action_space.check(row, action)?;
+        check_state("next state", row, self.state_dims, next_state)?;
+        if !reward.is_finite() {
+            return Err(Error::NonFinite { what: "reward", row });
+        }
+        if episode_start {
+            self.episode_starts.push(row);
+        }
+        self.states.extend_from_slice(state);
+        self.actions.extend_from_slice(action);
+        self.next_states.extend_from_slice(next_state);
+        self.rewards.push(reward);
+        Ok(())
+    }
+
+    /// Number of transitions.
+    pub fn len(&self) -> usize {
+        self.rewards.len()
+    }
+
+    /// Whether there are none.
+    pub fn is_empty(&self) -> bool {
+        self.rewards.is_empty()
+    }
+
+    /// State dimensions.
+    pub fn state_dims(&self) -> usize {
+        self.state_dims
+    }
+
+    /// The action space.
+    pub fn action_space(&self) -> ActionSpace {
+        self.action_space
+    }
+
+    /// State of row `i`.
+    pub fn state(&self, i: usize) -> &[f32] {
+        &self.states[i * self.state_dims..(i + 1) * self.state_dims]
+    }
+
+    /// Action of row `i`.
+    pub fn action(&self, i: usize) -> &[f32] {
+        let d = self.action_space.dims();
+        &self.actions[i * d..(i + 1) * d]
+    }
+
+    /// Next state of row `i`.
+    pub fn next_state(&self, i: usize) -> &[f32] {
+        &self.next_states[i * self.state_dims..(i + 1) * self.state_dims]
+    }
+
+    /// Reward of row `i`.
+    pub fn reward(&self, i: usize) -> f32 {
+        self.rewards[i]
+    }
+
+    /// Rows that start an episode.
+    pub fn episode_starts(&self) -> &[usize] {
+        &self.episode_starts
+    }
+}
+
+/// Writes the model input `x = [s, 0.., a, 0..]` (state in slots `0..d_s`, action in
+/// `max_state_dims..`) into `out` (`features` long).
+#[inline]
+pub fn layout_x(config: &ModelConfig, state: &[f32], action: &[f32], out: &mut [f32]) {
+    out.iter_mut().for_each(|v| *v = 0.0);
+    out[..state.len()].copy_from_slice(state);
+    out[config.max_state_dims..config.max_state_dims + action.len()].copy_from_slice(action);
+}
+
+/// Writes the target `y = [s', 0.., r]` into `out` (`features` long).
+#[inline]
+pub fn layout_y(config: &ModelConfig, next_state: &[f32], reward: f32, out: &mut [f32]) {
+    out.iter_mut().for_each(|v| *v = 0.0);
+    out[..next_state.len()].copy_from_slice(next_state);
+    out[config.reward_feature()] = reward;
+}
+
+/// An encoded context: normalisation statistics, the normalised rows, and the keys and
+/// values of every layer. Encoding costs one forward over the context; every query after
+/// that costs only its own path.
+#[derive(Debug, Clone)]
+pub struct Context {
+    pub(crate) config: ModelConfig,
+    pub(crate) state_dims: usize,
+    pub(crate) action_space: ActionSpace,
+    pub(crate) x_stats: FeatureStats,
+    pub(crate) y_stats: FeatureStats,
+    pub(crate) x_norm: Vec<f32>,
+    pub(crate) y_norm: Vec<f32>,
+    pub(crate) keys: Vec<f32>,
+    pub(crate) values: Vec<f32>,
+    pub(crate) len: usize,
+    pub(crate) start_states: Vec<f32>,
+}
+
+impl Context {
+    /// Normalises the transitions and runs them through every layer once.
+    pub fn encode(model: &Model, transitions: &Transitions) -> Result<Context, Error> {
+        let c = model.config;
+        let n = transitions.len();
+        if n < 2 {
+            return Err(Error::ContextTooSmall(n));
+        }
+        let ds = transitions.state_dims();
+        if ds > c.max_state_dims {
+            return Err(Error::DimsOutOfRange { what: "state", dims: ds, max: c.max_state_dims });
+        }
+        let da = transitions.action_space().dims();
+        if da > c.max_action_dims {
+            return Err(Error::DimsOutOfRange { what: "action", dims: da, max: c.max_action_dims });
+        }
+        let f = c.features();
+        let mut x = alloc::vec![0.0; n * f];
+        let mut y = alloc::vec![0.0; n * f];
+        for i in 0..n {
+            layout_x(&c, transitions.state(i), transitions.action(i), &mut x[i * f..(i + 1) * f]);
+            layout_y(&c, transitions.next_state(i), transitions.reward(i), &mut y[i * f..(i + 1) * f]);
+        }
+        let x_stats = FeatureStats::from_rows(&x, n, f);
+        let y_stats = FeatureStats::from_rows(&y, n, f);
+        x_stats.normalise_rows(&mut x);
+        y_stats.normalise_rows(&mut y);
+
+        let e = c.emsize;
+        let mut h = alloc::vec![0.0; n * e];
+        let mut bs = BranchScratch::default();
+        bs.reserve(n, model.max_branch_width());
+        model.embed(&x, Some(&y), n, &mut h, &mut bs);
+        let mut ls = LayerScratch::default();
+        ls.reserve(&c, n, n);
+        let mut keys = alloc::vec![0.0; c.nlayers * n * e];
+        let mut values = alloc::vec![0.0; c.nlayers * n * e];
+        for (l, layer) in model.layers.iter().enumerate() {
+            let k = &mut keys[l * n * e..(l + 1) * n * e];
+            let v = &mut values[l * n * e..(l + 1) * n * e];
+            layer.forward_full(&c, &mut h, n, n, &mut ls, Some((k, v)));
+        }
+        let mut start_states = Vec::new();
+        for &i in transitions.episode_starts() {
+            start_states.extend_from_slice(transitions.state(i));
+        }
+        Ok(Context {
+            config: c,
+            state_dims: ds,
+            action_space: transitions.action_space(),
+            x_stats,
+            y_stats,
+            x_norm: x,
+            y_norm: y,
+            keys,
+            values,
+            len: n,
+            start_states,
+        })
+    }
+
+    /// Number of context transitions.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// Always false: a context has at least two transitions.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// State dimensions of the environment.
+    pub fn state_dims(&self) -> usize {
+        self.state_dims
+    }
+
+    /// The environment's action space.
+    pub fn action_space(&self) -> ActionSpace {
+        self.action_space
+    }
+
+    /// Normalisation statistics of the model input `x` (raw units).
+    pub fn x_stats(&self) -> &FeatureStats {
+        &self.x_stats
+    }
+
+    /// Normalisation statistics of the target `y` (raw units).
+    pub fn y_stats(&self) -> &FeatureStats {
+        &self.y_stats
+    }
+
+    /// Number of episode starts recorded in the context.
+    pub fn episode_start_count(&self) -> usize {
+        self.start_states.len() / self.state_dims
+    }
+
+    /// State of episode start `i`.
+    pub fn episode_start(&self, i: usize) -> &[f32] {
+        &self.start_states[i * self.state_dims..(i + 1) * self.state_dims]
+    }
+
+    /// Keys of layer `l`, `[len, E]`.
+    pub(crate) fn layer_kv(&self, l: usize) -> (&[f32], &[f32]) {
+        let s = self.len * self.config.emsize;
+        (&self.keys[l * s..(l + 1) * s], &self.values[l * s..(l + 1) * s])
+    }
+
+    pub(crate) fn check_model(&self, model: &Model) -> Result<(), Error> {
+        if self.config != model.config {
+            return Err(Error::ContextModelMismatch);
+        }
+        Ok(())
+    }
+}

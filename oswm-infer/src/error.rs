@@ -1,0 +1,92 @@
+//! The one error type of the engine: every malformed input maps to a variant, nothing panics.
+
+use alloc::string::String;
+use core::fmt;
+
+/// Why loading a model, building a context or running a query failed.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Error {
+    /// The bytes are not a valid safetensors file (truncated, bad header, bad offsets...).
+    Format(String),
+    /// A metadata key that the format requires is absent.
+    MissingMetadata(&'static str),
+    /// A metadata value could not be parsed or is out of its allowed range.
+    BadMetadata { key: &'static str, value: String },
+    /// The configuration is internally inconsistent (for example E not divisible by the heads).
+    InconsistentConfig(&'static str),
+    /// The file was written by a newer or unknown version of the format.
+    UnsupportedVersion(String),
+    /// A tensor the configuration requires is not in the file.
+    MissingTensor(String),
+    /// The file holds a tensor the configuration does not know.
+    UnexpectedTensor(String),
+    /// A tensor has a shape other than the configuration implies.
+    WrongShape { name: String, expected: [usize; 2], found: alloc::vec::Vec<usize> },
+    /// A tensor has a dtype other than F32, F16 or BF16.
+    UnsupportedDtype { name: String, dtype: String },
+    /// A tensor holds NaN or infinity.
+    NonFiniteWeight(String),
+    /// The context has fewer than two transitions (no standard deviation exists).
+    ContextTooSmall(usize),
+    /// State or action dimension outside 1..=max.
+    DimsOutOfRange { what: &'static str, dims: usize, max: usize },
+    /// A row has a different length from the declared dims.
+    RowLength { what: &'static str, row: usize, expected: usize, found: usize },
+    /// A value is NaN or infinite.
+    NonFinite { what: &'static str, row: usize },
+    /// A discrete action is not an integer index in 0..n.
+    BadDiscreteAction { row: usize, value: f32, n: usize },
+    /// More queries in one call than the workspace was sized for.
+    BatchTooLarge { batch: usize, max: usize },
+    /// Output buffers of the wrong length.
+    OutputLength { expected: usize, found: usize },
+    /// The context was encoded by a model of another configuration.
+    ContextModelMismatch,
+    /// `step` before `reset`, or after the episode ended.
+    NotReset,
+    /// The context holds no episode start to reset from.
+    NoEpisodeStarts,
+}
+
+impl fmt::Display for Error {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Error::Format(m) => write!(f, "not a valid safetensors file: {m}"),
+            Error::MissingMetadata(k) => write!(f, "metadata key `{k}` is missing"),
+            Error::BadMetadata { key, value } => write!(f, "metadata `{key}` has bad value `{value}`"),
+            Error::InconsistentConfig(m) => write!(f, "inconsistent configuration: {m}"),
+            Error::UnsupportedVersion(v) => write!(f, "unsupported format version `{v}`"),
+            Error::MissingTensor(n) => write!(f, "tensor `{n}` is missing"),
+            Error::UnexpectedTensor(n) => write!(f, "unexpected tensor `{n}`"),
+            Error::WrongShape { name, expected, found } => {
+                write!(f, "tensor `{name}` has shape {found:?}, expected {expected:?}")
+            }
+            Error::UnsupportedDtype { name, dtype } => {
+                write!(f, "tensor `{name}` has dtype {dtype}; F32, F16 and BF16 are supported")
+            }
+            Error::NonFiniteWeight(n) => write!(f, "tensor `{n}` holds NaN or infinity"),
+            Error::ContextTooSmall(n) => write!(f, "context has {n} transitions; at least 2 are needed"),
+            Error::DimsOutOfRange { what, dims, max } => {
+                write!(f, "{what} dimension {dims} is outside 1..={max}")
+            }
+            Error::RowLength { what, row, expected, found } => {
+                write!(f, "{what} of row {row} has {found} values, expected {expected}")
+            }
+            Error::NonFinite { what, row } => write!(f, "{what} of row {row} is NaN or infinite"),
+            Error::BadDiscreteAction { row, value, n } => {
+                write!(f, "discrete action {value} of row {row} is not an index in 0..{n}")
+            }
+            Error::BatchTooLarge { batch, max } => {
+                write!(f, "batch of {batch} queries exceeds the workspace's {max}")
+            }
+            Error::OutputLength { expected, found } => {
+                write!(f, "output buffer has {found} values, expected {expected}")
+            }
+            Error::ContextModelMismatch => write!(f, "context was encoded by a different model"),
+            Error::NotReset => write!(f, "simulator must be reset before stepping"),
+            Error::NoEpisodeStarts => write!(f, "context holds no episode start"),
+        }
+    }
+}
+
+impl core::error::Error for Error {}

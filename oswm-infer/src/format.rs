@@ -1,0 +1,91 @@
+//! Reading the weight format: a safetensors file whose tensors are named and shaped as
+//! [`ModelConfig::tensor_layout`] lists and whose metadata holds the configuration
+//! ([`ModelConfig::to_metadata`]). F32, F16 and BF16 tensors load; compute is f32.
+//!
+//! Every check runs before any arithmetic, and every failure is an [`Error`]: the loader
+//! never panics, whatever the bytes (see the property tests of `tests/format.rs`).
+
+use crate::config::ModelConfig;
+use crate::error::Error;
+use crate::model::Model;
+use alloc::collections::BTreeSet;
+use alloc::string::{String, ToString};
+use alloc::vec::Vec;
+use safetensors::{Dtype, SafeTensors};
+
+/// Decodes little-endian tensor bytes of a float dtype into f32 (any buffer alignment).
+pub fn decode_f32(name: &str, dtype: Dtype, bytes: &[u8], out: &mut [f32]) -> Result<(), Error> {
+    match dtype {
+        Dtype::F32 => {
+            for (o, c) in out.iter_mut().zip(bytes.chunks_exact(4)) {
+                *o = f32::from_le_bytes([c[0], c[1], c[2], c[3]]);
+            }
+        }
+        Dtype::F16 => {
+            for (o, c) in out.iter_mut().zip(bytes.chunks_exact(2)) {
+                *o = half::f16::from_bits(u16::from_le_bytes([c[0], c[1]])).to_f32();
+            }
+        }
+        Dtype::BF16 => {
+            for (o, c) in out.iter_mut().zip(bytes.chunks_exact(2)) {
+                *o = half::bf16::from_bits(u16::from_le_bytes([c[0], c[1]])).to_f32();
+            }
+        }
+        other => {
+            return Err(Error::UnsupportedDtype { name: name.to_string(), dtype: alloc::format!("{other:?}") })
+        }
+    }
+    Ok(())
+}
+
+/// Reads only the configuration from a model file's metadata.
+pub fn read_config(bytes: &[u8]) -> Result<ModelConfig, Error> {
+    let (_, meta) = SafeTensors::read_metadata(bytes).map_err(|e| Error::Format(e.to_string()))?;
+    let md = meta.metadata().as_ref();
+    ModelConfig::from_metadata(|k| md.and_then(|m| m.get(k)).map(String::as_str))
+}
+
+impl Model {
+    /// Loads and validates a model from the bytes of a safetensors file.
+    pub fn from_safetensors(bytes: &[u8]) -> Result<Model, Error> {
+        let config = read_config(bytes)?;
+        let st = SafeTensors::deserialize(bytes).map_err(|e| Error::Format(e.to_string()))?;
+        let layout = config.tensor_layout();
+        let known: BTreeSet<&str> = layout.iter().map(|t| t.name.as_str()).collect();
+        let mut names: Vec<&str> = st.names();
+        names.sort_unstable();
+        if let Some(extra) = names.iter().find(|n| !known.contains(*n)) {
+            return Err(Error::UnexpectedTensor(extra.to_string()));
+        }
+        // Shapes and dtypes of every tensor are checked before anything is allocated.
+        for spec in &layout {
+            let view = st.tensor(&spec.name).map_err(|_| Error::MissingTensor(spec.name.clone()))?;
+            if view.shape() != spec.shape().as_slice() {
+                return Err(Error::WrongShape {
+                    name: spec.name.clone(),
+                    expected: [spec.rows, spec.cols],
+                    found: view.shape().to_vec(),
+                });
+            }
+            if !matches!(view.dtype(), Dtype::F32 | Dtype::F16 | Dtype::BF16) {
+                return Err(Error::UnsupportedDtype {
+                    name: spec.name.clone(),
+                    dtype: alloc::format!("{:?}", view.dtype()),
+                });
+            }
+        }
+        let mut model = Model::zeros(config);
+        for spec in &layout {
+            let view = st.tensor(&spec.name).map_err(|_| Error::MissingTensor(spec.name.clone()))?;
+            let dst = model.tensor_mut(&spec.name).ok_or_else(|| Error::MissingTensor(spec.name.clone()))?;
+            if dst.len() != spec.numel() {
+                return Err(Error::InconsistentConfig("tensor layout and model disagree"));
+            }
+            decode_f32(&spec.name, view.dtype(), view.data(), dst)?;
+            if dst.iter().any(|v| !v.is_finite()) {
+                return Err(Error::NonFiniteWeight(spec.name.clone()));
+            }
+        }
+        Ok(model)
+    }
+}

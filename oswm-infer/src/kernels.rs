@@ -1,0 +1,133 @@
+//! Hand-written f32 kernels: the whole arithmetic of the forward pass.
+//!
+//! Written so that LLVM vectorises the inner loops (independent accumulators, slices
+//! of equal length); no `unsafe`.
+
+/// Dot product of two equal-length slices, with eight independent accumulators so the
+/// loop vectorises without reassociation flags.
+#[inline]
+pub fn dot(a: &[f32], b: &[f32]) -> f32 {
+    let n = a.len().min(b.len());
+    let (a, b) = (&a[..n], &b[..n]);
+    let mut acc = [0.0f32; 8];
+    let chunks = n / 8;
+    for c in 0..chunks {
+        let x = &a[c * 8..c * 8 + 8];
+        let y = &b[c * 8..c * 8 + 8];
+        for k in 0..8 {
+            acc[k] += x[k] * y[k];
+        }
+    }
+    let mut s = (acc[0] + acc[4]) + (acc[1] + acc[5]) + ((acc[2] + acc[6]) + (acc[3] + acc[7]));
+    for k in chunks * 8..n {
+        s += a[k] * b[k];
+    }
+    s
+}
+
+/// `y[r, o] = bias[o] + sum_i x[r, i] * w[o, i]` for `rows` rows: a PyTorch Linear,
+/// `w` row-major `[out, inp]`, `x` row-major `[rows, inp]`, `y` row-major `[rows, out]`.
+pub fn linear(x: &[f32], w: &[f32], bias: Option<&[f32]>, rows: usize, inp: usize, out: usize, y: &mut [f32]) {
+    for r in 0..rows {
+        let xr = &x[r * inp..(r + 1) * inp];
+        let yr = &mut y[r * out..(r + 1) * out];
+        for (o, yo) in yr.iter_mut().enumerate() {
+            let b = bias.map_or(0.0, |b| b[o]);
+            *yo = b + dot(xr, &w[o * inp..(o + 1) * inp]);
+        }
+    }
+}
+
+/// `y += x` element-wise.
+#[inline]
+pub fn add_assign(y: &mut [f32], x: &[f32]) {
+    for (a, b) in y.iter_mut().zip(x) {
+        *a += *b;
+    }
+}
+
+/// Exact GELU: `x * (1 + erf(x / sqrt 2)) / 2`.
+#[inline]
+pub fn gelu(x: f32) -> f32 {
+    0.5 * x * (1.0 + libm::erff(x * core::f32::consts::FRAC_1_SQRT_2))
+}
+
+/// Logistic sigmoid.
+#[inline]
+pub fn sigmoid(x: f32) -> f32 {
+    1.0 / (1.0 + libm::expf(-x))
+}
+
+/// Applies an activation in place.
+pub fn activate(act: crate::config::Activation, v: &mut [f32]) {
+    use crate::config::Activation::*;
+    match act {
+        Gelu => v.iter_mut().for_each(|x| *x = gelu(*x)),
+        Sigmoid => v.iter_mut().for_each(|x| *x = sigmoid(*x)),
+        Tanh => v.iter_mut().for_each(|x| *x = libm::tanhf(*x)),
+        Relu => v.iter_mut().for_each(|x| *x = x.max(0.0)),
+    }
+}
+
+/// LayerNorm over each row of width `w.len()`, in place, with biased variance (PyTorch).
+pub fn layer_norm(v: &mut [f32], w: &[f32], b: &[f32], eps: f32) {
+    let n = w.len();
+    for row in v.chunks_exact_mut(n) {
+        let mean = row.iter().sum::<f32>() / n as f32;
+        let var = row.iter().map(|x| (x - mean) * (x - mean)).sum::<f32>() / n as f32;
+        let rstd = 1.0 / libm::sqrtf(var + eps);
+        for ((x, g), c) in row.iter_mut().zip(w).zip(b) {
+            *x = (*x - mean) * rstd * g + c;
+        }
+    }
+}
+
+/// Softmax in place, shifted by the maximum for stability.
+pub fn softmax(v: &mut [f32]) {
+    let m = v.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    let mut s = 0.0;
+    for x in v.iter_mut() {
+        *x = libm::expf(*x - m);
+        s += *x;
+    }
+    let inv = 1.0 / s;
+    v.iter_mut().for_each(|x| *x *= inv);
+}
+
+/// Attention of `nq` query rows against `nk` key/value rows for one head slice:
+/// `out[i] = softmax(q_i . k_j * scale)_j . v_j`. `q`, `k`, `v` and `out` are row-major
+/// with row strides `q_stride`, `kv_stride`, `out_stride`, the head's columns starting at
+/// `offset` (queries, keys, values and output share one column offset per head).
+#[allow(clippy::too_many_arguments)]
+pub fn attention_head(
+    q: &[f32],
+    q_stride: usize,
+    k: &[f32],
+    v: &[f32],
+    kv_stride: usize,
+    nq: usize,
+    nk: usize,
+    offset: usize,
+    dim: usize,
+    scale: f32,
+    scores: &mut [f32],
+    out: &mut [f32],
+    out_stride: usize,
+) {
+    let scores = &mut scores[..nk];
+    for i in 0..nq {
+        let qi = &q[i * q_stride + offset..i * q_stride + offset + dim];
+        for (j, s) in scores.iter_mut().enumerate() {
+            *s = dot(qi, &k[j * kv_stride + offset..j * kv_stride + offset + dim]) * scale;
+        }
+        softmax(scores);
+        let oi = &mut out[i * out_stride + offset..i * out_stride + offset + dim];
+        oi.iter_mut().for_each(|x| *x = 0.0);
+        for (j, &p) in scores.iter().enumerate() {
+            let vj = &v[j * kv_stride + offset..j * kv_stride + offset + dim];
+            for (o, x) in oi.iter_mut().zip(vj) {
+                *o += p * x;
+            }
+        }
+    }
+}

@@ -1,0 +1,30 @@
+//! `oswm-infer`: run a frozen One-Shot World Model (OSWM) without std.
+//!
+//! A model ([`Model::from_safetensors`]) and a set of real transitions ([`Transitions`])
+//! make a [`Context`]: the normalisation statistics and every layer's keys and values,
+//! computed once. Queries ([`Workspace::predict`]) and the [`Simulator`] then pay only
+//! for their own tokens, and allocate nothing after their first call.
+//!
+//! The weight format is defined in [`config`]; the architecture is SPEC §3 of the project.
+#![no_std]
+#![forbid(unsafe_code)]
+
+extern crate alloc;
+
+pub mod config;
+pub mod context;
+pub mod error;
+pub mod format;
+pub mod kernels;
+pub mod model;
+pub mod normalisation;
+pub mod query;
+pub mod simulator;
+
+pub use config::{Activation, BranchConfig, ModelConfig, FORMAT_VERSION};
+pub use context::{ActionSpace, Context, Transitions};
+pub use error::Error;
+pub use model::Model;
+pub use normalisation::FeatureStats;
+pub use query::{predict_naive, Workspace};
+pub use simulator::{NeverTerminates, Simulator, SimulatorOptions, Step, Termination};

@@ -1,0 +1,82 @@
+//! Per-feature z-scoring of a dataset (SPEC §2), shared by the trainer and the engine.
+//!
+//! The reference maps a zero-std feature through `nan_to_num`, which turns any value that
+//! differs from the mean into ±3.4e38. Here a feature whose std is below
+//! [`ZERO_STD_EPS`] (relative to its mean's magnitude, at least 1) normalises to 0, always,
+//! and de-normalises to its mean.
+
+use alloc::vec::Vec;
+
+/// Relative threshold under which a feature counts as constant.
+pub const ZERO_STD_EPS: f64 = 1e-6;
+
+/// Mean and unbiased standard deviation of each feature of a dataset; a std of exactly 0
+/// marks a constant feature.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FeatureStats {
+    /// Per-feature mean, in the feature's raw units.
+    pub mean: Vec<f32>,
+    /// Per-feature unbiased (N-1) standard deviation, or 0 for a constant feature.
+    pub std: Vec<f32>,
+}
+
+impl FeatureStats {
+    /// Statistics of `rows` rows of `cols` features, row-major. Needs `rows >= 2`
+    /// (callers check; with fewer every feature is reported constant).
+    pub fn from_rows(data: &[f32], rows: usize, cols: usize) -> Self {
+        let mut mean = alloc::vec![0.0f64; cols];
+        for r in 0..rows {
+            for (m, v) in mean.iter_mut().zip(&data[r * cols..(r + 1) * cols]) {
+                *m += *v as f64;
+            }
+        }
+        mean.iter_mut().for_each(|m| *m /= rows.max(1) as f64);
+        let mut var = alloc::vec![0.0f64; cols];
+        for r in 0..rows {
+            for ((s, m), v) in var.iter_mut().zip(&mean).zip(&data[r * cols..(r + 1) * cols]) {
+                let d = *v as f64 - m;
+                *s += d * d;
+            }
+        }
+        let std = var
+            .iter()
+            .zip(&mean)
+            .map(|(s, m)| {
+                let sd = if rows < 2 { 0.0 } else { libm::sqrt(s / (rows - 1) as f64) };
+                if sd < ZERO_STD_EPS * libm::fabs(*m).max(1.0) {
+                    0.0
+                } else {
+                    sd as f32
+                }
+            })
+            .collect();
+        FeatureStats { mean: mean.iter().map(|m| *m as f32).collect(), std }
+    }
+
+    /// Normalised value of feature `i`.
+    #[inline]
+    pub fn normalise(&self, i: usize, v: f32) -> f32 {
+        let s = self.std[i];
+        if s == 0.0 {
+            0.0
+        } else {
+            (v - self.mean[i]) / s
+        }
+    }
+
+    /// Raw value of feature `i` from a normalised one (the mean for a constant feature).
+    #[inline]
+    pub fn denormalise(&self, i: usize, z: f32) -> f32 {
+        z * self.std[i] + self.mean[i]
+    }
+
+    /// Normalises rows of `mean.len()` features in place.
+    pub fn normalise_rows(&self, data: &mut [f32]) {
+        let cols = self.mean.len();
+        for row in data.chunks_exact_mut(cols) {
+            for (i, v) in row.iter_mut().enumerate() {
+                *v = self.normalise(i, *v);
+            }
+        }
+    }
+}

@@ -1,0 +1,486 @@
+//! The OSWM of SPEC §3 in the training layout, with hand-written forward and backward
+//! passes (llm.c style) over one flat parameter vector.
+//!
+//! A sequence of `T` tokens is cut at the eval position `P`: tokens `0..P` are the context
+//! (`enc_x(x) + enc_y(y)`), tokens `P..T` the queries (`enc_x(x)`). Every token attends to
+//! the context tokens only, so the attention of a layer is `softmax(Q K_ctx^T / sqrt d) V_ctx`.
+//! The loss is the MSE over all output features of the query tokens.
+
+use crate::matmul::{m, matmul, mt};
+use oswm_infer::config::{Activation, BranchConfig, ModelConfig, TensorSpec};
+use oswm_infer::kernels::{gelu, sigmoid};
+use std::collections::HashMap;
+
+/// Offsets of one Linear in the parameter vector.
+#[derive(Debug, Clone)]
+struct Lin {
+    w: usize,
+    b: Option<usize>,
+    inp: usize,
+    out: usize,
+}
+
+#[derive(Debug, Clone)]
+struct BranchIx {
+    input: Lin,
+    hidden: Vec<Lin>,
+    output: Lin,
+    act: Activation,
+    residual: bool,
+}
+
+#[derive(Debug, Clone)]
+struct LayerIx {
+    in_proj: Lin,
+    out_proj: Lin,
+    linear1: Lin,
+    linear2: Lin,
+    norm1: (usize, usize),
+    norm2: (usize, usize),
+}
+
+/// The network's structure: where each tensor lives in the flat parameter vector.
+#[derive(Debug, Clone)]
+pub struct Network {
+    /// The configuration.
+    pub config: ModelConfig,
+    /// The tensors in storage order, with [`Network::offsets`].
+    pub layout: Vec<TensorSpec>,
+    /// Start of each tensor of `layout` in the parameter vector.
+    pub offsets: Vec<usize>,
+    /// Total parameters.
+    pub n_params: usize,
+    encoders: [BranchIx; 4],
+    layers: Vec<LayerIx>,
+    decoders: [BranchIx; 2],
+}
+
+/// What the forward pass keeps of one branch for the backward pass.
+#[derive(Debug, Clone, Default)]
+struct BranchCache {
+    r: Vec<f32>,
+    pre: Vec<Vec<f32>>,
+    hs: Vec<Vec<f32>>,
+}
+
+#[derive(Debug, Clone, Default)]
+struct LayerCache {
+    h_in: Vec<f32>,
+    qkv: Vec<f32>,
+    probs: Vec<f32>,
+    attn: Vec<f32>,
+    h1: Vec<f32>,
+    xhat1: Vec<f32>,
+    rstd1: Vec<f32>,
+    f: Vec<f32>,
+    g: Vec<f32>,
+    xhat2: Vec<f32>,
+    rstd2: Vec<f32>,
+}
+
+/// Everything the backward pass of one sequence needs.
+#[derive(Debug, Clone, Default)]
+pub struct SequenceCache {
+    enc: [BranchCache; 4],
+    layers: Vec<LayerCache>,
+    dec: [BranchCache; 2],
+    h_final: Vec<f32>,
+}
+
+fn act_fwd(act: Activation, v: &mut [f32]) {
+    oswm_infer::kernels::activate(act, v)
+}
+
+/// `d *= act'(pre)` element-wise.
+fn act_bwd(act: Activation, pre: &[f32], d: &mut [f32]) {
+    const INV_SQRT_2PI: f32 = 0.398_942_3;
+    for (g, &x) in d.iter_mut().zip(pre) {
+        let dydx = match act {
+            Activation::Gelu => {
+                let cdf = 0.5 * (1.0 + libm::erff(x * std::f32::consts::FRAC_1_SQRT_2));
+                cdf + x * INV_SQRT_2PI * (-0.5 * x * x).exp()
+            }
+            Activation::Sigmoid => {
+                let s = sigmoid(x);
+                s * (1.0 - s)
+            }
+            Activation::Tanh => {
+                let t = x.tanh();
+                1.0 - t * t
+            }
+            Activation::Relu => {
+                if x > 0.0 {
+                    1.0
+                } else {
+                    0.0
+                }
+            }
+        };
+        *g *= dydx;
+    }
+}
+
+fn lin_fwd(p: &[f32], l: &Lin, x: &[f32], ldx: usize, rows: usize, y: &mut [f32], ldy: usize) {
+    matmul(y, ldy, m(x, ldx), mt(&p[l.w..l.w + l.out * l.inp], l.inp), rows, l.out, l.inp, false);
+    if let Some(b) = l.b {
+        let bias = &p[b..b + l.out];
+        for r in 0..rows {
+            for (v, bb) in y[r * ldy..r * ldy + l.out].iter_mut().zip(bias) {
+                *v += bb;
+            }
+        }
+    }
+}
+
+/// Accumulates the weight and bias gradients of a Linear and, if asked, writes (or adds
+/// into) the input gradient.
+#[allow(clippy::too_many_arguments)]
+fn lin_bwd(
+    p: &[f32],
+    g: &mut [f32],
+    l: &Lin,
+    x: &[f32],
+    ldx: usize,
+    rows: usize,
+    dy: &[f32],
+    ldy: usize,
+    dx: Option<(&mut [f32], usize, bool)>,
+) {
+    matmul(&mut g[l.w..l.w + l.out * l.inp], l.inp, mt(dy, ldy), m(x, ldx), l.out, l.inp, rows, true);
+    if let Some(b) = l.b {
+        let gb = &mut g[b..b + l.out];
+        for r in 0..rows {
+            for (v, d) in gb.iter_mut().zip(&dy[r * ldy..r * ldy + l.out]) {
+                *v += d;
+            }
+        }
+    }
+    if let Some((dx, lddx, acc)) = dx {
+        matmul(dx, lddx, m(dy, ldy), m(&p[l.w..l.w + l.out * l.inp], l.inp), rows, l.inp, l.out, acc);
+    }
+}
+
+fn branch_fwd(p: &[f32], br: &BranchIx, x: &[f32], ldx: usize, rows: usize, y: &mut [f32], ldy: usize) -> BranchCache {
+    let w = br.input.out;
+    let mut r = vec![0.0; rows * w];
+    lin_fwd(p, &br.input, x, ldx, rows, &mut r, w);
+    let mut h = r.clone();
+    act_fwd(br.act, &mut h);
+    let mut hs = vec![h];
+    let mut pres = Vec::with_capacity(br.hidden.len());
+    for lin in &br.hidden {
+        let mut pre = vec![0.0; rows * w];
+        lin_fwd(p, lin, hs.last().unwrap(), w, rows, &mut pre, w);
+        let mut h = pre.clone();
+        act_fwd(br.act, &mut h);
+        if br.residual {
+            h.iter_mut().zip(&r).for_each(|(a, b)| *a += b);
+        }
+        pres.push(pre);
+        hs.push(h);
+    }
+    lin_fwd(p, &br.output, hs.last().unwrap(), w, rows, y, ldy);
+    BranchCache { r, pre: pres, hs }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn branch_bwd(
+    p: &[f32],
+    g: &mut [f32],
+    br: &BranchIx,
+    c: &BranchCache,
+    x: &[f32],
+    ldx: usize,
+    rows: usize,
+    dy: &[f32],
+    ldy: usize,
+    dx: Option<(&mut [f32], usize, bool)>,
+) {
+    let w = br.input.out;
+    let mut dh = vec![0.0; rows * w];
+    lin_bwd(p, g, &br.output, c.hs.last().unwrap(), w, rows, dy, ldy, Some((&mut dh, w, false)));
+    let mut dr = vec![0.0; rows * w];
+    for (i, lin) in br.hidden.iter().enumerate().rev() {
+        if br.residual {
+            dr.iter_mut().zip(&dh).for_each(|(a, b)| *a += b);
+        }
+        let mut dpre = dh.clone();
+        act_bwd(br.act, &c.pre[i], &mut dpre);
+        lin_bwd(p, g, lin, &c.hs[i], w, rows, &dpre, w, Some((&mut dh, w, false)));
+    }
+    act_bwd(br.act, &c.r, &mut dh);
+    dr.iter_mut().zip(&dh).for_each(|(a, b)| *a += b);
+    lin_bwd(p, g, &br.input, x, ldx, rows, &dr, w, dx);
+}
+
+/// LayerNorm forward in place over rows of `e`; keeps `xhat` and `rstd`.
+fn ln_fwd(p: &[f32], n: (usize, usize), v: &mut [f32], e: usize, eps: f32, xhat: &mut [f32], rstd: &mut [f32]) {
+    let (gw, gb) = (&p[n.0..n.0 + e], &p[n.1..n.1 + e]);
+    for (r, row) in v.chunks_exact_mut(e).enumerate() {
+        let mean = row.iter().sum::<f32>() / e as f32;
+        let var = row.iter().map(|x| (x - mean) * (x - mean)).sum::<f32>() / e as f32;
+        let rs = 1.0 / (var + eps).sqrt();
+        rstd[r] = rs;
+        for (i, x) in row.iter_mut().enumerate() {
+            let xh = (*x - mean) * rs;
+            xhat[r * e + i] = xh;
+            *x = xh * gw[i] + gb[i];
+        }
+    }
+}
+
+/// LayerNorm backward: turns `d` (gradient of the output) into the gradient of the input.
+fn ln_bwd(p: &[f32], g: &mut [f32], n: (usize, usize), d: &mut [f32], e: usize, xhat: &[f32], rstd: &[f32]) {
+    let gw = &p[n.0..n.0 + e];
+    for (r, row) in d.chunks_exact_mut(e).enumerate() {
+        let xh = &xhat[r * e..(r + 1) * e];
+        let mut mean_d = 0.0;
+        let mut mean_dx = 0.0;
+        for i in 0..e {
+            g[n.0 + i] += row[i] * xh[i];
+            g[n.1 + i] += row[i];
+            let dxh = row[i] * gw[i];
+            mean_d += dxh;
+            mean_dx += dxh * xh[i];
+        }
+        mean_d /= e as f32;
+        mean_dx /= e as f32;
+        for i in 0..e {
+            let dxh = row[i] * gw[i];
+            row[i] = rstd[r] * (dxh - mean_d - xh[i] * mean_dx);
+        }
+    }
+}
+
+fn softmax_rows(s: &mut [f32], cols: usize) {
+    for row in s.chunks_exact_mut(cols) {
+        oswm_infer::kernels::softmax(row);
+    }
+}
+
+impl Network {
+    /// The structure of a model of `config`.
+    pub fn new(config: ModelConfig) -> Self {
+        let layout = config.tensor_layout();
+        let mut offsets = Vec::with_capacity(layout.len());
+        let mut index = HashMap::new();
+        let mut at = 0;
+        for t in &layout {
+            offsets.push(at);
+            index.insert(t.name.clone(), at);
+            at += t.numel();
+        }
+        let lin = |name: &str, inp: usize, out: usize| Lin {
+            w: index[&format!("{name}.weight")],
+            b: index.get(&format!("{name}.bias")).copied(),
+            inp,
+            out,
+        };
+        let branch = |name: &str, inp: usize, out: usize, b: &BranchConfig| BranchIx {
+            input: lin(&format!("{name}.input"), inp, b.width),
+            hidden: (0..b.depth).map(|i| lin(&format!("{name}.hidden.{i}"), b.width, b.width)).collect(),
+            output: lin(&format!("{name}.output"), b.width, out),
+            act: b.activation,
+            residual: b.residual,
+        };
+        let ei = config.encoder_inputs();
+        let q = config.quarter();
+        let enames = oswm_infer::config::ENCODER_BRANCHES;
+        let encoders = [0, 1, 2, 3].map(|i| branch(enames[i], ei[i], q, &config.encoder));
+        let dnames = oswm_infer::config::DECODER_BRANCHES;
+        let dout = config.decoder_outputs();
+        let decoders = [0, 1].map(|i| branch(dnames[i], config.emsize, dout[i], &config.decoder));
+        let e = config.emsize;
+        let layers = (0..config.nlayers)
+            .map(|l| {
+                let p = format!("transformer.layers.{l}");
+                LayerIx {
+                    in_proj: Lin {
+                        w: index[&format!("{p}.self_attn.in_proj_weight")],
+                        b: Some(index[&format!("{p}.self_attn.in_proj_bias")]),
+                        inp: e,
+                        out: 3 * e,
+                    },
+                    out_proj: lin(&format!("{p}.self_attn.out_proj"), e, e),
+                    linear1: lin(&format!("{p}.linear1"), e, config.nhid),
+                    linear2: lin(&format!("{p}.linear2"), config.nhid, e),
+                    norm1: (index[&format!("{p}.norm1.weight")], index[&format!("{p}.norm1.bias")]),
+                    norm2: (index[&format!("{p}.norm2.weight")], index[&format!("{p}.norm2.bias")]),
+                }
+            })
+            .collect();
+        Network { config, layout, offsets, n_params: at, encoders, layers, decoders }
+    }
+
+    /// The slice of tensor `i` of [`Network::layout`] inside a parameter-shaped vector.
+    pub fn tensor<'a>(&self, params: &'a [f32], i: usize) -> &'a [f32] {
+        &params[self.offsets[i]..self.offsets[i] + self.layout[i].numel()]
+    }
+
+    /// Forward pass of one sequence: `x`, `y` are `[t, features]`, normalised; tokens
+    /// `0..pos` are the context. Returns the predictions of the query tokens
+    /// (`[t - pos, features]`) and the cache for [`Network::backward`].
+    pub fn forward(&self, p: &[f32], x: &[f32], y: &[f32], t: usize, pos: usize) -> (Vec<f32>, SequenceCache) {
+        let c = &self.config;
+        let (f, e, q, ms) = (c.features(), c.emsize, c.quarter(), c.max_state_dims);
+        let mut h = vec![0.0; t * e];
+        let enc = [
+            branch_fwd(p, &self.encoders[0], x, f, t, &mut h, e),
+            branch_fwd(p, &self.encoders[1], &x[ms..], f, t, &mut h[q..], e),
+            branch_fwd(p, &self.encoders[2], y, f, pos, &mut h[2 * q..], e),
+            branch_fwd(p, &self.encoders[3], &y[c.reward_feature()..], f, pos, &mut h[3 * q..], e),
+        ];
+        let mut layers = Vec::with_capacity(self.layers.len());
+        for l in &self.layers {
+            layers.push(self.layer_fwd(p, l, &mut h, t, pos));
+        }
+        let nq = t - pos;
+        let mut out = vec![0.0; nq * f];
+        let hq = &h[pos * e..];
+        let dec = [
+            branch_fwd(p, &self.decoders[0], hq, e, nq, &mut out, f),
+            branch_fwd(p, &self.decoders[1], hq, e, nq, &mut out[c.reward_feature()..], f),
+        ];
+        (out, SequenceCache { enc, layers, dec, h_final: h })
+    }
+
+    fn layer_fwd(&self, p: &[f32], l: &LayerIx, h: &mut [f32], t: usize, pos: usize) -> LayerCache {
+        let c = &self.config;
+        let (e, nh, d) = (c.emsize, c.nhead, c.head_dim());
+        let scale = 1.0 / (d as f32).sqrt();
+        let h_in = h.to_vec();
+        let mut qkv = vec![0.0; t * 3 * e];
+        lin_fwd(p, &l.in_proj, h, e, t, &mut qkv, 3 * e);
+        let mut probs = vec![0.0; nh * t * pos];
+        let mut attn = vec![0.0; t * e];
+        for hd in 0..nh {
+            let s = &mut probs[hd * t * pos..(hd + 1) * t * pos];
+            let qv = m(&qkv[hd * d..], 3 * e);
+            let kt = mt(&qkv[e + hd * d..], 3 * e);
+            matmul(s, pos, qv, kt, t, pos, d, false);
+            s.iter_mut().for_each(|v| *v *= scale);
+            softmax_rows(s, pos);
+            matmul(&mut attn[hd * d..], e, m(s, pos), m(&qkv[2 * e + hd * d..], 3 * e), t, d, pos, false);
+        }
+        let mut tmp = vec![0.0; t * e];
+        lin_fwd(p, &l.out_proj, &attn, e, t, &mut tmp, e);
+        h.iter_mut().zip(&tmp).for_each(|(a, b)| *a += b);
+        let mut xhat1 = vec![0.0; t * e];
+        let mut rstd1 = vec![0.0; t];
+        ln_fwd(p, l.norm1, h, e, c.layer_norm_eps, &mut xhat1, &mut rstd1);
+        let h1 = h.to_vec();
+        let nf = c.nhid;
+        let mut fpre = vec![0.0; t * nf];
+        lin_fwd(p, &l.linear1, h, e, t, &mut fpre, nf);
+        let mut g = fpre.clone();
+        g.iter_mut().for_each(|v| *v = gelu(*v));
+        lin_fwd(p, &l.linear2, &g, nf, t, &mut tmp, e);
+        h.iter_mut().zip(&tmp).for_each(|(a, b)| *a += b);
+        let mut xhat2 = vec![0.0; t * e];
+        let mut rstd2 = vec![0.0; t];
+        ln_fwd(p, l.norm2, h, e, c.layer_norm_eps, &mut xhat2, &mut rstd2);
+        LayerCache { h_in, qkv, probs, attn, h1, xhat1, rstd1, f: fpre, g, xhat2, rstd2 }
+    }
+
+    /// Backward pass of one sequence: accumulates into `grad` the gradient of
+    /// `sum(dout * out)`, where `dout` is the gradient of the loss w.r.t. the predictions.
+    #[allow(clippy::too_many_arguments)]
+    pub fn backward(
+        &self,
+        p: &[f32],
+        grad: &mut [f32],
+        x: &[f32],
+        y: &[f32],
+        t: usize,
+        pos: usize,
+        cache: &SequenceCache,
+        dout: &[f32],
+    ) {
+        let c = &self.config;
+        let (f, e, q, ms) = (c.features(), c.emsize, c.quarter(), c.max_state_dims);
+        let nq = t - pos;
+        let mut dh = vec![0.0; t * e];
+        let hq = &cache.h_final[pos * e..];
+        let rf = c.reward_feature();
+        branch_bwd(p, grad, &self.decoders[0], &cache.dec[0], hq, e, nq, dout, f, Some((&mut dh[pos * e..], e, false)));
+        branch_bwd(p, grad, &self.decoders[1], &cache.dec[1], hq, e, nq, &dout[rf..], f, Some((&mut dh[pos * e..], e, true)));
+        for (l, lc) in self.layers.iter().zip(&cache.layers).rev() {
+            self.layer_bwd(p, grad, l, lc, &mut dh, t, pos);
+        }
+        branch_bwd(p, grad, &self.encoders[0], &cache.enc[0], x, f, t, &dh, e, None);
+        branch_bwd(p, grad, &self.encoders[1], &cache.enc[1], &x[ms..], f, t, &dh[q..], e, None);
+        branch_bwd(p, grad, &self.encoders[2], &cache.enc[2], y, f, pos, &dh[2 * q..], e, None);
+        branch_bwd(p, grad, &self.encoders[3], &cache.enc[3], &y[rf..], f, pos, &dh[3 * q..], e, None);
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn layer_bwd(&self, p: &[f32], g: &mut [f32], l: &LayerIx, lc: &LayerCache, dh: &mut [f32], t: usize, pos: usize) {
+        let c = &self.config;
+        let (e, nh, d, nf) = (c.emsize, c.nhead, c.head_dim(), c.nhid);
+        let scale = 1.0 / (d as f32).sqrt();
+        // dh: gradient w.r.t. the layer output; becomes the gradient w.r.t. z2 = h1 + ffn.
+        ln_bwd(p, g, l.norm2, dh, e, &lc.xhat2, &lc.rstd2);
+        let mut dg = vec![0.0; t * nf];
+        lin_bwd(p, g, &l.linear2, &lc.g, nf, t, dh, e, Some((&mut dg, nf, false)));
+        act_bwd(Activation::Gelu, &lc.f, &mut dg);
+        // d h1 = d z2 (residual) + linear1's input gradient.
+        lin_bwd(p, g, &l.linear1, &lc.h1, e, t, &dg, nf, Some((dh, e, true)));
+        ln_bwd(p, g, l.norm1, dh, e, &lc.xhat1, &lc.rstd1);
+        // dh is now d z1 = d h_in (residual) = d proj.
+        let mut dattn = vec![0.0; t * e];
+        lin_bwd(p, g, &l.out_proj, &lc.attn, e, t, dh, e, Some((&mut dattn, e, false)));
+        let mut dqkv = vec![0.0; t * 3 * e];
+        let mut ds = vec![0.0; t * pos];
+        for hd in 0..nh {
+            let a = &lc.probs[hd * t * pos..(hd + 1) * t * pos];
+            let v = &lc.qkv[2 * e + hd * d..];
+            // dA = dO V^T
+            matmul(&mut ds, pos, m(&dattn[hd * d..], e), mt(v, 3 * e), t, pos, d, false);
+            // dV = A^T dO (context rows only)
+            matmul(&mut dqkv[2 * e + hd * d..], 3 * e, mt(a, pos), m(&dattn[hd * d..], e), pos, d, t, false);
+            // dS = A * (dA - rowsum(dA * A)), times the score scale.
+            for (drow, arow) in ds.chunks_exact_mut(pos).zip(a.chunks_exact(pos)) {
+                let dot: f32 = drow.iter().zip(arow).map(|(x, y)| x * y).sum();
+                for (dv, av) in drow.iter_mut().zip(arow) {
+                    *dv = av * (*dv - dot) * scale;
+                }
+            }
+            // dQ = dS K ; dK = dS^T Q
+            matmul(&mut dqkv[hd * d..], 3 * e, m(&ds, pos), m(&lc.qkv[e + hd * d..], 3 * e), t, d, pos, false);
+            matmul(&mut dqkv[e + hd * d..], 3 * e, mt(&ds, pos), m(&lc.qkv[hd * d..], 3 * e), pos, d, t, false);
+        }
+        lin_bwd(p, g, &l.in_proj, &lc.h_in, e, t, &dqkv, 3 * e, Some((dh, e, true)));
+    }
+}
+
+impl Network {
+    /// Squared error of one sequence's query predictions against its normalised targets,
+    /// times `scale`; with `grad`, also accumulates the gradient of that scaled loss.
+    /// A batch's MSE uses `scale = 1 / (batch * queries * features)`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn sequence_loss(
+        &self,
+        p: &[f32],
+        grad: Option<&mut [f32]>,
+        x: &[f32],
+        y: &[f32],
+        t: usize,
+        pos: usize,
+        scale: f32,
+    ) -> f64 {
+        let f = self.config.features();
+        let (out, cache) = self.forward(p, x, y, t, pos);
+        let target = &y[pos * f..t * f];
+        let mut loss = 0.0f64;
+        let mut dout = vec![0.0; out.len()];
+        for ((d, o), y) in dout.iter_mut().zip(&out).zip(target) {
+            let r = o - y;
+            loss += (r as f64) * (r as f64);
+            *d = 2.0 * r * scale;
+        }
+        if let Some(g) = grad {
+            self.backward(p, g, x, y, t, pos, &cache, &dout);
+        }
+        loss * scale as f64
+    }
+}

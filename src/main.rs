@@ -1,1 +1,11 @@
-fn main(){}
+//! `oswm`: the command line of One-Shot World Models.
+
+use clap::Parser;
+
+fn main() {
+    let cli = oswm::commands::Cli::parse();
+    if let Err(e) = oswm::commands::run(cli) {
+        eprintln!("oswm: {e}");
+        std::process::exit(1);
+    }
+}

@@ -117,8 +117,12 @@ impl TensorSpec {
 }
 
 /// Names of the four encoder branches with their input widths, in format order.
-pub const ENCODER_BRANCHES: [&str; 4] =
-    ["encoder_x.state", "encoder_x.action", "encoder_y.state", "encoder_y.reward"];
+pub const ENCODER_BRANCHES: [&str; 4] = [
+    "encoder_x.state",
+    "encoder_x.action",
+    "encoder_y.state",
+    "encoder_y.reward",
+];
 /// Names of the two decoder branches, in format order.
 pub const DECODER_BRANCHES: [&str; 2] = ["decoder.state", "decoder.reward"];
 
@@ -175,13 +179,19 @@ impl ModelConfig {
     pub fn validate(&self) -> Result<(), Error> {
         let c = self;
         if c.max_state_dims == 0 || c.max_action_dims == 0 {
-            return Err(Error::InconsistentConfig("maximum state and action dims must be positive"));
+            return Err(Error::InconsistentConfig(
+                "maximum state and action dims must be positive",
+            ));
         }
         if c.emsize == 0 || c.nhead == 0 || c.nlayers == 0 || c.nhid == 0 {
-            return Err(Error::InconsistentConfig("emsize, nhead, nlayers and nhid must be positive"));
+            return Err(Error::InconsistentConfig(
+                "emsize, nhead, nlayers and nhid must be positive",
+            ));
         }
         if c.emsize % c.nhead != 0 {
-            return Err(Error::InconsistentConfig("emsize must be divisible by nhead"));
+            return Err(Error::InconsistentConfig(
+                "emsize must be divisible by nhead",
+            ));
         }
         if c.emsize % 4 != 0 {
             return Err(Error::InconsistentConfig("emsize must be divisible by 4"));
@@ -190,7 +200,14 @@ impl ModelConfig {
             return Err(Error::InconsistentConfig("branch widths must be positive"));
         }
         let limit = 1usize << 16;
-        for v in [c.emsize, c.nhid, c.encoder.width, c.decoder.width, c.max_state_dims, c.max_action_dims] {
+        for v in [
+            c.emsize,
+            c.nhid,
+            c.encoder.width,
+            c.decoder.width,
+            c.max_state_dims,
+            c.max_action_dims,
+        ] {
             if v > limit {
                 return Err(Error::InconsistentConfig("a width exceeds 65536"));
             }
@@ -199,14 +216,21 @@ impl ModelConfig {
             return Err(Error::InconsistentConfig("too many layers or heads"));
         }
         if !(c.layer_norm_eps.is_finite() && c.layer_norm_eps > 0.0) {
-            return Err(Error::InconsistentConfig("layer_norm_eps must be positive and finite"));
+            return Err(Error::InconsistentConfig(
+                "layer_norm_eps must be positive and finite",
+            ));
         }
         Ok(())
     }
 
     /// Input width of each encoder branch, in [`ENCODER_BRANCHES`] order.
     pub fn encoder_inputs(&self) -> [usize; 4] {
-        [self.max_state_dims, self.max_action_dims, self.max_state_dims, 1]
+        [
+            self.max_state_dims,
+            self.max_action_dims,
+            self.max_state_dims,
+            1,
+        ]
     }
 
     /// Output width of each decoder branch, in [`DECODER_BRANCHES`] order.
@@ -225,7 +249,11 @@ impl ModelConfig {
         for l in 0..self.nlayers {
             let p = format!("transformer.layers.{l}");
             let mut t = |n: &str, rows: usize, cols: usize| {
-                out.push(TensorSpec { name: format!("{p}.{n}"), rows, cols })
+                out.push(TensorSpec {
+                    name: format!("{p}.{n}"),
+                    rows,
+                    cols,
+                })
             };
             t("self_attn.in_proj_weight", 3 * e, e);
             t("self_attn.in_proj_bias", 3 * e, 0);
@@ -266,7 +294,10 @@ impl ModelConfig {
         for (p, b) in [("encoder", &self.encoder), ("decoder", &self.decoder)] {
             put(&format!("oswm.{p}_width"), b.width.to_string());
             put(&format!("oswm.{p}_depth"), b.depth.to_string());
-            put(&format!("oswm.{p}_activation"), b.activation.name().to_string());
+            put(
+                &format!("oswm.{p}_activation"),
+                b.activation.name().to_string(),
+            );
             put(&format!("oswm.{p}_bias"), b.bias.to_string());
             put(&format!("oswm.{p}_residual"), b.residual.to_string());
         }
@@ -275,29 +306,52 @@ impl ModelConfig {
 
     /// Reads a configuration back from metadata, through `get(key) -> value`.
     pub fn from_metadata<'a>(get: impl Fn(&str) -> Option<&'a str>) -> Result<Self, Error> {
-        let version = get("oswm.format_version").ok_or(Error::MissingMetadata("oswm.format_version"))?;
+        let version =
+            get("oswm.format_version").ok_or(Error::MissingMetadata("oswm.format_version"))?;
         if version != FORMAT_VERSION.to_string() {
             return Err(Error::UnsupportedVersion(version.to_string()));
         }
-        fn value<'a>(get: &impl Fn(&str) -> Option<&'a str>, key: &'static str) -> Result<&'a str, Error> {
+        fn value<'a>(
+            get: &impl Fn(&str) -> Option<&'a str>,
+            key: &'static str,
+        ) -> Result<&'a str, Error> {
             get(key).ok_or(Error::MissingMetadata(key))
         }
-        fn num<'a>(get: &impl Fn(&str) -> Option<&'a str>, key: &'static str) -> Result<usize, Error> {
+        fn num<'a>(
+            get: &impl Fn(&str) -> Option<&'a str>,
+            key: &'static str,
+        ) -> Result<usize, Error> {
             let v = value(get, key)?;
-            v.parse().map_err(|_| Error::BadMetadata { key, value: v.to_string() })
+            v.parse().map_err(|_| Error::BadMetadata {
+                key,
+                value: v.to_string(),
+            })
         }
-        fn flag<'a>(get: &impl Fn(&str) -> Option<&'a str>, key: &'static str) -> Result<bool, Error> {
+        fn flag<'a>(
+            get: &impl Fn(&str) -> Option<&'a str>,
+            key: &'static str,
+        ) -> Result<bool, Error> {
             let v = value(get, key)?;
-            v.parse().map_err(|_| Error::BadMetadata { key, value: v.to_string() })
+            v.parse().map_err(|_| Error::BadMetadata {
+                key,
+                value: v.to_string(),
+            })
         }
-        fn act<'a>(get: &impl Fn(&str) -> Option<&'a str>, key: &'static str) -> Result<Activation, Error> {
+        fn act<'a>(
+            get: &impl Fn(&str) -> Option<&'a str>,
+            key: &'static str,
+        ) -> Result<Activation, Error> {
             let v = value(get, key)?;
-            Activation::from_name(v).ok_or(Error::BadMetadata { key, value: v.to_string() })
+            Activation::from_name(v).ok_or(Error::BadMetadata {
+                key,
+                value: v.to_string(),
+            })
         }
         let eps_s = value(&get, "oswm.layer_norm_eps")?;
-        let layer_norm_eps: f32 = eps_s
-            .parse()
-            .map_err(|_| Error::BadMetadata { key: "oswm.layer_norm_eps", value: eps_s.to_string() })?;
+        let layer_norm_eps: f32 = eps_s.parse().map_err(|_| Error::BadMetadata {
+            key: "oswm.layer_norm_eps",
+            value: eps_s.to_string(),
+        })?;
         let c = ModelConfig {
             max_state_dims: num(&get, "oswm.max_state_dims")?,
             max_action_dims: num(&get, "oswm.max_action_dims")?,
@@ -328,9 +382,17 @@ impl ModelConfig {
 
 fn push_branch(out: &mut Vec<TensorSpec>, prefix: &str, inp: usize, outw: usize, b: &BranchConfig) {
     let mut lin = |n: String, rows: usize, cols: usize| {
-        out.push(TensorSpec { name: format!("{n}.weight"), rows, cols });
+        out.push(TensorSpec {
+            name: format!("{n}.weight"),
+            rows,
+            cols,
+        });
         if b.bias {
-            out.push(TensorSpec { name: format!("{n}.bias"), rows, cols: 0 });
+            out.push(TensorSpec {
+                name: format!("{n}.bias"),
+                rows,
+                cols: 0,
+            });
         }
     };
     lin(format!("{prefix}.input"), b.width, inp);

@@ -28,10 +28,18 @@ impl ActionSpace {
     /// Checks one action row; `row` names it in the error.
     pub(crate) fn check(self, row: usize, action: &[f32]) -> Result<(), Error> {
         if action.len() != self.dims() {
-            return Err(Error::RowLength { what: "action", row, expected: self.dims(), found: action.len() });
+            return Err(Error::RowLength {
+                what: "action",
+                row,
+                expected: self.dims(),
+                found: action.len(),
+            });
         }
         if action.iter().any(|v| !v.is_finite()) {
-            return Err(Error::NonFinite { what: "action", row });
+            return Err(Error::NonFinite {
+                what: "action",
+                row,
+            });
         }
         if let ActionSpace::Discrete { n } = self {
             let a = action[0];
@@ -55,9 +63,19 @@ pub struct Transitions {
     episode_starts: Vec<usize>,
 }
 
-pub(crate) fn check_state(what: &'static str, row: usize, dims: usize, s: &[f32]) -> Result<(), Error> {
+pub(crate) fn check_state(
+    what: &'static str,
+    row: usize,
+    dims: usize,
+    s: &[f32],
+) -> Result<(), Error> {
     if s.len() != dims {
-        return Err(Error::RowLength { what, row, expected: dims, found: s.len() });
+        return Err(Error::RowLength {
+            what,
+            row,
+            expected: dims,
+            found: s.len(),
+        });
     }
     if s.iter().any(|v| !v.is_finite()) {
         return Err(Error::NonFinite { what, row });
@@ -70,10 +88,18 @@ impl Transitions {
     /// against the model when the context is encoded) and the given action space.
     pub fn new(state_dims: usize, action_space: ActionSpace) -> Result<Self, Error> {
         if state_dims == 0 {
-            return Err(Error::DimsOutOfRange { what: "state", dims: 0, max: usize::MAX });
+            return Err(Error::DimsOutOfRange {
+                what: "state",
+                dims: 0,
+                max: usize::MAX,
+            });
         }
         if action_space.dims() == 0 || matches!(action_space, ActionSpace::Discrete { n: 0 }) {
-            return Err(Error::DimsOutOfRange { what: "action", dims: 0, max: usize::MAX });
+            return Err(Error::DimsOutOfRange {
+                what: "action",
+                dims: 0,
+                max: usize::MAX,
+            });
         }
         Ok(Transitions {
             state_dims,
@@ -100,7 +126,10 @@ impl Transitions {
         self.action_space.check(row, action)?;
         check_state("next state", row, self.state_dims, next_state)?;
         if !reward.is_finite() {
-            return Err(Error::NonFinite { what: "reward", row });
+            return Err(Error::NonFinite {
+                what: "reward",
+                row,
+            });
         }
         if episode_start {
             self.episode_starts.push(row);
@@ -204,18 +233,36 @@ impl Context {
         }
         let ds = transitions.state_dims();
         if ds > c.max_state_dims {
-            return Err(Error::DimsOutOfRange { what: "state", dims: ds, max: c.max_state_dims });
+            return Err(Error::DimsOutOfRange {
+                what: "state",
+                dims: ds,
+                max: c.max_state_dims,
+            });
         }
         let da = transitions.action_space().dims();
         if da > c.max_action_dims {
-            return Err(Error::DimsOutOfRange { what: "action", dims: da, max: c.max_action_dims });
+            return Err(Error::DimsOutOfRange {
+                what: "action",
+                dims: da,
+                max: c.max_action_dims,
+            });
         }
         let f = c.features();
         let mut x = alloc::vec![0.0; n * f];
         let mut y = alloc::vec![0.0; n * f];
         for i in 0..n {
-            layout_x(&c, transitions.state(i), transitions.action(i), &mut x[i * f..(i + 1) * f]);
-            layout_y(&c, transitions.next_state(i), transitions.reward(i), &mut y[i * f..(i + 1) * f]);
+            layout_x(
+                &c,
+                transitions.state(i),
+                transitions.action(i),
+                &mut x[i * f..(i + 1) * f],
+            );
+            layout_y(
+                &c,
+                transitions.next_state(i),
+                transitions.reward(i),
+                &mut y[i * f..(i + 1) * f],
+            );
         }
         let x_stats = FeatureStats::from_rows(&x, n, f);
         let y_stats = FeatureStats::from_rows(&y, n, f);
@@ -298,7 +345,10 @@ impl Context {
     /// Keys of layer `l`, `[len, E]`.
     pub(crate) fn layer_kv(&self, l: usize) -> (&[f32], &[f32]) {
         let s = self.len * self.config.emsize;
-        (&self.keys[l * s..(l + 1) * s], &self.values[l * s..(l + 1) * s])
+        (
+            &self.keys[l * s..(l + 1) * s],
+            &self.values[l * s..(l + 1) * s],
+        )
     }
 
     pub(crate) fn check_model(&self, model: &Model) -> Result<(), Error> {

@@ -21,7 +21,11 @@ pub enum Error {
     /// The file holds a tensor the configuration does not know.
     UnexpectedTensor(String),
     /// A tensor has a shape other than the configuration implies.
-    WrongShape { name: String, expected: [usize; 2], found: alloc::vec::Vec<usize> },
+    WrongShape {
+        name: String,
+        expected: [usize; 2],
+        found: alloc::vec::Vec<usize>,
+    },
     /// A tensor has a dtype other than F32, F16 or BF16.
     UnsupportedDtype { name: String, dtype: String },
     /// A tensor holds NaN or infinity.
@@ -29,9 +33,18 @@ pub enum Error {
     /// The context has fewer than two transitions (no standard deviation exists).
     ContextTooSmall(usize),
     /// State or action dimension outside 1..=max.
-    DimsOutOfRange { what: &'static str, dims: usize, max: usize },
+    DimsOutOfRange {
+        what: &'static str,
+        dims: usize,
+        max: usize,
+    },
     /// A row has a different length from the declared dims.
-    RowLength { what: &'static str, row: usize, expected: usize, found: usize },
+    RowLength {
+        what: &'static str,
+        row: usize,
+        expected: usize,
+        found: usize,
+    },
     /// A value is NaN or infinite.
     NonFinite { what: &'static str, row: usize },
     /// A discrete action is not an integer index in 0..n.
@@ -53,28 +66,53 @@ impl fmt::Display for Error {
         match self {
             Error::Format(m) => write!(f, "not a valid safetensors file: {m}"),
             Error::MissingMetadata(k) => write!(f, "metadata key `{k}` is missing"),
-            Error::BadMetadata { key, value } => write!(f, "metadata `{key}` has bad value `{value}`"),
+            Error::BadMetadata { key, value } => {
+                write!(f, "metadata `{key}` has bad value `{value}`")
+            }
             Error::InconsistentConfig(m) => write!(f, "inconsistent configuration: {m}"),
             Error::UnsupportedVersion(v) => write!(f, "unsupported format version `{v}`"),
             Error::MissingTensor(n) => write!(f, "tensor `{n}` is missing"),
             Error::UnexpectedTensor(n) => write!(f, "unexpected tensor `{n}`"),
-            Error::WrongShape { name, expected, found } => {
-                write!(f, "tensor `{name}` has shape {found:?}, expected {expected:?}")
+            Error::WrongShape {
+                name,
+                expected,
+                found,
+            } => {
+                write!(
+                    f,
+                    "tensor `{name}` has shape {found:?}, expected {expected:?}"
+                )
             }
             Error::UnsupportedDtype { name, dtype } => {
-                write!(f, "tensor `{name}` has dtype {dtype}; F32, F16 and BF16 are supported")
+                write!(
+                    f,
+                    "tensor `{name}` has dtype {dtype}; F32, F16 and BF16 are supported"
+                )
             }
             Error::NonFiniteWeight(n) => write!(f, "tensor `{n}` holds NaN or infinity"),
-            Error::ContextTooSmall(n) => write!(f, "context has {n} transitions; at least 2 are needed"),
+            Error::ContextTooSmall(n) => {
+                write!(f, "context has {n} transitions; at least 2 are needed")
+            }
             Error::DimsOutOfRange { what, dims, max } => {
                 write!(f, "{what} dimension {dims} is outside 1..={max}")
             }
-            Error::RowLength { what, row, expected, found } => {
-                write!(f, "{what} of row {row} has {found} values, expected {expected}")
+            Error::RowLength {
+                what,
+                row,
+                expected,
+                found,
+            } => {
+                write!(
+                    f,
+                    "{what} of row {row} has {found} values, expected {expected}"
+                )
             }
             Error::NonFinite { what, row } => write!(f, "{what} of row {row} is NaN or infinite"),
             Error::BadDiscreteAction { row, value, n } => {
-                write!(f, "discrete action {value} of row {row} is not an index in 0..{n}")
+                write!(
+                    f,
+                    "discrete action {value} of row {row} is not an index in 0..{n}"
+                )
             }
             Error::BatchTooLarge { batch, max } => {
                 write!(f, "batch of {batch} queries exceeds the workspace's {max}")

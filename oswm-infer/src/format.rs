@@ -32,7 +32,10 @@ pub fn decode_f32(name: &str, dtype: Dtype, bytes: &[u8], out: &mut [f32]) -> Re
             }
         }
         other => {
-            return Err(Error::UnsupportedDtype { name: name.to_string(), dtype: alloc::format!("{other:?}") })
+            return Err(Error::UnsupportedDtype {
+                name: name.to_string(),
+                dtype: alloc::format!("{other:?}"),
+            })
         }
     }
     Ok(())
@@ -59,7 +62,9 @@ impl Model {
         }
         // Shapes and dtypes of every tensor are checked before anything is allocated.
         for spec in &layout {
-            let view = st.tensor(&spec.name).map_err(|_| Error::MissingTensor(spec.name.clone()))?;
+            let view = st
+                .tensor(&spec.name)
+                .map_err(|_| Error::MissingTensor(spec.name.clone()))?;
             if view.shape() != spec.shape().as_slice() {
                 return Err(Error::WrongShape {
                     name: spec.name.clone(),
@@ -76,10 +81,16 @@ impl Model {
         }
         let mut model = Model::zeros(config);
         for spec in &layout {
-            let view = st.tensor(&spec.name).map_err(|_| Error::MissingTensor(spec.name.clone()))?;
-            let dst = model.tensor_mut(&spec.name).ok_or_else(|| Error::MissingTensor(spec.name.clone()))?;
+            let view = st
+                .tensor(&spec.name)
+                .map_err(|_| Error::MissingTensor(spec.name.clone()))?;
+            let dst = model
+                .tensor_mut(&spec.name)
+                .ok_or_else(|| Error::MissingTensor(spec.name.clone()))?;
             if dst.len() != spec.numel() {
-                return Err(Error::InconsistentConfig("tensor layout and model disagree"));
+                return Err(Error::InconsistentConfig(
+                    "tensor layout and model disagree",
+                ));
             }
             decode_f32(&spec.name, view.dtype(), view.data(), dst)?;
             if dst.iter().any(|v| !v.is_finite()) {

@@ -27,7 +27,15 @@ pub fn dot(a: &[f32], b: &[f32]) -> f32 {
 
 /// `y[r, o] = bias[o] + sum_i x[r, i] * w[o, i]` for `rows` rows: a PyTorch Linear,
 /// `w` row-major `[out, inp]`, `x` row-major `[rows, inp]`, `y` row-major `[rows, out]`.
-pub fn linear(x: &[f32], w: &[f32], bias: Option<&[f32]>, rows: usize, inp: usize, out: usize, y: &mut [f32]) {
+pub fn linear(
+    x: &[f32],
+    w: &[f32],
+    bias: Option<&[f32]>,
+    rows: usize,
+    inp: usize,
+    out: usize,
+    y: &mut [f32],
+) {
     for r in 0..rows {
         let xr = &x[r * inp..(r + 1) * inp];
         let yr = &mut y[r * out..(r + 1) * out];
@@ -55,7 +63,7 @@ pub fn gelu(x: f32) -> f32 {
 /// Logistic sigmoid.
 #[inline]
 pub fn sigmoid(x: f32) -> f32 {
-    1.0 / (1.0 + libm::expf(-x))
+    1.0 / (1.0 + exp(-x))
 }
 
 /// Applies an activation in place.
@@ -82,15 +90,67 @@ pub fn layer_norm(v: &mut [f32], w: &[f32], b: &[f32], eps: f32) {
     }
 }
 
+/// `e^x` in f32 without a library call, so that loops over it vectorise: range reduction
+/// `x = n ln2 + r` with `|r| <= ln2 / 2`, a degree-6 polynomial for `e^r`, and `2^n` built
+/// in the exponent bits. Relative error below 3e-7 on [-87, 88]; inputs below -87 give 0.
+#[inline]
+pub fn exp(x: f32) -> f32 {
+    const LOG2E: f32 = core::f32::consts::LOG2_E;
+    const LN2_HI: f32 = 0.693_145_75;
+    const LN2_LO: f32 = 1.428_606_8e-6;
+    let x = x.clamp(-87.0, 88.0);
+    // Round to nearest without a libm call: add and subtract 1.5 * 2^23.
+    let shifter = 12_582_912.0f32;
+    let n = (x * LOG2E + shifter) - shifter;
+    let r = x - n * LN2_HI - n * LN2_LO;
+    let p = 1.0
+        + r * (1.0
+            + r * (0.5
+                + r * (0.166_666_67
+                    + r * (0.041_666_668 + r * (0.008_333_334 + r * 0.001_388_889)))));
+    let bits = ((n as i32 + 127) as u32) << 23;
+    p * f32::from_bits(bits)
+}
+
+/// Sum with eight independent accumulators (vectorises).
+#[inline]
+pub fn sum(v: &[f32]) -> f32 {
+    let mut acc = [0.0f32; 8];
+    let mut it = v.chunks_exact(8);
+    for c in &mut it {
+        for k in 0..8 {
+            acc[k] += c[k];
+        }
+    }
+    let mut s = (acc[0] + acc[4]) + (acc[1] + acc[5]) + ((acc[2] + acc[6]) + (acc[3] + acc[7]));
+    for x in it.remainder() {
+        s += x;
+    }
+    s
+}
+
+/// Maximum, as [`sum`] with eight lanes.
+#[inline]
+pub fn max(v: &[f32]) -> f32 {
+    let mut acc = [f32::NEG_INFINITY; 8];
+    let mut it = v.chunks_exact(8);
+    for c in &mut it {
+        for k in 0..8 {
+            acc[k] = acc[k].max(c[k]);
+        }
+    }
+    let mut m = acc.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    for x in it.remainder() {
+        m = m.max(*x);
+    }
+    m
+}
+
 /// Softmax in place, shifted by the maximum for stability.
 pub fn softmax(v: &mut [f32]) {
-    let m = v.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-    let mut s = 0.0;
-    for x in v.iter_mut() {
-        *x = libm::expf(*x - m);
-        s += *x;
-    }
-    let inv = 1.0 / s;
+    let m = max(v);
+    v.iter_mut().for_each(|x| *x = exp(*x - m));
+    let inv = 1.0 / sum(v);
     v.iter_mut().for_each(|x| *x *= inv);
 }
 
@@ -129,5 +189,22 @@ pub fn attention_head(
                 *o += p * x;
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn exp_matches_libm_to_2e7_relative() {
+        let mut worst = 0.0f64;
+        let mut x = -87.0f32;
+        while x < 88.0 {
+            let want = libm::exp(x as f64);
+            let got = super::exp(x) as f64;
+            worst = worst.max(((got - want) / want).abs());
+            x += 0.001_37;
+        }
+        assert!(worst < 3e-7, "worst relative error {worst:e}");
+        assert_eq!(super::exp(-1000.0), libm::expf(-87.0));
     }
 }

@@ -80,7 +80,11 @@ impl Branch {
     ) {
         let w = self.input.out;
         let n = rows * w;
-        let (r, h, t) = (&mut scratch.r[..n], &mut scratch.h[..n], &mut scratch.t[..n]);
+        let (r, h, t) = (
+            &mut scratch.r[..n],
+            &mut scratch.h[..n],
+            &mut scratch.t[..n],
+        );
         self.input.forward(x, x_stride, rows, r, w);
         h.copy_from_slice(r);
         kernels::activate(self.activation, h);
@@ -241,7 +245,21 @@ impl Layer {
         let scale = 1.0 / libm::sqrtf(d as f32);
         let attn = &mut s.attn[..rows * e];
         for head in 0..config.nhead {
-            kernels::attention_head(q, e, k, v, e, rows, keys, head * d, d, scale, &mut s.scores, attn, e);
+            kernels::attention_head(
+                q,
+                e,
+                k,
+                v,
+                e,
+                rows,
+                keys,
+                head * d,
+                d,
+                scale,
+                &mut s.scores,
+                attn,
+                e,
+            );
         }
         self.finish(config, h, rows, s);
     }
@@ -256,7 +274,14 @@ impl Model {
     /// Writes the token embeddings of `rows` normalised rows: `enc_x(x)` always, plus
     /// `enc_y(y)` where `y` is given (context tokens). `x` and `y` are `[rows, features]`;
     /// `h` is `[rows, E]`, laid out `[state, action, next_state, reward]` quarters.
-    pub fn embed(&self, x: &[f32], y: Option<&[f32]>, rows: usize, h: &mut [f32], scratch: &mut BranchScratch) {
+    pub fn embed(
+        &self,
+        x: &[f32],
+        y: Option<&[f32]>,
+        rows: usize,
+        h: &mut [f32],
+        scratch: &mut BranchScratch,
+    ) {
         let c = &self.config;
         let (f, e, q, ms) = (c.features(), c.emsize, c.quarter(), c.max_state_dims);
         self.encoders[0].forward(x, f, rows, h, e, scratch);
@@ -264,11 +289,20 @@ impl Model {
         match y {
             Some(y) => {
                 self.encoders[2].forward(y, f, rows, &mut h[2 * q..], e, scratch);
-                self.encoders[3].forward(&y[c.reward_feature()..], f, rows, &mut h[3 * q..], e, scratch);
+                self.encoders[3].forward(
+                    &y[c.reward_feature()..],
+                    f,
+                    rows,
+                    &mut h[3 * q..],
+                    e,
+                    scratch,
+                );
             }
             None => {
                 for r in 0..rows {
-                    h[r * e + 2 * q..(r + 1) * e].iter_mut().for_each(|v| *v = 0.0);
+                    h[r * e + 2 * q..(r + 1) * e]
+                        .iter_mut()
+                        .for_each(|v| *v = 0.0);
                 }
             }
         }
@@ -288,13 +322,19 @@ impl Model {
     pub(crate) fn zeros(config: ModelConfig) -> Self {
         let lin = |inp: usize, out: usize, bias: bool| Linear {
             weight: alloc::vec![0.0; inp * out],
-            bias: if bias { Some(alloc::vec![0.0; out]) } else { None },
+            bias: if bias {
+                Some(alloc::vec![0.0; out])
+            } else {
+                None
+            },
             inp,
             out,
         };
         let branch = |inp: usize, out: usize, b: &BranchConfig| Branch {
             input: lin(inp, b.width, b.bias),
-            hidden: (0..b.depth).map(|_| lin(b.width, b.width, b.bias)).collect(),
+            hidden: (0..b.depth)
+                .map(|_| lin(b.width, b.width, b.bias))
+                .collect(),
             output: lin(b.width, out, b.bias),
             activation: b.activation,
             residual: b.residual,
@@ -309,7 +349,10 @@ impl Model {
             branch(ei[3], q, &config.encoder),
         ];
         let dout = config.decoder_outputs();
-        let decoders = [branch(e, dout[0], &config.decoder), branch(e, dout[1], &config.decoder)];
+        let decoders = [
+            branch(e, dout[0], &config.decoder),
+            branch(e, dout[1], &config.decoder),
+        ];
         let layers = (0..config.nlayers)
             .map(|_| Layer {
                 in_proj: lin(e, 3 * e, true),
@@ -320,7 +363,12 @@ impl Model {
                 norm2: (alloc::vec![1.0; e], alloc::vec![0.0; e]),
             })
             .collect();
-        Model { config, encoders, layers, decoders }
+        Model {
+            config,
+            encoders,
+            layers,
+            decoders,
+        }
     }
 
     /// The storage of the tensor named `name` in the format, if the model has it.

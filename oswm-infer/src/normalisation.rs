@@ -33,7 +33,11 @@ impl FeatureStats {
         mean.iter_mut().for_each(|m| *m /= rows.max(1) as f64);
         let mut var = alloc::vec![0.0f64; cols];
         for r in 0..rows {
-            for ((s, m), v) in var.iter_mut().zip(&mean).zip(&data[r * cols..(r + 1) * cols]) {
+            for ((s, m), v) in var
+                .iter_mut()
+                .zip(&mean)
+                .zip(&data[r * cols..(r + 1) * cols])
+            {
                 let d = *v as f64 - m;
                 *s += d * d;
             }
@@ -42,7 +46,11 @@ impl FeatureStats {
             .iter()
             .zip(&mean)
             .map(|(s, m)| {
-                let sd = if rows < 2 { 0.0 } else { libm::sqrt(s / (rows - 1) as f64) };
+                let sd = if rows < 2 {
+                    0.0
+                } else {
+                    libm::sqrt(s / (rows - 1) as f64)
+                };
                 if sd < ZERO_STD_EPS * libm::fabs(*m).max(1.0) {
                     0.0
                 } else {
@@ -50,7 +58,10 @@ impl FeatureStats {
                 }
             })
             .collect();
-        FeatureStats { mean: mean.iter().map(|m| *m as f32).collect(), std }
+        FeatureStats {
+            mean: mean.iter().map(|m| *m as f32).collect(),
+            std,
+        }
     }
 
     /// Normalised value of feature `i`.

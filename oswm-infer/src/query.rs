@@ -33,20 +33,36 @@ fn check_batch(
     let da = ctx.action_space.dims();
     let b = states.len() / ds;
     if states.len() != b * ds {
-        return Err(Error::RowLength { what: "state", row: b, expected: ds, found: states.len() % ds });
+        return Err(Error::RowLength {
+            what: "state",
+            row: b,
+            expected: ds,
+            found: states.len() % ds,
+        });
     }
     if actions.len() != b * da {
-        return Err(Error::RowLength { what: "action", row: 0, expected: b * da, found: actions.len() });
+        return Err(Error::RowLength {
+            what: "action",
+            row: 0,
+            expected: b * da,
+            found: actions.len(),
+        });
     }
     for i in 0..b {
         check_state("state", i, ds, &states[i * ds..(i + 1) * ds])?;
         ctx.action_space.check(i, &actions[i * da..(i + 1) * da])?;
     }
     if next_states.len() != b * ds {
-        return Err(Error::OutputLength { expected: b * ds, found: next_states.len() });
+        return Err(Error::OutputLength {
+            expected: b * ds,
+            found: next_states.len(),
+        });
     }
     if rewards.len() != b {
-        return Err(Error::OutputLength { expected: b, found: rewards.len() });
+        return Err(Error::OutputLength {
+            expected: b,
+            found: rewards.len(),
+        });
     }
     Ok(b)
 }
@@ -58,7 +74,12 @@ fn normalised_queries(ctx: &Context, states: &[f32], actions: &[f32], b: usize, 
     let (ds, da) = (ctx.state_dims, ctx.action_space.dims());
     for i in 0..b {
         let row = &mut x[i * f..(i + 1) * f];
-        layout_x(c, &states[i * ds..(i + 1) * ds], &actions[i * da..(i + 1) * da], row);
+        layout_x(
+            c,
+            &states[i * ds..(i + 1) * ds],
+            &actions[i * da..(i + 1) * da],
+            row,
+        );
         for (j, v) in row.iter_mut().enumerate() {
             *v = ctx.x_stats.normalise(j, *v);
         }
@@ -66,7 +87,13 @@ fn normalised_queries(ctx: &Context, states: &[f32], actions: &[f32], b: usize, 
 }
 
 /// Maps `b` normalised predictions back to raw next states and rewards.
-fn denormalised_outputs(ctx: &Context, out: &[f32], b: usize, next_states: &mut [f32], rewards: &mut [f32]) {
+fn denormalised_outputs(
+    ctx: &Context,
+    out: &[f32],
+    b: usize,
+    next_states: &mut [f32],
+    rewards: &mut [f32],
+) {
     let c = &ctx.config;
     let f = c.features();
     let ds = ctx.state_dims;

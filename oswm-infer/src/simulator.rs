@@ -67,7 +67,12 @@ pub struct Simulator<'a, T: Termination> {
 
 impl<'a, T: Termination> Simulator<'a, T> {
     /// A simulator over `context`; it must be [`reset`](Self::reset) before stepping.
-    pub fn new(model: &'a Model, context: &'a Context, termination: T, options: SimulatorOptions) -> Result<Self, Error> {
+    pub fn new(
+        model: &'a Model,
+        context: &'a Context,
+        termination: T,
+        options: SimulatorOptions,
+    ) -> Result<Self, Error> {
         context.check_model(model)?;
         let d = context.state_dims();
         Ok(Simulator {
@@ -123,8 +128,14 @@ impl<'a, T: Termination> Simulator<'a, T> {
             return Err(Error::NotReset);
         }
         let mut reward = [0.0f32];
-        self.workspace
-            .predict(self.model, self.context, &self.state, action, &mut self.next, &mut reward)?;
+        self.workspace.predict(
+            self.model,
+            self.context,
+            &self.state,
+            action,
+            &mut self.next,
+            &mut reward,
+        )?;
         if self.options.round_states {
             self.next.iter_mut().for_each(|v| *v = libm::roundf(*v));
         }
@@ -133,6 +144,10 @@ impl<'a, T: Termination> Simulator<'a, T> {
         let terminated = self.termination.terminated(&self.state, self.steps);
         let truncated = !terminated && self.steps >= self.options.max_steps;
         self.live = !(terminated || truncated);
-        Ok(Step { reward: reward[0], terminated, truncated })
+        Ok(Step {
+            reward: reward[0],
+            terminated,
+            truncated,
+        })
     }
 }

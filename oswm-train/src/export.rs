@@ -2,7 +2,6 @@
 
 use crate::network::Network;
 use safetensors::Dtype;
-use std::collections::HashMap;
 use std::io::Write;
 use std::path::Path;
 
@@ -29,52 +28,116 @@ impl ExportDtype {
     }
 }
 
-struct Tensor {
-    dtype: Dtype,
-    shape: Vec<usize>,
-    bytes: Vec<u8>,
-}
-
-impl safetensors::View for &Tensor {
-    fn dtype(&self) -> Dtype {
-        self.dtype
+/// Serialises named tensors and metadata as a safetensors file, deterministically: the
+/// header lists metadata keys in sorted order and tensors in the given order, so the same
+/// model always gives the same bytes.
+pub fn safetensors_bytes(
+    tensors: &[(String, Dtype, Vec<usize>, Vec<u8>)],
+    metadata: &[(String, String)],
+) -> Vec<u8> {
+    fn esc(s: &str) -> String {
+        let mut o = String::with_capacity(s.len() + 2);
+        o.push('"');
+        for c in s.chars() {
+            match c {
+                '"' => o.push_str("\\\""),
+                '\\' => o.push_str("\\\\"),
+                '\n' => o.push_str("\\n"),
+                c if (c as u32) < 0x20 => o.push_str(&format!("\\u{:04x}", c as u32)),
+                c => o.push(c),
+            }
+        }
+        o.push('"');
+        o
     }
-    fn shape(&self) -> &[usize] {
-        &self.shape
+    let mut meta: Vec<&(String, String)> = metadata.iter().collect();
+    meta.sort();
+    let mut header = String::from("{");
+    if !meta.is_empty() {
+        header.push_str("\"__metadata__\":{");
+        let items: Vec<String> = meta
+            .iter()
+            .map(|(k, v)| format!("{}:{}", esc(k), esc(v)))
+            .collect();
+        header.push_str(&items.join(","));
+        header.push('}');
     }
-    fn data(&self) -> std::borrow::Cow<'_, [u8]> {
-        std::borrow::Cow::Borrowed(&self.bytes)
+    let mut at = 0usize;
+    for (name, dtype, shape, bytes) in tensors {
+        if header.len() > 1 {
+            header.push(',');
+        }
+        let dt = match dtype {
+            Dtype::F64 => "F64",
+            Dtype::F32 => "F32",
+            Dtype::F16 => "F16",
+            Dtype::BF16 => "BF16",
+            other => panic!("unsupported dtype {other:?}"),
+        };
+        let shape: Vec<String> = shape.iter().map(|d| d.to_string()).collect();
+        header.push_str(&format!(
+            "{}:{{\"dtype\":\"{dt}\",\"shape\":[{}],\"data_offsets\":[{at},{}]}}",
+            esc(name),
+            shape.join(","),
+            at + bytes.len()
+        ));
+        at += bytes.len();
     }
-    fn data_len(&self) -> usize {
-        self.bytes.len()
+    header.push('}');
+    while header.len() % 8 != 0 {
+        header.push(' ');
     }
+    let mut out = Vec::with_capacity(8 + header.len() + at);
+    out.extend_from_slice(&(header.len() as u64).to_le_bytes());
+    out.extend_from_slice(header.as_bytes());
+    for (_, _, _, bytes) in tensors {
+        out.extend_from_slice(bytes);
+    }
+    out
 }
 
 /// The bytes of a safetensors file holding `params` of `net`.
 pub fn to_safetensors(net: &Network, params: &[f32], dtype: ExportDtype) -> Vec<u8> {
-    let mut tensors = Vec::with_capacity(net.layout.len());
-    for (i, spec) in net.layout.iter().enumerate() {
-        let data = net.tensor(params, i);
-        let (dt, bytes): (Dtype, Vec<u8>) = match dtype {
-            ExportDtype::F32 => (Dtype::F32, data.iter().flat_map(|v| v.to_le_bytes()).collect()),
-            ExportDtype::F16 => {
-                (Dtype::F16, data.iter().flat_map(|v| half::f16::from_f32(*v).to_bits().to_le_bytes()).collect())
-            }
-            ExportDtype::Bf16 => {
-                (Dtype::BF16, data.iter().flat_map(|v| half::bf16::from_f32(*v).to_bits().to_le_bytes()).collect())
-            }
-        };
-        tensors.push((spec.name.clone(), Tensor { dtype: dt, shape: spec.shape(), bytes }));
-    }
-    let meta: HashMap<String, String> = net.config.to_metadata().into_iter().collect();
-    let views: Vec<(String, &Tensor)> = tensors.iter().map(|(n, t)| (n.clone(), t)).collect();
-    safetensors::serialize(views, Some(meta)).expect("tensor shapes match their data by construction")
+    let tensors: Vec<(String, Dtype, Vec<usize>, Vec<u8>)> = net
+        .layout
+        .iter()
+        .enumerate()
+        .map(|(i, spec)| {
+            let data = net.tensor(params, i);
+            let (dt, bytes): (Dtype, Vec<u8>) = match dtype {
+                ExportDtype::F32 => (
+                    Dtype::F32,
+                    data.iter().flat_map(|v| v.to_le_bytes()).collect(),
+                ),
+                ExportDtype::F16 => (
+                    Dtype::F16,
+                    data.iter()
+                        .flat_map(|v| half::f16::from_f32(*v).to_bits().to_le_bytes())
+                        .collect(),
+                ),
+                ExportDtype::Bf16 => (
+                    Dtype::BF16,
+                    data.iter()
+                        .flat_map(|v| half::bf16::from_f32(*v).to_bits().to_le_bytes())
+                        .collect(),
+                ),
+            };
+            (spec.name.clone(), dt, spec.shape(), bytes)
+        })
+        .collect();
+    safetensors_bytes(&tensors, &net.config.to_metadata())
 }
 
 /// Writes `bytes` to `path` atomically: a temporary file beside it, then a rename.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
-    let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let dir = path
+        .parent()
+        .filter(|d| !d.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
     let tmp = dir.join(format!(".{name}.tmp{}", std::process::id()));
     {
         let mut f = std::fs::File::create(&tmp)?;
@@ -87,6 +150,11 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
 }
 
 /// Exports `params` of `net` to `path` in the engine's format.
-pub fn export(net: &Network, params: &[f32], dtype: ExportDtype, path: &Path) -> std::io::Result<()> {
+pub fn export(
+    net: &Network,
+    params: &[f32],
+    dtype: ExportDtype,
+    path: &Path,
+) -> std::io::Result<()> {
     write_atomic(path, &to_safetensors(net, params, dtype))
 }

@@ -4,5 +4,9 @@
 pub mod export;
 pub mod matmul;
 pub mod network;
+pub mod optim;
 pub mod params;
+pub mod plot;
+pub mod prior;
 pub mod rng;
+pub mod train;

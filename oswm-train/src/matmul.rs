@@ -35,11 +35,23 @@ fn check(len: usize, rows: usize, cols: usize, rs: isize, cs: isize, what: &str)
         return;
     }
     let last = (rows - 1) as isize * rs + (cols - 1) as isize * cs;
-    assert!(last >= 0 && (last as usize) < len, "{what}: matrix view out of bounds");
+    assert!(
+        last >= 0 && (last as usize) < len,
+        "{what}: matrix view out of bounds"
+    );
 }
 
 /// `c[m, n] = acc * c + a[m, k] * b[k, n]` with `acc` 0 or 1; `c` has row stride `ldc`.
-pub fn matmul(c: &mut [f32], ldc: usize, a: View, b: View, mdim: usize, ndim: usize, kdim: usize, accumulate: bool) {
+pub fn matmul(
+    c: &mut [f32],
+    ldc: usize,
+    a: View,
+    b: View,
+    mdim: usize,
+    ndim: usize,
+    kdim: usize,
+    accumulate: bool,
+) {
     if mdim == 0 || ndim == 0 {
         return;
     }

@@ -121,7 +121,16 @@ fn act_bwd(act: Activation, pre: &[f32], d: &mut [f32]) {
 }
 
 fn lin_fwd(p: &[f32], l: &Lin, x: &[f32], ldx: usize, rows: usize, y: &mut [f32], ldy: usize) {
-    matmul(y, ldy, m(x, ldx), mt(&p[l.w..l.w + l.out * l.inp], l.inp), rows, l.out, l.inp, false);
+    matmul(
+        y,
+        ldy,
+        m(x, ldx),
+        mt(&p[l.w..l.w + l.out * l.inp], l.inp),
+        rows,
+        l.out,
+        l.inp,
+        false,
+    );
     if let Some(b) = l.b {
         let bias = &p[b..b + l.out];
         for r in 0..rows {
@@ -146,7 +155,16 @@ fn lin_bwd(
     ldy: usize,
     dx: Option<(&mut [f32], usize, bool)>,
 ) {
-    matmul(&mut g[l.w..l.w + l.out * l.inp], l.inp, mt(dy, ldy), m(x, ldx), l.out, l.inp, rows, true);
+    matmul(
+        &mut g[l.w..l.w + l.out * l.inp],
+        l.inp,
+        mt(dy, ldy),
+        m(x, ldx),
+        l.out,
+        l.inp,
+        rows,
+        true,
+    );
     if let Some(b) = l.b {
         let gb = &mut g[b..b + l.out];
         for r in 0..rows {
@@ -156,11 +174,28 @@ fn lin_bwd(
         }
     }
     if let Some((dx, lddx, acc)) = dx {
-        matmul(dx, lddx, m(dy, ldy), m(&p[l.w..l.w + l.out * l.inp], l.inp), rows, l.inp, l.out, acc);
+        matmul(
+            dx,
+            lddx,
+            m(dy, ldy),
+            m(&p[l.w..l.w + l.out * l.inp], l.inp),
+            rows,
+            l.inp,
+            l.out,
+            acc,
+        );
     }
 }
 
-fn branch_fwd(p: &[f32], br: &BranchIx, x: &[f32], ldx: usize, rows: usize, y: &mut [f32], ldy: usize) -> BranchCache {
+fn branch_fwd(
+    p: &[f32],
+    br: &BranchIx,
+    x: &[f32],
+    ldx: usize,
+    rows: usize,
+    y: &mut [f32],
+    ldy: usize,
+) -> BranchCache {
     let w = br.input.out;
     let mut r = vec![0.0; rows * w];
     lin_fwd(p, &br.input, x, ldx, rows, &mut r, w);
@@ -198,7 +233,17 @@ fn branch_bwd(
 ) {
     let w = br.input.out;
     let mut dh = vec![0.0; rows * w];
-    lin_bwd(p, g, &br.output, c.hs.last().unwrap(), w, rows, dy, ldy, Some((&mut dh, w, false)));
+    lin_bwd(
+        p,
+        g,
+        &br.output,
+        c.hs.last().unwrap(),
+        w,
+        rows,
+        dy,
+        ldy,
+        Some((&mut dh, w, false)),
+    );
     let mut dr = vec![0.0; rows * w];
     for (i, lin) in br.hidden.iter().enumerate().rev() {
         if br.residual {
@@ -206,7 +251,17 @@ fn branch_bwd(
         }
         let mut dpre = dh.clone();
         act_bwd(br.act, &c.pre[i], &mut dpre);
-        lin_bwd(p, g, lin, &c.hs[i], w, rows, &dpre, w, Some((&mut dh, w, false)));
+        lin_bwd(
+            p,
+            g,
+            lin,
+            &c.hs[i],
+            w,
+            rows,
+            &dpre,
+            w,
+            Some((&mut dh, w, false)),
+        );
     }
     act_bwd(br.act, &c.r, &mut dh);
     dr.iter_mut().zip(&dh).for_each(|(a, b)| *a += b);
@@ -214,7 +269,15 @@ fn branch_bwd(
 }
 
 /// LayerNorm forward in place over rows of `e`; keeps `xhat` and `rstd`.
-fn ln_fwd(p: &[f32], n: (usize, usize), v: &mut [f32], e: usize, eps: f32, xhat: &mut [f32], rstd: &mut [f32]) {
+fn ln_fwd(
+    p: &[f32],
+    n: (usize, usize),
+    v: &mut [f32],
+    e: usize,
+    eps: f32,
+    xhat: &mut [f32],
+    rstd: &mut [f32],
+) {
     let (gw, gb) = (&p[n.0..n.0 + e], &p[n.1..n.1 + e]);
     for (r, row) in v.chunks_exact_mut(e).enumerate() {
         let mean = row.iter().sum::<f32>() / e as f32;
@@ -230,7 +293,15 @@ fn ln_fwd(p: &[f32], n: (usize, usize), v: &mut [f32], e: usize, eps: f32, xhat:
 }
 
 /// LayerNorm backward: turns `d` (gradient of the output) into the gradient of the input.
-fn ln_bwd(p: &[f32], g: &mut [f32], n: (usize, usize), d: &mut [f32], e: usize, xhat: &[f32], rstd: &[f32]) {
+fn ln_bwd(
+    p: &[f32],
+    g: &mut [f32],
+    n: (usize, usize),
+    d: &mut [f32],
+    e: usize,
+    xhat: &[f32],
+    rstd: &[f32],
+) {
     let gw = &p[n.0..n.0 + e];
     for (r, row) in d.chunks_exact_mut(e).enumerate() {
         let xh = &xhat[r * e..(r + 1) * e];
@@ -278,7 +349,9 @@ impl Network {
         };
         let branch = |name: &str, inp: usize, out: usize, b: &BranchConfig| BranchIx {
             input: lin(&format!("{name}.input"), inp, b.width),
-            hidden: (0..b.depth).map(|i| lin(&format!("{name}.hidden.{i}"), b.width, b.width)).collect(),
+            hidden: (0..b.depth)
+                .map(|i| lin(&format!("{name}.hidden.{i}"), b.width, b.width))
+                .collect(),
             output: lin(&format!("{name}.output"), b.width, out),
             act: b.activation,
             residual: b.residual,
@@ -304,12 +377,26 @@ impl Network {
                     out_proj: lin(&format!("{p}.self_attn.out_proj"), e, e),
                     linear1: lin(&format!("{p}.linear1"), e, config.nhid),
                     linear2: lin(&format!("{p}.linear2"), config.nhid, e),
-                    norm1: (index[&format!("{p}.norm1.weight")], index[&format!("{p}.norm1.bias")]),
-                    norm2: (index[&format!("{p}.norm2.weight")], index[&format!("{p}.norm2.bias")]),
+                    norm1: (
+                        index[&format!("{p}.norm1.weight")],
+                        index[&format!("{p}.norm1.bias")],
+                    ),
+                    norm2: (
+                        index[&format!("{p}.norm2.weight")],
+                        index[&format!("{p}.norm2.bias")],
+                    ),
                 }
             })
             .collect();
-        Network { config, layout, offsets, n_params: at, encoders, layers, decoders }
+        Network {
+            config,
+            layout,
+            offsets,
+            n_params: at,
+            encoders,
+            layers,
+            decoders,
+        }
     }
 
     /// The slice of tensor `i` of [`Network::layout`] inside a parameter-shaped vector.
@@ -320,7 +407,14 @@ impl Network {
     /// Forward pass of one sequence: `x`, `y` are `[t, features]`, normalised; tokens
     /// `0..pos` are the context. Returns the predictions of the query tokens
     /// (`[t - pos, features]`) and the cache for [`Network::backward`].
-    pub fn forward(&self, p: &[f32], x: &[f32], y: &[f32], t: usize, pos: usize) -> (Vec<f32>, SequenceCache) {
+    pub fn forward(
+        &self,
+        p: &[f32],
+        x: &[f32],
+        y: &[f32],
+        t: usize,
+        pos: usize,
+    ) -> (Vec<f32>, SequenceCache) {
         let c = &self.config;
         let (f, e, q, ms) = (c.features(), c.emsize, c.quarter(), c.max_state_dims);
         let mut h = vec![0.0; t * e];
@@ -328,7 +422,15 @@ impl Network {
             branch_fwd(p, &self.encoders[0], x, f, t, &mut h, e),
             branch_fwd(p, &self.encoders[1], &x[ms..], f, t, &mut h[q..], e),
             branch_fwd(p, &self.encoders[2], y, f, pos, &mut h[2 * q..], e),
-            branch_fwd(p, &self.encoders[3], &y[c.reward_feature()..], f, pos, &mut h[3 * q..], e),
+            branch_fwd(
+                p,
+                &self.encoders[3],
+                &y[c.reward_feature()..],
+                f,
+                pos,
+                &mut h[3 * q..],
+                e,
+            ),
         ];
         let mut layers = Vec::with_capacity(self.layers.len());
         for l in &self.layers {
@@ -339,9 +441,25 @@ impl Network {
         let hq = &h[pos * e..];
         let dec = [
             branch_fwd(p, &self.decoders[0], hq, e, nq, &mut out, f),
-            branch_fwd(p, &self.decoders[1], hq, e, nq, &mut out[c.reward_feature()..], f),
+            branch_fwd(
+                p,
+                &self.decoders[1],
+                hq,
+                e,
+                nq,
+                &mut out[c.reward_feature()..],
+                f,
+            ),
         ];
-        (out, SequenceCache { enc, layers, dec, h_final: h })
+        (
+            out,
+            SequenceCache {
+                enc,
+                layers,
+                dec,
+                h_final: h,
+            },
+        )
     }
 
     fn layer_fwd(&self, p: &[f32], l: &LayerIx, h: &mut [f32], t: usize, pos: usize) -> LayerCache {
@@ -360,7 +478,16 @@ impl Network {
             matmul(s, pos, qv, kt, t, pos, d, false);
             s.iter_mut().for_each(|v| *v *= scale);
             softmax_rows(s, pos);
-            matmul(&mut attn[hd * d..], e, m(s, pos), m(&qkv[2 * e + hd * d..], 3 * e), t, d, pos, false);
+            matmul(
+                &mut attn[hd * d..],
+                e,
+                m(s, pos),
+                m(&qkv[2 * e + hd * d..], 3 * e),
+                t,
+                d,
+                pos,
+                false,
+            );
         }
         let mut tmp = vec![0.0; t * e];
         lin_fwd(p, &l.out_proj, &attn, e, t, &mut tmp, e);
@@ -379,7 +506,19 @@ impl Network {
         let mut xhat2 = vec![0.0; t * e];
         let mut rstd2 = vec![0.0; t];
         ln_fwd(p, l.norm2, h, e, c.layer_norm_eps, &mut xhat2, &mut rstd2);
-        LayerCache { h_in, qkv, probs, attn, h1, xhat1, rstd1, f: fpre, g, xhat2, rstd2 }
+        LayerCache {
+            h_in,
+            qkv,
+            probs,
+            attn,
+            h1,
+            xhat1,
+            rstd1,
+            f: fpre,
+            g,
+            xhat2,
+            rstd2,
+        }
     }
 
     /// Backward pass of one sequence: accumulates into `grad` the gradient of
@@ -402,42 +541,155 @@ impl Network {
         let mut dh = vec![0.0; t * e];
         let hq = &cache.h_final[pos * e..];
         let rf = c.reward_feature();
-        branch_bwd(p, grad, &self.decoders[0], &cache.dec[0], hq, e, nq, dout, f, Some((&mut dh[pos * e..], e, false)));
-        branch_bwd(p, grad, &self.decoders[1], &cache.dec[1], hq, e, nq, &dout[rf..], f, Some((&mut dh[pos * e..], e, true)));
+        branch_bwd(
+            p,
+            grad,
+            &self.decoders[0],
+            &cache.dec[0],
+            hq,
+            e,
+            nq,
+            dout,
+            f,
+            Some((&mut dh[pos * e..], e, false)),
+        );
+        branch_bwd(
+            p,
+            grad,
+            &self.decoders[1],
+            &cache.dec[1],
+            hq,
+            e,
+            nq,
+            &dout[rf..],
+            f,
+            Some((&mut dh[pos * e..], e, true)),
+        );
         for (l, lc) in self.layers.iter().zip(&cache.layers).rev() {
             self.layer_bwd(p, grad, l, lc, &mut dh, t, pos);
         }
-        branch_bwd(p, grad, &self.encoders[0], &cache.enc[0], x, f, t, &dh, e, None);
-        branch_bwd(p, grad, &self.encoders[1], &cache.enc[1], &x[ms..], f, t, &dh[q..], e, None);
-        branch_bwd(p, grad, &self.encoders[2], &cache.enc[2], y, f, pos, &dh[2 * q..], e, None);
-        branch_bwd(p, grad, &self.encoders[3], &cache.enc[3], &y[rf..], f, pos, &dh[3 * q..], e, None);
+        branch_bwd(
+            p,
+            grad,
+            &self.encoders[0],
+            &cache.enc[0],
+            x,
+            f,
+            t,
+            &dh,
+            e,
+            None,
+        );
+        branch_bwd(
+            p,
+            grad,
+            &self.encoders[1],
+            &cache.enc[1],
+            &x[ms..],
+            f,
+            t,
+            &dh[q..],
+            e,
+            None,
+        );
+        branch_bwd(
+            p,
+            grad,
+            &self.encoders[2],
+            &cache.enc[2],
+            y,
+            f,
+            pos,
+            &dh[2 * q..],
+            e,
+            None,
+        );
+        branch_bwd(
+            p,
+            grad,
+            &self.encoders[3],
+            &cache.enc[3],
+            &y[rf..],
+            f,
+            pos,
+            &dh[3 * q..],
+            e,
+            None,
+        );
     }
 
     #[allow(clippy::too_many_arguments)]
-    fn layer_bwd(&self, p: &[f32], g: &mut [f32], l: &LayerIx, lc: &LayerCache, dh: &mut [f32], t: usize, pos: usize) {
+    fn layer_bwd(
+        &self,
+        p: &[f32],
+        g: &mut [f32],
+        l: &LayerIx,
+        lc: &LayerCache,
+        dh: &mut [f32],
+        t: usize,
+        pos: usize,
+    ) {
         let c = &self.config;
         let (e, nh, d, nf) = (c.emsize, c.nhead, c.head_dim(), c.nhid);
         let scale = 1.0 / (d as f32).sqrt();
         // dh: gradient w.r.t. the layer output; becomes the gradient w.r.t. z2 = h1 + ffn.
         ln_bwd(p, g, l.norm2, dh, e, &lc.xhat2, &lc.rstd2);
         let mut dg = vec![0.0; t * nf];
-        lin_bwd(p, g, &l.linear2, &lc.g, nf, t, dh, e, Some((&mut dg, nf, false)));
+        lin_bwd(
+            p,
+            g,
+            &l.linear2,
+            &lc.g,
+            nf,
+            t,
+            dh,
+            e,
+            Some((&mut dg, nf, false)),
+        );
         act_bwd(Activation::Gelu, &lc.f, &mut dg);
         // d h1 = d z2 (residual) + linear1's input gradient.
         lin_bwd(p, g, &l.linear1, &lc.h1, e, t, &dg, nf, Some((dh, e, true)));
         ln_bwd(p, g, l.norm1, dh, e, &lc.xhat1, &lc.rstd1);
         // dh is now d z1 = d h_in (residual) = d proj.
         let mut dattn = vec![0.0; t * e];
-        lin_bwd(p, g, &l.out_proj, &lc.attn, e, t, dh, e, Some((&mut dattn, e, false)));
+        lin_bwd(
+            p,
+            g,
+            &l.out_proj,
+            &lc.attn,
+            e,
+            t,
+            dh,
+            e,
+            Some((&mut dattn, e, false)),
+        );
         let mut dqkv = vec![0.0; t * 3 * e];
         let mut ds = vec![0.0; t * pos];
         for hd in 0..nh {
             let a = &lc.probs[hd * t * pos..(hd + 1) * t * pos];
             let v = &lc.qkv[2 * e + hd * d..];
             // dA = dO V^T
-            matmul(&mut ds, pos, m(&dattn[hd * d..], e), mt(v, 3 * e), t, pos, d, false);
+            matmul(
+                &mut ds,
+                pos,
+                m(&dattn[hd * d..], e),
+                mt(v, 3 * e),
+                t,
+                pos,
+                d,
+                false,
+            );
             // dV = A^T dO (context rows only)
-            matmul(&mut dqkv[2 * e + hd * d..], 3 * e, mt(a, pos), m(&dattn[hd * d..], e), pos, d, t, false);
+            matmul(
+                &mut dqkv[2 * e + hd * d..],
+                3 * e,
+                mt(a, pos),
+                m(&dattn[hd * d..], e),
+                pos,
+                d,
+                t,
+                false,
+            );
             // dS = A * (dA - rowsum(dA * A)), times the score scale.
             for (drow, arow) in ds.chunks_exact_mut(pos).zip(a.chunks_exact(pos)) {
                 let dot: f32 = drow.iter().zip(arow).map(|(x, y)| x * y).sum();
@@ -446,10 +698,38 @@ impl Network {
                 }
             }
             // dQ = dS K ; dK = dS^T Q
-            matmul(&mut dqkv[hd * d..], 3 * e, m(&ds, pos), m(&lc.qkv[e + hd * d..], 3 * e), t, d, pos, false);
-            matmul(&mut dqkv[e + hd * d..], 3 * e, mt(&ds, pos), m(&lc.qkv[hd * d..], 3 * e), pos, d, t, false);
+            matmul(
+                &mut dqkv[hd * d..],
+                3 * e,
+                m(&ds, pos),
+                m(&lc.qkv[e + hd * d..], 3 * e),
+                t,
+                d,
+                pos,
+                false,
+            );
+            matmul(
+                &mut dqkv[e + hd * d..],
+                3 * e,
+                mt(&ds, pos),
+                m(&lc.qkv[hd * d..], 3 * e),
+                pos,
+                d,
+                t,
+                false,
+            );
         }
-        lin_bwd(p, g, &l.in_proj, &lc.h_in, e, t, &dqkv, 3 * e, Some((dh, e, true)));
+        lin_bwd(
+            p,
+            g,
+            &l.in_proj,
+            &lc.h_in,
+            e,
+            t,
+            &dqkv,
+            3 * e,
+            Some((dh, e, true)),
+        );
     }
 }
 

@@ -38,7 +38,11 @@ pub fn init_params(net: &Network, init: Init, seed: u64) -> Vec<f32> {
                 dst.iter_mut().for_each(|v| *v = one);
             }
             (Init::NonZero, true) => {
-                let (lo, hi) = if name.ends_with("weight") { (0.5, 1.5) } else { (-0.5, 0.5) };
+                let (lo, hi) = if name.ends_with("weight") {
+                    (0.5, 1.5)
+                } else {
+                    (-0.5, 0.5)
+                };
                 dst.iter_mut().for_each(|v| *v = rng.range_f32(lo, hi));
             }
             (Init::Reference, false) => {
@@ -51,11 +55,13 @@ pub fn init_params(net: &Network, init: Init, seed: u64) -> Vec<f32> {
                 {
                     dst.iter_mut().for_each(|v| *v = 0.0);
                 } else {
-                    dst.iter_mut().for_each(|v| *v = rng.range(-bound, bound) as f32);
+                    dst.iter_mut()
+                        .for_each(|v| *v = rng.range(-bound, bound) as f32);
                 }
             }
             (Init::NonZero, false) => {
-                dst.iter_mut().for_each(|v| *v = rng.range(-bound, bound) as f32);
+                dst.iter_mut()
+                    .for_each(|v| *v = rng.range(-bound, bound) as f32);
             }
         }
     }

@@ -26,7 +26,12 @@ impl Rng {
             h = splitmix(&mut y);
         }
         let mut st = h;
-        let s = [splitmix(&mut st), splitmix(&mut st), splitmix(&mut st), splitmix(&mut st)];
+        let s = [
+            splitmix(&mut st),
+            splitmix(&mut st),
+            splitmix(&mut st),
+            splitmix(&mut st),
+        ];
         Rng { s }
     }
 

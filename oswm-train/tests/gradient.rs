@@ -21,8 +21,20 @@ fn tiny(act: Activation) -> ModelConfig {
         nlayers: 2,
         nhid: 12,
         layer_norm_eps: 1e-5,
-        encoder: BranchConfig { width: 6, depth: 2, activation: Activation::Gelu, bias: true, residual: true },
-        decoder: BranchConfig { width: 5, depth: 2, activation: act, bias: false, residual: true },
+        encoder: BranchConfig {
+            width: 6,
+            depth: 2,
+            activation: Activation::Gelu,
+            bias: true,
+            residual: true,
+        },
+        decoder: BranchConfig {
+            width: 5,
+            depth: 2,
+            activation: act,
+            bias: false,
+            residual: true,
+        },
     }
 }
 

@@ -1,0 +1,170 @@
+//! The prior's configuration (SPEC §5), read from TOML. [`PriorConfig::default`] is the
+//! reference's BO-tuned configuration; [`PriorConfig::nn_only`] the paper's Table 2 prior.
+
+use serde::{Deserialize, Serialize};
+
+/// Everything that shapes the synthetic environments.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PriorConfig {
+    /// Transitions per dataset.
+    pub seq_len: usize,
+    /// Steps between episode resets.
+    pub episode_length: usize,
+    /// State slots of `x` and `y` (11 in the paper).
+    pub max_state_dims: usize,
+    /// Action slots of `x` (3 in the paper).
+    pub max_action_dims: usize,
+    /// Smallest state dimension drawn.
+    pub state_dims_min: usize,
+    /// Largest state dimension drawn.
+    pub state_dims_max: usize,
+    /// Probability that the reward is the constant 1.
+    pub p_constant_reward: f64,
+    /// Probability of a discrete action space.
+    pub p_discrete: f64,
+    /// Numbers of discrete actions to draw from.
+    pub discrete_actions: Vec<usize>,
+    /// Each discrete index drives the dynamics with a value drawn `U(-v, v)`.
+    pub discrete_value_bound: f64,
+    /// Continuous action dimensions to draw from.
+    pub continuous_action_dims: Vec<usize>,
+    /// Continuous box `[-m, m]` with `m ~ U(min, max)`.
+    pub action_bound_min: f64,
+    /// See `action_bound_min`.
+    pub action_bound_max: f64,
+    /// Hidden width of the NN-prior and reward networks.
+    pub nn_width: usize,
+    /// Offset of the initial NN state: `offset = init_offset * (U(0,1) - 0.5)` per environment.
+    pub init_offset: f64,
+    /// Scale of the initial NN state: `scale_i = init_scale * U(0,1)` per dimension.
+    pub init_scale: f64,
+    /// Whether momentum pairs exist; false gives the NN-only prior.
+    pub use_momentum: bool,
+    /// The momentum prior's constants.
+    pub momentum: MomentumConfig,
+}
+
+/// The momentum (simple physics) part of the prior.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MomentumConfig {
+    /// Integration step.
+    pub dt: f64,
+    /// Probability that a pair feels gravity.
+    pub p_gravity: f64,
+    /// Gravity `g ~ U(min, max)`.
+    pub gravity_min: f64,
+    /// See `gravity_min`.
+    pub gravity_max: f64,
+    /// Angular damping `~ U(min, max)`, applied every step.
+    pub damping_min: f64,
+    /// See `damping_min`.
+    pub damping_max: f64,
+    /// Velocities are clamped to `[-v, v]`.
+    pub max_velocity: f64,
+    /// Probability that an x pair stops dead at its bounds (restitution 0).
+    pub p_inelastic_x: f64,
+    /// Restitution `~ U(min, max)` otherwise.
+    pub restitution_min: f64,
+    /// See `restitution_min`.
+    pub restitution_max: f64,
+    /// Reset velocities `~ U(-v, v)`.
+    pub reset_velocity: f64,
+}
+
+impl Default for MomentumConfig {
+    fn default() -> Self {
+        MomentumConfig {
+            dt: 0.01,
+            p_gravity: 0.5,
+            gravity_min: 5.0,
+            gravity_max: 10.0,
+            damping_min: 0.9,
+            damping_max: 1.0,
+            max_velocity: 7.0,
+            p_inelastic_x: 0.5,
+            restitution_min: 0.3,
+            restitution_max: 1.0,
+            reset_velocity: 3.0,
+        }
+    }
+}
+
+impl Default for PriorConfig {
+    fn default() -> Self {
+        PriorConfig {
+            seq_len: 1001,
+            episode_length: 51,
+            max_state_dims: 11,
+            max_action_dims: 3,
+            state_dims_min: 3,
+            state_dims_max: 11,
+            p_constant_reward: 0.5,
+            p_discrete: 0.5,
+            discrete_actions: vec![2, 3, 4],
+            discrete_value_bound: 3.0,
+            continuous_action_dims: vec![1, 2, 3],
+            action_bound_min: 0.5,
+            action_bound_max: 3.0,
+            nn_width: 16,
+            init_offset: 3.28,
+            init_scale: 18.15,
+            use_momentum: true,
+            momentum: MomentumConfig::default(),
+        }
+    }
+}
+
+impl PriorConfig {
+    /// The paper's "NN prior only" ablation (Table 2).
+    pub fn nn_only() -> Self {
+        PriorConfig {
+            use_momentum: false,
+            ..Self::default()
+        }
+    }
+
+    /// Parses TOML; absent keys take the default configuration's values.
+    pub fn from_toml(text: &str) -> Result<Self, String> {
+        let c: PriorConfig = toml::from_str(text).map_err(|e| e.to_string())?;
+        c.validate()?;
+        Ok(c)
+    }
+
+    /// Checks ranges.
+    pub fn validate(&self) -> Result<(), String> {
+        let bad = |m: &str| Err(m.to_string());
+        if self.seq_len < 2 || self.episode_length == 0 {
+            return bad("seq_len must be at least 2 and episode_length positive");
+        }
+        if self.state_dims_min == 0
+            || self.state_dims_min > self.state_dims_max
+            || self.state_dims_max > self.max_state_dims
+        {
+            return bad("need 1 <= state_dims_min <= state_dims_max <= max_state_dims");
+        }
+        if self.discrete_actions.iter().any(|&n| n < 2)
+            || (self.p_discrete > 0.0 && self.discrete_actions.is_empty())
+        {
+            return bad("discrete_actions must list counts of at least 2");
+        }
+        if self
+            .continuous_action_dims
+            .iter()
+            .any(|&d| d == 0 || d > self.max_action_dims)
+            || (self.p_discrete < 1.0 && self.continuous_action_dims.is_empty())
+        {
+            return bad("continuous_action_dims must lie in 1..=max_action_dims");
+        }
+        for p in [self.p_constant_reward, self.p_discrete] {
+            if !(0.0..=1.0).contains(&p) {
+                return bad("probabilities must lie in [0, 1]");
+            }
+        }
+        if self.nn_width == 0 || self.action_bound_min > self.action_bound_max {
+            return bad("nn_width must be positive and action_bound_min <= action_bound_max");
+        }
+        Ok(())
+    }
+}

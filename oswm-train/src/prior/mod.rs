@@ -1,0 +1,302 @@
+//! The synthetic prior (SPEC §5): random environments, rolled out under random actions,
+//! laid out as OSWM training sequences.
+//!
+//! Every dataset draws from its own stream `Rng::new(seed, [path.., index])`, so a batch is
+//! the same bit for bit whatever the thread count.
+
+pub mod config;
+pub mod momentum;
+pub mod nn;
+
+pub use config::{MomentumConfig, PriorConfig};
+
+use crate::rng::Rng;
+use momentum::Pair;
+use nn::SmallNet;
+use oswm_infer::FeatureStats;
+use rayon::prelude::*;
+
+/// The action space of one synthetic environment.
+#[derive(Debug, Clone, PartialEq)]
+pub enum PriorActions {
+    /// `values[i]` is the force index `i` feeds to the dynamics; `x` records `i`.
+    Discrete { values: Vec<f32> },
+    /// A box `[-bound, bound]^dims`.
+    Continuous { dims: usize, bound: f32 },
+}
+
+impl PriorActions {
+    /// Action features in `x`.
+    pub fn dims(&self) -> usize {
+        match self {
+            PriorActions::Discrete { .. } => 1,
+            PriorActions::Continuous { dims, .. } => *dims,
+        }
+    }
+}
+
+/// One random environment of the prior.
+#[derive(Debug, Clone)]
+pub struct PriorEnv {
+    /// State dimension.
+    pub state_dims: usize,
+    /// Momentum pairs; they occupy state dims `0..2k` (before the slot permutation).
+    pub pairs: Vec<Pair>,
+    nets: Vec<SmallNet>,
+    reward_net: Option<SmallNet>,
+    /// The action space.
+    pub actions: PriorActions,
+    init_offset: f32,
+    init_scales: Vec<f32>,
+    nn_width: usize,
+}
+
+impl PriorEnv {
+    /// Draws an environment.
+    pub fn random(cfg: &PriorConfig, rng: &mut Rng) -> Self {
+        let ds = cfg.state_dims_min + rng.below(cfg.state_dims_max - cfg.state_dims_min + 1);
+        let k = if cfg.use_momentum {
+            rng.below(ds / 2 + 1)
+        } else {
+            0
+        };
+        let actions = if rng.chance(cfg.p_discrete) {
+            let n = cfg.discrete_actions[rng.below(cfg.discrete_actions.len())];
+            let v = cfg.discrete_value_bound;
+            PriorActions::Discrete {
+                values: (0..n).map(|_| rng.range(-v, v) as f32).collect(),
+            }
+        } else {
+            let dims = cfg.continuous_action_dims[rng.below(cfg.continuous_action_dims.len())];
+            PriorActions::Continuous {
+                dims,
+                bound: rng.range(cfg.action_bound_min, cfg.action_bound_max) as f32,
+            }
+        };
+        let da = actions.dims();
+        let pairs = (0..k)
+            .map(|_| Pair::random(rng, &cfg.momentum, da))
+            .collect();
+        let nets = (2 * k..ds)
+            .map(|_| SmallNet::random(rng, ds + da, cfg.nn_width))
+            .collect();
+        let reward_net = (!rng.chance(cfg.p_constant_reward))
+            .then(|| SmallNet::random(rng, 2 * ds + da, cfg.nn_width));
+        let init_offset = (cfg.init_offset * (rng.uniform() - 0.5)) as f32;
+        let init_scales = (2 * k..ds)
+            .map(|_| (cfg.init_scale * rng.uniform()) as f32)
+            .collect();
+        PriorEnv {
+            state_dims: ds,
+            pairs,
+            nets,
+            reward_net,
+            actions,
+            init_offset,
+            init_scales,
+            nn_width: cfg.nn_width,
+        }
+    }
+
+    /// Resets every dimension; writes the observed state into `s`.
+    pub fn reset(&mut self, rng: &mut Rng, s: &mut [f32]) {
+        for (j, pair) in self.pairs.iter_mut().enumerate() {
+            pair.reset(rng);
+            let (p, v) = pair.observe();
+            s[2 * j] = p;
+            s[2 * j + 1] = v;
+        }
+        let k2 = 2 * self.pairs.len();
+        for (i, sc) in self.init_scales.iter().enumerate() {
+            s[k2 + i] = (rng.uniform() as f32 - self.init_offset) * sc;
+        }
+    }
+
+    /// One transition: NN dims from `(s, a)`, then the momentum update, then the reward
+    /// from `(s, s', a)`. `a` is the force vector the dynamics see.
+    pub fn step(&mut self, s: &[f32], a: &[f32], next: &mut [f32], scratch: &mut Vec<f32>) -> f32 {
+        let ds = self.state_dims;
+        let need = 3 * self.nn_width + 2 * ds + a.len();
+        if scratch.len() < need {
+            scratch.resize(need, 0.0);
+        }
+        let (input, net_scratch) = scratch.split_at_mut(2 * ds + a.len());
+        input[..ds].copy_from_slice(s);
+        input[ds..ds + a.len()].copy_from_slice(a);
+        let k2 = 2 * self.pairs.len();
+        for (i, net) in self.nets.iter().enumerate() {
+            next[k2 + i] = net.eval(&input[..ds + a.len()], net_scratch);
+        }
+        for (j, pair) in self.pairs.iter_mut().enumerate() {
+            pair.step(a);
+            let (p, v) = pair.observe();
+            next[2 * j] = p;
+            next[2 * j + 1] = v;
+        }
+        match &self.reward_net {
+            None => 1.0,
+            Some(net) => {
+                input[ds..2 * ds].copy_from_slice(&next[..ds]);
+                input[2 * ds..].copy_from_slice(a);
+                net.eval(input, net_scratch)
+            }
+        }
+    }
+}
+
+/// One raw dataset: `x` and `y` rows in time order, before normalisation and shuffling.
+#[derive(Debug, Clone)]
+pub struct Dataset {
+    /// `[seq_len, features]`: state in its (permuted) slots, action in its slots.
+    pub x: Vec<f32>,
+    /// `[seq_len, features]`: next state in the same slots, reward last.
+    pub y: Vec<f32>,
+    /// State dimension.
+    pub state_dims: usize,
+    /// Action features.
+    pub action_dims: usize,
+    /// Number of discrete actions, if discrete.
+    pub discrete: Option<usize>,
+    /// Number of momentum pairs.
+    pub momentum_pairs: usize,
+    /// Slot of each state dim.
+    pub state_slots: Vec<usize>,
+    /// Slot (among the action slots) of each action dim.
+    pub action_slots: Vec<usize>,
+}
+
+/// Rolls out one random environment for `cfg.seq_len` transitions.
+pub fn sample_dataset(cfg: &PriorConfig, rng: &mut Rng) -> Dataset {
+    let mut env = PriorEnv::random(cfg, rng);
+    let (ds, da) = (env.state_dims, env.actions.dims());
+    let f = cfg.max_state_dims + cfg.max_action_dims;
+    let state_slots: Vec<usize> = rng.permutation(cfg.max_state_dims)[..ds].to_vec();
+    let action_slots: Vec<usize> = rng.permutation(cfg.max_action_dims)[..da].to_vec();
+    let t = cfg.seq_len;
+    let mut x = vec![0.0f32; t * f];
+    let mut y = vec![0.0f32; t * f];
+    let mut s = vec![0.0f32; ds];
+    let mut next = vec![0.0f32; ds];
+    let mut force = vec![0.0f32; da];
+    let mut recorded = vec![0.0f32; da];
+    let mut scratch = Vec::new();
+    for step in 0..t {
+        if step % cfg.episode_length == 0 {
+            env.reset(rng, &mut s);
+        }
+        match &env.actions {
+            PriorActions::Discrete { values } => {
+                let i = rng.below(values.len());
+                recorded[0] = i as f32;
+                force[0] = values[i];
+            }
+            PriorActions::Continuous { bound, .. } => {
+                for (r, fo) in recorded.iter_mut().zip(force.iter_mut()) {
+                    *fo = rng.range_f32(-bound, *bound);
+                    *r = *fo;
+                }
+            }
+        }
+        let r = env.step(&s, &force, &mut next, &mut scratch);
+        let xr = &mut x[step * f..(step + 1) * f];
+        let yr = &mut y[step * f..(step + 1) * f];
+        for (i, &slot) in state_slots.iter().enumerate() {
+            xr[slot] = s[i];
+            yr[slot] = next[i];
+        }
+        for (i, &slot) in action_slots.iter().enumerate() {
+            xr[cfg.max_state_dims + slot] = recorded[i];
+        }
+        yr[f - 1] = r;
+        std::mem::swap(&mut s, &mut next);
+    }
+    let discrete = match &env.actions {
+        PriorActions::Discrete { values } => Some(values.len()),
+        PriorActions::Continuous { .. } => None,
+    };
+    Dataset {
+        x,
+        y,
+        state_dims: ds,
+        action_dims: da,
+        discrete,
+        momentum_pairs: env.pairs.len(),
+        state_slots,
+        action_slots,
+    }
+}
+
+/// A training batch: normalised, time-shuffled sequences.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Batch {
+    /// Sequences.
+    pub size: usize,
+    /// Tokens per sequence.
+    pub seq_len: usize,
+    /// Features of `x` and of `y`.
+    pub features: usize,
+    /// `[size, seq_len, features]`, z-scored per sequence and feature.
+    pub x: Vec<f32>,
+    /// `[size, seq_len, features]`, z-scored per sequence and feature.
+    pub y: Vec<f32>,
+}
+
+impl Batch {
+    /// `x` of sequence `b`.
+    pub fn x(&self, b: usize) -> &[f32] {
+        let n = self.seq_len * self.features;
+        &self.x[b * n..(b + 1) * n]
+    }
+
+    /// `y` of sequence `b`.
+    pub fn y(&self, b: usize) -> &[f32] {
+        let n = self.seq_len * self.features;
+        &self.y[b * n..(b + 1) * n]
+    }
+}
+
+/// Normalises (SPEC §2, with the zero-std rule) and time-shuffles one dataset.
+pub fn training_sequence(cfg: &PriorConfig, d: &Dataset, rng: &mut Rng) -> (Vec<f32>, Vec<f32>) {
+    let f = cfg.max_state_dims + cfg.max_action_dims;
+    let t = cfg.seq_len;
+    let xs = FeatureStats::from_rows(&d.x, t, f);
+    let ys = FeatureStats::from_rows(&d.y, t, f);
+    let order = rng.permutation(t);
+    let mut x = vec![0.0; t * f];
+    let mut y = vec![0.0; t * f];
+    for (dst, &src) in order.iter().enumerate() {
+        x[dst * f..(dst + 1) * f].copy_from_slice(&d.x[src * f..(src + 1) * f]);
+        y[dst * f..(dst + 1) * f].copy_from_slice(&d.y[src * f..(src + 1) * f]);
+    }
+    xs.normalise_rows(&mut x);
+    ys.normalise_rows(&mut y);
+    (x, y)
+}
+
+/// Samples `size` sequences, in parallel; sequence `i` draws from `Rng::new(seed, path + [i])`.
+pub fn sample_batch(cfg: &PriorConfig, seed: u64, path: &[u64], size: usize) -> Batch {
+    let seqs: Vec<(Vec<f32>, Vec<f32>)> = (0..size)
+        .into_par_iter()
+        .map(|i| {
+            let mut p = path.to_vec();
+            p.push(i as u64);
+            let mut rng = Rng::new(seed, &p);
+            let d = sample_dataset(cfg, &mut rng);
+            training_sequence(cfg, &d, &mut rng)
+        })
+        .collect();
+    let f = cfg.max_state_dims + cfg.max_action_dims;
+    let mut x = Vec::with_capacity(size * cfg.seq_len * f);
+    let mut y = Vec::with_capacity(size * cfg.seq_len * f);
+    for (a, b) in seqs {
+        x.extend_from_slice(&a);
+        y.extend_from_slice(&b);
+    }
+    Batch {
+        size,
+        seq_len: cfg.seq_len,
+        features: f,
+        x,
+        y,
+    }
+}

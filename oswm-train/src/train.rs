@@ -1,0 +1,569 @@
+//! PFN-style training (SPEC §4): every step samples a fresh prior batch and an eval
+//! position, and minimises the MSE of the query tokens. Checkpoints hold everything a
+//! resumed run needs to continue bit for bit: the parameters, both Adam moments, the step
+//! and the loss history; the random state is a pure function of the seed and the step.
+
+use crate::export::{export, write_atomic, ExportDtype};
+use crate::network::Network;
+use crate::optim::{clip_grad_norm, learning_rate, sample_eval_pos, AdamState, AdamW};
+use crate::params::{init_params, Init};
+use crate::prior::{sample_batch, Batch, PriorConfig};
+use crate::rng::Rng;
+use oswm_infer::config::{Activation, BranchConfig, ModelConfig};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// A branch's shape as written in TOML.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BranchSpec {
+    /// Hidden width.
+    pub width: usize,
+    /// Hidden blocks.
+    pub depth: usize,
+    /// `gelu`, `sigmoid`, `tanh` or `relu`.
+    pub activation: String,
+    /// Linears carry biases.
+    pub bias: bool,
+    /// Hidden blocks add the first linear's output.
+    pub residual: bool,
+}
+
+/// The model's shape as written in TOML; [`ModelSpec::to_config`] checks it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelSpec {
+    /// Transformer width.
+    pub emsize: usize,
+    /// Attention heads.
+    pub nhead: usize,
+    /// Transformer layers.
+    pub nlayers: usize,
+    /// Feed-forward width.
+    pub nhid: usize,
+    /// Encoder branches.
+    pub encoder: BranchSpec,
+    /// Decoder branches.
+    pub decoder: BranchSpec,
+}
+
+impl ModelSpec {
+    /// The engine's configuration for this shape, with the prior's slot counts.
+    pub fn to_config(&self, prior: &PriorConfig) -> Result<ModelConfig, String> {
+        let branch = |b: &BranchSpec| -> Result<BranchConfig, String> {
+            Ok(BranchConfig {
+                width: b.width,
+                depth: b.depth,
+                activation: Activation::from_name(&b.activation)
+                    .ok_or_else(|| format!("unknown activation `{}`", b.activation))?,
+                bias: b.bias,
+                residual: b.residual,
+            })
+        };
+        let c = ModelConfig {
+            max_state_dims: prior.max_state_dims,
+            max_action_dims: prior.max_action_dims,
+            emsize: self.emsize,
+            nhead: self.nhead,
+            nlayers: self.nlayers,
+            nhid: self.nhid,
+            layer_norm_eps: 1e-5,
+            encoder: branch(&self.encoder)?,
+            decoder: branch(&self.decoder)?,
+        };
+        c.validate().map_err(|e| e.to_string())?;
+        Ok(c)
+    }
+
+    /// SPEC §3's sizes.
+    pub fn paper() -> Self {
+        ModelSpec {
+            emsize: 512,
+            nhead: 4,
+            nlayers: 6,
+            nhid: 1024,
+            encoder: BranchSpec {
+                width: 512,
+                depth: 3,
+                activation: "gelu".into(),
+                bias: true,
+                residual: true,
+            },
+            decoder: BranchSpec {
+                width: 64,
+                depth: 2,
+                activation: "sigmoid".into(),
+                bias: false,
+                residual: true,
+            },
+        }
+    }
+}
+
+/// A whole training run, as read from `--config`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainConfig {
+    /// Seed of the initialisation and of every prior batch.
+    pub seed: u64,
+    /// Optimiser steps.
+    pub steps: u64,
+    /// Sequences per step.
+    pub batch_size: usize,
+    /// Peak learning rate.
+    #[serde(default = "d_lr")]
+    pub lr: f64,
+    /// Fraction of the steps spent in linear warm-up.
+    #[serde(default = "d_warmup")]
+    pub warmup_fraction: f64,
+    /// AdamW beta1.
+    #[serde(default = "d_b1")]
+    pub beta1: f64,
+    /// AdamW beta2.
+    #[serde(default = "d_b2")]
+    pub beta2: f64,
+    /// AdamW epsilon.
+    #[serde(default = "d_eps")]
+    pub eps: f64,
+    /// AdamW decoupled weight decay (0 in the reference).
+    #[serde(default)]
+    pub weight_decay: f64,
+    /// Global gradient-norm clip.
+    #[serde(default = "d_clip")]
+    pub clip_norm: f64,
+    /// Steps between validation losses.
+    pub eval_every: u64,
+    /// Sequences of the fixed validation batch.
+    pub val_batch_size: usize,
+    /// Steps between checkpoints.
+    pub checkpoint_every: u64,
+    /// The model.
+    pub model: ModelSpec,
+    /// The prior.
+    #[serde(default)]
+    pub prior: PriorConfig,
+}
+
+fn d_lr() -> f64 {
+    5e-5
+}
+fn d_warmup() -> f64 {
+    0.25
+}
+fn d_b1() -> f64 {
+    0.9
+}
+fn d_b2() -> f64 {
+    0.999
+}
+fn d_eps() -> f64 {
+    1e-8
+}
+fn d_clip() -> f64 {
+    1.0
+}
+
+impl TrainConfig {
+    /// Parses and checks a TOML configuration.
+    pub fn from_toml(text: &str) -> Result<Self, String> {
+        let c: TrainConfig = toml::from_str(text).map_err(|e| e.to_string())?;
+        c.prior.validate()?;
+        c.model.to_config(&c.prior)?;
+        if c.steps == 0 || c.batch_size == 0 || c.val_batch_size == 0 {
+            return Err("steps, batch_size and val_batch_size must be positive".into());
+        }
+        if c.eval_every == 0 || c.checkpoint_every == 0 {
+            return Err("eval_every and checkpoint_every must be positive".into());
+        }
+        if c.prior.seq_len < 3 {
+            return Err("prior.seq_len must be at least 3".into());
+        }
+        Ok(c)
+    }
+
+    /// The TOML text of this configuration.
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).expect("a TrainConfig always serialises")
+    }
+
+    /// The optimiser.
+    pub fn adamw(&self) -> AdamW {
+        AdamW {
+            lr: self.lr,
+            beta1: self.beta1,
+            beta2: self.beta2,
+            eps: self.eps,
+            weight_decay: self.weight_decay,
+        }
+    }
+}
+
+/// One row of the loss history.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HistoryRow {
+    /// Step (1-based: the number of updates taken).
+    pub step: u64,
+    /// Training loss of that step's batch.
+    pub train_loss: f64,
+    /// Validation loss, if measured at that step.
+    pub val_loss: Option<f64>,
+    /// Learning rate used.
+    pub lr: f64,
+    /// Global gradient norm before clipping.
+    pub grad_norm: f64,
+}
+
+/// A training run in memory.
+pub struct Trainer {
+    /// Its configuration.
+    pub config: TrainConfig,
+    /// The network's structure.
+    pub net: Network,
+    /// Parameters.
+    pub params: Vec<f32>,
+    /// Adam state.
+    pub adam: AdamState,
+    /// Updates taken.
+    pub step: u64,
+    /// Loss history.
+    pub history: Vec<HistoryRow>,
+    val_batch: Batch,
+}
+
+/// Stream tags of the trainer's random numbers.
+const VAL_STREAM: u64 = u64::MAX;
+const POS_STREAM: u64 = u64::MAX - 1;
+
+/// Validation eval position: 4/5 of the sequence (800 of 1001).
+pub fn validation_eval_pos(seq_len: usize) -> usize {
+    (seq_len - 1) * 4 / 5
+}
+
+/// Mean loss of a batch at eval position `pos`; with `grad`, its gradient summed over the
+/// sequences in index order (so the result is the same for any thread count).
+pub fn batch_loss(
+    net: &Network,
+    p: &[f32],
+    batch: &Batch,
+    pos: usize,
+    grad: Option<&mut [f32]>,
+) -> f64 {
+    let t = batch.seq_len;
+    let scale = 1.0 / (batch.size * (t - pos) * batch.features) as f32;
+    match grad {
+        None => (0..batch.size)
+            .into_par_iter()
+            .map(|b| net.sequence_loss(p, None, batch.x(b), batch.y(b), t, pos, scale))
+            .collect::<Vec<f64>>()
+            .iter()
+            .sum(),
+        Some(g) => {
+            let parts: Vec<(f64, Vec<f32>)> = (0..batch.size)
+                .into_par_iter()
+                .map(|b| {
+                    let mut gb = vec![0.0; net.n_params];
+                    let l =
+                        net.sequence_loss(p, Some(&mut gb), batch.x(b), batch.y(b), t, pos, scale);
+                    (l, gb)
+                })
+                .collect();
+            g.iter_mut().for_each(|v| *v = 0.0);
+            let mut loss = 0.0;
+            for (l, gb) in parts {
+                loss += l;
+                g.iter_mut().zip(&gb).for_each(|(a, b)| *a += b);
+            }
+            loss
+        }
+    }
+}
+
+impl Trainer {
+    /// A fresh run.
+    pub fn new(config: TrainConfig) -> Result<Self, String> {
+        let mc = config.model.to_config(&config.prior)?;
+        let net = Network::new(mc);
+        let params = init_params(&net, Init::Reference, config.seed);
+        let adam = AdamState::new(net.n_params);
+        let val_batch = sample_batch(
+            &config.prior,
+            config.seed,
+            &[VAL_STREAM],
+            config.val_batch_size,
+        );
+        Ok(Trainer {
+            config,
+            net,
+            params,
+            adam,
+            step: 0,
+            history: Vec::new(),
+            val_batch,
+        })
+    }
+
+    /// Validation loss on the fixed held-out prior batch.
+    pub fn validation_loss(&self) -> f64 {
+        let pos = validation_eval_pos(self.config.prior.seq_len);
+        batch_loss(&self.net, &self.params, &self.val_batch, pos, None)
+    }
+
+    /// One optimiser step; returns its history row.
+    pub fn train_step(&mut self, grad: &mut Vec<f32>) -> HistoryRow {
+        let c = &self.config;
+        let batch = sample_batch(&c.prior, c.seed, &[self.step], c.batch_size);
+        let pos = sample_eval_pos(
+            c.prior.seq_len,
+            &mut Rng::new(c.seed, &[POS_STREAM, self.step]),
+        );
+        grad.resize(self.net.n_params, 0.0);
+        let loss = batch_loss(&self.net, &self.params, &batch, pos, Some(grad));
+        let norm = clip_grad_norm(grad, c.clip_norm);
+        let warmup = (c.steps as f64 * c.warmup_fraction).round() as u64;
+        let lr = learning_rate(c.lr, self.step, c.steps, warmup);
+        c.adamw().update(&mut self.params, grad, &mut self.adam, lr);
+        self.step += 1;
+        let val_loss =
+            (self.step % c.eval_every == 0 || self.step == c.steps).then(|| self.validation_loss());
+        let row = HistoryRow {
+            step: self.step,
+            train_loss: loss,
+            val_loss,
+            lr,
+            grad_norm: norm,
+        };
+        self.history.push(row);
+        row
+    }
+
+    /// The checkpoint's bytes (a safetensors file).
+    pub fn checkpoint_bytes(&self) -> Vec<u8> {
+        let hist: Vec<f64> = self
+            .history
+            .iter()
+            .flat_map(|h| {
+                [
+                    h.step as f64,
+                    h.train_loss,
+                    h.val_loss.unwrap_or(f64::NAN),
+                    h.lr,
+                    h.grad_norm,
+                ]
+            })
+            .collect();
+        let tensors = vec![
+            (
+                "params".to_string(),
+                safetensors::Dtype::F32,
+                vec![self.params.len()],
+                f32_bytes(&self.params),
+            ),
+            (
+                "adam_m".to_string(),
+                safetensors::Dtype::F32,
+                vec![self.adam.m.len()],
+                f32_bytes(&self.adam.m),
+            ),
+            (
+                "adam_v".to_string(),
+                safetensors::Dtype::F32,
+                vec![self.adam.v.len()],
+                f32_bytes(&self.adam.v),
+            ),
+            (
+                "history".to_string(),
+                safetensors::Dtype::F64,
+                vec![self.history.len(), 5],
+                hist.iter().flat_map(|v| v.to_le_bytes()).collect(),
+            ),
+        ];
+        let meta = vec![
+            ("step".to_string(), self.step.to_string()),
+            ("adam_t".to_string(), self.adam.t.to_string()),
+            ("config".to_string(), self.config.to_toml()),
+        ];
+        crate::export::safetensors_bytes(&tensors, &meta)
+    }
+
+    /// Restores a run from checkpoint bytes; the configuration must equal `config`.
+    pub fn from_checkpoint(config: TrainConfig, bytes: &[u8]) -> Result<Self, String> {
+        let bad = |m: &str| format!("bad checkpoint: {m}");
+        let (_, md) =
+            safetensors::SafeTensors::read_metadata(bytes).map_err(|e| bad(&e.to_string()))?;
+        let meta = md.metadata().clone().ok_or_else(|| bad("no metadata"))?;
+        let stored = TrainConfig::from_toml(meta.get("config").ok_or_else(|| bad("no config"))?)?;
+        if stored != config {
+            return Err("checkpoint was written with another configuration".into());
+        }
+        let mut t = Trainer::new(config)?;
+        let st = safetensors::SafeTensors::deserialize(bytes).map_err(|e| bad(&e.to_string()))?;
+        let read = |name: &str, n: usize| -> Result<Vec<f32>, String> {
+            let v = st.tensor(name).map_err(|_| bad(name))?;
+            if v.shape() != [n] || v.dtype() != safetensors::Dtype::F32 {
+                return Err(bad(name));
+            }
+            Ok(v.data()
+                .chunks_exact(4)
+                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                .collect())
+        };
+        t.params = read("params", t.net.n_params)?;
+        t.adam.m = read("adam_m", t.net.n_params)?;
+        t.adam.v = read("adam_v", t.net.n_params)?;
+        t.step = meta
+            .get("step")
+            .and_then(|s| s.parse().ok())
+            .ok_or_else(|| bad("step"))?;
+        t.adam.t = meta
+            .get("adam_t")
+            .and_then(|s| s.parse().ok())
+            .ok_or_else(|| bad("adam_t"))?;
+        let h = st.tensor("history").map_err(|_| bad("history"))?;
+        let vals: Vec<f64> = h
+            .data()
+            .chunks_exact(8)
+            .map(|c| f64::from_le_bytes(c.try_into().unwrap()))
+            .collect();
+        t.history = vals
+            .chunks_exact(5)
+            .map(|r| HistoryRow {
+                step: r[0] as u64,
+                train_loss: r[1],
+                val_loss: (!r[2].is_nan()).then_some(r[2]),
+                lr: r[3],
+                grad_norm: r[4],
+            })
+            .collect();
+        Ok(t)
+    }
+}
+
+fn f32_bytes(v: &[f32]) -> Vec<u8> {
+    v.iter().flat_map(|x| x.to_le_bytes()).collect()
+}
+
+/// Files of a run directory.
+pub struct RunDir {
+    /// The directory.
+    pub dir: PathBuf,
+}
+
+impl RunDir {
+    /// Checkpoint path.
+    pub fn checkpoint(&self) -> PathBuf {
+        self.dir.join("checkpoint.safetensors")
+    }
+    /// Exported model path.
+    pub fn model(&self) -> PathBuf {
+        self.dir.join("model.safetensors")
+    }
+    /// Loss curve CSV path.
+    pub fn loss_csv(&self) -> PathBuf {
+        self.dir.join("loss.csv")
+    }
+    /// Copy of the configuration.
+    pub fn config(&self) -> PathBuf {
+        self.dir.join("config.toml")
+    }
+}
+
+/// The loss history as CSV.
+pub fn history_csv(history: &[HistoryRow]) -> String {
+    let mut s = String::from("step,train_loss,val_loss,lr,grad_norm\n");
+    for h in history {
+        let val = h.val_loss.map(|v| format!("{v:.6e}")).unwrap_or_default();
+        s.push_str(&format!(
+            "{},{:.6e},{},{:.6e},{:.4e}\n",
+            h.step, h.train_loss, val, h.lr, h.grad_norm
+        ));
+    }
+    s
+}
+
+fn fmt_duration(s: f64) -> String {
+    let s = s.max(0.0) as u64;
+    format!("{}h{:02}m{:02}s", s / 3600, (s / 60) % 60, s % 60)
+}
+
+/// Writes the checkpoint, the CSV and the exported model, each atomically.
+pub fn save(t: &Trainer, run: &RunDir, dtype: ExportDtype) -> std::io::Result<()> {
+    write_atomic(&run.checkpoint(), &t.checkpoint_bytes())?;
+    write_atomic(&run.loss_csv(), history_csv(&t.history).as_bytes())?;
+    crate::plot::loss_png(&t.history, &run.dir.join("loss.png"))?;
+    export(&t.net, &t.params, dtype, &run.model())
+}
+
+/// Runs (or resumes) training into `out`, printing progress to stderr.
+pub fn run(
+    config: TrainConfig,
+    out: &Path,
+    resume: bool,
+    max_steps_now: Option<u64>,
+) -> Result<Trainer, String> {
+    let run = RunDir {
+        dir: out.to_path_buf(),
+    };
+    std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
+    let mut t = if resume && run.checkpoint().exists() {
+        let bytes = std::fs::read(run.checkpoint())
+            .map_err(|e| format!("{}: {e}", run.checkpoint().display()))?;
+        Trainer::from_checkpoint(config, &bytes)?
+    } else {
+        if !resume && run.checkpoint().exists() {
+            return Err(format!(
+                "{} already holds a run; pass --resume to continue it",
+                out.display()
+            ));
+        }
+        Trainer::new(config)?
+    };
+    write_atomic(&run.config(), t.config.to_toml().as_bytes()).map_err(|e| e.to_string())?;
+    let tty = std::io::stderr().is_terminal();
+    let total = t.config.steps;
+    let start_step = t.step;
+    let stop_at = max_steps_now.map_or(total, |m| (start_step + m).min(total));
+    eprintln!(
+        "training {} parameters, batch {} x {}, steps {}..{} of {}",
+        t.net.n_params, t.config.batch_size, t.config.prior.seq_len, start_step, stop_at, total
+    );
+    let started = Instant::now();
+    let mut grad = Vec::new();
+    let mut last_val = t.history.iter().rev().find_map(|h| h.val_loss);
+    while t.step < stop_at {
+        let row = t.train_step(&mut grad);
+        if let Some(v) = row.val_loss {
+            last_val = Some(v);
+        }
+        let done = (t.step - start_step) as f64;
+        let rate = done / started.elapsed().as_secs_f64();
+        let eta = (total - t.step) as f64 / rate;
+        let val = last_val.map_or("-".to_string(), |v| format!("{v:.4}"));
+        let width = 30usize;
+        let filled = (width as u64 * t.step / total) as usize;
+        let bar: String = "#".repeat(filled) + &".".repeat(width - filled);
+        let line = format!(
+            "[{bar}] {}/{} loss {:.4} val {val} lr {:.2e} {:.3} steps/s ETA {}",
+            t.step,
+            total,
+            row.train_loss,
+            row.lr,
+            rate,
+            fmt_duration(eta)
+        );
+        if tty {
+            eprint!("\r{line}");
+        } else if row.val_loss.is_some() || t.step % 10 == 0 {
+            eprintln!("{line}");
+        }
+        if t.step % t.config.checkpoint_every == 0 || t.step == stop_at {
+            save(&t, &run, ExportDtype::F32).map_err(|e| format!("{}: {e}", out.display()))?;
+        }
+    }
+    if tty {
+        eprintln!();
+    }
+    Ok(t)
+}

@@ -1,0 +1,48 @@
+//! A resumed run continues as if it had never stopped, bit for bit.
+
+use oswm_train::train::{run, TrainConfig};
+
+const CONFIG: &str = r#"
+seed = 4
+steps = 6
+batch_size = 3
+eval_every = 2
+val_batch_size = 2
+checkpoint_every = 3
+
+[model]
+emsize = 16
+nhead = 2
+nlayers = 2
+nhid = 24
+encoder = { width = 12, depth = 1, activation = "gelu", bias = true, residual = true }
+decoder = { width = 8, depth = 1, activation = "sigmoid", bias = false, residual = true }
+
+[prior]
+seq_len = 41
+episode_length = 11
+"#;
+
+#[test]
+fn straight_equals_stop_resume_continue() {
+    let cfg = TrainConfig::from_toml(CONFIG).unwrap();
+    let dir = std::env::temp_dir().join(format!("oswm-resume-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let straight = run(cfg.clone(), &dir.join("a"), false, None).unwrap();
+    let first = run(cfg.clone(), &dir.join("b"), false, Some(3)).unwrap();
+    assert_eq!(first.step, 3);
+    // A fresh run refuses to overwrite a run directory.
+    assert!(run(cfg.clone(), &dir.join("b"), false, None).is_err());
+    let resumed = run(cfg, &dir.join("b"), true, None).unwrap();
+    assert_eq!(resumed.step, 6);
+    assert_eq!(straight.params, resumed.params);
+    assert_eq!(straight.adam, resumed.adam);
+    assert_eq!(straight.history, resumed.history);
+    assert!(straight.history.iter().all(|h| h.train_loss.is_finite()));
+    let a = std::fs::read(dir.join("a/model.safetensors")).unwrap();
+    let b = std::fs::read(dir.join("b/model.safetensors")).unwrap();
+    assert!(a == b, "exported models differ");
+    let model = oswm_infer::Model::from_safetensors(&a).unwrap();
+    assert_eq!(model.config.parameter_count(), straight.net.n_params);
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -1,0 +1,97 @@
+//! One module per subcommand; every error is a one-line message.
+
+mod inspect;
+mod predict;
+mod prior;
+mod train;
+
+use clap::{Parser, Subcommand};
+use std::path::PathBuf;
+
+/// One-Shot World Models: a transformer trained on a synthetic prior that predicts an
+/// unseen environment's next state and reward from ~1,000 of its transitions.
+#[derive(Debug, Parser)]
+#[command(name = "oswm", version, about)]
+pub struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Print a model's configuration and parameter count.
+    Inspect {
+        /// A model file (safetensors).
+        model: PathBuf,
+    },
+    /// Predict next states and rewards for queries, from a context of transitions.
+    Predict {
+        /// Model file.
+        #[arg(long)]
+        model: PathBuf,
+        /// Context CSV: s0..s{n-1}, a0..a{m-1}, ns0..ns{n-1}, r.
+        #[arg(long)]
+        context: PathBuf,
+        /// Queries CSV: s0..s{n-1}, a0..a{m-1}.
+        #[arg(long)]
+        queries: PathBuf,
+        /// Output CSV (ns0.., r); standard output if absent.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Number of discrete actions, if the single action column holds an index.
+        #[arg(long)]
+        discrete: Option<usize>,
+    },
+    /// Train a model on the synthetic prior.
+    Train {
+        /// Training configuration (TOML).
+        #[arg(long)]
+        config: PathBuf,
+        /// Run directory: checkpoint, loss curve, exported model.
+        #[arg(long)]
+        out: PathBuf,
+        /// Continue the run in OUT from its checkpoint.
+        #[arg(long)]
+        resume: bool,
+        /// Stop after this many steps in this invocation (the run stays resumable).
+        #[arg(long)]
+        max_steps: Option<u64>,
+    },
+    /// The synthetic prior.
+    Prior {
+        #[command(subcommand)]
+        command: prior::PriorCommand,
+    },
+}
+
+/// Runs a parsed command line.
+pub fn run(cli: Cli) -> Result<(), String> {
+    match cli.command {
+        Command::Inspect { model } => inspect::run(&model),
+        Command::Predict {
+            model,
+            context,
+            queries,
+            out,
+            discrete,
+        } => predict::run(&model, &context, &queries, out.as_deref(), discrete),
+        Command::Train {
+            config,
+            out,
+            resume,
+            max_steps,
+        } => train::run(&config, &out, resume, max_steps),
+        Command::Prior { command } => prior::run(command),
+    }
+}
+
+/// Reads a file, naming it in the error.
+pub(crate) fn read(path: &std::path::Path) -> Result<Vec<u8>, String> {
+    std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))
+}
+
+/// Loads a model file, naming it in the error.
+pub(crate) fn load_model(path: &std::path::Path) -> Result<oswm_infer::Model, String> {
+    oswm_infer::Model::from_safetensors(&read(path)?)
+        .map_err(|e| format!("{}: {e}", path.display()))
+}

@@ -1,0 +1,20 @@
+//! `oswm train`.
+
+use oswm_train::train::TrainConfig;
+use std::path::Path;
+
+pub fn run(config: &Path, out: &Path, resume: bool, max_steps: Option<u64>) -> Result<(), String> {
+    let text = String::from_utf8(super::read(config)?)
+        .map_err(|_| format!("{}: not UTF-8", config.display()))?;
+    let cfg = TrainConfig::from_toml(&text).map_err(|e| format!("{}: {e}", config.display()))?;
+    let t = oswm_train::train::run(cfg, out, resume, max_steps)?;
+    let val = t.history.iter().rev().find_map(|h| h.val_loss);
+    println!(
+        "step {} of {}; validation loss {}; model {}",
+        t.step,
+        t.config.steps,
+        val.map_or("-".into(), |v| format!("{v:.5}")),
+        out.join("model.safetensors").display()
+    );
+    Ok(())
+}

@@ -1,0 +1,4 @@
+//! The `oswm` package: the command line and what it needs beyond the two engine crates.
+
+pub mod commands;
+pub mod csv;

@@ -1,0 +1,193 @@
+//! Parity of independent implementations: the trainer's gemm-based training-layout
+//! forward against the engine's hand-written kernels (cached and naive paths), through the
+//! exported weight format.
+
+use oswm_infer::config::{Activation, BranchConfig, ModelConfig};
+use oswm_infer::context::{layout_x, layout_y};
+use oswm_infer::{
+    predict_naive, ActionSpace, Context, FeatureStats, Model, Transitions, Workspace,
+};
+use oswm_train::export::{to_safetensors, ExportDtype};
+use oswm_train::network::Network;
+use oswm_train::params::{init_params, Init};
+use oswm_train::rng::Rng;
+
+fn small() -> ModelConfig {
+    ModelConfig {
+        max_state_dims: 11,
+        max_action_dims: 3,
+        emsize: 32,
+        nhead: 4,
+        nlayers: 2,
+        nhid: 48,
+        layer_norm_eps: 1e-5,
+        encoder: BranchConfig {
+            width: 24,
+            depth: 2,
+            activation: Activation::Gelu,
+            bias: true,
+            residual: true,
+        },
+        decoder: BranchConfig {
+            width: 16,
+            depth: 2,
+            activation: Activation::Sigmoid,
+            bias: false,
+            residual: true,
+        },
+    }
+}
+
+struct Case {
+    transitions: Transitions,
+    qs: Vec<f32>,
+    qa: Vec<f32>,
+    ds: usize,
+    da: usize,
+}
+
+fn case(ds: usize, space: ActionSpace, n_ctx: usize, n_q: usize, seed: u64) -> Case {
+    let mut rng = Rng::new(seed, &[]);
+    let da = space.dims();
+    let action = |rng: &mut Rng| -> Vec<f32> {
+        match space {
+            ActionSpace::Discrete { n } => vec![rng.below(n) as f32],
+            ActionSpace::Continuous { dims } => {
+                (0..dims).map(|_| rng.range_f32(-2.0, 2.0)).collect()
+            }
+        }
+    };
+    let mut tr = Transitions::new(ds, space).unwrap();
+    for i in 0..n_ctx {
+        let s: Vec<f32> = (0..ds)
+            .map(|j| rng.range_f32(-1.0, 1.0) * (j + 1) as f32)
+            .collect();
+        let a = action(&mut rng);
+        let ns: Vec<f32> = s.iter().map(|v| v * 0.9 + a[0] * 0.1).collect();
+        tr.push(&s, &a, &ns, ns[0] - a[0], i % 10 == 0).unwrap();
+    }
+    let mut qs = Vec::new();
+    let mut qa = Vec::new();
+    for _ in 0..n_q {
+        qs.extend((0..ds).map(|j| rng.range_f32(-1.0, 1.0) * (j + 1) as f32));
+        qa.extend(action(&mut rng));
+    }
+    Case {
+        transitions: tr,
+        qs,
+        qa,
+        ds,
+        da,
+    }
+}
+
+/// The trainer's prediction for the queries, in raw units.
+fn trainer_predict(net: &Network, p: &[f32], c: &Case) -> (Vec<f32>, Vec<f32>) {
+    let cfg = net.config;
+    let f = cfg.features();
+    let n = c.transitions.len();
+    let nq = c.qs.len() / c.ds;
+    let t = n + nq;
+    let mut x = vec![0.0; t * f];
+    let mut y = vec![0.0; t * f];
+    for i in 0..n {
+        let tr = &c.transitions;
+        layout_x(&cfg, tr.state(i), tr.action(i), &mut x[i * f..(i + 1) * f]);
+        layout_y(
+            &cfg,
+            tr.next_state(i),
+            tr.reward(i),
+            &mut y[i * f..(i + 1) * f],
+        );
+    }
+    for q in 0..nq {
+        let r = n + q;
+        layout_x(
+            &cfg,
+            &c.qs[q * c.ds..(q + 1) * c.ds],
+            &c.qa[q * c.da..(q + 1) * c.da],
+            &mut x[r * f..(r + 1) * f],
+        );
+    }
+    let xs = FeatureStats::from_rows(&x[..n * f], n, f);
+    let ys = FeatureStats::from_rows(&y[..n * f], n, f);
+    xs.normalise_rows(&mut x);
+    ys.normalise_rows(&mut y[..n * f]);
+    let (out, _) = net.forward(p, &x, &y, t, n);
+    let mut ns = vec![0.0; nq * c.ds];
+    let mut r = vec![0.0; nq];
+    for q in 0..nq {
+        for j in 0..c.ds {
+            ns[q * c.ds + j] = ys.denormalise(j, out[q * f + j]);
+        }
+        r[q] = ys.denormalise(f - 1, out[q * f + f - 1]);
+    }
+    (ns, r)
+}
+
+fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
+    assert_eq!(a.len(), b.len());
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f32::max)
+}
+
+fn check(c: Case) {
+    let net = Network::new(small());
+    let p = init_params(&net, Init::NonZero, 21);
+    let model = Model::from_safetensors(&to_safetensors(&net, &p, ExportDtype::F32)).unwrap();
+    let ctx = Context::encode(&model, &c.transitions).unwrap();
+    let nq = c.qs.len() / c.ds;
+    let (mut ns, mut r) = (vec![0.0; nq * c.ds], vec![0.0; nq]);
+    Workspace::new()
+        .predict(&model, &ctx, &c.qs, &c.qa, &mut ns, &mut r)
+        .unwrap();
+    let (mut ns2, mut r2) = (vec![0.0; nq * c.ds], vec![0.0; nq]);
+    predict_naive(&model, &ctx, &c.qs, &c.qa, &mut ns2, &mut r2).unwrap();
+    let (tns, tr) = trainer_predict(&net, &p, &c);
+    assert!(
+        max_abs_diff(&ns, &ns2) <= 1e-5,
+        "cached vs naive {}",
+        max_abs_diff(&ns, &ns2)
+    );
+    assert!(max_abs_diff(&r, &r2) <= 1e-5);
+    assert!(
+        max_abs_diff(&ns, &tns) <= 1e-4,
+        "engine vs trainer states {}",
+        max_abs_diff(&ns, &tns)
+    );
+    assert!(
+        max_abs_diff(&r, &tr) <= 1e-4,
+        "engine vs trainer rewards {}",
+        max_abs_diff(&r, &tr)
+    );
+    // Batch of one equals the same query inside a batch.
+    let (mut one, mut r1) = (vec![0.0; c.ds], vec![0.0; 1]);
+    Workspace::new()
+        .predict(
+            &model,
+            &ctx,
+            &c.qs[..c.ds],
+            &c.qa[..c.da],
+            &mut one,
+            &mut r1,
+        )
+        .unwrap();
+    assert!(max_abs_diff(&one, &ns[..c.ds]) <= 1e-6);
+}
+
+#[test]
+fn continuous_actions_match() {
+    check(case(3, ActionSpace::Continuous { dims: 2 }, 40, 7, 1));
+}
+
+#[test]
+fn discrete_actions_match() {
+    check(case(5, ActionSpace::Discrete { n: 3 }, 33, 5, 2));
+}
+
+#[test]
+fn full_state_width_matches() {
+    check(case(11, ActionSpace::Continuous { dims: 3 }, 25, 4, 3));
+}

@@ -1,1 +1,111 @@
-pub fn placeholder() {}
+//! The CSV files of `oswm predict`: a header row, then numbers. Errors name the file, the
+//! line and the column (1-based).
+
+use std::path::Path;
+
+/// A parsed numeric table.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Table {
+    /// Column names.
+    pub header: Vec<String>,
+    /// Rows of `header.len()` values.
+    pub rows: Vec<Vec<f32>>,
+}
+
+/// Parses CSV text; `name` labels errors (usually the file path).
+pub fn parse(name: &str, text: &str) -> Result<Table, String> {
+    let mut lines = text
+        .lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty());
+    let (_, head) = lines
+        .next()
+        .ok_or_else(|| format!("{name}:1:1: empty file, expected a header row"))?;
+    let header: Vec<String> = head.split(',').map(|h| h.trim().to_string()).collect();
+    let mut rows = Vec::new();
+    for (i, line) in lines {
+        let fields: Vec<&str> = line.split(',').collect();
+        if fields.len() != header.len() {
+            return Err(format!(
+                "{name}:{}:{}: {} fields, the header has {}",
+                i + 1,
+                fields.len().min(header.len()) + 1,
+                fields.len(),
+                header.len()
+            ));
+        }
+        let mut row = Vec::with_capacity(fields.len());
+        for (j, f) in fields.iter().enumerate() {
+            let v: f32 = f.trim().parse().map_err(|_| {
+                format!(
+                    "{name}:{}:{}: `{}` in column {} is not a number",
+                    i + 1,
+                    j + 1,
+                    f.trim(),
+                    header[j]
+                )
+            })?;
+            if !v.is_finite() {
+                return Err(format!(
+                    "{name}:{}:{}: value in column {} is not finite",
+                    i + 1,
+                    j + 1,
+                    header[j]
+                ));
+            }
+            row.push(v);
+        }
+        rows.push(row);
+    }
+    Ok(Table { header, rows })
+}
+
+/// Reads and parses a CSV file.
+pub fn read(path: &Path) -> Result<Table, String> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    parse(&path.display().to_string(), &text)
+}
+
+/// Counts the columns `prefix0, prefix1, ...` starting at column `at`; errors (naming
+/// line 1 and the column) if the header deviates from `expected` names.
+pub fn count_prefixed(header: &[String], at: usize, prefix: &str) -> usize {
+    let mut n = 0;
+    while at + n < header.len() && header[at + n] == format!("{prefix}{n}") {
+        n += 1;
+    }
+    n
+}
+
+/// Checks that the header is exactly `expected`.
+pub fn expect_header(name: &str, header: &[String], expected: &[String]) -> Result<(), String> {
+    for (j, want) in expected.iter().enumerate() {
+        match header.get(j) {
+            Some(h) if h == want => {}
+            Some(h) => {
+                return Err(format!(
+                    "{name}:1:{}: header `{h}`, expected `{want}`",
+                    j + 1
+                ))
+            }
+            None => {
+                return Err(format!(
+                    "{name}:1:{}: header ends, expected `{want}`",
+                    j + 1
+                ))
+            }
+        }
+    }
+    if header.len() > expected.len() {
+        return Err(format!(
+            "{name}:1:{}: unexpected column `{}`",
+            expected.len() + 1,
+            header[expected.len()]
+        ));
+    }
+    Ok(())
+}
+
+/// The names `prefix0..prefix{n-1}`.
+pub fn names(prefix: &str, n: usize) -> Vec<String> {
+    (0..n).map(|i| format!("{prefix}{i}")).collect()
+}

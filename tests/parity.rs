@@ -3,10 +3,7 @@
 //! exported weight format.
 
 use oswm_infer::config::{Activation, BranchConfig, ModelConfig};
-use oswm_infer::context::{layout_x, layout_y};
-use oswm_infer::{
-    predict_naive, ActionSpace, Context, FeatureStats, Model, Transitions, Workspace,
-};
+use oswm_infer::{predict_naive, ActionSpace, Context, Model, Transitions, Workspace};
 use oswm_train::export::{to_safetensors, ExportDtype};
 use oswm_train::network::Network;
 use oswm_train::params::{init_params, Init};
@@ -81,50 +78,6 @@ fn case(ds: usize, space: ActionSpace, n_ctx: usize, n_q: usize, seed: u64) -> C
     }
 }
 
-/// The trainer's prediction for the queries, in raw units.
-fn trainer_predict(net: &Network, p: &[f32], c: &Case) -> (Vec<f32>, Vec<f32>) {
-    let cfg = net.config;
-    let f = cfg.features();
-    let n = c.transitions.len();
-    let nq = c.qs.len() / c.ds;
-    let t = n + nq;
-    let mut x = vec![0.0; t * f];
-    let mut y = vec![0.0; t * f];
-    for i in 0..n {
-        let tr = &c.transitions;
-        layout_x(&cfg, tr.state(i), tr.action(i), &mut x[i * f..(i + 1) * f]);
-        layout_y(
-            &cfg,
-            tr.next_state(i),
-            tr.reward(i),
-            &mut y[i * f..(i + 1) * f],
-        );
-    }
-    for q in 0..nq {
-        let r = n + q;
-        layout_x(
-            &cfg,
-            &c.qs[q * c.ds..(q + 1) * c.ds],
-            &c.qa[q * c.da..(q + 1) * c.da],
-            &mut x[r * f..(r + 1) * f],
-        );
-    }
-    let xs = FeatureStats::from_rows(&x[..n * f], n, f);
-    let ys = FeatureStats::from_rows(&y[..n * f], n, f);
-    xs.normalise_rows(&mut x);
-    ys.normalise_rows(&mut y[..n * f]);
-    let (out, _) = net.forward(p, &x, &y, t, n);
-    let mut ns = vec![0.0; nq * c.ds];
-    let mut r = vec![0.0; nq];
-    for q in 0..nq {
-        for j in 0..c.ds {
-            ns[q * c.ds + j] = ys.denormalise(j, out[q * f + j]);
-        }
-        r[q] = ys.denormalise(f - 1, out[q * f + f - 1]);
-    }
-    (ns, r)
-}
-
 fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
     assert_eq!(a.len(), b.len());
     a.iter()
@@ -145,7 +98,7 @@ fn check(c: Case) {
         .unwrap();
     let (mut ns2, mut r2) = (vec![0.0; nq * c.ds], vec![0.0; nq]);
     predict_naive(&model, &ctx, &c.qs, &c.qa, &mut ns2, &mut r2).unwrap();
-    let (tns, tr) = trainer_predict(&net, &p, &c);
+    let (tns, tr) = net.predict_raw(&p, &c.transitions, &c.qs, &c.qa);
     assert!(
         max_abs_diff(&ns, &ns2) <= 1e-5,
         "cached vs naive {}",

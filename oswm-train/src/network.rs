@@ -764,3 +764,65 @@ impl Network {
         loss * scale as f64
     }
 }
+
+impl Network {
+    /// The trainer's own prediction for raw queries against raw context transitions, as
+    /// the engine defines it (context statistics, zero-std rule, denormalised outputs):
+    /// the independent implementation that fixtures and parity tests compare the engine to.
+    /// `states` is `[q, d_s]`, `actions` `[q, d_a]`; returns next states `[q, d_s]` and rewards.
+    pub fn predict_raw(
+        &self,
+        p: &[f32],
+        context: &oswm_infer::Transitions,
+        states: &[f32],
+        actions: &[f32],
+    ) -> (Vec<f32>, Vec<f32>) {
+        use oswm_infer::context::{layout_x, layout_y};
+        let cfg = self.config;
+        let f = cfg.features();
+        let (ds, da) = (context.state_dims(), context.action_space().dims());
+        let n = context.len();
+        let nq = states.len() / ds;
+        let t = n + nq;
+        let mut x = vec![0.0; t * f];
+        let mut y = vec![0.0; t * f];
+        for i in 0..n {
+            layout_x(
+                &cfg,
+                context.state(i),
+                context.action(i),
+                &mut x[i * f..(i + 1) * f],
+            );
+            layout_y(
+                &cfg,
+                context.next_state(i),
+                context.reward(i),
+                &mut y[i * f..(i + 1) * f],
+            );
+        }
+        for q in 0..nq {
+            let r = n + q;
+            layout_x(
+                &cfg,
+                &states[q * ds..(q + 1) * ds],
+                &actions[q * da..(q + 1) * da],
+                &mut x[r * f..(r + 1) * f],
+            );
+        }
+        let xs = oswm_infer::FeatureStats::from_rows(&x[..n * f], n, f);
+        let ys = oswm_infer::FeatureStats::from_rows(&y[..n * f], n, f);
+        xs.normalise_rows(&mut x);
+        ys.normalise_rows(&mut y[..n * f]);
+        let (out, _) = self.forward(p, &x, &y, t, n);
+        let rf = cfg.reward_feature();
+        let mut ns = vec![0.0; nq * ds];
+        let mut r = vec![0.0; nq];
+        for q in 0..nq {
+            for j in 0..ds {
+                ns[q * ds + j] = ys.denormalise(j, out[q * f + j]);
+            }
+            r[q] = ys.denormalise(rf, out[q * f + rf]);
+        }
+        (ns, r)
+    }
+}

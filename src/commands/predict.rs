@@ -1,9 +1,95 @@
+//! `oswm predict`: a context CSV and a queries CSV in, predictions out.
+
+use crate::csv;
+use oswm_infer::{ActionSpace, Context, Transitions, Workspace};
+use std::path::Path;
+
 pub fn run(
-    _: &std::path::Path,
-    _: &std::path::Path,
-    _: &std::path::Path,
-    _: Option<&std::path::Path>,
-    _: Option<usize>,
+    model: &Path,
+    context: &Path,
+    queries: &Path,
+    out: Option<&Path>,
+    discrete: Option<usize>,
 ) -> Result<(), String> {
-    Err("todo".into())
+    let model = super::load_model(model)?;
+    let cname = context.display().to_string();
+    let ctx_table = csv::read(context)?;
+    let n = csv::count_prefixed(&ctx_table.header, 0, "s");
+    let m = csv::count_prefixed(&ctx_table.header, n, "a");
+    if n == 0 {
+        return Err(format!(
+            "{cname}:1:1: the header must start with state columns s0, s1, ..."
+        ));
+    }
+    if m == 0 {
+        return Err(format!(
+            "{cname}:1:{}: expected action columns a0, a1, ... after the states",
+            n + 1
+        ));
+    }
+    let mut want = csv::names("s", n);
+    want.extend(csv::names("a", m));
+    want.extend(csv::names("ns", n));
+    want.push("r".into());
+    csv::expect_header(&cname, &ctx_table.header, &want)?;
+    let space = match discrete {
+        Some(k) if m == 1 => ActionSpace::Discrete { n: k },
+        Some(_) => {
+            return Err(format!(
+                "{cname}: --discrete needs exactly one action column, found {m}"
+            ))
+        }
+        None => ActionSpace::Continuous { dims: m },
+    };
+    let mut tr = Transitions::new(n, space).map_err(|e| format!("{cname}: {e}"))?;
+    for (i, row) in ctx_table.rows.iter().enumerate() {
+        tr.push(
+            &row[..n],
+            &row[n..n + m],
+            &row[n + m..2 * n + m],
+            row[2 * n + m],
+            i == 0,
+        )
+        .map_err(|e| format!("{cname}:{}: {e}", i + 2))?;
+    }
+    let ctx = Context::encode(&model, &tr).map_err(|e| format!("{cname}: {e}"))?;
+
+    let qname = queries.display().to_string();
+    let q = csv::read(queries)?;
+    let mut qwant = csv::names("s", n);
+    qwant.extend(csv::names("a", m));
+    csv::expect_header(&qname, &q.header, &qwant)?;
+    let states: Vec<f32> = q.rows.iter().flat_map(|r| r[..n].to_vec()).collect();
+    let actions: Vec<f32> = q.rows.iter().flat_map(|r| r[n..].to_vec()).collect();
+    let mut next = vec![0.0; q.rows.len() * n];
+    let mut rewards = vec![0.0; q.rows.len()];
+    // Row by row, so that an invalid query row is reported with its line.
+    let mut ws = Workspace::new();
+    for i in 0..q.rows.len() {
+        ws.predict(
+            &model,
+            &ctx,
+            &states[i * n..(i + 1) * n],
+            &actions[i * m..(i + 1) * m],
+            &mut next[i * n..(i + 1) * n],
+            &mut rewards[i..i + 1],
+        )
+        .map_err(|e| format!("{qname}:{}: {e}", i + 2))?;
+    }
+    let mut text = csv::names("ns", n).join(",") + ",r\n";
+    for i in 0..q.rows.len() {
+        let row: Vec<String> = next[i * n..(i + 1) * n]
+            .iter()
+            .map(|v| v.to_string())
+            .collect();
+        text.push_str(&format!("{},{}\n", row.join(","), rewards[i]));
+    }
+    match out {
+        Some(p) => oswm_train::export::write_atomic(p, text.as_bytes())
+            .map_err(|e| format!("{}: {e}", p.display())),
+        None => {
+            print!("{text}");
+            Ok(())
+        }
+    }
 }

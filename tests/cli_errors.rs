@@ -1,0 +1,110 @@
+//! Bad input to the command line: a one-line message naming the file, line and column,
+//! exit status 1, and no output file.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn fixture(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("fixtures")
+        .join(name)
+}
+
+fn predict(context: &str, queries: &str) -> (i32, String, bool) {
+    static N: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+    let k = N.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+    let dir = std::env::temp_dir().join(format!("oswm-cli-{}-{k}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let (c, q, out) = (dir.join("ctx.csv"), dir.join("q.csv"), dir.join("out.csv"));
+    std::fs::write(&c, context).unwrap();
+    std::fs::write(&q, queries).unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_oswm"))
+        .args(["predict", "--model"])
+        .arg(fixture("tiny.safetensors"))
+        .arg("--context")
+        .arg(&c)
+        .arg("--queries")
+        .arg(&q)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let exists = out.exists();
+    std::fs::remove_dir_all(&dir).unwrap();
+    (
+        o.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&o.stderr).into_owned(),
+        exists,
+    )
+}
+
+const GOOD_CTX: &str = "s0,a0,ns0,r\n0,1,1,0\n1,1,2,0\n2,-1,1,1\n";
+const GOOD_Q: &str = "s0,a0\n0.5,1\n";
+
+#[test]
+fn good_input_works() {
+    let (code, err, out) = predict(GOOD_CTX, GOOD_Q);
+    assert_eq!(code, 0, "{err}");
+    assert!(out);
+}
+
+#[test]
+fn a_non_number_names_line_and_column() {
+    let (code, err, out) = predict("s0,a0,ns0,r\n0,1,1,0\n1,x,2,0\n", GOOD_Q);
+    assert_eq!(code, 1);
+    assert!(err.contains("ctx.csv:3:2"), "{err}");
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert!(!out);
+}
+
+#[test]
+fn a_short_row_names_its_line() {
+    let (code, err, _) = predict(GOOD_CTX, "s0,a0\n0.5\n");
+    assert_eq!(code, 1);
+    assert!(err.contains("q.csv:2:"), "{err}");
+}
+
+#[test]
+fn a_bad_header_names_its_column() {
+    let (code, err, _) = predict("s0,a0,ns1,r\n0,1,1,0\n1,1,2,0\n", GOOD_Q);
+    assert_eq!(code, 1);
+    assert!(err.contains("ctx.csv:1:3"), "{err}");
+    let (code, err, _) = predict(GOOD_CTX, "s0,a1\n0.5,1\n");
+    assert_eq!(code, 1);
+    assert!(err.contains("q.csv:1:2"), "{err}");
+}
+
+#[test]
+fn too_small_a_context_and_a_missing_model_are_errors() {
+    let (code, err, _) = predict("s0,a0,ns0,r\n0,1,1,0\n", GOOD_Q);
+    assert_eq!(code, 1);
+    assert!(err.contains("at least 2"), "{err}");
+    let o = Command::new(env!("CARGO_BIN_EXE_oswm"))
+        .args(["inspect", "/nonexistent.safetensors"])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).starts_with("oswm: /nonexistent.safetensors"));
+}
+
+#[test]
+fn inspect_prints_config_and_parameter_count() {
+    let o = Command::new(env!("CARGO_BIN_EXE_oswm"))
+        .arg("inspect")
+        .arg(fixture("tiny.safetensors"))
+        .output()
+        .unwrap();
+    assert!(o.status.success());
+    let s = String::from_utf8_lossy(&o.stdout);
+    assert!(s.contains("E=16 heads=2 layers=2 ffn=24"), "{s}");
+    let m =
+        oswm_infer::Model::from_safetensors(&std::fs::read(fixture("tiny.safetensors")).unwrap())
+            .unwrap();
+    assert!(
+        s.contains(&format!(
+            "parameters          {}",
+            m.config.parameter_count()
+        )),
+        "{s}"
+    );
+}

@@ -1,0 +1,241 @@
+//! The loader against malformed files: every case is a typed error, none panics.
+
+use oswm_infer::{Error, Model};
+use oswm_train::export::safetensors_bytes;
+use proptest::prelude::*;
+use safetensors::Dtype;
+use std::path::Path;
+
+fn fixture_bytes() -> Vec<u8> {
+    std::fs::read(Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/tiny.safetensors")).unwrap()
+}
+
+/// The fixture's tensors and metadata, to rebuild altered files from.
+type Parts = (
+    Vec<(String, Dtype, Vec<usize>, Vec<u8>)>,
+    Vec<(String, String)>,
+);
+
+fn parts() -> Parts {
+    let bytes = fixture_bytes();
+    let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+    let (_, md) = safetensors::SafeTensors::read_metadata(&bytes).unwrap();
+    let meta = md.metadata().clone().unwrap().into_iter().collect();
+    let mut names: Vec<(String, usize)> = md
+        .offset_keys()
+        .into_iter()
+        .enumerate()
+        .map(|(i, n)| (n, i))
+        .collect();
+    names.sort_by_key(|(_, i)| *i);
+    let tensors = names
+        .into_iter()
+        .map(|(n, _)| {
+            let v = st.tensor(&n).unwrap();
+            (n, v.dtype(), v.shape().to_vec(), v.data().to_vec())
+        })
+        .collect();
+    (tensors, meta)
+}
+
+fn load(p: &Parts) -> Result<Model, Error> {
+    Model::from_safetensors(&safetensors_bytes(&p.0, &p.1))
+}
+
+#[test]
+fn the_rebuilt_fixture_loads() {
+    load(&parts()).unwrap();
+}
+
+#[test]
+fn truncated_files_fail() {
+    let b = fixture_bytes();
+    for cut in [0, 4, 8, 20, b.len() / 2, b.len() - 1] {
+        assert!(
+            matches!(Model::from_safetensors(&b[..cut]), Err(Error::Format(_))),
+            "cut at {cut}"
+        );
+    }
+}
+
+#[test]
+fn header_length_past_the_end_fails() {
+    let mut b = fixture_bytes();
+    let twice = (b.len() as u64 * 2).to_le_bytes();
+    b[..8].copy_from_slice(&twice);
+    assert!(matches!(Model::from_safetensors(&b), Err(Error::Format(_))));
+    b[..8].copy_from_slice(&u64::MAX.to_le_bytes());
+    assert!(matches!(Model::from_safetensors(&b), Err(Error::Format(_))));
+}
+
+#[test]
+fn bad_header_json_fails() {
+    let mut b = fixture_bytes();
+    b[8] = b'[';
+    assert!(matches!(Model::from_safetensors(&b), Err(Error::Format(_))));
+    b[8] = 0xff;
+    assert!(matches!(Model::from_safetensors(&b), Err(Error::Format(_))));
+}
+
+#[test]
+fn offsets_out_of_range_or_overlapping_fail() {
+    let b = fixture_bytes();
+    let n = u64::from_le_bytes(b[..8].try_into().unwrap()) as usize;
+    let header = std::str::from_utf8(&b[8..8 + n]).unwrap().to_string();
+    // Overlap: make the second tensor start where the first starts.
+    let first_end = header.find("\"data_offsets\":[0,").unwrap();
+    let tail = &header[first_end + 18..];
+    let end: usize = tail[..tail.find(']').unwrap()].parse().unwrap();
+    let overlapped = header.replacen(
+        &format!("\"data_offsets\":[{end},"),
+        "\"data_offsets\":[0,",
+        1,
+    );
+    for h in [
+        overlapped,
+        header.replacen("\"data_offsets\":[0,", "\"data_offsets\":[999999999,", 1),
+    ] {
+        let mut h = h;
+        while h.len() < n {
+            h.push(' ');
+        }
+        let mut nb = (h.len() as u64).to_le_bytes().to_vec();
+        nb.extend_from_slice(h.as_bytes());
+        nb.extend_from_slice(&b[8 + n..]);
+        assert!(matches!(
+            Model::from_safetensors(&nb),
+            Err(Error::Format(_))
+        ));
+    }
+}
+
+#[test]
+fn missing_and_unexpected_tensors_fail() {
+    let mut p = parts();
+    let removed = p.0.remove(3);
+    assert_eq!(
+        load(&p).unwrap_err(),
+        Error::MissingTensor(removed.0.clone())
+    );
+    let mut p = parts();
+    p.0.push(("extra.weight".into(), Dtype::F32, vec![1], vec![0; 4]));
+    assert_eq!(
+        load(&p).unwrap_err(),
+        Error::UnexpectedTensor("extra.weight".into())
+    );
+}
+
+#[test]
+fn wrong_shapes_and_dtypes_fail() {
+    let mut p = parts();
+    let t = &mut p.0[0];
+    let n: usize = t.2.iter().product();
+    t.2 = vec![n];
+    assert!(matches!(load(&p).unwrap_err(), Error::WrongShape { .. }));
+    let mut p = parts();
+    p.0[0].1 = Dtype::F64;
+    let len = p.0[0].3.len();
+    p.0[0].3.extend(vec![0u8; len]);
+    assert!(matches!(
+        load(&p).unwrap_err(),
+        Error::UnsupportedDtype { .. }
+    ));
+    let mut p = parts();
+    p.0[0].3[0..4].copy_from_slice(&f32::NAN.to_le_bytes());
+    assert!(matches!(load(&p).unwrap_err(), Error::NonFiniteWeight(_)));
+}
+
+#[test]
+fn missing_bad_and_inconsistent_metadata_fail() {
+    let edit = |key: &str, value: Option<&str>| {
+        let mut p = parts();
+        p.1.retain(|(k, _)| k != key);
+        if let Some(v) = value {
+            p.1.push((key.into(), v.into()));
+        }
+        load(&p).unwrap_err()
+    };
+    assert_eq!(
+        edit("oswm.nhead", None),
+        Error::MissingMetadata("oswm.nhead")
+    );
+    assert!(matches!(
+        edit("oswm.nhead", Some("two")),
+        Error::BadMetadata { .. }
+    ));
+    assert!(matches!(
+        edit("oswm.nhead", Some("3")),
+        Error::InconsistentConfig(_)
+    ));
+    assert!(matches!(
+        edit("oswm.emsize", Some("18")),
+        Error::InconsistentConfig(_)
+    ));
+    assert!(matches!(
+        edit("oswm.format_version", Some("99")),
+        Error::UnsupportedVersion(_)
+    ));
+    assert!(matches!(
+        edit("oswm.encoder_activation", Some("swish")),
+        Error::BadMetadata { .. }
+    ));
+    // A consistent config that does not match the tensors: shapes are wrong.
+    assert!(matches!(
+        edit("oswm.nhid", Some("32")),
+        Error::WrongShape { .. }
+    ));
+    assert!(matches!(
+        edit("oswm.emsize", Some("1000000")),
+        Error::InconsistentConfig(_)
+    ));
+}
+
+#[test]
+fn an_unaligned_buffer_loads() {
+    let b = fixture_bytes();
+    let mut shifted = vec![0u8; b.len() + 1];
+    shifted[1..].copy_from_slice(&b);
+    let a = Model::from_safetensors(&b).unwrap();
+    let m = Model::from_safetensors(&shifted[1..]).unwrap();
+    assert_eq!(a.layers[0].in_proj.weight, m.layers[0].in_proj.weight);
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 3000, ..ProptestConfig::default() })]
+
+    #[test]
+    fn arbitrary_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..512)) {
+        prop_assert!(Model::from_safetensors(&bytes).is_err());
+    }
+
+    #[test]
+    fn mutated_fixtures_never_panic(
+        edits in proptest::collection::vec((any::<prop::sample::Index>(), any::<u8>()), 1..8),
+        cut in any::<prop::sample::Index>(),
+        truncate in any::<bool>(),
+    ) {
+        let mut b = fixture_bytes();
+        // Mutations concentrate on the header, where the parser does its work.
+        let n = 8 + u64::from_le_bytes(b[..8].try_into().unwrap()) as usize;
+        for (i, v) in &edits {
+            let at = i.index(n);
+            b[at] = *v;
+        }
+        if truncate {
+            b.truncate(cut.index(b.len()));
+        }
+        let _ = Model::from_safetensors(&b);
+    }
+
+    #[test]
+    fn mutated_weights_load_or_fail_cleanly(at in any::<prop::sample::Index>(), v in any::<u8>()) {
+        let mut b = fixture_bytes();
+        let n = 8 + u64::from_le_bytes(b[..8].try_into().unwrap()) as usize;
+        let i = n + at.index(b.len() - n);
+        b[i] = v;
+        match Model::from_safetensors(&b) {
+            Ok(_) | Err(Error::NonFiniteWeight(_)) => {}
+            Err(e) => prop_assert!(false, "unexpected error {e}"),
+        }
+    }
+}

@@ -1,0 +1,98 @@
+//! After its first call, the query path allocates nothing: a counting global allocator
+//! watches batch predictions and simulator steps.
+
+use oswm_infer::{
+    ActionSpace, Context, Model, NeverTerminates, Simulator, SimulatorOptions, Transitions,
+    Workspace,
+};
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+struct Counting;
+
+static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+
+// SAFETY: forwards every call to the system allocator unchanged; only counts.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        // SAFETY: same contract as the caller's.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: same contract as the caller's.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        // SAFETY: same contract as the caller's.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+#[test]
+fn queries_and_steps_allocate_nothing_after_the_first_call() {
+    let bytes = std::fs::read(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/fixtures/tiny.safetensors"
+    ))
+    .unwrap();
+    let model = Model::from_safetensors(&bytes).unwrap();
+    let mut tr = Transitions::new(2, ActionSpace::Continuous { dims: 1 }).unwrap();
+    for i in 0..50 {
+        let s = [i as f32 * 0.1, (i as f32).sin()];
+        tr.push(
+            &s,
+            &[(i % 3) as f32 - 1.0],
+            &[s[0] + 0.1, s[1] * 0.5],
+            -s[0],
+            i % 10 == 0,
+        )
+        .unwrap();
+    }
+    let ctx = Context::encode(&model, &tr).unwrap();
+    let mut ws = Workspace::new();
+    let states = [0.1f32, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8];
+    let actions = [0.5f32, -0.5, 1.0, 0.0];
+    let (mut ns, mut r) = ([0.0f32; 8], [0.0f32; 4]);
+    ws.predict(&model, &ctx, &states, &actions, &mut ns, &mut r)
+        .unwrap();
+    let mut sim = Simulator::new(
+        &model,
+        &ctx,
+        NeverTerminates,
+        SimulatorOptions {
+            max_steps: 1000,
+            round_states: false,
+        },
+    )
+    .unwrap();
+    sim.reset(&[0.0, 0.0]).unwrap();
+
+    let before = ALLOCATIONS.load(Ordering::SeqCst);
+    for k in 0..100 {
+        let b = 1 + k % 4;
+        ws.predict(
+            &model,
+            &ctx,
+            &states[..2 * b],
+            &actions[..b],
+            &mut ns[..2 * b],
+            &mut r[..b],
+        )
+        .unwrap();
+        let step = sim.step(&[0.3]).unwrap();
+        assert!(step.reward.is_finite() && !step.terminated);
+    }
+    let after = ALLOCATIONS.load(Ordering::SeqCst);
+    assert_eq!(
+        after - before,
+        0,
+        "the step path allocated {} times",
+        after - before
+    );
+    assert!(before > 0, "the counter counts");
+}

@@ -188,12 +188,12 @@ impl ModelConfig {
                 "emsize, nhead, nlayers and nhid must be positive",
             ));
         }
-        if c.emsize % c.nhead != 0 {
+        if !c.emsize.is_multiple_of(c.nhead) {
             return Err(Error::InconsistentConfig(
                 "emsize must be divisible by nhead",
             ));
         }
-        if c.emsize % 4 != 0 {
+        if !c.emsize.is_multiple_of(4) {
             return Err(Error::InconsistentConfig("emsize must be divisible by 4"));
         }
         if c.encoder.width == 0 || c.decoder.width == 0 {

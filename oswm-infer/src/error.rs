@@ -49,8 +49,6 @@ pub enum Error {
     NonFinite { what: &'static str, row: usize },
     /// A discrete action is not an integer index in 0..n.
     BadDiscreteAction { row: usize, value: f32, n: usize },
-    /// More queries in one call than the workspace was sized for.
-    BatchTooLarge { batch: usize, max: usize },
     /// Output buffers of the wrong length.
     OutputLength { expected: usize, found: usize },
     /// The context was encoded by a model of another configuration.
@@ -113,9 +111,6 @@ impl fmt::Display for Error {
                     f,
                     "discrete action {value} of row {row} is not an index in 0..{n}"
                 )
-            }
-            Error::BatchTooLarge { batch, max } => {
-                write!(f, "batch of {batch} queries exceeds the workspace's {max}")
             }
             Error::OutputLength { expected, found } => {
                 write!(f, "output buffer has {found} values, expected {expected}")

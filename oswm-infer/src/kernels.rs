@@ -92,7 +92,7 @@ pub fn layer_norm(v: &mut [f32], w: &[f32], b: &[f32], eps: f32) {
 
 /// `e^x` in f32 without a library call, so that loops over it vectorise: range reduction
 /// `x = n ln2 + r` with `|r| <= ln2 / 2`, a degree-6 polynomial for `e^r`, and `2^n` built
-/// in the exponent bits. Relative error below 3e-7 on [-87, 88]; inputs below -87 give 0.
+/// in the exponent bits. Relative error below 3e-7 on [-87, 88]; inputs are clamped to it.
 #[inline]
 pub fn exp(x: f32) -> f32 {
     const LOG2E: f32 = core::f32::consts::LOG2_E;
@@ -158,7 +158,6 @@ pub fn softmax(v: &mut [f32]) {
 /// `out[i] = softmax(q_i . k_j * scale)_j . v_j`. `q`, `k`, `v` and `out` are row-major
 /// with row strides `q_stride`, `kv_stride`, `out_stride`, the head's columns starting at
 /// `offset` (queries, keys, values and output share one column offset per head).
-#[allow(clippy::too_many_arguments)]
 pub fn attention_head(
     q: &[f32],
     q_stride: usize,
@@ -205,6 +204,7 @@ mod tests {
             x += 0.001_37;
         }
         assert!(worst < 3e-7, "worst relative error {worst:e}");
-        assert_eq!(super::exp(-1000.0), libm::expf(-87.0));
+        assert_eq!(super::exp(-1000.0), super::exp(-87.0));
+        assert!(super::exp(-1000.0) < 2e-38);
     }
 }

@@ -143,7 +143,6 @@ fn lin_fwd(p: &[f32], l: &Lin, x: &[f32], ldx: usize, rows: usize, y: &mut [f32]
 
 /// Accumulates the weight and bias gradients of a Linear and, if asked, writes (or adds
 /// into) the input gradient.
-#[allow(clippy::too_many_arguments)]
 fn lin_bwd(
     p: &[f32],
     g: &mut [f32],
@@ -218,7 +217,6 @@ fn branch_fwd(
     BranchCache { r, pre: pres, hs }
 }
 
-#[allow(clippy::too_many_arguments)]
 fn branch_bwd(
     p: &[f32],
     g: &mut [f32],
@@ -523,7 +521,6 @@ impl Network {
 
     /// Backward pass of one sequence: accumulates into `grad` the gradient of
     /// `sum(dout * out)`, where `dout` is the gradient of the loss w.r.t. the predictions.
-    #[allow(clippy::too_many_arguments)]
     pub fn backward(
         &self,
         p: &[f32],
@@ -618,7 +615,6 @@ impl Network {
         );
     }
 
-    #[allow(clippy::too_many_arguments)]
     fn layer_bwd(
         &self,
         p: &[f32],
@@ -737,7 +733,6 @@ impl Network {
     /// Squared error of one sequence's query predictions against its normalised targets,
     /// times `scale`; with `grad`, also accumulates the gradient of that scaled loss.
     /// A batch's MSE uses `scale = 1 / (batch * queries * features)`.
-    #[allow(clippy::too_many_arguments)]
     pub fn sequence_loss(
         &self,
         p: &[f32],

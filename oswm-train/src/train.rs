@@ -326,8 +326,8 @@ impl Trainer {
         let lr = learning_rate(c.lr, self.step, c.steps, warmup);
         c.adamw().update(&mut self.params, grad, &mut self.adam, lr);
         self.step += 1;
-        let val_loss =
-            (self.step % c.eval_every == 0 || self.step == c.steps).then(|| self.validation_loss());
+        let val_loss = (self.step.is_multiple_of(c.eval_every) || self.step == c.steps)
+            .then(|| self.validation_loss());
         let row = HistoryRow {
             step: self.step,
             train_loss: loss,

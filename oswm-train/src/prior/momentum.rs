@@ -113,7 +113,7 @@ impl Pair {
         if let Some((lo, hi)) = bounds {
             if self.p < lo || self.p > hi {
                 self.p = self.p.clamp(lo, hi);
-                self.v = -self.restitution * self.v;
+                self.v *= -self.restitution;
             }
         }
     }

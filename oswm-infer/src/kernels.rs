@@ -54,10 +54,23 @@ pub fn add_assign(y: &mut [f32], x: &[f32]) {
     }
 }
 
-/// Exact GELU: `x * (1 + erf(x / sqrt 2)) / 2`.
+/// The error function, branch-free so that loops over it vectorise: Abramowitz and
+/// Stegun 7.1.26 with [`exp`]; absolute error below 5e-7 in f32 (the test bounds it).
+#[inline]
+pub fn erf(x: f32) -> f32 {
+    let a = x.abs();
+    let t = 1.0 / (1.0 + 0.327_591_1 * a);
+    let poly = ((((1.061_405_4 * t - 1.453_152) * t + 1.421_413_8) * t - 0.284_496_74) * t
+        + 0.254_829_6)
+        * t;
+    let y = 1.0 - poly * exp(-a * a);
+    y.copysign(x)
+}
+
+/// GELU with the error function (not the tanh approximation): `x * (1 + erf(x / sqrt 2)) / 2`.
 #[inline]
 pub fn gelu(x: f32) -> f32 {
-    0.5 * x * (1.0 + libm::erff(x * core::f32::consts::FRAC_1_SQRT_2))
+    0.5 * x * (1.0 + erf(x * core::f32::consts::FRAC_1_SQRT_2))
 }
 
 /// Logistic sigmoid.
@@ -67,6 +80,7 @@ pub fn sigmoid(x: f32) -> f32 {
 }
 
 /// Applies an activation in place.
+#[inline]
 pub fn activate(act: crate::config::Activation, v: &mut [f32]) {
     use crate::config::Activation::*;
     match act {
@@ -108,8 +122,10 @@ pub fn exp(x: f32) -> f32 {
             + r * (0.5
                 + r * (0.166_666_67
                     + r * (0.041_666_668 + r * (0.008_333_334 + r * 0.001_388_889)))));
-    let bits = ((n as i32 + 127) as u32) << 23;
-    p * f32::from_bits(bits)
+    // 2^n through the exponent bits; the biased exponent n + 127 lies in [1, 254] and is
+    // read off the mantissa of `n + 127 + 1.5 * 2^23` (a float-to-int cast would not vectorise).
+    let biased = (n + (127.0 + shifter)).to_bits().wrapping_sub(0x4B40_0000);
+    p * f32::from_bits(biased << 23)
 }
 
 /// Sum with eight independent accumulators (vectorises).
@@ -147,6 +163,7 @@ pub fn max(v: &[f32]) -> f32 {
 }
 
 /// Softmax in place, shifted by the maximum for stability.
+#[inline]
 pub fn softmax(v: &mut [f32]) {
     let m = max(v);
     v.iter_mut().for_each(|x| *x = exp(*x - m));
@@ -193,6 +210,18 @@ pub fn attention_head(
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn erf_matches_libm_to_5e7_absolute() {
+        let mut worst = 0.0f64;
+        let mut x = -6.0f32;
+        while x < 6.0 {
+            worst = worst.max((super::erf(x) as f64 - libm::erf(x as f64)).abs());
+            x += 0.000_73;
+        }
+        assert!(worst < 5e-7, "worst absolute error {worst:e}");
+        assert_eq!(super::erf(0.0), 0.0);
+    }
+
     #[test]
     fn exp_matches_libm_to_2e7_relative() {
         let mut worst = 0.0f64;

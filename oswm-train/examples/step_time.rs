@@ -9,7 +9,7 @@ fn main() {
     let mut t = Trainer::new(c).unwrap();
     println!("params {}", t.net.n_params);
     let mut g = Vec::new();
-    for _ in 0..3 {
+    for _ in 0..6 {
         let t0 = std::time::Instant::now();
         let r = t.train_step(&mut g);
         println!("step {:?} loss {}", t0.elapsed(), r.train_loss);

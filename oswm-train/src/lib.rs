@@ -9,4 +9,5 @@ pub mod params;
 pub mod plot;
 pub mod prior;
 pub mod rng;
+pub mod simd;
 pub mod train;

@@ -8,7 +8,7 @@
 
 use crate::matmul::{m, matmul, mt};
 use oswm_infer::config::{Activation, BranchConfig, ModelConfig, TensorSpec};
-use oswm_infer::kernels::{gelu, sigmoid};
+use oswm_infer::kernels::sigmoid;
 use std::collections::HashMap;
 
 /// Offsets of one Linear in the parameter vector.
@@ -93,13 +93,12 @@ fn act_fwd(act: Activation, v: &mut [f32]) {
 
 /// `d *= act'(pre)` element-wise.
 fn act_bwd(act: Activation, pre: &[f32], d: &mut [f32]) {
-    const INV_SQRT_2PI: f32 = 0.398_942_3;
+    if act == Activation::Gelu {
+        return crate::simd::gelu_backward(pre, d);
+    }
     for (g, &x) in d.iter_mut().zip(pre) {
         let dydx = match act {
-            Activation::Gelu => {
-                let cdf = 0.5 * (1.0 + libm::erff(x * std::f32::consts::FRAC_1_SQRT_2));
-                cdf + x * INV_SQRT_2PI * (-0.5 * x * x).exp()
-            }
+            Activation::Gelu => unreachable!("handled above"),
             Activation::Sigmoid => {
                 let s = sigmoid(x);
                 s * (1.0 - s)
@@ -321,12 +320,6 @@ fn ln_bwd(
     }
 }
 
-fn softmax_rows(s: &mut [f32], cols: usize) {
-    for row in s.chunks_exact_mut(cols) {
-        oswm_infer::kernels::softmax(row);
-    }
-}
-
 impl Network {
     /// The structure of a model of `config`.
     pub fn new(config: ModelConfig) -> Self {
@@ -475,7 +468,7 @@ impl Network {
             let kt = mt(&qkv[e + hd * d..], 3 * e);
             matmul(s, pos, qv, kt, t, pos, d, false);
             s.iter_mut().for_each(|v| *v *= scale);
-            softmax_rows(s, pos);
+            crate::simd::softmax_rows(s, pos);
             matmul(
                 &mut attn[hd * d..],
                 e,
@@ -497,8 +490,8 @@ impl Network {
         let nf = c.nhid;
         let mut fpre = vec![0.0; t * nf];
         lin_fwd(p, &l.linear1, h, e, t, &mut fpre, nf);
-        let mut g = fpre.clone();
-        g.iter_mut().for_each(|v| *v = gelu(*v));
+        let mut g = vec![0.0; t * nf];
+        crate::simd::gelu_into(&fpre, &mut g);
         lin_fwd(p, &l.linear2, &g, nf, t, &mut tmp, e);
         h.iter_mut().zip(&tmp).for_each(|(a, b)| *a += b);
         let mut xhat2 = vec![0.0; t * e];
@@ -687,12 +680,7 @@ impl Network {
                 false,
             );
             // dS = A * (dA - rowsum(dA * A)), times the score scale.
-            for (drow, arow) in ds.chunks_exact_mut(pos).zip(a.chunks_exact(pos)) {
-                let dot: f32 = drow.iter().zip(arow).map(|(x, y)| x * y).sum();
-                for (dv, av) in drow.iter_mut().zip(arow) {
-                    *dv = av * (*dv - dot) * scale;
-                }
-            }
+            crate::simd::softmax_backward(&mut ds, a, pos, scale);
             // dQ = dS K ; dK = dS^T Q
             matmul(
                 &mut dqkv[hd * d..],

@@ -1,0 +1,109 @@
+//! Runtime dispatch of the trainer's element-wise loops to AVX-512 where the CPU has it.
+//!
+//! Without target-cpu flags the compiler emits SSE2; `multiversion!` compiles the same
+//! body a second time with AVX-512 enabled and picks it at run time. The matmuls already
+//! dispatch inside `gemm`; these loops (softmax, GELU and its derivative, the softmax
+//! backward) were about a fifth of a training step with SSE2 (`benches/train_step.rs`).
+
+/// Defines `pub fn $name(args)` running `$body` through an AVX-512 copy where available.
+macro_rules! multiversion {
+    ($(#[$m:meta])* pub fn $name:ident($($arg:ident: $t:ty),*) $body:block) => {
+        $(#[$m])*
+        pub fn $name($($arg: $t),*) {
+            #[inline(always)]
+            fn imp($($arg: $t),*) $body
+            #[cfg(target_arch = "x86_64")]
+            {
+                #[target_feature(enable = "avx512f,avx512vl,avx2,fma")]
+                unsafe fn v4($($arg: $t),*) {
+                    imp($($arg),*)
+                }
+                if std::is_x86_feature_detected!("avx512f")
+                    && std::is_x86_feature_detected!("avx512vl")
+                    && std::is_x86_feature_detected!("fma")
+                {
+                    // SAFETY: the features `v4` is compiled for were detected just above.
+                    return unsafe { v4($($arg),*) };
+                }
+            }
+            imp($($arg),*)
+        }
+    };
+}
+
+use oswm_infer::kernels::{erf, exp, gelu};
+
+multiversion! {
+    /// Softmax of every row of `cols` values.
+    pub fn softmax_rows(s: &mut [f32], cols: usize) {
+        for row in s.chunks_exact_mut(cols) {
+            let mut mx = [f32::NEG_INFINITY; 16];
+            let mut it = row.chunks_exact(16);
+            for c in &mut it {
+                for k in 0..16 {
+                    mx[k] = mx[k].max(c[k]);
+                }
+            }
+            let m = it.remainder().iter().chain(mx.iter()).copied().fold(f32::NEG_INFINITY, f32::max);
+            let mut acc = [0.0f32; 16];
+            let mut it = row.chunks_exact_mut(16);
+            for c in &mut it {
+                for k in 0..16 {
+                    c[k] = exp(c[k] - m);
+                    acc[k] += c[k];
+                }
+            }
+            let mut total: f32 = acc.iter().sum();
+            for x in it.into_remainder() {
+                *x = exp(*x - m);
+                total += *x;
+            }
+            let inv = 1.0 / total;
+            row.iter_mut().for_each(|x| *x *= inv);
+        }
+    }
+}
+
+multiversion! {
+    /// `out = gelu(pre)` element-wise.
+    pub fn gelu_into(pre: &[f32], out: &mut [f32]) {
+        for (o, x) in out.iter_mut().zip(pre) {
+            *o = gelu(*x);
+        }
+    }
+}
+
+multiversion! {
+    /// `d *= gelu'(pre)` element-wise, with `gelu'(x) = Phi(x) + x phi(x)`.
+    pub fn gelu_backward(pre: &[f32], d: &mut [f32]) {
+        const INV_SQRT_2PI: f32 = 0.398_942_3;
+        for (g, &x) in d.iter_mut().zip(pre) {
+            let cdf = 0.5 * (1.0 + erf(x * std::f32::consts::FRAC_1_SQRT_2));
+            *g *= cdf + x * INV_SQRT_2PI * exp(-0.5 * x * x);
+        }
+    }
+}
+
+multiversion! {
+    /// Softmax backward for rows of `cols`: `ds = a * (ds - rowsum(ds * a)) * scale`,
+    /// where `ds` holds the gradient of the probabilities on entry.
+    pub fn softmax_backward(ds: &mut [f32], a: &[f32], cols: usize, scale: f32) {
+        for (drow, arow) in ds.chunks_exact_mut(cols).zip(a.chunks_exact(cols)) {
+            let mut acc = [0.0f32; 16];
+            let mut dc = drow.chunks_exact(16);
+            let mut ac = arow.chunks_exact(16);
+            for (x, y) in (&mut dc).zip(&mut ac) {
+                for k in 0..16 {
+                    acc[k] += x[k] * y[k];
+                }
+            }
+            let mut dot: f32 = acc.iter().sum();
+            for (x, y) in dc.remainder().iter().zip(ac.remainder()) {
+                dot += x * y;
+            }
+            for (dv, av) in drow.iter_mut().zip(arow) {
+                *dv = av * (*dv - dot) * scale;
+            }
+        }
+    }
+}

@@ -6,16 +6,20 @@
 //! backward) were about a fifth of a training step with SSE2 (`benches/train_step.rs`).
 
 /// Defines `pub fn $name(args)` running `$body` through an AVX-512 copy where available.
+#[macro_export]
 macro_rules! multiversion {
     ($(#[$m:meta])* pub fn $name:ident($($arg:ident: $t:ty),*) $body:block) => {
+        $crate::multiversion! { $(#[$m])* pub fn $name($($arg: $t),*) -> () $body }
+    };
+    ($(#[$m:meta])* pub fn $name:ident($($arg:ident: $t:ty),*) -> $ret:ty $body:block) => {
         $(#[$m])*
-        pub fn $name($($arg: $t),*) {
+        pub fn $name($($arg: $t),*) -> $ret {
             #[inline(always)]
-            fn imp($($arg: $t),*) $body
+            fn imp($($arg: $t),*) -> $ret $body
             #[cfg(target_arch = "x86_64")]
             {
                 #[target_feature(enable = "avx512f,avx512vl,avx2,fma")]
-                unsafe fn v4($($arg: $t),*) {
+                unsafe fn v4($($arg: $t),*) -> $ret {
                     imp($($arg),*)
                 }
                 if std::is_x86_feature_detected!("avx512f")

@@ -114,6 +114,7 @@ impl PriorEnv {
 
     /// One transition: NN dims from `(s, a)`, then the momentum update, then the reward
     /// from `(s, s', a)`. `a` is the force vector the dynamics see.
+    #[inline(always)]
     pub fn step(&mut self, s: &[f32], a: &[f32], next: &mut [f32], scratch: &mut Vec<f32>) -> f32 {
         let ds = self.state_dims;
         let need = 3 * self.nn_width + 2 * ds + a.len();
@@ -165,8 +166,15 @@ pub struct Dataset {
     pub action_slots: Vec<usize>,
 }
 
-/// Rolls out one random environment for `cfg.seq_len` transitions.
-pub fn sample_dataset(cfg: &PriorConfig, rng: &mut Rng) -> Dataset {
+crate::multiversion! {
+    /// Rolls out one random environment for `cfg.seq_len` transitions.
+    pub fn sample_dataset(cfg: &PriorConfig, rng: &mut Rng) -> Dataset {
+        rollout(cfg, rng)
+    }
+}
+
+#[inline(always)]
+fn rollout(cfg: &PriorConfig, rng: &mut Rng) -> Dataset {
     let mut env = PriorEnv::random(cfg, rng);
     let (ds, da) = (env.state_dims, env.actions.dims());
     let f = cfg.max_state_dims + cfg.max_action_dims;

@@ -8,8 +8,9 @@ fn main() {
     let _ = b;
     let mut t = Trainer::new(c).unwrap();
     println!("params {}", t.net.n_params);
-    let mut g = Vec::new();
-    for _ in 0..6 {
+    oswm_train::train::retain_freed_memory();
+    let mut g = oswm_train::train::Gradients::default();
+    for _ in 0..2 {
         let t0 = std::time::Instant::now();
         let r = t.train_step(&mut g);
         println!("step {:?} loss {}", t0.elapsed(), r.train_loss);

@@ -242,14 +242,24 @@ pub fn validation_eval_pos(seq_len: usize) -> usize {
     (seq_len - 1) * 4 / 5
 }
 
-/// Mean loss of a batch at eval position `pos`; with `grad`, its gradient summed over the
-/// sequences in index order (so the result is the same for any thread count).
+/// Gradient buffers kept across steps: one per sequence of the batch (so that their sum
+/// runs in index order, the same for any thread count) and their total. Keeping them
+/// avoids mapping and zeroing fresh pages every step.
+#[derive(Debug, Clone, Default)]
+pub struct Gradients {
+    /// The batch gradient, after [`batch_loss`].
+    pub total: Vec<f32>,
+    per_sequence: Vec<Vec<f32>>,
+}
+
+/// Mean loss of a batch at eval position `pos`; with `grad`, also its gradient in
+/// `grad.total`.
 pub fn batch_loss(
     net: &Network,
     p: &[f32],
     batch: &Batch,
     pos: usize,
-    grad: Option<&mut [f32]>,
+    grad: Option<&mut Gradients>,
 ) -> f64 {
     let t = batch.seq_len;
     let scale = 1.0 / (batch.size * (t - pos) * batch.features) as f32;
@@ -261,23 +271,46 @@ pub fn batch_loss(
             .iter()
             .sum(),
         Some(g) => {
-            let parts: Vec<(f64, Vec<f32>)> = (0..batch.size)
-                .into_par_iter()
-                .map(|b| {
-                    let mut gb = vec![0.0; net.n_params];
-                    let l =
-                        net.sequence_loss(p, Some(&mut gb), batch.x(b), batch.y(b), t, pos, scale);
-                    (l, gb)
+            let n = net.n_params;
+            g.per_sequence.resize_with(batch.size, Vec::new);
+            let losses: Vec<f64> = g
+                .per_sequence
+                .par_iter_mut()
+                .enumerate()
+                .map(|(b, gb)| {
+                    gb.clear();
+                    gb.resize(n, 0.0);
+                    net.sequence_loss(p, Some(gb), batch.x(b), batch.y(b), t, pos, scale)
                 })
                 .collect();
-            g.iter_mut().for_each(|v| *v = 0.0);
-            let mut loss = 0.0;
-            for (l, gb) in parts {
-                loss += l;
-                g.iter_mut().zip(&gb).for_each(|(a, b)| *a += b);
-            }
-            loss
+            g.total.resize(n, 0.0);
+            const CHUNK: usize = 1 << 14;
+            let per = &g.per_sequence;
+            g.total
+                .par_chunks_mut(CHUNK)
+                .enumerate()
+                .for_each(|(c, out)| {
+                    let (lo, len) = (c * CHUNK, out.len());
+                    out.iter_mut().for_each(|v| *v = 0.0);
+                    for gb in per {
+                        out.iter_mut()
+                            .zip(&gb[lo..lo + len])
+                            .for_each(|(a, b)| *a += b);
+                    }
+                });
+            losses.iter().sum()
         }
+    }
+}
+
+/// Keeps freed memory in the process (glibc): without this, every step's activation
+/// buffers are fresh mappings that the kernel zeroes, a third of a paper-size step.
+pub fn retain_freed_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: mallopt only changes allocator thresholds; any value is valid to pass.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 1 << 30);
+        libc::mallopt(libc::M_TRIM_THRESHOLD, i32::MAX);
     }
 }
 
@@ -312,19 +345,19 @@ impl Trainer {
     }
 
     /// One optimiser step; returns its history row.
-    pub fn train_step(&mut self, grad: &mut Vec<f32>) -> HistoryRow {
+    pub fn train_step(&mut self, grad: &mut Gradients) -> HistoryRow {
         let c = &self.config;
         let batch = sample_batch(&c.prior, c.seed, &[self.step], c.batch_size);
         let pos = sample_eval_pos(
             c.prior.seq_len,
             &mut Rng::new(c.seed, &[POS_STREAM, self.step]),
         );
-        grad.resize(self.net.n_params, 0.0);
         let loss = batch_loss(&self.net, &self.params, &batch, pos, Some(grad));
-        let norm = clip_grad_norm(grad, c.clip_norm);
+        let norm = clip_grad_norm(&mut grad.total, c.clip_norm);
         let warmup = (c.steps as f64 * c.warmup_fraction).round() as u64;
         let lr = learning_rate(c.lr, self.step, c.steps, warmup);
-        c.adamw().update(&mut self.params, grad, &mut self.adam, lr);
+        c.adamw()
+            .update(&mut self.params, &grad.total, &mut self.adam, lr);
         self.step += 1;
         let val_loss = (self.step.is_multiple_of(c.eval_every) || self.step == c.steps)
             .then(|| self.validation_loss());
@@ -530,7 +563,8 @@ pub fn run(
         t.net.n_params, t.config.batch_size, t.config.prior.seq_len, start_step, stop_at, total
     );
     let started = Instant::now();
-    let mut grad = Vec::new();
+    retain_freed_memory();
+    let mut grad = Gradients::default();
     let mut last_val = t.history.iter().rev().find_map(|h| h.val_loss);
     while t.step < stop_at {
         let row = t.train_step(&mut grad);

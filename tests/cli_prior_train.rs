@@ -3,31 +3,65 @@
 use std::process::Command;
 
 fn oswm(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_oswm")).args(args).output().unwrap()
+    Command::new(env!("CARGO_BIN_EXE_oswm"))
+        .args(args)
+        .output()
+        .unwrap()
 }
 
 #[test]
 fn prior_sample_writes_a_batch_and_is_deterministic() {
     let dir = std::env::temp_dir().join(format!("oswm-prior-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    let (a, b, c) = (dir.join("a.safetensors"), dir.join("b.safetensors"), dir.join("c.safetensors"));
+    let (a, b, c) = (
+        dir.join("a.safetensors"),
+        dir.join("b.safetensors"),
+        dir.join("c.safetensors"),
+    );
     for (p, seed) in [(&a, "5"), (&b, "5"), (&c, "6")] {
-        let o = oswm(&["prior", "sample", "--seed", seed, "--batch", "2", "--out", p.to_str().unwrap()]);
+        let o = oswm(&[
+            "prior",
+            "sample",
+            "--seed",
+            seed,
+            "--batch",
+            "2",
+            "--out",
+            p.to_str().unwrap(),
+        ]);
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     }
-    let (ba, bb, bc) = (std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap(), std::fs::read(&c).unwrap());
+    let (ba, bb, bc) = (
+        std::fs::read(&a).unwrap(),
+        std::fs::read(&b).unwrap(),
+        std::fs::read(&c).unwrap(),
+    );
     assert!(ba == bb, "same seed, same bytes");
     assert!(ba != bc, "another seed, another batch");
     let st = safetensors::SafeTensors::deserialize(&ba).unwrap();
     assert_eq!(st.tensor("x").unwrap().shape(), &[2, 1001, 14]);
     assert_eq!(st.tensor("y").unwrap().shape(), &[2, 1001, 14]);
-    let o = oswm(&["prior", "histograms", "--datasets", "2", "--out", dir.join("h").to_str().unwrap()]);
+    let o = oswm(&[
+        "prior",
+        "histograms",
+        "--datasets",
+        "2",
+        "--out",
+        dir.join("h").to_str().unwrap(),
+    ]);
     assert!(o.status.success());
     let pngs = std::fs::read_dir(dir.join("h")).unwrap().count();
     assert!(pngs >= 2 * 4, "{pngs} histograms");
     let bad = dir.join("bad.toml");
     std::fs::write(&bad, "state_dims_min = 0\n").unwrap();
-    let o = oswm(&["prior", "sample", "--config", bad.to_str().unwrap(), "--out", dir.join("x").to_str().unwrap()]);
+    let o = oswm(&[
+        "prior",
+        "sample",
+        "--config",
+        bad.to_str().unwrap(),
+        "--out",
+        dir.join("x").to_str().unwrap(),
+    ]);
     assert_eq!(o.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&o.stderr).contains("bad.toml"));
     std::fs::remove_dir_all(&dir).unwrap();
@@ -60,18 +94,30 @@ seq_len = 31
     .unwrap();
     let run = dir.join("run");
     let (c, r) = (cfg.to_str().unwrap(), run.to_str().unwrap());
-    assert!(oswm(&["train", "--config", c, "--out", r, "--max-steps", "2"]).status.success());
+    assert!(
+        oswm(&["train", "--config", c, "--out", r, "--max-steps", "2"])
+            .status
+            .success()
+    );
     let o = oswm(&["train", "--config", c, "--out", r]);
     assert_eq!(o.status.code(), Some(1), "refuses to overwrite a run");
     let o = oswm(&["train", "--config", c, "--out", r, "--resume"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(String::from_utf8_lossy(&o.stdout).contains("step 4 of 4"));
-    for f in ["checkpoint.safetensors", "model.safetensors", "loss.csv", "loss.png", "config.toml"] {
+    for f in [
+        "checkpoint.safetensors",
+        "model.safetensors",
+        "loss.csv",
+        "loss.png",
+        "config.toml",
+    ] {
         assert!(run.join(f).exists(), "{f}");
     }
     let csv = std::fs::read_to_string(run.join("loss.csv")).unwrap();
     assert_eq!(csv.lines().count(), 5, "{csv}");
-    let model = oswm_infer::Model::from_safetensors(&std::fs::read(run.join("model.safetensors")).unwrap()).unwrap();
+    let model =
+        oswm_infer::Model::from_safetensors(&std::fs::read(run.join("model.safetensors")).unwrap())
+            .unwrap();
     assert_eq!(model.config.emsize, 16);
     std::fs::remove_dir_all(&dir).unwrap();
 }

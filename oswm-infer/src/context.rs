@@ -217,7 +217,9 @@ pub struct Context {
     pub(crate) y_stats: FeatureStats,
     pub(crate) x_norm: Vec<f32>,
     pub(crate) y_norm: Vec<f32>,
+    /// Per layer, the keys transposed per head: `[layers, heads, d, len]`.
     pub(crate) keys: Vec<f32>,
+    /// Per layer, the values: `[layers, len, E]`.
     pub(crate) values: Vec<f32>,
     pub(crate) len: usize,
     pub(crate) start_states: Vec<f32>,
@@ -275,7 +277,7 @@ impl Context {
         bs.reserve(n, model.max_branch_width());
         model.embed(&x, Some(&y), n, &mut h, &mut bs);
         let mut ls = LayerScratch::default();
-        ls.reserve(&c, n, n);
+        ls.reserve(&c, n, n, true);
         let mut keys = alloc::vec![0.0; c.nlayers * n * e];
         let mut values = alloc::vec![0.0; c.nlayers * n * e];
         for (l, layer) in model.layers.iter().enumerate() {
@@ -342,13 +344,18 @@ impl Context {
         &self.start_states[i * self.state_dims..(i + 1) * self.state_dims]
     }
 
-    /// Keys of layer `l`, `[len, E]`.
+    /// Keys (transposed per head, `[heads, d, len]`) and values (`[len, E]`) of layer `l`.
     pub(crate) fn layer_kv(&self, l: usize) -> (&[f32], &[f32]) {
         let s = self.len * self.config.emsize;
         (
             &self.keys[l * s..(l + 1) * s],
             &self.values[l * s..(l + 1) * s],
         )
+    }
+
+    /// Bytes of the key/value cache (what every query reads besides the weights).
+    pub fn cache_bytes(&self) -> usize {
+        4 * (self.keys.len() + self.values.len())
     }
 
     pub(crate) fn check_model(&self, model: &Model) -> Result<(), Error> {

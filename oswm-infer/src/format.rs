@@ -1,13 +1,14 @@
 //! Reading the weight format: a safetensors file whose tensors are named and shaped as
 //! [`ModelConfig::tensor_layout`] lists and whose metadata holds the configuration
-//! ([`ModelConfig::to_metadata`]). F32, F16 and BF16 tensors load; compute is f32.
+//! ([`ModelConfig::to_metadata`]). F32, F16 and BF16 tensors load; compute is f32. Weight
+//! matrices of an F16 file stay f16 in memory (converted to f32 inside the kernels).
 //!
 //! Every check runs before any arithmetic, and every failure is an [`Error`]: the loader
 //! never panics, whatever the bytes (see the property tests of `tests/format.rs`).
 
 use crate::config::ModelConfig;
 use crate::error::Error;
-use crate::model::Model;
+use crate::model::{Model, Parameter, Storage};
 use alloc::collections::BTreeSet;
 use alloc::string::{String, ToString};
 use alloc::vec::Vec;
@@ -80,21 +81,43 @@ impl Model {
             }
         }
         let mut model = Model::zeros(config);
+        let mut values = Vec::new();
         for spec in &layout {
             let view = st
                 .tensor(&spec.name)
                 .map_err(|_| Error::MissingTensor(spec.name.clone()))?;
-            let dst = model
-                .tensor_mut(&spec.name)
-                .ok_or_else(|| Error::MissingTensor(spec.name.clone()))?;
-            if dst.len() != spec.numel() {
-                return Err(Error::InconsistentConfig(
-                    "tensor layout and model disagree",
-                ));
-            }
-            decode_f32(&spec.name, view.dtype(), view.data(), dst)?;
-            if dst.iter().any(|v| !v.is_finite()) {
+            values.clear();
+            values.resize(spec.numel(), 0.0);
+            decode_f32(&spec.name, view.dtype(), view.data(), &mut values)?;
+            if values.iter().any(|v| !v.is_finite()) {
                 return Err(Error::NonFiniteWeight(spec.name.clone()));
+            }
+            match model.parameter_mut(&spec.name) {
+                Some(Parameter::Matrix(storage)) => {
+                    // PyTorch's [out, in] becomes the kernels' [in, out].
+                    let (rows, cols) = (spec.rows, spec.cols);
+                    let mut t = alloc::vec![0.0f32; rows * cols];
+                    for r in 0..rows {
+                        for c in 0..cols {
+                            t[c * rows + r] = values[r * cols + c];
+                        }
+                    }
+                    *storage = if view.dtype() == Dtype::F16 {
+                        Storage::F16(
+                            t.iter()
+                                .map(|v| half::f16::from_f32(*v).to_bits())
+                                .collect(),
+                        )
+                    } else {
+                        Storage::F32(t)
+                    };
+                }
+                Some(Parameter::Vector(v)) if v.len() == values.len() => v.copy_from_slice(&values),
+                _ => {
+                    return Err(Error::InconsistentConfig(
+                        "tensor layout and model disagree",
+                    ))
+                }
             }
         }
         Ok(model)

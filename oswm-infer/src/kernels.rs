@@ -25,27 +25,6 @@ pub fn dot(a: &[f32], b: &[f32]) -> f32 {
     s
 }
 
-/// `y[r, o] = bias[o] + sum_i x[r, i] * w[o, i]` for `rows` rows: a PyTorch Linear,
-/// `w` row-major `[out, inp]`, `x` row-major `[rows, inp]`, `y` row-major `[rows, out]`.
-pub fn linear(
-    x: &[f32],
-    w: &[f32],
-    bias: Option<&[f32]>,
-    rows: usize,
-    inp: usize,
-    out: usize,
-    y: &mut [f32],
-) {
-    for r in 0..rows {
-        let xr = &x[r * inp..(r + 1) * inp];
-        let yr = &mut y[r * out..(r + 1) * out];
-        for (o, yo) in yr.iter_mut().enumerate() {
-            let b = bias.map_or(0.0, |b| b[o]);
-            *yo = b + dot(xr, &w[o * inp..(o + 1) * inp]);
-        }
-    }
-}
-
 /// `y += x` element-wise.
 #[inline]
 pub fn add_assign(y: &mut [f32], x: &[f32]) {
@@ -92,11 +71,20 @@ pub fn activate(act: crate::config::Activation, v: &mut [f32]) {
 }
 
 /// LayerNorm over each row of width `w.len()`, in place, with biased variance (PyTorch).
+#[inline]
 pub fn layer_norm(v: &mut [f32], w: &[f32], b: &[f32], eps: f32) {
     let n = w.len();
     for row in v.chunks_exact_mut(n) {
-        let mean = row.iter().sum::<f32>() / n as f32;
-        let var = row.iter().map(|x| (x - mean) * (x - mean)).sum::<f32>() / n as f32;
+        let mean = sum(row) / n as f32;
+        let mut acc = [0.0f32; 8];
+        let mut it = row.chunks_exact(8);
+        for c in &mut it {
+            for k in 0..8 {
+                acc[k] += (c[k] - mean) * (c[k] - mean);
+            }
+        }
+        let tail: f32 = it.remainder().iter().map(|x| (x - mean) * (x - mean)).sum();
+        let var = (sum(&acc) + tail) / n as f32;
         let rstd = 1.0 / libm::sqrtf(var + eps);
         for ((x, g), c) in row.iter_mut().zip(w).zip(b) {
             *x = (*x - mean) * rstd * g + c;
@@ -171,40 +159,55 @@ pub fn softmax(v: &mut [f32]) {
     v.iter_mut().for_each(|x| *x *= inv);
 }
 
-/// Attention of `nq` query rows against `nk` key/value rows for one head slice:
-/// `out[i] = softmax(q_i . k_j * scale)_j . v_j`. `q`, `k`, `v` and `out` are row-major
-/// with row strides `q_stride`, `kv_stride`, `out_stride`, the head's columns starting at
-/// `offset` (queries, keys, values and output share one column offset per head).
-pub fn attention_head(
-    q: &[f32],
-    q_stride: usize,
-    k: &[f32],
-    v: &[f32],
-    kv_stride: usize,
-    nq: usize,
-    nk: usize,
-    offset: usize,
-    dim: usize,
-    scale: f32,
-    scores: &mut [f32],
-    out: &mut [f32],
-    out_stride: usize,
-) {
-    let scores = &mut scores[..nk];
-    for i in 0..nq {
-        let qi = &q[i * q_stride + offset..i * q_stride + offset + dim];
-        for (j, s) in scores.iter_mut().enumerate() {
-            *s = dot(qi, &k[j * kv_stride + offset..j * kv_stride + offset + dim]) * scale;
-        }
-        softmax(scores);
-        let oi = &mut out[i * out_stride + offset..i * out_stride + offset + dim];
-        oi.iter_mut().for_each(|x| *x = 0.0);
-        for (j, &p) in scores.iter().enumerate() {
-            let vj = &v[j * kv_stride + offset..j * kv_stride + offset + dim];
-            for (o, x) in oi.iter_mut().zip(vj) {
-                *o += p * x;
+/// Defines a function whose body is compiled twice, once for the baseline target and
+/// once with AVX-512 enabled, and which runs the second where [`crate::cpu`] finds it:
+/// element-wise loops then vectorise 16 wide without target-cpu flags.
+macro_rules! dispatch {
+    ($(#[$m:meta])* pub fn $name:ident($($arg:ident: $t:ty),*) $body:block) => {
+        $(#[$m])*
+        pub fn $name($($arg: $t),*) {
+            #[inline(always)]
+            fn imp($($arg: $t),*) $body
+            #[cfg(target_arch = "x86_64")]
+            {
+                #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx2,fma")]
+                unsafe fn v4($($arg: $t),*) {
+                    imp($($arg),*)
+                }
+                if crate::cpu::detected() == crate::cpu::Isa::Avx512 {
+                    // SAFETY: the features `v4` is compiled for were detected at run time.
+                    return unsafe { v4($($arg),*) };
+                }
             }
+            imp($($arg),*)
         }
+    };
+}
+
+dispatch! {
+    /// Applies an activation to every element.
+    pub fn activate_fast(act: crate::config::Activation, v: &mut [f32]) {
+        activate(act, v)
+    }
+}
+
+dispatch! {
+    /// Softmax of `scale * v` for every row of `cols` values of `v`.
+    pub fn softmax_rows(v: &mut [f32], cols: usize, scale: f32) {
+        for row in v.chunks_exact_mut(cols) {
+            row.iter_mut().for_each(|x| *x *= scale);
+            let m = max(row);
+            row.iter_mut().for_each(|x| *x = exp(*x - m));
+            let inv = 1.0 / sum(row);
+            row.iter_mut().for_each(|x| *x *= inv);
+        }
+    }
+}
+
+dispatch! {
+    /// LayerNorm of every row of `w.len()` values in place, biased variance (PyTorch).
+    pub fn layer_norm_rows(v: &mut [f32], w: &[f32], b: &[f32], eps: f32) {
+        layer_norm(v, w, b, eps)
     }
 }
 

@@ -7,15 +7,21 @@
 //!
 //! The weight format is defined in [`config`]; the architecture is SPEC §3 of the project.
 #![no_std]
-#![forbid(unsafe_code)]
+#![deny(unsafe_code)]
+#![deny(unsafe_op_in_unsafe_fn)]
 
 extern crate alloc;
 
 pub mod config;
 pub mod context;
+#[allow(unsafe_code)]
+pub mod cpu;
 pub mod error;
 pub mod format;
+#[allow(unsafe_code)]
 pub mod kernels;
+#[allow(unsafe_code)]
+pub mod matmul;
 pub mod model;
 pub mod normalisation;
 pub mod query;

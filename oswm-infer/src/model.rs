@@ -1,14 +1,43 @@
-//! The frozen model: weights in f32, grouped into the modules of SPEC §3.
+//! The frozen model: weights grouped into the modules of SPEC §3, stored input-major for
+//! the kernels of [`crate::matmul`], in f32 or (for f16 files) f16.
 
 use crate::config::{Activation, BranchConfig, ModelConfig};
 use crate::kernels;
+use crate::matmul::{matmul, Shape, Weights};
 use alloc::vec::Vec;
 
-/// A PyTorch `Linear`: `weight` row-major `[out, inp]`, optional `bias` `[out]`.
+/// The storage of a weight matrix.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Storage {
+    /// f32 values.
+    F32(Vec<f32>),
+    /// IEEE half-precision bit patterns (kept from an f16 file: half the bytes to stream).
+    F16(Vec<u16>),
+}
+
+impl Storage {
+    /// The kernels' view.
+    pub fn weights(&self) -> Weights<'_> {
+        match self {
+            Storage::F32(v) => Weights::F32(v),
+            Storage::F16(v) => Weights::F16(v),
+        }
+    }
+
+    /// Bytes held.
+    pub fn bytes(&self) -> usize {
+        match self {
+            Storage::F32(v) => 4 * v.len(),
+            Storage::F16(v) => 2 * v.len(),
+        }
+    }
+}
+
+/// A PyTorch `Linear` with its weight stored transposed: `weight_t` is `[inp, out]`.
 #[derive(Debug, Clone)]
 pub struct Linear {
-    /// Row-major `[out, inp]`.
-    pub weight: Vec<f32>,
+    /// `[inp, out]`: PyTorch's `[out, inp]` weight, transposed.
+    pub weight_t: Storage,
     /// `[out]`, absent where the configuration says no bias.
     pub bias: Option<Vec<f32>>,
     /// Input features.
@@ -18,16 +47,54 @@ pub struct Linear {
 }
 
 impl Linear {
-    /// `y[r] = W x[r] + b` for `rows` rows; `x` rows `x_stride` apart, `y` rows `y_stride` apart.
-    pub fn forward(&self, x: &[f32], x_stride: usize, rows: usize, y: &mut [f32], y_stride: usize) {
-        for r in 0..rows {
-            let xr = &x[r * x_stride..r * x_stride + self.inp];
-            let yr = &mut y[r * y_stride..r * y_stride + self.out];
-            for (o, yo) in yr.iter_mut().enumerate() {
-                let b = self.bias.as_ref().map_or(0.0, |b| b[o]);
-                *yo = b + kernels::dot(xr, &self.weight[o * self.inp..(o + 1) * self.inp]);
-            }
-        }
+    /// `y[r] = W x[r] + b` for `rows` rows; `x` rows `x_stride` apart, `y` rows `y_stride`
+    /// apart; with `accumulate`, adds into `y` instead.
+    pub fn forward(
+        &self,
+        x: &[f32],
+        x_stride: usize,
+        rows: usize,
+        y: &mut [f32],
+        y_stride: usize,
+        accumulate: bool,
+    ) {
+        self.forward_cols(0, self.out, x, x_stride, rows, y, y_stride, accumulate)
+    }
+
+    /// As [`Linear::forward`], for output features `lo..hi` only (written from `y[0]`).
+    pub fn forward_cols(
+        &self,
+        lo: usize,
+        hi: usize,
+        x: &[f32],
+        x_stride: usize,
+        rows: usize,
+        y: &mut [f32],
+        y_stride: usize,
+        accumulate: bool,
+    ) {
+        let s = Shape {
+            rows,
+            k: self.inp,
+            n: hi - lo,
+            x_stride,
+            w_stride: self.out,
+            y_stride,
+        };
+        let bias = self.bias.as_ref().map(|b| &b[lo..hi]);
+        matmul(
+            x,
+            self.weight_t.weights().offset(lo),
+            bias,
+            y,
+            s,
+            accumulate,
+        );
+    }
+
+    /// Bytes of weights and bias.
+    pub fn bytes(&self) -> usize {
+        self.weight_t.bytes() + self.bias.as_ref().map_or(0, |b| 4 * b.len())
     }
 }
 
@@ -39,14 +106,17 @@ pub struct BranchScratch {
     t: Vec<f32>,
 }
 
+fn grow(b: &mut Vec<f32>, n: usize) {
+    if b.len() < n {
+        b.resize(n, 0.0);
+    }
+}
+
 impl BranchScratch {
     /// Grows the buffers to hold `rows` rows of `width` (allocates only when growing).
     pub fn reserve(&mut self, rows: usize, width: usize) {
-        let n = rows * width;
         for b in [&mut self.r, &mut self.h, &mut self.t] {
-            if b.len() < n {
-                b.resize(n, 0.0);
-            }
+            grow(b, rows * width);
         }
     }
 }
@@ -85,25 +155,32 @@ impl Branch {
             &mut scratch.h[..n],
             &mut scratch.t[..n],
         );
-        self.input.forward(x, x_stride, rows, r, w);
+        self.input.forward(x, x_stride, rows, r, w, false);
         h.copy_from_slice(r);
-        kernels::activate(self.activation, h);
+        kernels::activate_fast(self.activation, h);
         for lin in &self.hidden {
-            lin.forward(h, w, rows, t, w);
-            kernels::activate(self.activation, t);
+            lin.forward(h, w, rows, t, w, false);
+            kernels::activate_fast(self.activation, t);
             if self.residual {
                 kernels::add_assign(t, r);
             }
             h.copy_from_slice(t);
         }
-        self.output.forward(h, w, rows, y, y_stride);
+        self.output.forward(h, w, rows, y, y_stride, false);
+    }
+
+    /// Bytes of the branch's parameters.
+    pub fn bytes(&self) -> usize {
+        self.input.bytes()
+            + self.hidden.iter().map(Linear::bytes).sum::<usize>()
+            + self.output.bytes()
     }
 }
 
 /// One post-norm transformer encoder layer (PyTorch `TransformerEncoderLayer`, GELU).
 #[derive(Debug, Clone)]
 pub struct Layer {
-    /// Packed q, k, v projection `[3E, E]` with bias `[3E]`.
+    /// Packed q, k, v projection (PyTorch `[3E, E]`, stored `[E, 3E]`) with bias `[3E]`.
     pub in_proj: Linear,
     /// `[E, E]` with bias.
     pub out_proj: Linear,
@@ -135,49 +212,99 @@ pub struct Model {
 pub struct LayerScratch {
     pub(crate) qkv: Vec<f32>,
     pub(crate) attn: Vec<f32>,
-    pub(crate) tmp: Vec<f32>,
     pub(crate) ffn: Vec<f32>,
     pub(crate) scores: Vec<f32>,
+    pub(crate) keys_t: Vec<f32>,
 }
 
 impl LayerScratch {
     /// Grows the buffers for `rows` tokens and `keys` keys (allocates only when growing).
-    pub fn reserve(&mut self, config: &ModelConfig, rows: usize, keys: usize) {
+    pub fn reserve(&mut self, config: &ModelConfig, rows: usize, keys: usize, full: bool) {
         let e = config.emsize;
-        let grow = |b: &mut Vec<f32>, n: usize| {
-            if b.len() < n {
-                b.resize(n, 0.0)
-            }
-        };
-        grow(&mut self.qkv, rows * 3 * e);
+        grow(&mut self.qkv, rows * if full { 3 * e } else { e });
         grow(&mut self.attn, rows * e);
-        grow(&mut self.tmp, rows * e);
         grow(&mut self.ffn, rows * config.nhid);
-        grow(&mut self.scores, keys);
+        grow(&mut self.scores, rows * keys);
+        if full {
+            grow(&mut self.keys_t, config.head_dim() * keys);
+        }
     }
 }
 
 impl Layer {
-    /// The part of a layer after attention: `h = LN1(h + out_proj(attn)); h = LN2(h + FFN(h))`.
+    /// After attention: `h = LN1(h + out_proj(attn)); h = LN2(h + FFN(h))`, the residual
+    /// additions done by accumulating products into `h`.
     fn finish(&self, config: &ModelConfig, h: &mut [f32], rows: usize, s: &mut LayerScratch) {
-        let e = config.emsize;
+        let (e, f) = (config.emsize, config.nhid);
         let eps = config.layer_norm_eps;
-        let tmp = &mut s.tmp[..rows * e];
-        self.out_proj.forward(&s.attn[..rows * e], e, rows, tmp, e);
-        kernels::add_assign(h, tmp);
-        kernels::layer_norm(h, &self.norm1.0, &self.norm1.1, eps);
-        let f = config.nhid;
+        self.out_proj
+            .forward(&s.attn[..rows * e], e, rows, h, e, true);
+        kernels::layer_norm_rows(h, &self.norm1.0, &self.norm1.1, eps);
         let ffn = &mut s.ffn[..rows * f];
-        self.linear1.forward(h, e, rows, ffn, f);
-        kernels::activate(Activation::Gelu, ffn);
-        self.linear2.forward(ffn, f, rows, tmp, e);
-        kernels::add_assign(h, tmp);
-        kernels::layer_norm(h, &self.norm2.0, &self.norm2.1, eps);
+        self.linear1.forward(h, e, rows, ffn, f, false);
+        kernels::activate_fast(Activation::Gelu, ffn);
+        self.linear2.forward(ffn, f, rows, h, e, true);
+        kernels::layer_norm_rows(h, &self.norm2.0, &self.norm2.1, eps);
+    }
+
+    /// Attention of `rows` queries (`q`, row stride `q_stride`) of one head against keys
+    /// stored transposed (`[d, keys]`) and values (`v`, row stride `v_stride`), written to
+    /// the head's columns of `s.attn`.
+    #[allow(clippy::too_many_arguments)]
+    fn attend(
+        config: &ModelConfig,
+        head: usize,
+        q: &[f32],
+        q_stride: usize,
+        keys_t: &[f32],
+        v: &[f32],
+        v_stride: usize,
+        rows: usize,
+        keys: usize,
+        scores: &mut [f32],
+        attn: &mut [f32],
+    ) {
+        let (e, d) = (config.emsize, config.head_dim());
+        let scores = &mut scores[..rows * keys];
+        let sq = Shape {
+            rows,
+            k: d,
+            n: keys,
+            x_stride: q_stride,
+            w_stride: keys,
+            y_stride: keys,
+        };
+        matmul(
+            &q[head * d..],
+            Weights::F32(keys_t),
+            None,
+            scores,
+            sq,
+            false,
+        );
+        kernels::softmax_rows(scores, keys, 1.0 / libm::sqrtf(d as f32));
+        let sv = Shape {
+            rows,
+            k: keys,
+            n: d,
+            x_stride: keys,
+            w_stride: v_stride,
+            y_stride: e,
+        };
+        matmul(
+            scores,
+            Weights::F32(&v[head * d..]),
+            None,
+            &mut attn[head * d..],
+            sv,
+            false,
+        );
     }
 
     /// Full layer over `rows` tokens whose first `keys` rows are the context: every token
-    /// attends to the context tokens only (the PFN mask). Returns nothing; `h` is updated in
-    /// place and, if given, the context's keys and values (`[keys, E]` each) are stored.
+    /// attends to the context tokens only (the PFN mask). `h` is updated in place and, if
+    /// given, the context's keys (transposed per head, `[heads, d, keys]`) and values
+    /// (`[keys, E]`) are stored.
     pub fn forward_full(
         &self,
         config: &ModelConfig,
@@ -185,83 +312,84 @@ impl Layer {
         rows: usize,
         keys: usize,
         s: &mut LayerScratch,
-        kv_out: Option<(&mut [f32], &mut [f32])>,
+        mut kv_out: Option<(&mut [f32], &mut [f32])>,
     ) {
-        let e = config.emsize;
+        let (e, d) = (config.emsize, config.head_dim());
         let qkv = &mut s.qkv[..rows * 3 * e];
-        self.in_proj.forward(h, e, rows, qkv, 3 * e);
-        let d = config.head_dim();
-        let scale = 1.0 / libm::sqrtf(d as f32);
-        let attn = &mut s.attn[..rows * e];
+        self.in_proj.forward(h, e, rows, qkv, 3 * e, false);
         for head in 0..config.nhead {
-            kernels::attention_head(
-                &qkv[..],
+            let kt = &mut s.keys_t[..d * keys];
+            for j in 0..keys {
+                for c in 0..d {
+                    kt[c * keys + j] = qkv[j * 3 * e + e + head * d + c];
+                }
+            }
+            if let Some((k_out, _)) = kv_out.as_mut() {
+                k_out[head * d * keys..(head + 1) * d * keys].copy_from_slice(kt);
+            }
+            Self::attend(
+                config,
+                head,
+                qkv,
                 3 * e,
-                &qkv[e..],
+                kt,
                 &qkv[2 * e..],
                 3 * e,
                 rows,
                 keys,
-                head * d,
-                d,
-                scale,
                 &mut s.scores,
-                attn,
-                e,
+                &mut s.attn,
             );
         }
-        if let Some((k, v)) = kv_out {
+        if let Some((_, v_out)) = kv_out {
             for j in 0..keys {
-                k[j * e..(j + 1) * e].copy_from_slice(&qkv[j * 3 * e + e..j * 3 * e + 2 * e]);
-                v[j * e..(j + 1) * e].copy_from_slice(&qkv[j * 3 * e + 2 * e..j * 3 * e + 3 * e]);
+                v_out[j * e..(j + 1) * e]
+                    .copy_from_slice(&qkv[j * 3 * e + 2 * e..j * 3 * e + 3 * e]);
             }
         }
         self.finish(config, h, rows, s);
     }
 
-    /// Layer for query tokens only, against cached context keys and values (`[keys, E]`).
-    /// Only the query third of the in-projection is computed: a query needs no key or value.
+    /// Layer for query tokens only, against the context's cached keys (`[heads, d, keys]`)
+    /// and values (`[keys, E]`). Only the query third of the in-projection is computed:
+    /// a query needs no key or value of its own.
     pub fn forward_cached(
         &self,
         config: &ModelConfig,
         h: &mut [f32],
         rows: usize,
-        k: &[f32],
-        v: &[f32],
+        keys_t: &[f32],
+        values: &[f32],
         keys: usize,
         s: &mut LayerScratch,
     ) {
-        let e = config.emsize;
+        let (e, d) = (config.emsize, config.head_dim());
         let q = &mut s.qkv[..rows * e];
-        for r in 0..rows {
-            let hr = &h[r * e..(r + 1) * e];
-            let bias = self.in_proj.bias.as_deref();
-            for (o, qo) in q[r * e..(r + 1) * e].iter_mut().enumerate() {
-                let b = bias.map_or(0.0, |b| b[o]);
-                *qo = b + kernels::dot(hr, &self.in_proj.weight[o * e..(o + 1) * e]);
-            }
-        }
-        let d = config.head_dim();
-        let scale = 1.0 / libm::sqrtf(d as f32);
-        let attn = &mut s.attn[..rows * e];
+        self.in_proj.forward_cols(0, e, h, e, rows, q, e, false);
         for head in 0..config.nhead {
-            kernels::attention_head(
+            let kt = &keys_t[head * d * keys..(head + 1) * d * keys];
+            Self::attend(
+                config,
+                head,
                 q,
                 e,
-                k,
-                v,
+                kt,
+                values,
                 e,
                 rows,
                 keys,
-                head * d,
-                d,
-                scale,
                 &mut s.scores,
-                attn,
-                e,
+                &mut s.attn,
             );
         }
         self.finish(config, h, rows, s);
+    }
+
+    /// Bytes of parameters a query reads: the q third of the in-projection, the rest whole.
+    pub fn query_bytes(&self, config: &ModelConfig) -> usize {
+        let e = config.emsize;
+        let inproj = self.in_proj.weight_t.bytes() / 3 + 4 * e;
+        inproj + self.out_proj.bytes() + self.linear1.bytes() + self.linear2.bytes() + 16 * e
     }
 }
 
@@ -318,10 +446,23 @@ impl Model {
         self.decoders[1].forward(h, e, rows, &mut out[c.reward_feature()..], f, scratch);
     }
 
-    /// Builds an un-initialised (all-zero) model of a configuration; used by the loader.
+    /// Bytes of parameters one query reads: the `x` encoders, every layer's query path
+    /// (not the key and value projections) and the decoders.
+    pub fn query_parameter_bytes(&self) -> usize {
+        self.encoders[0].bytes()
+            + self.encoders[1].bytes()
+            + self
+                .layers
+                .iter()
+                .map(|l| l.query_bytes(&self.config))
+                .sum::<usize>()
+            + self.decoders.iter().map(Branch::bytes).sum::<usize>()
+    }
+
+    /// Builds an all-zero model of a configuration; the loader fills it.
     pub(crate) fn zeros(config: ModelConfig) -> Self {
         let lin = |inp: usize, out: usize, bias: bool| Linear {
-            weight: alloc::vec![0.0; inp * out],
+            weight_t: Storage::F32(alloc::vec![0.0; inp * out]),
             bias: if bias {
                 Some(alloc::vec![0.0; out])
             } else {
@@ -342,12 +483,7 @@ impl Model {
         let ei = config.encoder_inputs();
         let q = config.quarter();
         let e = config.emsize;
-        let encoders = [
-            branch(ei[0], q, &config.encoder),
-            branch(ei[1], q, &config.encoder),
-            branch(ei[2], q, &config.encoder),
-            branch(ei[3], q, &config.encoder),
-        ];
+        let encoders = [0, 1, 2, 3].map(|i| branch(ei[i], q, &config.encoder));
         let dout = config.decoder_outputs();
         let decoders = [
             branch(e, dout[0], &config.decoder),
@@ -371,9 +507,9 @@ impl Model {
         }
     }
 
-    /// The storage of the tensor named `name` in the format, if the model has it.
-    pub(crate) fn tensor_mut(&mut self, name: &str) -> Option<&mut Vec<f32>> {
-        fn in_branch<'a>(b: &'a mut Branch, rest: &str) -> Option<&'a mut Vec<f32>> {
+    /// The parameter named `name` in the format, if the model has it.
+    pub(crate) fn parameter_mut(&mut self, name: &str) -> Option<Parameter<'_>> {
+        fn in_branch<'a>(b: &'a mut Branch, rest: &str) -> Option<Parameter<'a>> {
             let (module, field) = rest.rsplit_once('.')?;
             let lin = match module {
                 "input" => &mut b.input,
@@ -383,9 +519,12 @@ impl Model {
                     b.hidden.get_mut(i)?
                 }
             };
+            linear_field(lin, field)
+        }
+        fn linear_field<'a>(lin: &'a mut Linear, field: &str) -> Option<Parameter<'a>> {
             match field {
-                "weight" => Some(&mut lin.weight),
-                "bias" => lin.bias.as_mut(),
+                "weight" => Some(Parameter::Matrix(&mut lin.weight_t)),
+                "bias" => lin.bias.as_mut().map(Parameter::Vector),
                 _ => None,
             }
         }
@@ -402,20 +541,28 @@ impl Model {
         let rest = name.strip_prefix("transformer.layers.")?;
         let (idx, field) = rest.split_once('.')?;
         let layer = self.layers.get_mut(idx.parse::<usize>().ok()?)?;
-        Some(match field {
-            "self_attn.in_proj_weight" => &mut layer.in_proj.weight,
-            "self_attn.in_proj_bias" => layer.in_proj.bias.as_mut()?,
-            "self_attn.out_proj.weight" => &mut layer.out_proj.weight,
-            "self_attn.out_proj.bias" => layer.out_proj.bias.as_mut()?,
-            "linear1.weight" => &mut layer.linear1.weight,
-            "linear1.bias" => layer.linear1.bias.as_mut()?,
-            "linear2.weight" => &mut layer.linear2.weight,
-            "linear2.bias" => layer.linear2.bias.as_mut()?,
-            "norm1.weight" => &mut layer.norm1.0,
-            "norm1.bias" => &mut layer.norm1.1,
-            "norm2.weight" => &mut layer.norm2.0,
-            "norm2.bias" => &mut layer.norm2.1,
-            _ => return None,
-        })
+        match field {
+            "self_attn.in_proj_weight" => linear_field(&mut layer.in_proj, "weight"),
+            "self_attn.in_proj_bias" => linear_field(&mut layer.in_proj, "bias"),
+            "self_attn.out_proj.weight" => linear_field(&mut layer.out_proj, "weight"),
+            "self_attn.out_proj.bias" => linear_field(&mut layer.out_proj, "bias"),
+            "linear1.weight" => linear_field(&mut layer.linear1, "weight"),
+            "linear1.bias" => linear_field(&mut layer.linear1, "bias"),
+            "linear2.weight" => linear_field(&mut layer.linear2, "weight"),
+            "linear2.bias" => linear_field(&mut layer.linear2, "bias"),
+            "norm1.weight" => Some(Parameter::Vector(&mut layer.norm1.0)),
+            "norm1.bias" => Some(Parameter::Vector(&mut layer.norm1.1)),
+            "norm2.weight" => Some(Parameter::Vector(&mut layer.norm2.0)),
+            "norm2.bias" => Some(Parameter::Vector(&mut layer.norm2.1)),
+            _ => None,
+        }
     }
+}
+
+/// Where the loader puts one tensor.
+pub(crate) enum Parameter<'a> {
+    /// A Linear weight, stored transposed.
+    Matrix(&'a mut Storage),
+    /// A bias or LayerNorm vector.
+    Vector(&'a mut Vec<f32>),
 }

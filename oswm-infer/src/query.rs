@@ -132,7 +132,7 @@ impl Workspace {
         grow(&mut self.out, b * c.features());
         grow(&mut self.h, b * c.emsize);
         self.branch.reserve(b, model.max_branch_width());
-        self.layer.reserve(c, b, ctx.len);
+        self.layer.reserve(c, b, ctx.len, false);
     }
 
     /// Predicts next states (`[b, d_s]`) and rewards (`[b]`) for `b` queries (`states`
@@ -190,7 +190,7 @@ pub fn predict_naive(
     normalised_queries(ctx, states, actions, b, &mut xq);
     model.embed(&xq, None, b, &mut h[n * e..], &mut bs);
     let mut ls = LayerScratch::default();
-    ls.reserve(c, rows, n);
+    ls.reserve(c, rows, n, true);
     for layer in &model.layers {
         layer.forward_full(c, &mut h, rows, n, &mut ls, None);
     }

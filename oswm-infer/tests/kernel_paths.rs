@@ -1,0 +1,105 @@
+//! Every vector path of the matrix product and of the element-wise kernels agrees with the
+//! portable one (and the portable one with a plain triple loop).
+
+use oswm_infer::cpu::{self, Isa};
+use oswm_infer::matmul::{matmul_with, Shape, Weights};
+use proptest::prelude::*;
+
+fn reference(
+    x: &[f32],
+    w: &[f32],
+    bias: Option<&[f32]>,
+    y0: &[f32],
+    s: Shape,
+    acc: bool,
+) -> Vec<f32> {
+    let mut y = y0.to_vec();
+    for r in 0..s.rows {
+        for c in 0..s.n {
+            let mut v = if acc {
+                y[r * s.y_stride + c] as f64
+            } else {
+                0.0
+            };
+            v += bias.map_or(0.0, |b| b[c] as f64);
+            for i in 0..s.k {
+                v += x[r * s.x_stride + i] as f64 * w[i * s.w_stride + c] as f64;
+            }
+            y[r * s.y_stride + c] = v as f32;
+        }
+    }
+    y
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 300, ..ProptestConfig::default() })]
+
+    #[test]
+    fn all_paths_match_the_reference(
+        rows in 1usize..14, k in 1usize..70, n in 1usize..80,
+        xpad in 0usize..3, wpad in 0usize..3, ypad in 0usize..3,
+        acc in any::<bool>(), with_bias in any::<bool>(), half in any::<bool>(), seed in any::<u64>(),
+    ) {
+        let s = Shape { rows, k, n, x_stride: k + xpad, w_stride: n + wpad, y_stride: n + ypad };
+        let mut state = seed | 1;
+        let mut next = || {
+            state ^= state << 13; state ^= state >> 7; state ^= state << 17;
+            ((state >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
+        };
+        let x: Vec<f32> = (0..rows * s.x_stride).map(|_| next()).collect();
+        let mut w: Vec<f32> = (0..k * s.w_stride).map(|_| next()).collect();
+        let bits: Vec<u16> = w.iter().map(|v| half::f16::from_f32(*v).to_bits()).collect();
+        if half {
+            w = bits.iter().map(|b| half::f16::from_bits(*b).to_f32()).collect();
+        }
+        let bias: Vec<f32> = (0..n).map(|_| next()).collect();
+        let y0: Vec<f32> = (0..rows * s.y_stride).map(|_| next()).collect();
+        let b = with_bias.then_some(bias.as_slice());
+        let want = reference(&x, &w, b, &y0, s, acc);
+        for isa in cpu::available() {
+            let mut y = y0.clone();
+            let weights = if half { Weights::F16(&bits) } else { Weights::F32(&w) };
+            matmul_with(isa, &x, weights, b, &mut y, s, acc);
+            for (i, (g, e)) in y.iter().zip(&want).enumerate() {
+                prop_assert!((g - e).abs() <= 1e-5 * (1.0 + k as f32), "{isa:?} element {i}: {g} vs {e}");
+            }
+        }
+    }
+}
+
+#[test]
+fn this_machine_runs_a_vector_path() {
+    // Not a requirement of the crate, but of this check: on the project's machines the
+    // fast paths must actually be exercised by the test above.
+    if std::env::var_os("OSWM_ALLOW_PORTABLE_ONLY").is_none() && cfg!(target_arch = "x86_64") {
+        assert!(
+            cpu::detected() >= Isa::Avx2,
+            "detected {:?}",
+            cpu::detected()
+        );
+    }
+}
+
+#[test]
+fn elementwise_kernels_match_scalar_definitions() {
+    use oswm_infer::kernels;
+    let v: Vec<f32> = (0..1037).map(|i| (i as f32 * 0.37).sin() * 6.0).collect();
+    let mut g = v.clone();
+    kernels::activate_fast(oswm_infer::Activation::Gelu, &mut g);
+    for (a, x) in g.iter().zip(&v) {
+        let exact = 0.5 * *x as f64 * (1.0 + libm::erf(*x as f64 / std::f64::consts::SQRT_2));
+        assert!(
+            (*a as f64 - exact).abs() < 3e-6,
+            "gelu({x}) = {a}, want {exact}"
+        );
+    }
+    let mut s = v.clone();
+    kernels::softmax_rows(&mut s, 61, 0.5);
+    for (row, src) in s.chunks(61).zip(v.chunks(61)) {
+        let m = src.iter().fold(f64::MIN, |a, b| a.max(*b as f64 * 0.5));
+        let z: f64 = src.iter().map(|x| (*x as f64 * 0.5 - m).exp()).sum();
+        for (p, x) in row.iter().zip(src) {
+            assert!((*p as f64 - (*x as f64 * 0.5 - m).exp() / z).abs() < 1e-6);
+        }
+    }
+}

@@ -1,4 +1,5 @@
 //! The `oswm` package: the command line and what it needs beyond the two engine crates.
 
+pub mod bench;
 pub mod commands;
 pub mod csv;

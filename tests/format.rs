@@ -197,7 +197,7 @@ fn an_unaligned_buffer_loads() {
     shifted[1..].copy_from_slice(&b);
     let a = Model::from_safetensors(&b).unwrap();
     let m = Model::from_safetensors(&shifted[1..]).unwrap();
-    assert_eq!(a.layers[0].in_proj.weight_t, m.layers[0].in_proj.weight_t);
+    assert_eq!(a.layers[0].q_proj.weight, m.layers[0].q_proj.weight);
 }
 
 proptest! {

@@ -217,9 +217,9 @@ pub struct Context {
     pub(crate) y_stats: FeatureStats,
     pub(crate) x_norm: Vec<f32>,
     pub(crate) y_norm: Vec<f32>,
-    /// Per layer, the keys transposed per head: `[layers, heads, d, len]`.
+    /// Per layer and head, the keys transposed (`[d, len]`) and packed.
     pub(crate) keys: Vec<f32>,
-    /// Per layer, the values: `[layers, len, E]`.
+    /// Per layer and head, the values (`[len, d]`) packed.
     pub(crate) values: Vec<f32>,
     pub(crate) len: usize,
     pub(crate) start_states: Vec<f32>,
@@ -278,11 +278,13 @@ impl Context {
         model.embed(&x, Some(&y), n, &mut h, &mut bs);
         let mut ls = LayerScratch::default();
         ls.reserve(&c, n, n, true);
-        let mut keys = alloc::vec![0.0; c.nlayers * n * e];
-        let mut values = alloc::vec![0.0; c.nlayers * n * e];
+        let kl = c.nhead * crate::model::head_keys_len(&c, n);
+        let vl = c.nhead * crate::model::head_values_len(&c, n);
+        let mut keys = alloc::vec![0.0; c.nlayers * kl];
+        let mut values = alloc::vec![0.0; c.nlayers * vl];
         for (l, layer) in model.layers.iter().enumerate() {
-            let k = &mut keys[l * n * e..(l + 1) * n * e];
-            let v = &mut values[l * n * e..(l + 1) * n * e];
+            let k = &mut keys[l * kl..(l + 1) * kl];
+            let v = &mut values[l * vl..(l + 1) * vl];
             layer.forward_full(&c, &mut h, n, n, &mut ls, Some((k, v)));
         }
         let mut start_states = Vec::new();
@@ -344,12 +346,13 @@ impl Context {
         &self.start_states[i * self.state_dims..(i + 1) * self.state_dims]
     }
 
-    /// Keys (transposed per head, `[heads, d, len]`) and values (`[len, E]`) of layer `l`.
+    /// Keys and values of layer `l`, as [`crate::model::Layer::forward_full`] stores them.
     pub(crate) fn layer_kv(&self, l: usize) -> (&[f32], &[f32]) {
-        let s = self.len * self.config.emsize;
+        let kl = self.keys.len() / self.config.nlayers;
+        let vl = self.values.len() / self.config.nlayers;
         (
-            &self.keys[l * s..(l + 1) * s],
-            &self.values[l * s..(l + 1) * s],
+            &self.keys[l * kl..(l + 1) * kl],
+            &self.values[l * vl..(l + 1) * vl],
         )
     }
 

@@ -8,7 +8,8 @@
 
 use crate::config::ModelConfig;
 use crate::error::Error;
-use crate::model::{Model, Parameter, Storage};
+use crate::matmul::Packed;
+use crate::model::{Model, Parameter};
 use alloc::collections::BTreeSet;
 use alloc::string::{String, ToString};
 use alloc::vec::Vec;
@@ -92,27 +93,32 @@ impl Model {
             if values.iter().any(|v| !v.is_finite()) {
                 return Err(Error::NonFiniteWeight(spec.name.clone()));
             }
-            match model.parameter_mut(&spec.name) {
-                Some(Parameter::Matrix(storage)) => {
-                    // PyTorch's [out, in] becomes the kernels' [in, out].
-                    let (rows, cols) = (spec.rows, spec.cols);
-                    let mut t = alloc::vec![0.0f32; rows * cols];
-                    for r in 0..rows {
-                        for c in 0..cols {
-                            t[c * rows + r] = values[r * cols + c];
-                        }
+            let f16 = view.dtype() == Dtype::F16;
+            // PyTorch's [out, in] becomes the kernels' packed [in, out].
+            let pack = |rows: usize, cols: usize, vals: &[f32]| {
+                let mut t = alloc::vec![0.0f32; rows * cols];
+                for r in 0..rows {
+                    for c in 0..cols {
+                        t[c * rows + r] = vals[r * cols + c];
                     }
-                    *storage = if view.dtype() == Dtype::F16 {
-                        Storage::F16(
-                            t.iter()
-                                .map(|v| half::f16::from_f32(*v).to_bits())
-                                .collect(),
-                        )
-                    } else {
-                        Storage::F32(t)
-                    };
                 }
+                Packed::new(cols, rows, &t, f16)
+            };
+            match model.parameter_mut(&spec.name) {
+                Some(Parameter::Matrix(m)) => *m = pack(spec.rows, spec.cols, &values),
                 Some(Parameter::Vector(v)) if v.len() == values.len() => v.copy_from_slice(&values),
+                Some(Parameter::InProjWeight(layer)) => {
+                    let e = spec.cols;
+                    layer.q_proj.weight = pack(e, e, &values[..e * e]);
+                    layer.k_proj.weight = pack(e, e, &values[e * e..2 * e * e]);
+                    layer.v_proj.weight = pack(e, e, &values[2 * e * e..]);
+                }
+                Some(Parameter::InProjBias(layer)) => {
+                    let e = spec.rows / 3;
+                    layer.q_proj.bias = Some(values[..e].to_vec());
+                    layer.k_proj.bias = Some(values[e..2 * e].to_vec());
+                    layer.v_proj.bias = Some(values[2 * e..].to_vec());
+                }
                 _ => {
                     return Err(Error::InconsistentConfig(
                         "tensor layout and model disagree",

@@ -1,6 +1,8 @@
-//! The engine's matrix product, `y = x W (+ bias)`, with `W` stored input-major (`[k, n]`,
-//! PyTorch's `[n, k]` weight transposed at load time) so that every kernel broadcasts one
-//! input value and multiplies it into a contiguous run of outputs.
+//! The engine's matrix product, `y = x W (+ bias)`, with `W` packed in panels of 32
+//! columns: panel `b` holds `W[i][32b..32b+32]` for every `i`, contiguously (the last
+//! panel zero-padded). A kernel then broadcasts one input value and multiplies it into a
+//! run of outputs while reading the weights strictly in order, which the hardware
+//! prefetchers follow; a batch-1 step is a pure stream of the weights.
 //!
 //! Three paths compute the same thing: portable Rust (the reference the others are tested
 //! against), AVX2+FMA, and AVX-512; [`matmul`] takes the best one [`cpu::detected`] allows.
@@ -8,173 +10,250 @@
 //! bytes).
 
 use crate::cpu::{self, Isa};
+use alloc::vec::Vec;
 
-/// Weights of a product, `[k, n]` with row stride `stride` (>= n).
-#[derive(Debug, Clone, Copy)]
-pub enum Weights<'a> {
-    /// f32 values.
-    F32(&'a [f32]),
-    /// IEEE half-precision bit patterns.
-    F16(&'a [u16]),
+/// Columns per panel.
+pub const PANEL: usize = 32;
+
+/// Elements of a `[k, n]` matrix once packed.
+pub fn packed_len(k: usize, n: usize) -> usize {
+    k * n.div_ceil(PANEL) * PANEL
 }
 
-impl Weights<'_> {
-    fn len(&self) -> usize {
-        match self {
-            Weights::F32(w) => w.len(),
-            Weights::F16(w) => w.len(),
+/// Packs `[k, n]` values given by `at(i, c)` into `dst` (of [`packed_len`] elements).
+pub fn pack_into<T: Copy + Default>(
+    dst: &mut [T],
+    k: usize,
+    n: usize,
+    at: impl Fn(usize, usize) -> T,
+) {
+    let panels = n.div_ceil(PANEL);
+    for b in 0..panels {
+        for i in 0..k {
+            let row = &mut dst[(b * k + i) * PANEL..(b * k + i + 1) * PANEL];
+            for (j, v) in row.iter_mut().enumerate() {
+                let c = b * PANEL + j;
+                *v = if c < n { at(i, c) } else { T::default() };
+            }
+        }
+    }
+}
+
+/// A packed `[k, n]` matrix.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Packed {
+    /// Rows (the inner dimension of the product).
+    pub k: usize,
+    /// Columns (outputs).
+    pub n: usize,
+    /// The panels.
+    pub data: PackedData,
+}
+
+/// Element type of a packed matrix.
+#[derive(Debug, Clone, PartialEq)]
+pub enum PackedData {
+    /// f32 values.
+    F32(Vec<f32>),
+    /// IEEE half-precision bit patterns.
+    F16(Vec<u16>),
+}
+
+impl Packed {
+    /// Packs a row-major `[k, n]` f32 matrix, keeping it f32 or rounding it to f16.
+    pub fn new(k: usize, n: usize, values: &[f32], f16: bool) -> Self {
+        let data = if f16 {
+            let mut d = alloc::vec![0u16; packed_len(k, n)];
+            pack_into(&mut d, k, n, |i, c| {
+                half::f16::from_f32(values[i * n + c]).to_bits()
+            });
+            PackedData::F16(d)
+        } else {
+            let mut d = alloc::vec![0.0f32; packed_len(k, n)];
+            pack_into(&mut d, k, n, |i, c| values[i * n + c]);
+            PackedData::F32(d)
+        };
+        Packed { k, n, data }
+    }
+
+    /// A borrowed view for [`matmul`].
+    pub fn view(&self) -> Weights<'_> {
+        match &self.data {
+            PackedData::F32(d) => Weights::F32 {
+                data: d,
+                k: self.k,
+                n: self.n,
+            },
+            PackedData::F16(d) => Weights::F16 {
+                data: d,
+                k: self.k,
+                n: self.n,
+            },
         }
     }
 
-    /// The same storage from element `at` on.
-    pub fn offset(self, at: usize) -> Self {
+    /// Bytes held (padding included: the kernels read it).
+    pub fn bytes(&self) -> usize {
+        match &self.data {
+            PackedData::F32(d) => 4 * d.len(),
+            PackedData::F16(d) => 2 * d.len(),
+        }
+    }
+}
+
+/// A borrowed packed `[k, n]` matrix.
+#[derive(Debug, Clone, Copy)]
+pub enum Weights<'a> {
+    /// f32 panels.
+    F32 {
+        /// [`packed_len`]`(k, n)` values.
+        data: &'a [f32],
+        /// Rows.
+        k: usize,
+        /// Columns.
+        n: usize,
+    },
+    /// f16 panels.
+    F16 {
+        /// [`packed_len`]`(k, n)` bit patterns.
+        data: &'a [u16],
+        /// Rows.
+        k: usize,
+        /// Columns.
+        n: usize,
+    },
+}
+
+impl Weights<'_> {
+    fn dims(&self) -> (usize, usize, usize) {
         match self {
-            Weights::F32(w) => Weights::F32(&w[at..]),
-            Weights::F16(w) => Weights::F16(&w[at..]),
+            Weights::F32 { data, k, n } => (data.len(), *k, *n),
+            Weights::F16 { data, k, n } => (data.len(), *k, *n),
         }
     }
 
     #[inline(always)]
-    fn get(&self, i: usize) -> f32 {
+    fn get(&self, i: usize, c: usize) -> f32 {
+        let at = |k: usize| ((c / PANEL) * k + i) * PANEL + c % PANEL;
         match self {
-            Weights::F32(w) => w[i],
-            Weights::F16(w) => half::f16::from_bits(w[i]).to_f32(),
+            Weights::F32 { data, k, .. } => data[at(*k)],
+            Weights::F16 { data, k, .. } => half::f16::from_bits(data[at(*k)]).to_f32(),
         }
     }
 }
 
-/// The shape of one product: `rows` input rows of `k` values (`x_stride` apart), `n`
-/// outputs per row (`y_stride` apart), weights row stride `w_stride`.
-#[derive(Debug, Clone, Copy)]
-pub struct Shape {
-    /// Input rows.
-    pub rows: usize,
-    /// Inner dimension.
-    pub k: usize,
-    /// Outputs per row.
-    pub n: usize,
-    /// Distance between input rows.
-    pub x_stride: usize,
-    /// Distance between weight rows.
-    pub w_stride: usize,
-    /// Distance between output rows.
-    pub y_stride: usize,
-}
-
-impl Shape {
-    /// Contiguous rows everywhere.
-    pub fn dense(rows: usize, k: usize, n: usize) -> Self {
-        Shape {
-            rows,
-            k,
-            n,
-            x_stride: k,
-            w_stride: n,
-            y_stride: n,
-        }
-    }
-
-    fn check(&self, x: usize, w: usize, y: usize, bias: Option<usize>) {
-        let need = |rows: usize, stride: usize, width: usize| {
-            if rows == 0 || width == 0 {
-                0
-            } else {
-                (rows - 1) * stride + width
-            }
-        };
-        assert!(
-            x >= need(self.rows, self.x_stride, self.k),
-            "matmul: input too short"
-        );
-        assert!(
-            w >= need(self.k, self.w_stride, self.n),
-            "matmul: weights too short"
-        );
-        assert!(
-            y >= need(self.rows, self.y_stride, self.n),
-            "matmul: output too short"
-        );
-        assert!(bias.is_none_or(|b| b >= self.n), "matmul: bias too short");
-        assert!(
-            self.x_stride >= self.k && self.w_stride >= self.n && self.y_stride >= self.n,
-            "matmul: strides"
-        );
-    }
-}
-
-/// `y[r, c] = (accumulate ? y[r, c] : 0) + bias[c] + sum_i x[r, i] * w[i, c]` on the best
-/// path of this CPU.
+/// `y[r, c] = (accumulate ? y[r, c] : 0) + bias[c] + sum_i x[r, i] * w[i, c]` for `rows`
+/// rows, `x` rows `x_stride` apart and `y` rows `y_stride` apart, on the best path.
 pub fn matmul(
     x: &[f32],
+    x_stride: usize,
+    rows: usize,
     w: Weights,
     bias: Option<&[f32]>,
     y: &mut [f32],
-    s: Shape,
+    y_stride: usize,
     accumulate: bool,
 ) {
-    matmul_with(cpu::detected(), x, w, bias, y, s, accumulate)
+    matmul_with(
+        cpu::detected(),
+        x,
+        x_stride,
+        rows,
+        w,
+        bias,
+        y,
+        y_stride,
+        accumulate,
+    )
 }
 
 /// [`matmul`] on a chosen path; a path above [`cpu::detected`] falls back to the best one.
+#[allow(clippy::too_many_arguments)]
 pub fn matmul_with(
     isa: Isa,
     x: &[f32],
+    x_stride: usize,
+    rows: usize,
     w: Weights,
     bias: Option<&[f32]>,
     y: &mut [f32],
-    s: Shape,
+    y_stride: usize,
     accumulate: bool,
 ) {
-    s.check(x.len(), w.len(), y.len(), bias.map(<[f32]>::len));
-    if s.rows == 0 || s.n == 0 {
+    let (len, k, n) = w.dims();
+    let need = |rows: usize, stride: usize, width: usize| {
+        if rows == 0 || width == 0 {
+            0
+        } else {
+            (rows - 1) * stride + width
+        }
+    };
+    assert!(len >= packed_len(k, n), "matmul: weights too short");
+    assert!(
+        x.len() >= need(rows, x_stride, k) && x_stride >= k,
+        "matmul: input too short"
+    );
+    assert!(
+        y.len() >= need(rows, y_stride, n) && y_stride >= n,
+        "matmul: output too short"
+    );
+    assert!(bias.is_none_or(|b| b.len() >= n), "matmul: bias too short");
+    if rows == 0 || n == 0 {
         return;
     }
     let isa = isa.min(cpu::detected());
     #[cfg(target_arch = "x86_64")]
     match isa {
-        // SAFETY: the CPU supports AVX-512 F/BW/VL (detected) and `check` proved every
-        // index the kernel touches lies inside its slice.
-        Isa::Avx512 => return unsafe { x86::avx512(x, w, bias, y, s, accumulate) },
+        // SAFETY: the CPU supports AVX-512 F/BW/VL (detected) and the asserts above prove
+        // that every element the kernel reads or writes lies inside its slice.
+        Isa::Avx512 => {
+            return unsafe { x86::avx512(x, x_stride, rows, w, bias, y, y_stride, accumulate) }
+        }
         // SAFETY: as above, for AVX2, FMA and F16C.
-        Isa::Avx2 => return unsafe { x86::avx2(x, w, bias, y, s, accumulate) },
+        Isa::Avx2 => {
+            return unsafe { x86::avx2(x, x_stride, rows, w, bias, y, y_stride, accumulate) }
+        }
         Isa::Portable => {}
     }
     let _ = isa;
-    portable(x, w, bias, y, s, accumulate, 0..s.n);
+    portable(x, x_stride, rows, w, bias, y, y_stride, accumulate);
 }
 
-/// The portable path, over the columns `cols` only (the SIMD paths use it for tails).
+#[allow(clippy::too_many_arguments)]
 fn portable(
     x: &[f32],
+    x_stride: usize,
+    rows: usize,
     w: Weights,
     bias: Option<&[f32]>,
     y: &mut [f32],
-    s: Shape,
+    y_stride: usize,
     accumulate: bool,
-    cols: core::ops::Range<usize>,
 ) {
-    for r in 0..s.rows {
-        let yr = &mut y[r * s.y_stride + cols.start..r * s.y_stride + cols.end];
+    let (_, k, n) = w.dims();
+    for r in 0..rows {
+        let yr = &mut y[r * y_stride..r * y_stride + n];
         if !accumulate {
             yr.iter_mut().for_each(|v| *v = 0.0);
         }
         if let Some(b) = bias {
-            yr.iter_mut()
-                .zip(&b[cols.clone()])
-                .for_each(|(v, b)| *v += b);
+            yr.iter_mut().zip(b).for_each(|(v, b)| *v += b);
         }
-        let xr = &x[r * s.x_stride..r * s.x_stride + s.k];
-        match w {
-            Weights::F32(wf) => {
-                for (i, xi) in xr.iter().enumerate() {
-                    let wr = &wf[i * s.w_stride + cols.start..i * s.w_stride + cols.end];
-                    yr.iter_mut().zip(wr).for_each(|(v, wv)| *v += xi * wv);
+        let xr = &x[r * x_stride..r * x_stride + k];
+        for b in 0..n.div_ceil(PANEL) {
+            let cols = &mut yr[b * PANEL..((b + 1) * PANEL).min(n)];
+            match w {
+                Weights::F32 { data, .. } => {
+                    for (i, xi) in xr.iter().enumerate() {
+                        let panel = &data[(b * k + i) * PANEL..(b * k + i) * PANEL + cols.len()];
+                        cols.iter_mut().zip(panel).for_each(|(v, p)| *v += xi * p);
+                    }
                 }
-            }
-            Weights::F16(_) => {
-                for (i, xi) in xr.iter().enumerate() {
-                    for (j, v) in yr.iter_mut().enumerate() {
-                        *v += xi * w.get(i * s.w_stride + cols.start + j);
+                Weights::F16 { .. } => {
+                    for (i, xi) in xr.iter().enumerate() {
+                        for (j, v) in cols.iter_mut().enumerate() {
+                            *v += xi * w.get(i, b * PANEL + j);
+                        }
                     }
                 }
             }
@@ -184,250 +263,280 @@ fn portable(
 
 #[cfg(target_arch = "x86_64")]
 mod x86 {
-    use super::{portable, Shape, Weights};
+    use super::{Weights, PANEL};
     use core::arch::x86_64::*;
 
-    /// One tile: `R` rows by `NB` vectors of 16 columns starting at column `c0`, lanes
-    /// past the end masked off.
-    #[inline(always)]
-    unsafe fn tile512<const R: usize, const NB: usize, const HALF: bool>(
+    /// What every tile of one product shares.
+    struct Job {
         x: *const f32,
+        x_stride: usize,
         w: *const u8,
+        k: usize,
+        n: usize,
         bias: *const f32,
         y: *mut f32,
-        s: &Shape,
-        r0: usize,
-        c0: usize,
-        masks: &[__mmask16; NB],
+        y_stride: usize,
         accumulate: bool,
+    }
+
+    #[inline(always)]
+    fn mask16(n: usize, c: usize) -> __mmask16 {
+        if c >= n {
+            0
+        } else if n - c >= 16 {
+            0xFFFF
+        } else {
+            ((1u32 << (n - c)) - 1) as __mmask16
+        }
+    }
+
+    /// `R` rows by `P` consecutive panels (2 registers each) from panel `b0`.
+    #[inline(always)]
+    unsafe fn tile512<const R: usize, const P: usize, const HALF: bool>(
+        j: &Job,
+        r0: usize,
+        b0: usize,
     ) {
-        // SAFETY (whole body): the caller guarantees the tile's rows and masked columns
-        // lie inside x, w, y and bias, as `Shape::check` established.
+        // SAFETY (whole body): rows r0..r0+R < rows and panels b0..b0+P hold k * 32
+        // elements each inside the packed weights; columns >= n are masked off for x, y
+        // and bias, as `matmul_with` asserted.
         unsafe {
-            let mut acc = [[_mm512_setzero_ps(); NB]; R];
+            let mut m = [[0 as __mmask16; 2]; P];
+            for (p, mp) in m.iter_mut().enumerate() {
+                mp[0] = mask16(j.n, (b0 + p) * PANEL);
+                mp[1] = mask16(j.n, (b0 + p) * PANEL + 16);
+            }
+            let mut acc = [[[_mm512_setzero_ps(); 2]; P]; R];
             for (r, row) in acc.iter_mut().enumerate() {
-                for (j, a) in row.iter_mut().enumerate() {
-                    let c = c0 + 16 * j;
-                    let mut v = _mm512_setzero_ps();
-                    if accumulate {
-                        v = _mm512_maskz_loadu_ps(masks[j], y.add((r0 + r) * s.y_stride + c));
+                for (p, pan) in row.iter_mut().enumerate() {
+                    for (h, a) in pan.iter_mut().enumerate() {
+                        let c = (b0 + p) * PANEL + 16 * h;
+                        let mut v = _mm512_setzero_ps();
+                        if j.accumulate {
+                            v = _mm512_maskz_loadu_ps(m[p][h], j.y.add((r0 + r) * j.y_stride + c));
+                        }
+                        if !j.bias.is_null() {
+                            v = _mm512_add_ps(v, _mm512_maskz_loadu_ps(m[p][h], j.bias.add(c)));
+                        }
+                        *a = v;
                     }
-                    if !bias.is_null() {
-                        v = _mm512_add_ps(v, _mm512_maskz_loadu_ps(masks[j], bias.add(c)));
-                    }
-                    *a = v;
                 }
             }
-            for i in 0..s.k {
-                let mut wv = [_mm512_setzero_ps(); NB];
-                for (j, v) in wv.iter_mut().enumerate() {
-                    let at = i * s.w_stride + c0 + 16 * j;
-                    *v = if HALF {
-                        _mm512_cvtph_ps(_mm256_maskz_loadu_epi16(
-                            masks[j],
-                            w.cast::<i16>().add(at).cast(),
-                        ))
-                    } else {
-                        _mm512_maskz_loadu_ps(masks[j], w.cast::<f32>().add(at))
-                    };
+            for i in 0..j.k {
+                let mut wv = [[_mm512_setzero_ps(); 2]; P];
+                for (p, pw) in wv.iter_mut().enumerate() {
+                    let at = ((b0 + p) * j.k + i) * PANEL;
+                    for (h, v) in pw.iter_mut().enumerate() {
+                        *v = if HALF {
+                            _mm512_cvtph_ps(_mm256_loadu_si256(
+                                j.w.cast::<u16>().add(at + 16 * h).cast(),
+                            ))
+                        } else {
+                            _mm512_loadu_ps(j.w.cast::<f32>().add(at + 16 * h))
+                        };
+                    }
                 }
                 for (r, row) in acc.iter_mut().enumerate() {
-                    let xb = _mm512_set1_ps(*x.add((r0 + r) * s.x_stride + i));
-                    for (a, v) in row.iter_mut().zip(&wv) {
-                        *a = _mm512_fmadd_ps(xb, *v, *a);
+                    let xb = _mm512_set1_ps(*j.x.add((r0 + r) * j.x_stride + i));
+                    for (pan, pw) in row.iter_mut().zip(&wv) {
+                        for (a, v) in pan.iter_mut().zip(pw) {
+                            *a = _mm512_fmadd_ps(xb, *v, *a);
+                        }
                     }
                 }
             }
             for (r, row) in acc.iter().enumerate() {
-                for (j, a) in row.iter().enumerate() {
-                    _mm512_mask_storeu_ps(y.add((r0 + r) * s.y_stride + c0 + 16 * j), masks[j], *a);
+                for (p, pan) in row.iter().enumerate() {
+                    for (h, a) in pan.iter().enumerate() {
+                        let c = (b0 + p) * PANEL + 16 * h;
+                        _mm512_mask_storeu_ps(j.y.add((r0 + r) * j.y_stride + c), m[p][h], *a);
+                    }
                 }
             }
         }
     }
 
     #[inline(always)]
-    unsafe fn run512<const HALF: bool>(
-        x: *const f32,
-        w: *const u8,
-        bias: *const f32,
-        y: *mut f32,
-        s: &Shape,
-        acc: bool,
-    ) {
-        let mask = |c: usize| -> __mmask16 {
-            if c >= s.n {
-                0
-            } else if s.n - c >= 16 {
-                0xFFFF
-            } else {
-                ((1u32 << (s.n - c)) - 1) as __mmask16
-            }
-        };
-        // SAFETY (whole body): tiles cover rows < s.rows and mask off columns >= s.n.
+    unsafe fn run512<const HALF: bool>(j: &Job, rows: usize) {
+        let panels = j.n.div_ceil(PANEL);
+        // SAFETY (whole body): every tile stays inside rows and panels.
         unsafe {
-            if s.rows < 4 {
-                // Few rows: wide tiles keep enough independent accumulators in flight.
-                let mut c0 = 0;
-                while c0 < s.n {
-                    let m = [mask(c0), mask(c0 + 16), mask(c0 + 32), mask(c0 + 48)];
-                    for r in 0..s.rows {
-                        tile512::<1, 4, HALF>(x, w, bias, y, s, r, c0, &m, acc);
+            if rows < 4 {
+                // Few rows: two panels at a time keep four accumulators in flight.
+                for r in 0..rows {
+                    let mut b = 0;
+                    while b + 2 <= panels {
+                        tile512::<1, 2, HALF>(j, r, b);
+                        b += 2;
                     }
-                    c0 += 64;
+                    if b < panels {
+                        tile512::<1, 1, HALF>(j, r, b);
+                    }
                 }
                 return;
             }
-            let mut c0 = 0;
-            while c0 < s.n {
-                let m = [mask(c0), mask(c0 + 16)];
+            for b in 0..panels {
                 let mut r0 = 0;
-                while r0 + 6 <= s.rows {
-                    tile512::<6, 2, HALF>(x, w, bias, y, s, r0, c0, &m, acc);
+                while r0 + 6 <= rows {
+                    tile512::<6, 1, HALF>(j, r0, b);
                     r0 += 6;
                 }
-                match s.rows - r0 {
-                    5 => tile512::<5, 2, HALF>(x, w, bias, y, s, r0, c0, &m, acc),
-                    4 => tile512::<4, 2, HALF>(x, w, bias, y, s, r0, c0, &m, acc),
-                    3 => tile512::<3, 2, HALF>(x, w, bias, y, s, r0, c0, &m, acc),
-                    2 => tile512::<2, 2, HALF>(x, w, bias, y, s, r0, c0, &m, acc),
-                    1 => tile512::<1, 2, HALF>(x, w, bias, y, s, r0, c0, &m, acc),
+                match rows - r0 {
+                    5 => tile512::<5, 1, HALF>(j, r0, b),
+                    4 => tile512::<4, 1, HALF>(j, r0, b),
+                    3 => tile512::<3, 1, HALF>(j, r0, b),
+                    2 => tile512::<2, 1, HALF>(j, r0, b),
+                    1 => tile512::<1, 1, HALF>(j, r0, b),
                     _ => {}
                 }
-                c0 += 32;
             }
         }
     }
 
+    fn job(
+        x: &[f32],
+        x_stride: usize,
+        w: &Weights,
+        bias: Option<&[f32]>,
+        y: &mut [f32],
+        y_stride: usize,
+        accumulate: bool,
+    ) -> (Job, bool) {
+        let (wp, k, n, half): (*const u8, usize, usize, bool) = match *w {
+            Weights::F32 { data, k, n } => (data.as_ptr().cast(), k, n, false),
+            Weights::F16 { data, k, n } => (data.as_ptr().cast(), k, n, true),
+        };
+        let bias = bias.map_or(core::ptr::null(), <[f32]>::as_ptr);
+        (
+            Job {
+                x: x.as_ptr(),
+                x_stride,
+                w: wp,
+                k,
+                n,
+                bias,
+                y: y.as_mut_ptr(),
+                y_stride,
+                accumulate,
+            },
+            half,
+        )
+    }
+
+    #[allow(clippy::too_many_arguments)]
     #[target_feature(enable = "avx512f,avx512bw,avx512vl,fma,f16c")]
     pub(super) unsafe fn avx512(
         x: &[f32],
+        x_stride: usize,
+        rows: usize,
         w: Weights,
         bias: Option<&[f32]>,
         y: &mut [f32],
-        s: Shape,
+        y_stride: usize,
         acc: bool,
     ) {
-        let b = bias.map_or(core::ptr::null(), <[f32]>::as_ptr);
+        let (j, half) = job(x, x_stride, &w, bias, y, y_stride, acc);
         // SAFETY: the caller checked the shapes and the CPU features.
         unsafe {
-            match w {
-                Weights::F32(wf) => {
-                    run512::<false>(x.as_ptr(), wf.as_ptr().cast(), b, y.as_mut_ptr(), &s, acc)
-                }
-                Weights::F16(wh) => {
-                    run512::<true>(x.as_ptr(), wh.as_ptr().cast(), b, y.as_mut_ptr(), &s, acc)
-                }
+            if half {
+                run512::<true>(&j, rows)
+            } else {
+                run512::<false>(&j, rows)
             }
         }
     }
 
-    /// AVX2 tile: `R` rows by `NB` vectors of 8 full columns.
+    /// AVX2 tile: `R` rows by one panel (4 registers of 8). The last panel's tail columns
+    /// go through a bounce buffer, since AVX2 has no cheap masked load and store.
     #[inline(always)]
-    unsafe fn tile256<const R: usize, const NB: usize, const HALF: bool>(
-        x: *const f32,
-        w: *const u8,
-        bias: *const f32,
-        y: *mut f32,
-        s: &Shape,
-        r0: usize,
-        c0: usize,
-        accumulate: bool,
-    ) {
-        // SAFETY (whole body): the caller guarantees the tile lies inside every slice.
+    unsafe fn tile256<const R: usize, const HALF: bool>(j: &Job, r0: usize, b: usize) {
+        // SAFETY (whole body): rows and the panel lie inside the slices; the columns past
+        // n are read and written only in the local bounce buffers.
         unsafe {
-            let mut acc = [[_mm256_setzero_ps(); NB]; R];
+            let c0 = b * PANEL;
+            let valid = (j.n - c0).min(PANEL);
+            let mut acc = [[_mm256_setzero_ps(); 4]; R];
             for (r, row) in acc.iter_mut().enumerate() {
-                for (j, a) in row.iter_mut().enumerate() {
-                    let c = c0 + 8 * j;
-                    let mut v = _mm256_setzero_ps();
-                    if accumulate {
-                        v = _mm256_loadu_ps(y.add((r0 + r) * s.y_stride + c));
+                let mut init = [0.0f32; PANEL];
+                for (c, v) in init.iter_mut().enumerate().take(valid) {
+                    if j.accumulate {
+                        *v = *j.y.add((r0 + r) * j.y_stride + c0 + c);
                     }
-                    if !bias.is_null() {
-                        v = _mm256_add_ps(v, _mm256_loadu_ps(bias.add(c)));
+                    if !j.bias.is_null() {
+                        *v += *j.bias.add(c0 + c);
                     }
-                    *a = v;
+                }
+                for (h, a) in row.iter_mut().enumerate() {
+                    *a = _mm256_loadu_ps(init.as_ptr().add(8 * h));
                 }
             }
-            for i in 0..s.k {
-                let mut wv = [_mm256_setzero_ps(); NB];
-                for (j, v) in wv.iter_mut().enumerate() {
-                    let at = i * s.w_stride + c0 + 8 * j;
+            for i in 0..j.k {
+                let at = (b * j.k + i) * PANEL;
+                let mut wv = [_mm256_setzero_ps(); 4];
+                for (h, v) in wv.iter_mut().enumerate() {
                     *v = if HALF {
-                        _mm256_cvtph_ps(_mm_loadu_si128(w.cast::<i16>().add(at).cast()))
+                        _mm256_cvtph_ps(_mm_loadu_si128(j.w.cast::<u16>().add(at + 8 * h).cast()))
                     } else {
-                        _mm256_loadu_ps(w.cast::<f32>().add(at))
+                        _mm256_loadu_ps(j.w.cast::<f32>().add(at + 8 * h))
                     };
                 }
                 for (r, row) in acc.iter_mut().enumerate() {
-                    let xb = _mm256_set1_ps(*x.add((r0 + r) * s.x_stride + i));
+                    let xb = _mm256_set1_ps(*j.x.add((r0 + r) * j.x_stride + i));
                     for (a, v) in row.iter_mut().zip(&wv) {
                         *a = _mm256_fmadd_ps(xb, *v, *a);
                     }
                 }
             }
             for (r, row) in acc.iter().enumerate() {
-                for (j, a) in row.iter().enumerate() {
-                    _mm256_storeu_ps(y.add((r0 + r) * s.y_stride + c0 + 8 * j), *a);
+                let mut out = [0.0f32; PANEL];
+                for (h, a) in row.iter().enumerate() {
+                    _mm256_storeu_ps(out.as_mut_ptr().add(8 * h), *a);
+                }
+                for (c, v) in out.iter().enumerate().take(valid) {
+                    *j.y.add((r0 + r) * j.y_stride + c0 + c) = *v;
                 }
             }
         }
     }
 
     #[inline(always)]
-    unsafe fn run256<const HALF: bool>(
-        x: *const f32,
-        w: *const u8,
-        bias: *const f32,
-        y: *mut f32,
-        s: &Shape,
-        acc: bool,
-    ) -> usize {
-        // Full 16-column blocks only; the caller finishes the tail columns.
-        let full = s.n / 16 * 16;
-        // SAFETY (whole body): tiles cover rows < s.rows and columns < full <= s.n.
+    unsafe fn run256<const HALF: bool>(j: &Job, rows: usize) {
+        // SAFETY (whole body): every tile stays inside rows and panels.
         unsafe {
-            let mut c0 = 0;
-            while c0 < full {
+            for b in 0..j.n.div_ceil(PANEL) {
                 let mut r0 = 0;
-                while r0 + 6 <= s.rows {
-                    tile256::<6, 2, HALF>(x, w, bias, y, s, r0, c0, acc);
-                    r0 += 6;
+                while r0 + 3 <= rows {
+                    tile256::<3, HALF>(j, r0, b);
+                    r0 += 3;
                 }
-                while r0 < s.rows {
-                    tile256::<1, 2, HALF>(x, w, bias, y, s, r0, c0, acc);
+                while r0 < rows {
+                    tile256::<1, HALF>(j, r0, b);
                     r0 += 1;
                 }
-                c0 += 16;
             }
         }
-        full
     }
 
+    #[allow(clippy::too_many_arguments)]
     #[target_feature(enable = "avx2,fma,f16c")]
     pub(super) unsafe fn avx2(
         x: &[f32],
+        x_stride: usize,
+        rows: usize,
         w: Weights,
         bias: Option<&[f32]>,
         y: &mut [f32],
-        s: Shape,
+        y_stride: usize,
         acc: bool,
     ) {
-        let b = bias.map_or(core::ptr::null(), <[f32]>::as_ptr);
+        let (j, half) = job(x, x_stride, &w, bias, y, y_stride, acc);
         // SAFETY: the caller checked the shapes and the CPU features.
-        let done = unsafe {
-            match w {
-                Weights::F32(wf) => {
-                    run256::<false>(x.as_ptr(), wf.as_ptr().cast(), b, y.as_mut_ptr(), &s, acc)
-                }
-                Weights::F16(wh) => {
-                    run256::<true>(x.as_ptr(), wh.as_ptr().cast(), b, y.as_mut_ptr(), &s, acc)
-                }
+        unsafe {
+            if half {
+                run256::<true>(&j, rows)
+            } else {
+                run256::<false>(&j, rows)
             }
-        };
-        if done < s.n {
-            portable(x, w, bias, y, s, acc, done..s.n);
         }
     }
 }

@@ -3,41 +3,15 @@
 
 use crate::config::{Activation, BranchConfig, ModelConfig};
 use crate::kernels;
-use crate::matmul::{matmul, Shape, Weights};
+use crate::matmul::{matmul, pack_into, packed_len, Packed, Weights};
 use alloc::vec::Vec;
 
-/// The storage of a weight matrix.
-#[derive(Debug, Clone, PartialEq)]
-pub enum Storage {
-    /// f32 values.
-    F32(Vec<f32>),
-    /// IEEE half-precision bit patterns (kept from an f16 file: half the bytes to stream).
-    F16(Vec<u16>),
-}
-
-impl Storage {
-    /// The kernels' view.
-    pub fn weights(&self) -> Weights<'_> {
-        match self {
-            Storage::F32(v) => Weights::F32(v),
-            Storage::F16(v) => Weights::F16(v),
-        }
-    }
-
-    /// Bytes held.
-    pub fn bytes(&self) -> usize {
-        match self {
-            Storage::F32(v) => 4 * v.len(),
-            Storage::F16(v) => 2 * v.len(),
-        }
-    }
-}
-
-/// A PyTorch `Linear` with its weight stored transposed: `weight_t` is `[inp, out]`.
+/// A PyTorch `Linear` with its weight transposed to `[inp, out]` and packed for the
+/// kernels ([`crate::matmul`]).
 #[derive(Debug, Clone)]
 pub struct Linear {
-    /// `[inp, out]`: PyTorch's `[out, inp]` weight, transposed.
-    pub weight_t: Storage,
+    /// PyTorch's `[out, inp]` weight as a packed `[inp, out]` matrix.
+    pub weight: Packed,
     /// `[out]`, absent where the configuration says no bias.
     pub bias: Option<Vec<f32>>,
     /// Input features.
@@ -58,43 +32,21 @@ impl Linear {
         y_stride: usize,
         accumulate: bool,
     ) {
-        self.forward_cols(0, self.out, x, x_stride, rows, y, y_stride, accumulate)
-    }
-
-    /// As [`Linear::forward`], for output features `lo..hi` only (written from `y[0]`).
-    pub fn forward_cols(
-        &self,
-        lo: usize,
-        hi: usize,
-        x: &[f32],
-        x_stride: usize,
-        rows: usize,
-        y: &mut [f32],
-        y_stride: usize,
-        accumulate: bool,
-    ) {
-        let s = Shape {
-            rows,
-            k: self.inp,
-            n: hi - lo,
-            x_stride,
-            w_stride: self.out,
-            y_stride,
-        };
-        let bias = self.bias.as_ref().map(|b| &b[lo..hi]);
         matmul(
             x,
-            self.weight_t.weights().offset(lo),
-            bias,
+            x_stride,
+            rows,
+            self.weight.view(),
+            self.bias.as_deref(),
             y,
-            s,
+            y_stride,
             accumulate,
         );
     }
 
     /// Bytes of weights and bias.
     pub fn bytes(&self) -> usize {
-        self.weight_t.bytes() + self.bias.as_ref().map_or(0, |b| 4 * b.len())
+        self.weight.bytes() + self.bias.as_ref().map_or(0, |b| 4 * b.len())
     }
 }
 
@@ -180,8 +132,12 @@ impl Branch {
 /// One post-norm transformer encoder layer (PyTorch `TransformerEncoderLayer`, GELU).
 #[derive(Debug, Clone)]
 pub struct Layer {
-    /// Packed q, k, v projection (PyTorch `[3E, E]`, stored `[E, 3E]`) with bias `[3E]`.
-    pub in_proj: Linear,
+    /// The query third of PyTorch's packed `in_proj_weight` / `in_proj_bias`.
+    pub q_proj: Linear,
+    /// The key third.
+    pub k_proj: Linear,
+    /// The value third.
+    pub v_proj: Linear,
     /// `[E, E]` with bias.
     pub out_proj: Linear,
     /// `[nhid, E]` with bias.
@@ -210,23 +166,40 @@ pub struct Model {
 /// Scratch for one run of layers over `rows` tokens attending to `keys` key rows.
 #[derive(Debug, Clone, Default)]
 pub struct LayerScratch {
-    pub(crate) qkv: Vec<f32>,
+    pub(crate) q: Vec<f32>,
+    pub(crate) k: Vec<f32>,
+    pub(crate) v: Vec<f32>,
     pub(crate) attn: Vec<f32>,
     pub(crate) ffn: Vec<f32>,
     pub(crate) scores: Vec<f32>,
     pub(crate) keys_t: Vec<f32>,
+    pub(crate) values_p: Vec<f32>,
+}
+
+/// Elements of one head's packed transposed keys for `keys` context tokens.
+pub fn head_keys_len(config: &ModelConfig, keys: usize) -> usize {
+    packed_len(config.head_dim(), keys)
+}
+
+/// Elements of one head's packed values for `keys` context tokens.
+pub fn head_values_len(config: &ModelConfig, keys: usize) -> usize {
+    packed_len(keys, config.head_dim())
 }
 
 impl LayerScratch {
-    /// Grows the buffers for `rows` tokens and `keys` keys (allocates only when growing).
+    /// Grows the buffers for `rows` tokens and `keys` keys (allocates only when growing);
+    /// `full` also sizes the key and value projections of a full forward.
     pub fn reserve(&mut self, config: &ModelConfig, rows: usize, keys: usize, full: bool) {
         let e = config.emsize;
-        grow(&mut self.qkv, rows * if full { 3 * e } else { e });
+        grow(&mut self.q, rows * e);
         grow(&mut self.attn, rows * e);
         grow(&mut self.ffn, rows * config.nhid);
         grow(&mut self.scores, rows * keys);
         if full {
-            grow(&mut self.keys_t, config.head_dim() * keys);
+            grow(&mut self.k, keys * e);
+            grow(&mut self.v, keys * e);
+            grow(&mut self.keys_t, head_keys_len(config, keys));
+            grow(&mut self.values_p, head_values_len(config, keys));
         }
     }
 }
@@ -247,9 +220,9 @@ impl Layer {
         kernels::layer_norm_rows(h, &self.norm2.0, &self.norm2.1, eps);
     }
 
-    /// Attention of `rows` queries (`q`, row stride `q_stride`) of one head against keys
-    /// stored transposed (`[d, keys]`) and values (`v`, row stride `v_stride`), written to
-    /// the head's columns of `s.attn`.
+    /// Attention of `rows` queries (`q`, row stride `q_stride`, the head's columns from
+    /// `head * d`) against one head's packed transposed keys and packed values, written to
+    /// the head's columns of `attn`.
     #[allow(clippy::too_many_arguments)]
     fn attend(
         config: &ModelConfig,
@@ -257,8 +230,7 @@ impl Layer {
         q: &[f32],
         q_stride: usize,
         keys_t: &[f32],
-        v: &[f32],
-        v_stride: usize,
+        values: &[f32],
         rows: usize,
         keys: usize,
         scores: &mut [f32],
@@ -266,45 +238,43 @@ impl Layer {
     ) {
         let (e, d) = (config.emsize, config.head_dim());
         let scores = &mut scores[..rows * keys];
-        let sq = Shape {
-            rows,
+        let kt = Weights::F32 {
+            data: keys_t,
             k: d,
             n: keys,
-            x_stride: q_stride,
-            w_stride: keys,
-            y_stride: keys,
         };
         matmul(
             &q[head * d..],
-            Weights::F32(keys_t),
+            q_stride,
+            rows,
+            kt,
             None,
             scores,
-            sq,
+            keys,
             false,
         );
         kernels::softmax_rows(scores, keys, 1.0 / libm::sqrtf(d as f32));
-        let sv = Shape {
-            rows,
+        let vp = Weights::F32 {
+            data: values,
             k: keys,
             n: d,
-            x_stride: keys,
-            w_stride: v_stride,
-            y_stride: e,
         };
         matmul(
             scores,
-            Weights::F32(&v[head * d..]),
+            keys,
+            rows,
+            vp,
             None,
             &mut attn[head * d..],
-            sv,
+            e,
             false,
         );
     }
 
     /// Full layer over `rows` tokens whose first `keys` rows are the context: every token
     /// attends to the context tokens only (the PFN mask). `h` is updated in place and, if
-    /// given, the context's keys (transposed per head, `[heads, d, keys]`) and values
-    /// (`[keys, E]`) are stored.
+    /// given, the context's keys (per head, transposed and packed, [`head_keys_len`]
+    /// each) and values (per head, packed, [`head_values_len`] each) are stored.
     pub fn forward_full(
         &self,
         config: &ModelConfig,
@@ -315,44 +285,44 @@ impl Layer {
         mut kv_out: Option<(&mut [f32], &mut [f32])>,
     ) {
         let (e, d) = (config.emsize, config.head_dim());
-        let qkv = &mut s.qkv[..rows * 3 * e];
-        self.in_proj.forward(h, e, rows, qkv, 3 * e, false);
+        let (kl, vl) = (head_keys_len(config, keys), head_values_len(config, keys));
+        self.q_proj
+            .forward(h, e, rows, &mut s.q[..rows * e], e, false);
+        self.k_proj
+            .forward(h, e, keys, &mut s.k[..keys * e], e, false);
+        self.v_proj
+            .forward(h, e, keys, &mut s.v[..keys * e], e, false);
         for head in 0..config.nhead {
-            let kt = &mut s.keys_t[..d * keys];
-            for j in 0..keys {
-                for c in 0..d {
-                    kt[c * keys + j] = qkv[j * 3 * e + e + head * d + c];
-                }
-            }
-            if let Some((k_out, _)) = kv_out.as_mut() {
-                k_out[head * d * keys..(head + 1) * d * keys].copy_from_slice(kt);
+            let (kbuf, vbuf) = (&s.k, &s.v);
+            pack_into(&mut s.keys_t[..kl], d, keys, |i, c| {
+                kbuf[c * e + head * d + i]
+            });
+            pack_into(&mut s.values_p[..vl], keys, d, |i, c| {
+                vbuf[i * e + head * d + c]
+            });
+            if let Some((k_out, v_out)) = kv_out.as_mut() {
+                k_out[head * kl..(head + 1) * kl].copy_from_slice(&s.keys_t[..kl]);
+                v_out[head * vl..(head + 1) * vl].copy_from_slice(&s.values_p[..vl]);
             }
             Self::attend(
                 config,
                 head,
-                qkv,
-                3 * e,
-                kt,
-                &qkv[2 * e..],
-                3 * e,
+                &s.q,
+                e,
+                &s.keys_t[..kl],
+                &s.values_p[..vl],
                 rows,
                 keys,
                 &mut s.scores,
                 &mut s.attn,
             );
         }
-        if let Some((_, v_out)) = kv_out {
-            for j in 0..keys {
-                v_out[j * e..(j + 1) * e]
-                    .copy_from_slice(&qkv[j * 3 * e + 2 * e..j * 3 * e + 3 * e]);
-            }
-        }
         self.finish(config, h, rows, s);
     }
 
-    /// Layer for query tokens only, against the context's cached keys (`[heads, d, keys]`)
-    /// and values (`[keys, E]`). Only the query third of the in-projection is computed:
-    /// a query needs no key or value of its own.
+    /// Layer for query tokens only, against the context's cached keys and values (laid
+    /// out as [`Layer::forward_full`] stores them). A query needs no key or value of its
+    /// own, so only the query projection runs.
     pub fn forward_cached(
         &self,
         config: &ModelConfig,
@@ -363,19 +333,20 @@ impl Layer {
         keys: usize,
         s: &mut LayerScratch,
     ) {
-        let (e, d) = (config.emsize, config.head_dim());
-        let q = &mut s.qkv[..rows * e];
-        self.in_proj.forward_cols(0, e, h, e, rows, q, e, false);
+        let e = config.emsize;
+        let (kl, vl) = (head_keys_len(config, keys), head_values_len(config, keys));
+        self.q_proj
+            .forward(h, e, rows, &mut s.q[..rows * e], e, false);
         for head in 0..config.nhead {
-            let kt = &keys_t[head * d * keys..(head + 1) * d * keys];
+            let kt = &keys_t[head * kl..(head + 1) * kl];
+            let vp = &values[head * vl..(head + 1) * vl];
             Self::attend(
                 config,
                 head,
-                q,
+                &s.q,
                 e,
                 kt,
-                values,
-                e,
+                vp,
                 rows,
                 keys,
                 &mut s.scores,
@@ -385,11 +356,13 @@ impl Layer {
         self.finish(config, h, rows, s);
     }
 
-    /// Bytes of parameters a query reads: the q third of the in-projection, the rest whole.
+    /// Bytes of parameters a query reads (not the key and value projections).
     pub fn query_bytes(&self, config: &ModelConfig) -> usize {
-        let e = config.emsize;
-        let inproj = self.in_proj.weight_t.bytes() / 3 + 4 * e;
-        inproj + self.out_proj.bytes() + self.linear1.bytes() + self.linear2.bytes() + 16 * e
+        self.q_proj.bytes()
+            + self.out_proj.bytes()
+            + self.linear1.bytes()
+            + self.linear2.bytes()
+            + 16 * config.emsize
     }
 }
 
@@ -462,7 +435,7 @@ impl Model {
     /// Builds an all-zero model of a configuration; the loader fills it.
     pub(crate) fn zeros(config: ModelConfig) -> Self {
         let lin = |inp: usize, out: usize, bias: bool| Linear {
-            weight_t: Storage::F32(alloc::vec![0.0; inp * out]),
+            weight: Packed::new(inp, out, &alloc::vec![0.0; inp * out], false),
             bias: if bias {
                 Some(alloc::vec![0.0; out])
             } else {
@@ -491,7 +464,9 @@ impl Model {
         ];
         let layers = (0..config.nlayers)
             .map(|_| Layer {
-                in_proj: lin(e, 3 * e, true),
+                q_proj: lin(e, e, true),
+                k_proj: lin(e, e, true),
+                v_proj: lin(e, e, true),
                 out_proj: lin(e, e, true),
                 linear1: lin(e, config.nhid, true),
                 linear2: lin(config.nhid, e, true),
@@ -523,7 +498,7 @@ impl Model {
         }
         fn linear_field<'a>(lin: &'a mut Linear, field: &str) -> Option<Parameter<'a>> {
             match field {
-                "weight" => Some(Parameter::Matrix(&mut lin.weight_t)),
+                "weight" => Some(Parameter::Matrix(&mut lin.weight)),
                 "bias" => lin.bias.as_mut().map(Parameter::Vector),
                 _ => None,
             }
@@ -542,8 +517,8 @@ impl Model {
         let (idx, field) = rest.split_once('.')?;
         let layer = self.layers.get_mut(idx.parse::<usize>().ok()?)?;
         match field {
-            "self_attn.in_proj_weight" => linear_field(&mut layer.in_proj, "weight"),
-            "self_attn.in_proj_bias" => linear_field(&mut layer.in_proj, "bias"),
+            "self_attn.in_proj_weight" => Some(Parameter::InProjWeight(layer)),
+            "self_attn.in_proj_bias" => Some(Parameter::InProjBias(layer)),
             "self_attn.out_proj.weight" => linear_field(&mut layer.out_proj, "weight"),
             "self_attn.out_proj.bias" => linear_field(&mut layer.out_proj, "bias"),
             "linear1.weight" => linear_field(&mut layer.linear1, "weight"),
@@ -561,8 +536,12 @@ impl Model {
 
 /// Where the loader puts one tensor.
 pub(crate) enum Parameter<'a> {
-    /// A Linear weight, stored transposed.
-    Matrix(&'a mut Storage),
+    /// A Linear weight, stored transposed and packed.
+    Matrix(&'a mut Packed),
+    /// PyTorch's packed `[3E, E]` q, k, v weight, split into three Linears.
+    InProjWeight(&'a mut Layer),
+    /// PyTorch's packed `[3E]` q, k, v bias.
+    InProjBias(&'a mut Layer),
     /// A bias or LayerNorm vector.
     Vector(&'a mut Vec<f32>),
 }

@@ -2,8 +2,17 @@
 //! portable one (and the portable one with a plain triple loop).
 
 use oswm_infer::cpu::{self, Isa};
-use oswm_infer::matmul::{matmul_with, Shape, Weights};
+use oswm_infer::matmul::{matmul_with, Packed};
 use proptest::prelude::*;
+
+#[derive(Clone, Copy)]
+struct Shape {
+    rows: usize,
+    k: usize,
+    n: usize,
+    x_stride: usize,
+    y_stride: usize,
+}
 
 fn reference(
     x: &[f32],
@@ -23,7 +32,7 @@ fn reference(
             };
             v += bias.map_or(0.0, |b| b[c] as f64);
             for i in 0..s.k {
-                v += x[r * s.x_stride + i] as f64 * w[i * s.w_stride + c] as f64;
+                v += x[r * s.x_stride + i] as f64 * w[i * s.n + c] as f64;
             }
             y[r * s.y_stride + c] = v as f32;
         }
@@ -36,30 +45,29 @@ proptest! {
 
     #[test]
     fn all_paths_match_the_reference(
-        rows in 1usize..14, k in 1usize..70, n in 1usize..80,
-        xpad in 0usize..3, wpad in 0usize..3, ypad in 0usize..3,
+        rows in 1usize..14, k in 1usize..70, n in 1usize..100,
+        xpad in 0usize..3, ypad in 0usize..3,
         acc in any::<bool>(), with_bias in any::<bool>(), half in any::<bool>(), seed in any::<u64>(),
     ) {
-        let s = Shape { rows, k, n, x_stride: k + xpad, w_stride: n + wpad, y_stride: n + ypad };
+        let s = Shape { rows, k, n, x_stride: k + xpad, y_stride: n + ypad };
         let mut state = seed | 1;
         let mut next = || {
             state ^= state << 13; state ^= state >> 7; state ^= state << 17;
             ((state >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
         };
         let x: Vec<f32> = (0..rows * s.x_stride).map(|_| next()).collect();
-        let mut w: Vec<f32> = (0..k * s.w_stride).map(|_| next()).collect();
-        let bits: Vec<u16> = w.iter().map(|v| half::f16::from_f32(*v).to_bits()).collect();
+        let mut w: Vec<f32> = (0..k * n).map(|_| next()).collect();
         if half {
-            w = bits.iter().map(|b| half::f16::from_bits(*b).to_f32()).collect();
+            w = w.iter().map(|v| half::f16::from_f32(*v).to_f32()).collect();
         }
+        let packed = Packed::new(k, n, &w, half);
         let bias: Vec<f32> = (0..n).map(|_| next()).collect();
         let y0: Vec<f32> = (0..rows * s.y_stride).map(|_| next()).collect();
         let b = with_bias.then_some(bias.as_slice());
         let want = reference(&x, &w, b, &y0, s, acc);
         for isa in cpu::available() {
             let mut y = y0.clone();
-            let weights = if half { Weights::F16(&bits) } else { Weights::F32(&w) };
-            matmul_with(isa, &x, weights, b, &mut y, s, acc);
+            matmul_with(isa, &x, s.x_stride, rows, packed.view(), b, &mut y, s.y_stride, acc);
             for (i, (g, e)) in y.iter().zip(&want).enumerate() {
                 prop_assert!((g - e).abs() <= 1e-5 * (1.0 + k as f32), "{isa:?} element {i}: {g} vs {e}");
             }

@@ -1,5 +1,6 @@
 //! One module per subcommand; every error is a one-line message.
 
+mod bench;
 mod inspect;
 mod predict;
 mod prior;
@@ -57,6 +58,16 @@ enum Command {
         #[arg(long)]
         max_steps: Option<u64>,
     },
+    /// Benchmark world-model stepping on one thread: the paper's size with random
+    /// weights (f32 and f16) and a model file, against this machine's limits.
+    Bench {
+        /// Model file (default: the shipped default model).
+        #[arg(long, default_value = "models/default/model.safetensors")]
+        model: PathBuf,
+        /// Skip the paper-size model.
+        #[arg(long)]
+        no_paper: bool,
+    },
     /// The synthetic prior.
     Prior {
         #[command(subcommand)]
@@ -82,6 +93,7 @@ pub fn run(cli: Cli) -> Result<(), String> {
             max_steps,
         } => train::run(&config, &out, resume, max_steps),
         Command::Prior { command } => prior::run(command),
+        Command::Bench { model, no_paper } => bench::run(&model, no_paper),
     }
 }
 

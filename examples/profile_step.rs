@@ -1,0 +1,27 @@
+//! Profiling aid: repeats cached paper-size steps at a given batch size.
+//! `cargo run --release --example profile_step -- 64`
+use oswm_infer::{config::ModelConfig, Context, Model, Workspace};
+use oswm_train::export::{to_safetensors, ExportDtype};
+use oswm_train::network::Network;
+use oswm_train::params::{init_params, Init};
+
+fn main() {
+    let b: usize = std::env::args()
+        .nth(1)
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(64);
+    let net = Network::new(ModelConfig::paper());
+    let p = init_params(&net, Init::NonZero, 0);
+    let model = Model::from_safetensors(&to_safetensors(&net, &p, ExportDtype::F32)).unwrap();
+    let ctx = Context::encode(&model, &oswm::bench::transitions(1000, 1)).unwrap();
+    let q = oswm::bench::transitions(b, 2);
+    let s: Vec<f32> = (0..b).flat_map(|i| q.state(i).to_vec()).collect();
+    let a: Vec<f32> = (0..b).flat_map(|i| q.action(i).to_vec()).collect();
+    let mut ws = Workspace::with_capacity(&model, &ctx, b);
+    let (mut ns, mut r) = (vec![0.0; 4 * b], vec![0.0; b]);
+    let t = std::time::Instant::now();
+    for _ in 0..(2000 / b).max(20) {
+        ws.predict(&model, &ctx, &s, &a, &mut ns, &mut r).unwrap();
+    }
+    println!("{:?}", t.elapsed());
+}

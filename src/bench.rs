@@ -1,0 +1,206 @@
+//! The world-model stepping benchmark (`oswm bench`, `cargo bench --bench engine`): on one
+//! thread, for a model, the context encoding, the cached step at batch 1, 8 and 64, the
+//! naive full-recompute step of the reference, and two machine limits measured in the
+//! same run: the time to stream the bytes a batch-1 step reads, and the f32 matmul peak.
+
+use oswm_infer::{predict_naive, ActionSpace, Context, Model, Transitions, Workspace};
+use oswm_train::rng::Rng;
+use std::time::Instant;
+
+/// Context transitions of the benchmark (SPEC §6: 1,000).
+pub const CONTEXT: usize = 1000;
+/// State and action dims of the benchmark's environment (CartPole's shape).
+const STATE_DIMS: usize = 4;
+
+/// Median wall time of `f` over `reps` runs after one warm-up, in seconds.
+pub fn median_seconds(reps: usize, mut f: impl FnMut()) -> f64 {
+    f();
+    let mut t: Vec<f64> = (0..reps.max(1))
+        .map(|_| {
+            let s = Instant::now();
+            f();
+            s.elapsed().as_secs_f64()
+        })
+        .collect();
+    t.sort_by(f64::total_cmp);
+    t[t.len() / 2]
+}
+
+/// Random transitions of a 4-dim state, 1-dim action system.
+pub fn transitions(n: usize, seed: u64) -> Transitions {
+    let mut rng = Rng::new(seed, &[]);
+    let mut tr =
+        Transitions::new(STATE_DIMS, ActionSpace::Continuous { dims: 1 }).expect("valid dims");
+    for i in 0..n {
+        let s: Vec<f32> = (0..STATE_DIMS).map(|_| rng.range_f32(-1.0, 1.0)).collect();
+        let a = [rng.range_f32(-1.0, 1.0)];
+        let ns: Vec<f32> = s.iter().map(|v| 0.9 * v + 0.1 * a[0]).collect();
+        tr.push(&s, &a, &ns, -s[0].abs(), i % 50 == 0)
+            .expect("finite rows");
+    }
+    tr
+}
+
+/// Floating-point operations of one query against a context of `keys` transitions.
+pub fn query_flops(model: &Model, keys: usize) -> f64 {
+    let c = &model.config;
+    let branch = |inp: usize, out: usize, b: &oswm_infer::BranchConfig| {
+        (inp * b.width + b.depth * b.width * b.width + b.width * out) as f64
+    };
+    let q = c.quarter();
+    let (e, f) = (c.emsize, c.nhid);
+    let enc = branch(c.max_state_dims, q, &c.encoder) + branch(c.max_action_dims, q, &c.encoder);
+    let layer = (e * e + 2 * keys * e + e * e + 2 * e * f) as f64;
+    let dec = branch(e, c.max_state_dims, &c.decoder) + branch(e, 1, &c.decoder);
+    2.0 * (enc + c.nlayers as f64 * layer + dec)
+}
+
+oswm_train::multiversion! {
+    /// Reads every value of `v` (the streaming-bandwidth probe); returns their sum.
+    pub fn stream_sum(v: &[f32]) -> f32 {
+        let mut acc = [0.0f32; 64];
+        let mut it = v.chunks_exact(64);
+        for c in &mut it {
+            for k in 0..64 {
+                acc[k] += c[k];
+            }
+        }
+        acc.iter().sum::<f32>() + it.remainder().iter().sum::<f32>()
+    }
+}
+
+/// Seconds to stream `bytes` bytes from a buffer of that size (repeatedly read, as a
+/// stepping loop rereads the same weights and cache).
+pub fn stream_seconds(bytes: usize) -> f64 {
+    let v: Vec<f32> = (0..bytes / 4).map(|i| (i % 7) as f32).collect();
+    median_seconds(15, || {
+        std::hint::black_box(stream_sum(std::hint::black_box(&v)));
+    })
+}
+
+/// This machine's single-thread f32 matmul rate (FLOP/s) on a 1024^3 product, via `gemm`.
+pub fn matmul_peak_flops() -> f64 {
+    let n = 1024;
+    let a: Vec<f32> = (0..n * n).map(|i| (i % 13) as f32 * 0.1).collect();
+    let b = a.clone();
+    let mut c = vec![0.0f32; n * n];
+    let t = median_seconds(5, || {
+        oswm_train::matmul::matmul(
+            &mut c,
+            n,
+            oswm_train::matmul::m(&a, n),
+            oswm_train::matmul::m(&b, n),
+            n,
+            n,
+            n,
+            false,
+        );
+    });
+    2.0 * (n * n * n) as f64 / t
+}
+
+/// One model's figures.
+#[derive(Debug, Clone)]
+pub struct Report {
+    /// Label.
+    pub name: String,
+    /// Parameters.
+    pub params: usize,
+    /// Seconds to encode the context.
+    pub encode_s: f64,
+    /// Seconds of a batch-1 cached step.
+    pub step1_s: f64,
+    /// Queries per second at batch 8.
+    pub qps8: f64,
+    /// Queries per second at batch 64.
+    pub qps64: f64,
+    /// Seconds of the naive full-recompute step.
+    pub naive_s: f64,
+    /// Bytes a batch-1 step reads (query-path weights plus the key/value cache).
+    pub step_bytes: usize,
+    /// Seconds to stream that many bytes.
+    pub stream_s: f64,
+    /// FLOP/s reached at batch 64.
+    pub flops64: f64,
+}
+
+/// Measures one model.
+pub fn measure(name: &str, model: &Model, naive_reps: usize) -> Report {
+    let tr = transitions(CONTEXT, 1);
+    let mut ctx = None;
+    let encode_s = median_seconds(3, || {
+        ctx = Some(Context::encode(model, &tr).expect("valid context"))
+    });
+    let ctx = ctx.expect("encoded");
+    let q = transitions(64, 2);
+    let states: Vec<f32> = (0..64).flat_map(|i| q.state(i).to_vec()).collect();
+    let actions: Vec<f32> = (0..64).flat_map(|i| q.action(i).to_vec()).collect();
+    let mut ws = Workspace::with_capacity(model, &ctx, 64);
+    let (mut ns, mut r) = (vec![0.0; 64 * STATE_DIMS], vec![0.0; 64]);
+    let mut step = |b: usize| {
+        ws.predict(
+            model,
+            &ctx,
+            &states[..b * STATE_DIMS],
+            &actions[..b],
+            &mut ns[..b * STATE_DIMS],
+            &mut r[..b],
+        )
+        .expect("valid queries");
+    };
+    let step1_s = median_seconds(51, || step(1));
+    let qps8 = 8.0 / median_seconds(21, || step(8));
+    let t64 = median_seconds(11, || step(64));
+    let naive_s = median_seconds(naive_reps, || {
+        predict_naive(
+            model,
+            &ctx,
+            &states[..STATE_DIMS],
+            &actions[..1],
+            &mut ns[..STATE_DIMS],
+            &mut r[..1],
+        )
+        .expect("valid query");
+    });
+    let step_bytes = model.query_parameter_bytes() + ctx.cache_bytes();
+    Report {
+        name: name.to_string(),
+        params: model.config.parameter_count(),
+        encode_s,
+        step1_s,
+        qps8,
+        qps64: 64.0 / t64,
+        naive_s,
+        step_bytes,
+        stream_s: stream_seconds(step_bytes),
+        flops64: 64.0 * query_flops(model, CONTEXT) / t64,
+    }
+}
+
+/// The report as text lines, with the ratios.
+pub fn format(r: &Report, peak: f64) -> String {
+    format!(
+        "{name}: {params} parameters, context {CONTEXT} transitions, 1 thread\n\
+         \x20 context encoding        {enc:>10.2} ms\n\
+         \x20 cached step, batch 1    {s1:>10.1} us\n\
+         \x20 cached, batch 8         {q8:>10.0} queries/s\n\
+         \x20 cached, batch 64        {q64:>10.0} queries/s\n\
+         \x20 naive step (reference)  {naive:>10.1} ms   cached is {speedup:.0}x faster\n\
+         \x20 batch-1 bytes read      {mb:>10.1} MB    streaming them takes {st:.1} us: step / stream = {sr:.2}\n\
+         \x20 batch-64 rate           {gf:>10.1} GFLOP/s of the {pk:.1} GFLOP/s matmul peak = {pct:.0} %\n",
+        name = r.name,
+        params = r.params,
+        enc = r.encode_s * 1e3,
+        s1 = r.step1_s * 1e6,
+        q8 = r.qps8,
+        q64 = r.qps64,
+        naive = r.naive_s * 1e3,
+        speedup = r.naive_s / r.step1_s,
+        mb = r.step_bytes as f64 / 1e6,
+        st = r.stream_s * 1e6,
+        sr = r.step1_s / r.stream_s,
+        gf = r.flops64 / 1e9,
+        pk = peak / 1e9,
+        pct = 100.0 * r.flops64 / peak,
+    )
+}

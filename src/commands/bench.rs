@@ -1,0 +1,46 @@
+//! `oswm bench`.
+
+use crate::bench::{format, matmul_peak_flops, measure};
+use oswm_infer::{config::ModelConfig, Model};
+use oswm_train::export::{to_safetensors, ExportDtype};
+use oswm_train::network::Network;
+use oswm_train::params::{init_params, Init};
+use std::path::Path;
+
+pub fn run(model: &Path, no_paper: bool) -> Result<(), String> {
+    // One thread throughout: the engine is single-threaded and so is the peak probe.
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .map_err(|e| e.to_string())?;
+    pool.install(|| {
+        println!("kernels: {:?}", oswm_infer::cpu::detected());
+        let peak = matmul_peak_flops();
+        println!(
+            "f32 matmul peak (gemm, 1 thread, 1024^3): {:.1} GFLOP/s\n",
+            peak / 1e9
+        );
+        if !no_paper {
+            let net = Network::new(ModelConfig::paper());
+            let p = init_params(&net, Init::NonZero, 0);
+            let f32_model = Model::from_safetensors(&to_safetensors(&net, &p, ExportDtype::F32))
+                .map_err(|e| e.to_string())?;
+            let r32 = measure("paper size, f32 weights (random)", &f32_model, 3);
+            print!("{}", format(&r32, peak));
+            drop(f32_model);
+            let f16_model = Model::from_safetensors(&to_safetensors(&net, &p, ExportDtype::F16))
+                .map_err(|e| e.to_string())?;
+            let r16 = measure("paper size, f16 weights (random)", &f16_model, 3);
+            print!("{}", format(&r16, peak));
+            println!(
+                "  f16 / f32: batch-1 step {:.2}, bytes read {:.2}\n",
+                r16.step1_s / r32.step1_s,
+                r16.step_bytes as f64 / r32.step_bytes as f64
+            );
+        }
+        let m = super::load_model(model)?;
+        let r = measure(&model.display().to_string(), &m, 5);
+        print!("{}", format(&r, peak));
+        Ok(())
+    })
+}

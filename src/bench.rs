@@ -1,4 +1,4 @@
-//! The world-model stepping benchmark (`oswm bench`, `cargo bench --bench engine`): on one
+//! The world-model stepping benchmark (`oswm bench`, `cargo bench --bench stepping`): on one
 //! thread, for a model, the context encoding, the cached step at batch 1, 8 and 64, the
 //! naive full-recompute step of the reference, and two machine limits measured in the
 //! same run: the time to stream the bytes a batch-1 step reads, and the f32 matmul peak.

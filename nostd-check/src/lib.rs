@@ -1,5 +1,5 @@
-//! A no_std consumer of oswm-infer (see Cargo.toml): loads a model from bytes, encodes a
-//! context and steps once, through a C ABI entry point.
+//! A no_std consumer of oswm-infer and oswm-env (see Cargo.toml): loads a model from
+//! bytes, encodes a context and steps once, and steps CartPole, through C ABI entry points.
 #![no_std]
 
 extern crate alloc;
@@ -78,4 +78,18 @@ pub unsafe extern "C" fn oswm_step_once(bytes: *const u8, len: usize) -> f32 {
         Ok(sim.step(&[1.0])?.reward)
     };
     run().unwrap_or(f32::NAN)
+}
+
+/// Steps CartPole once from a fixed state; returns the new cart position.
+#[no_mangle]
+pub extern "C" fn oswm_cartpole_step() -> f64 {
+    use oswm_env::Env;
+    let mut env = oswm_env::CartPole::default();
+    if env.set_state(&[0.0, 0.1, 0.02, -0.1], 0).is_err() {
+        return f64::NAN;
+    }
+    match env.step(&[1.0]) {
+        Ok(_) => env.state()[0],
+        Err(_) => f64::NAN,
+    }
 }

@@ -1,6 +1,7 @@
 //! One module per subcommand; every error is a one-line message.
 
 mod bench;
+pub mod env;
 mod inspect;
 mod predict;
 mod prior;
@@ -68,10 +69,27 @@ enum Command {
         #[arg(long)]
         no_paper: bool,
     },
+    /// The real environments.
+    Env {
+        #[command(subcommand)]
+        command: EnvCommand,
+    },
     /// The synthetic prior.
     Prior {
         #[command(subcommand)]
         command: prior::PriorCommand,
+    },
+}
+
+#[derive(Debug, Subcommand)]
+enum EnvCommand {
+    /// Read JSON lines {"state": [...], "action": a, "t": k} on stdin; for each, set the
+    /// internal state and step count, step once, and print {"observation", "state",
+    /// "reward", "terminated", "truncated"}.
+    Replay {
+        /// GridWorld, SimpleEnv, CartPole-v0, MountainCar-v0 or Pendulum-v1.
+        #[arg(long)]
+        env: String,
     },
 }
 
@@ -94,6 +112,9 @@ pub fn run(cli: Cli) -> Result<(), String> {
         } => train::run(&config, &out, resume, max_steps),
         Command::Prior { command } => prior::run(command),
         Command::Bench { model, no_paper } => bench::run(&model, no_paper),
+        Command::Env {
+            command: EnvCommand::Replay { env: name },
+        } => env::replay(&name),
     }
 }
 

@@ -1,0 +1,169 @@
+//! The environments of the paper (SPEC §7) behind one gymnasium-like trait, `no_std`.
+//!
+//! CartPole-v0, MountainCar-v0 and Pendulum-v1 follow gymnasium 1.x to the constant and to
+//! the float precision of each operation (their physics runs in f64, observations are
+//! f32; Pendulum's torque terms are f32 as numpy 2 computes them); the test data under
+//! `fixtures/gym/` was recorded from gymnasium itself. GridWorld and SimpleEnv are the
+//! paper's custom environments (its appendix). Each environment also exports its
+//! termination function, for use inside a world model (termination is known, not learned).
+#![no_std]
+
+extern crate alloc;
+
+mod cartpole;
+mod gridworld;
+mod mountain_car;
+mod pendulum;
+mod simple_env;
+
+pub use cartpole::CartPole;
+pub use gridworld::GridWorld;
+pub use mountain_car::MountainCar;
+pub use pendulum::Pendulum;
+pub use simple_env::SimpleEnv;
+
+use alloc::boxed::Box;
+use alloc::vec::Vec;
+use core::fmt;
+use rand_core::RngCore;
+
+/// An observation or action space.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Space {
+    /// `n` actions, given as the index.
+    Discrete(usize),
+    /// A box of real values.
+    Box {
+        /// Lower bounds.
+        low: Vec<f32>,
+        /// Upper bounds.
+        high: Vec<f32>,
+    },
+}
+
+impl Space {
+    /// Number of features (1 for a discrete space).
+    pub fn dims(&self) -> usize {
+        match self {
+            Space::Discrete(_) => 1,
+            Space::Box { low, .. } => low.len(),
+        }
+    }
+}
+
+/// What a step returns.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Step {
+    /// The new observation.
+    pub observation: Vec<f32>,
+    /// The reward (f64, as gymnasium returns it).
+    pub reward: f64,
+    /// The episode ended in a terminal state.
+    pub terminated: bool,
+    /// The episode hit its step limit.
+    pub truncated: bool,
+}
+
+/// Why an environment refused an input.
+#[derive(Debug, Clone, PartialEq)]
+pub enum EnvError {
+    /// An action of the wrong length, a discrete index out of range, or a NaN.
+    BadAction,
+    /// A state of the wrong length or with a NaN.
+    BadState,
+    /// `step` before `reset`.
+    NotReset,
+    /// No environment has this name.
+    UnknownEnv,
+}
+
+impl fmt::Display for EnvError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            EnvError::BadAction => "invalid action for this action space",
+            EnvError::BadState => "invalid internal state for this environment",
+            EnvError::NotReset => "reset the environment before stepping",
+            EnvError::UnknownEnv => "unknown environment (GridWorld, SimpleEnv, CartPole-v0, MountainCar-v0, Pendulum-v1)",
+        })
+    }
+}
+
+impl core::error::Error for EnvError {}
+
+/// A gymnasium-like environment with its time limit built in.
+pub trait Env {
+    /// The registered name.
+    fn name(&self) -> &'static str;
+    /// The observation space.
+    fn observation_space(&self) -> Space;
+    /// The action space.
+    fn action_space(&self) -> Space;
+    /// Steps after which an episode is truncated.
+    fn max_episode_steps(&self) -> usize;
+    /// Starts an episode, drawing the start state from `rng`; returns the observation.
+    fn reset(&mut self, rng: &mut dyn RngCore) -> Vec<f32>;
+    /// Advances one step; a discrete action is its index as the single value.
+    fn step(&mut self, action: &[f32]) -> Result<Step, EnvError>;
+    /// The internal state (what gymnasium keeps in `env.unwrapped.state`).
+    fn state(&self) -> Vec<f64>;
+    /// Sets the internal state and the number of steps already taken.
+    fn set_state(&mut self, state: &[f64], steps: usize) -> Result<(), EnvError>;
+    /// The observation of the current state.
+    fn observation(&self) -> Vec<f32>;
+    /// The known termination function: whether an observation ends the episode.
+    fn terminates(&self, observation: &[f32]) -> bool;
+    /// Whether states are integers (GridWorld), so a world model should round them.
+    fn integer_states(&self) -> bool {
+        false
+    }
+}
+
+/// The environment of a name.
+pub fn make(name: &str) -> Result<Box<dyn Env>, EnvError> {
+    Ok(match name {
+        "GridWorld" => Box::new(GridWorld::default()),
+        "SimpleEnv" => Box::new(SimpleEnv::default()),
+        "CartPole-v0" => Box::new(CartPole::default()),
+        "MountainCar-v0" => Box::new(MountainCar::default()),
+        "Pendulum-v1" => Box::new(Pendulum::default()),
+        _ => return Err(EnvError::UnknownEnv),
+    })
+}
+
+/// Names [`make`] knows.
+pub const NAMES: [&str; 5] = [
+    "GridWorld",
+    "SimpleEnv",
+    "CartPole-v0",
+    "MountainCar-v0",
+    "Pendulum-v1",
+];
+
+/// Uniform f64 in [lo, hi) from 53 random bits.
+pub(crate) fn uniform(rng: &mut dyn RngCore, lo: f64, hi: f64) -> f64 {
+    lo + (hi - lo) * ((rng.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64))
+}
+
+/// Checks a state's length and finiteness.
+pub(crate) fn check_state(state: &[f64], dims: usize) -> Result<(), EnvError> {
+    if state.len() != dims || state.iter().any(|v| !v.is_finite()) {
+        return Err(EnvError::BadState);
+    }
+    Ok(())
+}
+
+/// Reads a discrete action index in `0..n`.
+pub(crate) fn discrete(action: &[f32], n: usize) -> Result<usize, EnvError> {
+    match action {
+        [a] if *a >= 0.0 && (*a as usize) < n && libm::floorf(*a) == *a => Ok(*a as usize),
+        _ => Err(EnvError::BadAction),
+    }
+}
+
+/// Reads a continuous action of `dims` finite values.
+pub(crate) fn continuous(action: &[f32], dims: usize) -> Result<&[f32], EnvError> {
+    if action.len() != dims || action.iter().any(|v| !v.is_finite()) {
+        return Err(EnvError::BadAction);
+    }
+    Ok(action)
+}

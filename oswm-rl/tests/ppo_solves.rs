@@ -1,0 +1,45 @@
+//! PPO solves the real environments it should, at small scale (the full-scale numbers come
+//! from `oswm experiment table1`).
+
+use oswm_env::make;
+use oswm_rl::ppo::{evaluate, Ppo, PpoConfig};
+use oswm_train::rng::Rng;
+
+fn train(name: &str, steps: usize, config: PpoConfig) -> f64 {
+    let mut env = make(name).unwrap();
+    let mut eval_env = make(name).unwrap();
+    let mut ppo = Ppo::new(env.as_ref(), config);
+    let mut best = f64::MIN;
+    let mut rng = Rng::new(99, &[]);
+    ppo.learn(env.as_mut(), steps, |policy, t| {
+        if t % 2048 == 0 {
+            let r = evaluate(policy, eval_env.as_mut(), 10, &mut rng).unwrap();
+            best = best.max(r);
+        }
+    })
+    .unwrap();
+    best
+}
+
+#[test]
+fn ppo_solves_cartpole_v0() {
+    let best = train("CartPole-v0", 61_440, PpoConfig::default());
+    assert!(best >= 195.0, "best evaluation {best}");
+}
+
+#[test]
+fn ppo_solves_gridworld() {
+    let best = train("GridWorld", 20_480, PpoConfig::default());
+    assert!((best - 5.2).abs() < 1e-6, "best evaluation {best}");
+}
+
+#[test]
+fn policy_evaluation_is_deterministic() {
+    let env = make("Pendulum-v1").unwrap();
+    let ppo = Ppo::new(env.as_ref(), PpoConfig::default());
+    let mut a = make("Pendulum-v1").unwrap();
+    let mut b = make("Pendulum-v1").unwrap();
+    let ra = evaluate(&ppo.policy, a.as_mut(), 2, &mut Rng::new(1, &[])).unwrap();
+    let rb = evaluate(&ppo.policy, b.as_mut(), 2, &mut Rng::new(1, &[])).unwrap();
+    assert_eq!(ra, rb);
+}

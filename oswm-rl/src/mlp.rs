@@ -33,14 +33,14 @@ impl Dense {
             .map(|_| (0..rows).map(|_| normal(rng)).collect())
             .collect();
         for j in 0..cols {
-            for k in 0..j {
-                let d: f64 = (0..rows).map(|i| q[j][i] * q[k][i]).sum();
-                for i in 0..rows {
-                    q[j][i] -= d * q[k][i];
-                }
+            let (done, rest) = q.split_at_mut(j);
+            let col = &mut rest[0];
+            for prev in done.iter() {
+                let d: f64 = col.iter().zip(prev).map(|(a, b)| a * b).sum();
+                col.iter_mut().zip(prev).for_each(|(a, b)| *a -= d * b);
             }
-            let norm = q[j].iter().map(|v| v * v).sum::<f64>().sqrt();
-            q[j].iter_mut().for_each(|v| *v /= norm);
+            let norm = col.iter().map(|v| v * v).sum::<f64>().sqrt();
+            col.iter_mut().for_each(|v| *v /= norm);
         }
         let mut w = vec![0.0; out * inp];
         for o in 0..out {

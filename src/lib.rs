@@ -3,3 +3,4 @@
 pub mod bench;
 pub mod commands;
 pub mod csv;
+pub mod world_model;

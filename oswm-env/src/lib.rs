@@ -75,6 +75,8 @@ pub enum EnvError {
     NotReset,
     /// No environment has this name.
     UnknownEnv,
+    /// A learned environment failed (the message says why).
+    Simulator(alloc::string::String),
 }
 
 impl fmt::Display for EnvError {
@@ -84,6 +86,7 @@ impl fmt::Display for EnvError {
             EnvError::BadState => "invalid internal state for this environment",
             EnvError::NotReset => "reset the environment before stepping",
             EnvError::UnknownEnv => "unknown environment (GridWorld, SimpleEnv, CartPole-v0, MountainCar-v0, Pendulum-v1)",
+            EnvError::Simulator(m) => m,
         })
     }
 }
@@ -166,4 +169,98 @@ pub(crate) fn continuous(action: &[f32], dims: usize) -> Result<&[f32], EnvError
         return Err(EnvError::BadAction);
     }
     Ok(action)
+}
+
+/// Repeats every action `k` times (summing the rewards, stopping at the episode's end):
+/// the paper trains MountainCar with an action repeat of 5.
+pub struct ActionRepeat<E: Env> {
+    /// The wrapped environment.
+    pub inner: E,
+    /// Repeats per action.
+    pub k: usize,
+}
+
+impl<E: Env> Env for ActionRepeat<E> {
+    fn name(&self) -> &'static str {
+        self.inner.name()
+    }
+    fn observation_space(&self) -> Space {
+        self.inner.observation_space()
+    }
+    fn action_space(&self) -> Space {
+        self.inner.action_space()
+    }
+    fn max_episode_steps(&self) -> usize {
+        self.inner.max_episode_steps().div_ceil(self.k.max(1))
+    }
+    fn reset(&mut self, rng: &mut dyn RngCore) -> Vec<f32> {
+        self.inner.reset(rng)
+    }
+    fn step(&mut self, action: &[f32]) -> Result<Step, EnvError> {
+        let mut total = 0.0;
+        let mut last = None;
+        for _ in 0..self.k.max(1) {
+            let s = self.inner.step(action)?;
+            total += s.reward;
+            let done = s.terminated || s.truncated;
+            last = Some(s);
+            if done {
+                break;
+            }
+        }
+        let mut s = last.ok_or(EnvError::NotReset)?;
+        s.reward = total;
+        Ok(s)
+    }
+    fn state(&self) -> Vec<f64> {
+        self.inner.state()
+    }
+    fn set_state(&mut self, state: &[f64], steps: usize) -> Result<(), EnvError> {
+        self.inner.set_state(state, steps)
+    }
+    fn observation(&self) -> Vec<f32> {
+        self.inner.observation()
+    }
+    fn terminates(&self, observation: &[f32]) -> bool {
+        self.inner.terminates(observation)
+    }
+    fn integer_states(&self) -> bool {
+        self.inner.integer_states()
+    }
+}
+
+impl<E: Env + ?Sized> Env for Box<E> {
+    fn name(&self) -> &'static str {
+        (**self).name()
+    }
+    fn observation_space(&self) -> Space {
+        (**self).observation_space()
+    }
+    fn action_space(&self) -> Space {
+        (**self).action_space()
+    }
+    fn max_episode_steps(&self) -> usize {
+        (**self).max_episode_steps()
+    }
+    fn reset(&mut self, rng: &mut dyn RngCore) -> Vec<f32> {
+        (**self).reset(rng)
+    }
+    fn step(&mut self, action: &[f32]) -> Result<Step, EnvError> {
+        (**self).step(action)
+    }
+    fn state(&self) -> Vec<f64> {
+        (**self).state()
+    }
+    fn set_state(&mut self, state: &[f64], steps: usize) -> Result<(), EnvError> {
+        (**self).set_state(state, steps)
+    }
+    fn observation(&self) -> Vec<f32> {
+        (**self).observation()
+    }
+    fn terminates(&self, observation: &[f32]) -> bool {
+        (**self).terminates(observation)
+    }
+    fn integer_states(&self) -> bool {
+        (**self).integer_states()
+    }
 }

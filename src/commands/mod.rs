@@ -5,6 +5,7 @@ pub mod env;
 mod inspect;
 mod predict;
 mod prior;
+pub mod solve;
 mod train;
 
 use clap::{Parser, Subcommand};
@@ -69,6 +70,30 @@ enum Command {
         #[arg(long)]
         no_paper: bool,
     },
+    /// Train PPO inside OSWM from 1,000 real random transitions and report the real
+    /// return of the best checkpoint (the paper's loop for one environment and seed).
+    Solve {
+        /// GridWorld, SimpleEnv, CartPole-v0, MountainCar-v0 or Pendulum-v1.
+        env: String,
+        /// Model file.
+        #[arg(long, default_value = "models/default/model.safetensors")]
+        model: PathBuf,
+        /// Seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// PPO steps inside OSWM (default 50,000; MountainCar 200,000 with action repeat 5).
+        #[arg(long)]
+        steps: Option<usize>,
+        /// PPO rollout length (the reference code used 128; stable-baselines3's default is 2048).
+        #[arg(long, default_value_t = 128)]
+        n_steps: usize,
+        /// Steps between evaluations on the real environment (10 episodes each).
+        #[arg(long, default_value_t = 100)]
+        eval_every: usize,
+        /// Start OSWM episodes from the context's episode starts, not real resets.
+        #[arg(long)]
+        context_starts: bool,
+    },
     /// The real environments.
     Env {
         #[command(subcommand)]
@@ -115,6 +140,32 @@ pub fn run(cli: Cli) -> Result<(), String> {
         Command::Env {
             command: EnvCommand::Replay { env: name },
         } => env::replay(&name),
+        Command::Solve {
+            env,
+            model,
+            seed,
+            steps,
+            n_steps,
+            eval_every,
+            context_starts,
+        } => {
+            if n_steps == 0 || eval_every == 0 {
+                return Err("--n-steps and --eval-every must be positive".into());
+            }
+            let strategy = crate::world_model::Strategy::Random;
+            solve::run(
+                &model,
+                solve::SolveOptions {
+                    env,
+                    seed,
+                    steps,
+                    n_steps,
+                    eval_every,
+                    strategy,
+                    context_starts,
+                },
+            )
+        }
     }
 }
 

@@ -1,0 +1,171 @@
+//! `oswm solve ENV`: the paper's loop for one environment and seed. Collect 1,000 random
+//! transitions of the real environment as context, train PPO only inside OSWM, evaluate
+//! on the real environment every `--eval-every` steps over 10 deterministic episodes, and
+//! test the best checkpoint on 100 real episodes.
+
+use crate::world_model::{collect_context, OswmEnv, Starts, Strategy};
+use oswm_env::{ActionRepeat, Env};
+use oswm_infer::Context;
+use oswm_rl::ppo::{evaluate, Policy, Ppo, PpoConfig};
+use oswm_train::rng::Rng;
+use std::io::{IsTerminal, Write};
+use std::path::Path;
+
+/// Options of one run.
+#[derive(Debug, Clone)]
+pub struct SolveOptions {
+    /// Environment name.
+    pub env: String,
+    /// Seed of context, PPO and evaluation.
+    pub seed: u64,
+    /// PPO steps inside the world model (default: 50k, MountainCar 200k).
+    pub steps: Option<usize>,
+    /// PPO rollout length (the reference used 128).
+    pub n_steps: usize,
+    /// Steps between evaluations on the real environment.
+    pub eval_every: usize,
+    /// Context strategy.
+    pub strategy: Strategy,
+    /// Episodes start from context episode starts instead of real resets.
+    pub context_starts: bool,
+}
+
+/// The outcome of one run.
+#[derive(Debug, Clone)]
+pub struct SolveResult {
+    /// Mean real return of the best checkpoint over 100 test episodes.
+    pub test_return: f64,
+    /// Its evaluation return (10 episodes).
+    pub best_eval: f64,
+    /// Step of the best checkpoint.
+    pub best_step: usize,
+    /// (step, evaluation return) at every evaluation.
+    pub curve: Vec<(usize, f64)>,
+}
+
+/// Action repeat the paper uses for an environment.
+pub fn action_repeat(env: &str) -> usize {
+    if env == "MountainCar-v0" {
+        5
+    } else {
+        1
+    }
+}
+
+/// Default PPO steps the paper uses for an environment.
+pub fn default_steps(env: &str) -> usize {
+    if env == "MountainCar-v0" {
+        200_000
+    } else {
+        50_000
+    }
+}
+
+/// Trains PPO with `policy_env` as the training environment, evaluating on the real one.
+pub fn train_and_test(
+    train_env: &mut dyn Env,
+    name: &str,
+    opts: &SolveOptions,
+    label: &str,
+) -> Result<SolveResult, String> {
+    let k = action_repeat(name);
+    let mut eval_env = ActionRepeat {
+        inner: oswm_env::make(name).map_err(|e| e.to_string())?,
+        k,
+    };
+    let steps = opts.steps.unwrap_or(default_steps(name));
+    let cfg = PpoConfig {
+        n_steps: opts.n_steps,
+        seed: opts.seed,
+        ..PpoConfig::default()
+    };
+    let mut ppo = Ppo::new(train_env, cfg);
+    let mut eval_rng = Rng::new(opts.seed, &[0xE7A1]);
+    let mut best: Option<(f64, usize, Policy)> = None;
+    let mut curve = Vec::new();
+    let mut failure = None;
+    let tty = std::io::stderr().is_terminal();
+    ppo.learn(train_env, steps, |policy, t| {
+        if t % opts.eval_every != 0 || failure.is_some() {
+            return;
+        }
+        match evaluate(policy, &mut eval_env, 10, &mut eval_rng) {
+            Ok(r) => {
+                curve.push((t, r));
+                if best.as_ref().is_none_or(|b| r > b.0) {
+                    best = Some((r, t, policy.clone()));
+                }
+                let b = best.as_ref().map_or(f64::NAN, |b| b.0);
+                let line = format!("{label} step {t}/{steps}: eval {r:.1}, best {b:.1}");
+                if tty {
+                    eprint!("\r{line}   ");
+                    let _ = std::io::stderr().flush();
+                } else if t % (opts.eval_every * 50) == 0 {
+                    eprintln!("{line}");
+                }
+            }
+            Err(e) => failure = Some(e.to_string()),
+        }
+    })
+    .map_err(|e| e.to_string())?;
+    if tty {
+        eprintln!();
+    }
+    if let Some(e) = failure {
+        return Err(e);
+    }
+    let (best_eval, best_step, policy) =
+        best.ok_or("no evaluation ran: --steps is below --eval-every")?;
+    let test_return = evaluate(
+        &policy,
+        &mut eval_env,
+        100,
+        &mut Rng::new(opts.seed, &[0x7E57]),
+    )
+    .map_err(|e| e.to_string())?;
+    Ok(SolveResult {
+        test_return,
+        best_eval,
+        best_step,
+        curve,
+    })
+}
+
+/// OSWM-PPO for one environment and seed.
+pub fn solve(
+    model: &oswm_infer::Model,
+    opts: &SolveOptions,
+    expert: Option<&Policy>,
+) -> Result<SolveResult, String> {
+    let mut real = oswm_env::make(&opts.env).map_err(|e| e.to_string())?;
+    let mut rng = Rng::new(opts.seed, &[0xC0_47E7]);
+    let tr = collect_context(real.as_mut(), opts.strategy, expert, 1000, 50, &mut rng)?;
+    let ctx = Context::encode(model, &tr).map_err(|e| e.to_string())?;
+    let starts = if opts.context_starts {
+        Starts::Context
+    } else {
+        Starts::RealResets
+    };
+    let wm = OswmEnv::new(model, &ctx, &opts.env, starts)?;
+    let mut train_env = ActionRepeat {
+        inner: wm,
+        k: action_repeat(&opts.env),
+    };
+    train_and_test(
+        &mut train_env,
+        &opts.env,
+        opts,
+        &format!("OSWM-PPO {} seed {}", opts.env, opts.seed),
+    )
+}
+
+pub fn run(model: &Path, opts: SolveOptions) -> Result<(), String> {
+    let m = super::load_model(model)?;
+    oswm_env::make(&opts.env).map_err(|e| format!("{}: {e}", opts.env))?;
+    let r = solve(&m, &opts, None)?;
+    println!(
+        "{} seed {}: best checkpoint at step {} (evaluation {:.1}); real return over 100 test episodes: {:.1}",
+        opts.env, opts.seed, r.best_step, r.best_eval, r.test_return
+    );
+    Ok(())
+}

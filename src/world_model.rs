@@ -1,0 +1,221 @@
+//! OSWM as an environment: a context of real transitions, collected by one of the paper's
+//! strategies (SPEC §6, §8), encoded once; then steps of the engine's simulator behind the
+//! `oswm_env::Env` trait, with the real environment's known termination function.
+
+use oswm_env::{Env, EnvError, Space, Step};
+use oswm_infer::{ActionSpace, Context, Model, Simulator, SimulatorOptions, Transitions};
+use oswm_rl::ppo::Policy;
+use oswm_train::rng::Rng;
+
+/// How the context's actions are chosen (the paper's Table 3).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Strategy {
+    /// Uniformly random actions.
+    Random,
+    /// A random action held for 3 steps.
+    Repeat,
+    /// The expert's (sampled) actions.
+    Expert,
+    /// Each step the expert's action or a random one, 50/50.
+    PExpert,
+    /// Thirds: random, then p-expert, then expert.
+    Mixture,
+}
+
+impl Strategy {
+    /// Parses `random`, `repeat`, `expert`, `p-expert`, `mixture`.
+    pub fn parse(s: &str) -> Option<Self> {
+        Some(match s {
+            "random" => Strategy::Random,
+            "repeat" => Strategy::Repeat,
+            "expert" => Strategy::Expert,
+            "p-expert" => Strategy::PExpert,
+            "mixture" => Strategy::Mixture,
+            _ => return None,
+        })
+    }
+
+    /// Whether it needs an expert policy.
+    pub fn needs_expert(self) -> bool {
+        !matches!(self, Strategy::Random | Strategy::Repeat)
+    }
+}
+
+/// A uniformly random action of a space.
+pub fn random_action(space: &Space, rng: &mut Rng) -> Vec<f32> {
+    match space {
+        Space::Discrete(n) => vec![rng.below(*n) as f32],
+        Space::Box { low, high } => low
+            .iter()
+            .zip(high)
+            .map(|(l, h)| rng.range_f32(*l, *h))
+            .collect(),
+    }
+}
+
+/// The engine's action space for an environment's.
+pub fn engine_action_space(space: &Space) -> ActionSpace {
+    match space {
+        Space::Discrete(n) => ActionSpace::Discrete { n: *n },
+        Space::Box { low, .. } => ActionSpace::Continuous { dims: low.len() },
+    }
+}
+
+/// Collects `n` transitions from `env` with `strategy`, episodes cut at `cut` steps.
+pub fn collect_context(
+    env: &mut dyn Env,
+    strategy: Strategy,
+    expert: Option<&Policy>,
+    n: usize,
+    cut: usize,
+    rng: &mut Rng,
+) -> Result<Transitions, String> {
+    if strategy.needs_expert() && expert.is_none() {
+        return Err("this context strategy needs an expert policy".into());
+    }
+    let space = env.action_space();
+    let mut tr = Transitions::new(env.observation_space().dims(), engine_action_space(&space))
+        .map_err(|e| e.to_string())?;
+    let mut obs = env.reset(rng);
+    let (mut t, mut held, mut hold_left) = (0usize, Vec::new(), 0usize);
+    for i in 0..n {
+        let phase = match strategy {
+            Strategy::Mixture => {
+                [Strategy::Random, Strategy::PExpert, Strategy::Expert][(3 * i / n).min(2)]
+            }
+            s => s,
+        };
+        let expert_action =
+            |rng: &mut Rng, obs: &[f32]| expert.expect("checked above").sample(obs, rng).env_action;
+        let action = match phase {
+            Strategy::Random => random_action(&space, rng),
+            Strategy::Repeat => {
+                if hold_left == 0 {
+                    held = random_action(&space, rng);
+                    hold_left = 3;
+                }
+                hold_left -= 1;
+                held.clone()
+            }
+            Strategy::Expert => expert_action(rng, &obs),
+            _ => {
+                if rng.chance(0.5) {
+                    expert_action(rng, &obs)
+                } else {
+                    random_action(&space, rng)
+                }
+            }
+        };
+        let step = env.step(&action).map_err(|e| e.to_string())?;
+        tr.push(&obs, &action, &step.observation, step.reward as f32, t == 0)
+            .map_err(|e| e.to_string())?;
+        t += 1;
+        if step.terminated || step.truncated || t >= cut {
+            obs = env.reset(rng);
+            t = 0;
+            hold_left = 0;
+        } else {
+            obs = step.observation;
+        }
+    }
+    Ok(tr)
+}
+
+/// Where episodes of the learned environment start.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Starts {
+    /// Resets of the real environment (the paper).
+    RealResets,
+    /// Episode starts seen in the context (no real environment needed).
+    Context,
+}
+
+type Term = Box<dyn FnMut(&[f32], usize) -> bool>;
+
+/// OSWM behind the environment trait.
+pub struct OswmEnv<'a> {
+    sim: Simulator<'a, Term>,
+    real: Box<dyn Env>,
+    starts: Starts,
+}
+
+impl<'a> OswmEnv<'a> {
+    /// A learned copy of the environment called `name`, from an encoded context.
+    pub fn new(
+        model: &'a Model,
+        context: &'a Context,
+        name: &str,
+        starts: Starts,
+    ) -> Result<Self, String> {
+        let real = oswm_env::make(name).map_err(|e| e.to_string())?;
+        let judge = oswm_env::make(name).map_err(|e| e.to_string())?;
+        let term: Term = Box::new(move |s: &[f32], _| judge.terminates(s));
+        let options = SimulatorOptions {
+            max_steps: real.max_episode_steps(),
+            round_states: real.integer_states(),
+        };
+        let sim = Simulator::new(model, context, term, options).map_err(|e| e.to_string())?;
+        Ok(OswmEnv { sim, real, starts })
+    }
+}
+
+impl Env for OswmEnv<'_> {
+    fn name(&self) -> &'static str {
+        self.real.name()
+    }
+    fn observation_space(&self) -> Space {
+        self.real.observation_space()
+    }
+    fn action_space(&self) -> Space {
+        self.real.action_space()
+    }
+    fn max_episode_steps(&self) -> usize {
+        self.real.max_episode_steps()
+    }
+    fn reset(&mut self, rng: &mut dyn rand_core::RngCore) -> Vec<f32> {
+        match self.starts {
+            Starts::RealResets => {
+                let s = self.real.reset(rng);
+                self.sim.reset(&s).map(<[f32]>::to_vec).unwrap_or(s)
+            }
+            Starts::Context => match self.sim.reset_from_context(&mut &mut *rng) {
+                Ok(s) => s.to_vec(),
+                Err(_) => {
+                    let s = self.real.reset(rng);
+                    self.sim.reset(&s).map(<[f32]>::to_vec).unwrap_or(s)
+                }
+            },
+        }
+    }
+    fn step(&mut self, action: &[f32]) -> Result<Step, EnvError> {
+        let s = self
+            .sim
+            .step(action)
+            .map_err(|e| EnvError::Simulator(e.to_string()))?;
+        Ok(Step {
+            observation: self.sim.state().to_vec(),
+            reward: s.reward as f64,
+            terminated: s.terminated,
+            truncated: s.truncated,
+        })
+    }
+    fn state(&self) -> Vec<f64> {
+        self.sim.state().iter().map(|v| *v as f64).collect()
+    }
+    fn set_state(&mut self, state: &[f64], _steps: usize) -> Result<(), EnvError> {
+        let s: Vec<f32> = state.iter().map(|v| *v as f32).collect();
+        self.sim
+            .reset(&s)
+            .map(|_| ())
+            .map_err(|e| EnvError::Simulator(e.to_string()))
+    }
+    fn observation(&self) -> Vec<f32> {
+        self.sim.state().to_vec()
+    }
+    fn terminates(&self, observation: &[f32]) -> bool {
+        self.real.terminates(observation)
+    }
+    fn integer_states(&self) -> bool {
+        self.real.integer_states()
+    }
+}

@@ -3,4 +3,5 @@
 pub mod bench;
 pub mod commands;
 pub mod csv;
+pub mod experiments;
 pub mod world_model;

@@ -94,6 +94,11 @@ enum Command {
         #[arg(long)]
         context_starts: bool,
     },
+    /// The paper's experiments.
+    Experiment {
+        #[command(subcommand)]
+        command: ExperimentCommand,
+    },
     /// The real environments.
     Env {
         #[command(subcommand)]
@@ -103,6 +108,37 @@ enum Command {
     Prior {
         #[command(subcommand)]
         command: prior::PriorCommand,
+    },
+}
+
+#[derive(Debug, Subcommand)]
+enum ExperimentCommand {
+    /// Table 1: OSWM-PPO, PPO on the real environment and random, mean ± std over seeds.
+    Table1 {
+        /// Model file.
+        #[arg(long, default_value = "models/default/model.safetensors")]
+        model: PathBuf,
+        /// Comma-separated environments.
+        #[arg(
+            long,
+            default_value = "GridWorld,CartPole-v0,SimpleEnv,MountainCar-v0,Pendulum-v1"
+        )]
+        envs: String,
+        /// Comma-separated seeds.
+        #[arg(long, default_value = "0,1,2")]
+        seeds: String,
+        /// PPO steps per run (default: 50,000; MountainCar 200,000).
+        #[arg(long)]
+        steps: Option<usize>,
+        /// PPO rollout length.
+        #[arg(long, default_value_t = 128)]
+        n_steps: usize,
+        /// Steps between evaluations on the real environment.
+        #[arg(long, default_value_t = 100)]
+        eval_every: usize,
+        /// Output directory.
+        #[arg(long, default_value = "results")]
+        out: PathBuf,
     },
 }
 
@@ -140,6 +176,41 @@ pub fn run(cli: Cli) -> Result<(), String> {
         Command::Env {
             command: EnvCommand::Replay { env: name },
         } => env::replay(&name),
+        Command::Experiment {
+            command:
+                ExperimentCommand::Table1 {
+                    model,
+                    envs,
+                    seeds,
+                    steps,
+                    n_steps,
+                    eval_every,
+                    out,
+                },
+        } => {
+            if n_steps == 0 || eval_every == 0 {
+                return Err("--n-steps and --eval-every must be positive".into());
+            }
+            let seeds = seeds
+                .split(',')
+                .map(|s| {
+                    s.trim()
+                        .parse::<u64>()
+                        .map_err(|_| format!("--seeds: `{s}` is not a number"))
+                })
+                .collect::<Result<Vec<_>, _>>()?;
+            let envs = envs.split(',').map(|s| s.trim().to_string()).collect();
+            let m = load_model(&model)?;
+            let opts = crate::experiments::table1::Table1Options {
+                envs,
+                seeds,
+                steps,
+                n_steps,
+                eval_every,
+            };
+            print!("{}", crate::experiments::table1::run(&m, &opts, &out)?);
+            Ok(())
+        }
         Command::Solve {
             env,
             model,

@@ -1,0 +1,195 @@
+//! Table 1 of the paper: for each environment, PPO trained only inside OSWM, PPO on the
+//! real environment, and random actions; the best checkpoint (evaluated every
+//! `eval_every` steps on 10 real episodes) tested on 100 real episodes; mean ± std over
+//! seeds; learning curves (mean, best and worst seed) like the paper's Fig. 2.
+
+use super::mean_std;
+use crate::commands::solve::{action_repeat, solve, train_and_test, SolveOptions, SolveResult};
+use crate::world_model::{random_action, Strategy};
+use oswm_env::{ActionRepeat, Env};
+use oswm_train::plot::{line_chart, Series, PALETTE};
+use oswm_train::rng::Rng;
+use std::fmt::Write as _;
+use std::path::Path;
+
+/// The paper's Table 1 (SPEC §8): OSWM-PPO, PPO, random; mean and std.
+pub const PAPER: [(&str, [(f64, f64); 3]); 5] = [
+    ("GridWorld", [(5.2, 0.0), (5.2, 0.0), (-14.2, 0.3)]),
+    ("CartPole-v0", [(196.5, 4.2), (200.0, 0.0), (21.3, 3.9)]),
+    ("SimpleEnv", [(-4.7, 5.2), (-0.8, 0.1), (-256.2, 16.6)]),
+    (
+        "MountainCar-v0",
+        [(-200.0, 0.0), (-110.5, 2.1), (-200.0, 0.0)],
+    ),
+    (
+        "Pendulum-v1",
+        [(-1185.4, 31.2), (-268.9, 22.2), (-1230.3, 8.6)],
+    ),
+];
+
+/// Mean real return of uniformly random actions over `episodes` episodes.
+pub fn random_return(name: &str, episodes: usize, seed: u64) -> Result<f64, String> {
+    let mut env = ActionRepeat {
+        inner: oswm_env::make(name).map_err(|e| e.to_string())?,
+        k: action_repeat(name),
+    };
+    let mut rng = Rng::new(seed, &[0x4A4D]);
+    let space = env.action_space();
+    let mut total = 0.0;
+    for _ in 0..episodes {
+        env.reset(&mut rng);
+        loop {
+            let s = env
+                .step(&random_action(&space, &mut rng))
+                .map_err(|e| e.to_string())?;
+            total += s.reward;
+            if s.terminated || s.truncated {
+                break;
+            }
+        }
+    }
+    Ok(total / episodes as f64)
+}
+
+/// Options of the experiment.
+#[derive(Debug, Clone)]
+pub struct Table1Options {
+    /// Environments.
+    pub envs: Vec<String>,
+    /// Seeds.
+    pub seeds: Vec<u64>,
+    /// PPO steps (default: the paper's per environment).
+    pub steps: Option<usize>,
+    /// PPO rollout length.
+    pub n_steps: usize,
+    /// Steps between evaluations.
+    pub eval_every: usize,
+}
+
+fn curves_png(name: &str, runs: &[SolveResult], path: &Path) -> std::io::Result<()> {
+    if runs.is_empty() || runs[0].curve.is_empty() {
+        return Ok(());
+    }
+    let len = runs.iter().map(|r| r.curve.len()).min().unwrap_or(0);
+    let at = |i: usize| runs[0].curve[i].0 as f64;
+    let mean: Vec<(f64, f64)> = (0..len)
+        .map(|i| {
+            (
+                at(i),
+                runs.iter().map(|r| r.curve[i].1).sum::<f64>() / runs.len() as f64,
+            )
+        })
+        .collect();
+    let finals: Vec<f64> = runs.iter().map(|r| r.test_return).collect();
+    let best = (0..runs.len())
+        .max_by(|&a, &b| finals[a].total_cmp(&finals[b]))
+        .unwrap_or(0);
+    let worst = (0..runs.len())
+        .min_by(|&a, &b| finals[a].total_cmp(&finals[b]))
+        .unwrap_or(0);
+    let pts = |k: usize| -> Vec<(f64, f64)> {
+        runs[k].curve[..len]
+            .iter()
+            .map(|(s, r)| (*s as f64, *r))
+            .collect()
+    };
+    let (b, w) = (pts(best), pts(worst));
+    let _ = name;
+    line_chart(
+        &[
+            Series {
+                points: &mean,
+                color: PALETTE[0],
+            },
+            Series {
+                points: &b,
+                color: PALETTE[3],
+            },
+            Series {
+                points: &w,
+                color: PALETTE[2],
+            },
+        ],
+        false,
+        path,
+    )
+}
+
+/// Runs the experiment into `out` (`table1.md`, `table1_{env}.png`); returns the table.
+pub fn run(model: &oswm_infer::Model, opts: &Table1Options, out: &Path) -> Result<String, String> {
+    std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
+    let mut table = String::from(
+        "| env | OSWM-PPO | PPO (real env) | random | paper OSWM-PPO | paper PPO | paper random |\n|---|---|---|---|---|---|---|\n",
+    );
+    for name in &opts.envs {
+        oswm_env::make(name).map_err(|e| format!("{name}: {e}"))?;
+        let mut oswm_runs = Vec::new();
+        let mut real_runs = Vec::new();
+        let mut randoms = Vec::new();
+        for &seed in &opts.seeds {
+            let so = SolveOptions {
+                env: name.clone(),
+                seed,
+                steps: opts.steps,
+                n_steps: opts.n_steps,
+                eval_every: opts.eval_every,
+                strategy: Strategy::Random,
+                context_starts: false,
+            };
+            oswm_runs.push(solve(model, &so, None)?);
+            let mut real = ActionRepeat {
+                inner: oswm_env::make(name).map_err(|e| e.to_string())?,
+                k: action_repeat(name),
+            };
+            real_runs.push(train_and_test(
+                &mut real,
+                name,
+                &so,
+                &format!("PPO {name} seed {seed}"),
+            )?);
+            randoms.push(random_return(name, 100, seed)?);
+            eprintln!(
+                "{name} seed {seed}: OSWM-PPO {:.2} (best at step {}), PPO {:.2} (best at step {}), random {:.2}",
+                oswm_runs[oswm_runs.len() - 1].test_return,
+                oswm_runs[oswm_runs.len() - 1].best_step,
+                real_runs[real_runs.len() - 1].test_return,
+                real_runs[real_runs.len() - 1].best_step,
+                randoms[randoms.len() - 1]
+            );
+        }
+        let cell = |v: &[f64]| {
+            let (m, s) = mean_std(v);
+            format!("{m:.1} ± {s:.1}")
+        };
+        let o: Vec<f64> = oswm_runs.iter().map(|r| r.test_return).collect();
+        let p: Vec<f64> = real_runs.iter().map(|r| r.test_return).collect();
+        let paper = PAPER.iter().find(|(n, _)| n == name).map(|(_, v)| *v);
+        let pc = |i: usize| {
+            paper.map_or("-".to_string(), |v| {
+                format!("{:.1} ± {:.1}", v[i].0, v[i].1)
+            })
+        };
+        let _ = writeln!(
+            table,
+            "| {name} | {} | {} | {} | {} | {} | {} |",
+            cell(&o),
+            cell(&p),
+            cell(&randoms),
+            pc(0),
+            pc(1),
+            pc(2)
+        );
+        let png = out.join(format!("table1_{name}.png"));
+        curves_png(name, &oswm_runs, &png).map_err(|e| format!("{}: {e}", png.display()))?;
+        eprintln!(
+            "{name}: OSWM-PPO {} | PPO {} | random {}",
+            cell(&o),
+            cell(&p),
+            cell(&randoms)
+        );
+    }
+    let md = out.join("table1.md");
+    oswm_train::export::write_atomic(&md, table.as_bytes())
+        .map_err(|e| format!("{}: {e}", md.display()))?;
+    Ok(table)
+}

@@ -4,4 +4,5 @@ pub mod bench;
 pub mod commands;
 pub mod csv;
 pub mod experiments;
+pub mod expert;
 pub mod world_model;

@@ -61,6 +61,42 @@ pub fn engine_action_space(space: &Space) -> ActionSpace {
     }
 }
 
+/// Collects `n` transitions from `env`, each action the expert's with probability
+/// `1 - p_random` and uniformly random otherwise, episodes cut at `cut` steps (the
+/// proxy-loss test sets use 0, 0.5 and 1).
+pub fn collect_with_random_fraction(
+    env: &mut dyn Env,
+    expert: &Policy,
+    p_random: f64,
+    n: usize,
+    cut: usize,
+    rng: &mut Rng,
+) -> Result<Transitions, String> {
+    let space = env.action_space();
+    let mut tr = Transitions::new(env.observation_space().dims(), engine_action_space(&space))
+        .map_err(|e| e.to_string())?;
+    let mut obs = env.reset(rng);
+    let mut t = 0;
+    for _ in 0..n {
+        let action = if rng.chance(p_random) {
+            random_action(&space, rng)
+        } else {
+            expert.sample(&obs, rng).env_action
+        };
+        let step = env.step(&action).map_err(|e| e.to_string())?;
+        tr.push(&obs, &action, &step.observation, step.reward as f32, t == 0)
+            .map_err(|e| e.to_string())?;
+        t += 1;
+        if step.terminated || step.truncated || t >= cut {
+            obs = env.reset(rng);
+            t = 0;
+        } else {
+            obs = step.observation;
+        }
+    }
+    Ok(tr)
+}
+
 /// Collects `n` transitions from `env` with `strategy`, episodes cut at `cut` steps.
 pub fn collect_context(
     env: &mut dyn Env,

@@ -54,3 +54,53 @@ fn table1_writes_a_table_with_the_paper_beside_it() {
     assert!(dir.join("table1_GridWorld.png").exists());
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn proxy_loss_trains_saves_and_reuses_an_expert() {
+    let dir = std::env::temp_dir().join(format!("oswm-pl-{}", std::process::id()));
+    let experts = dir.join("experts");
+    let args = |out: &str| {
+        vec![
+            "experiment".to_string(),
+            "proxy-loss".into(),
+            "--model".into(),
+            "fixtures/tiny.safetensors".into(),
+            "--envs".into(),
+            "GridWorld".into(),
+            "--experts".into(),
+            experts.to_str().unwrap().into(),
+            "--expert-steps".into(),
+            "2048".into(),
+            "--out".into(),
+            dir.join(out).to_str().unwrap().into(),
+        ]
+    };
+    let o = Command::new(env!("CARGO_BIN_EXE_oswm"))
+        .args(args("a"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("trained expert for GridWorld"));
+    let md = std::fs::read_to_string(dir.join("a/proxy_loss.md")).unwrap();
+    assert!(md.contains("| GridWorld |"), "{md}");
+    let o = Command::new(env!("CARGO_BIN_EXE_oswm"))
+        .args(args("b"))
+        .output()
+        .unwrap();
+    assert!(o.status.success());
+    assert!(
+        !String::from_utf8_lossy(&o.stderr).contains("trained expert"),
+        "the saved expert is reused"
+    );
+    assert_eq!(
+        md,
+        std::fs::read_to_string(dir.join("b/proxy_loss.md")).unwrap(),
+        "same seed, same table"
+    );
+    let policy = oswm::expert::load(&experts.join("GridWorld.safetensors"), "GridWorld").unwrap();
+    assert!(oswm::expert::load(&experts.join("GridWorld.safetensors"), "CartPole-v0").is_err());
+    let tmp = dir.join("copy.safetensors");
+    oswm::expert::save(&policy, "GridWorld", &tmp).unwrap();
+    assert_eq!(oswm::expert::load(&tmp, "GridWorld").unwrap(), policy);
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -113,6 +113,30 @@ enum Command {
 
 #[derive(Debug, Subcommand)]
 enum ExperimentCommand {
+    /// Table 3: the proxy loss of each context strategy, beside a least-squares fit.
+    ProxyLoss {
+        /// Model file.
+        #[arg(long, default_value = "models/default/model.safetensors")]
+        model: PathBuf,
+        /// Comma-separated environments.
+        #[arg(
+            long,
+            default_value = "GridWorld,CartPole-v0,SimpleEnv,MountainCar-v0,Pendulum-v1"
+        )]
+        envs: String,
+        /// Directory of expert policies ({env}.safetensors); missing ones are trained and saved.
+        #[arg(long, default_value = "models/experts")]
+        experts: PathBuf,
+        /// PPO steps to train a missing expert.
+        #[arg(long, default_value_t = 100_000)]
+        expert_steps: usize,
+        /// Seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Output directory.
+        #[arg(long, default_value = "results")]
+        out: PathBuf,
+    },
     /// Table 1: OSWM-PPO, PPO on the real environment and random, mean ± std over seeds.
     Table1 {
         /// Model file.
@@ -176,6 +200,28 @@ pub fn run(cli: Cli) -> Result<(), String> {
         Command::Env {
             command: EnvCommand::Replay { env: name },
         } => env::replay(&name),
+        Command::Experiment {
+            command:
+                ExperimentCommand::ProxyLoss {
+                    model,
+                    envs,
+                    experts,
+                    expert_steps,
+                    seed,
+                    out,
+                },
+        } => {
+            let envs: Vec<String> = envs.split(',').map(|s| s.trim().to_string()).collect();
+            for e in &envs {
+                oswm_env::make(e).map_err(|err| format!("{e}: {err}"))?;
+            }
+            let m = load_model(&model)?;
+            print!(
+                "{}",
+                crate::experiments::proxy_loss::run(&m, &envs, &experts, expert_steps, seed, &out)?
+            );
+            Ok(())
+        }
         Command::Experiment {
             command:
                 ExperimentCommand::Table1 {

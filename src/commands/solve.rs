@@ -41,6 +41,8 @@ pub struct SolveResult {
     pub best_step: usize,
     /// (step, evaluation return) at every evaluation.
     pub curve: Vec<(usize, f64)>,
+    /// The best checkpoint.
+    pub best_policy: Option<Policy>,
 }
 
 /// Action repeat the paper uses for an environment.
@@ -128,6 +130,7 @@ pub fn train_and_test(
         best_eval,
         best_step,
         curve,
+        best_policy: Some(policy),
     })
 }
 

@@ -1,0 +1,266 @@
+//! The paper's Table 3: the proxy loss of each context strategy. For each environment a
+//! test set of 1,500 transitions (500 each at 0, 50 and 100 % random actions from an
+//! expert, each 500 drawn from 5,000), then for each strategy a context of 1,000
+//! transitions and the mean squared error of the one-step predictions in the context's
+//! normalised target space (next-state dims and reward, z-scored with the context's
+//! statistics). Beside OSWM, least squares on `[s, a, 1]` fitted to the same context.
+
+use crate::world_model::{collect_context, collect_with_random_fraction, Strategy};
+use oswm_infer::{Context, FeatureStats, Model, Transitions, Workspace};
+use oswm_rl::ppo::Policy;
+use oswm_train::rng::Rng;
+use std::fmt::Write as _;
+use std::path::Path;
+
+/// Strategies in table order.
+pub const STRATEGIES: [(&str, Strategy); 5] = [
+    ("random", Strategy::Random),
+    ("repeat", Strategy::Repeat),
+    ("expert", Strategy::Expert),
+    ("p-expert", Strategy::PExpert),
+    ("mixture", Strategy::Mixture),
+];
+
+/// The paper's Table 3 (its MSE is in raw units, so comparable only in ranking).
+pub const PAPER: [(&str, [f64; 5]); 5] = [
+    ("GridWorld", [0.468, 0.413, f64::NAN, 0.218, 0.203]),
+    ("CartPole-v0", [0.0048, 0.0054, 0.0138, 0.00079, 0.00186]),
+    (
+        "MountainCar-v0",
+        [0.00065, 0.00025, 5e-05, 1.19e-05, 8.5e-06],
+    ),
+    ("SimpleEnv", [0.38, 0.701, 9.614, 0.103, 0.139]),
+    ("Pendulum-v1", [0.025, 0.03173, 0.0779, 0.0578, 0.018]),
+];
+
+/// A test set: `n` of `pool` transitions at each random fraction.
+pub fn test_set(
+    env: &str,
+    expert: &Policy,
+    n: usize,
+    pool: usize,
+    rng: &mut Rng,
+) -> Result<Vec<Transitions>, String> {
+    let mut e = oswm_env::make(env).map_err(|e| e.to_string())?;
+    let mut out = Vec::new();
+    for p in [0.0, 0.5, 1.0] {
+        let all = collect_with_random_fraction(e.as_mut(), expert, p, pool, 50, rng)?;
+        let pick = rng.permutation(all.len());
+        let mut sub =
+            Transitions::new(all.state_dims(), all.action_space()).map_err(|e| e.to_string())?;
+        for &i in pick.iter().take(n) {
+            sub.push(
+                all.state(i),
+                all.action(i),
+                all.next_state(i),
+                all.reward(i),
+                false,
+            )
+            .map_err(|e| e.to_string())?;
+        }
+        out.push(sub);
+    }
+    Ok(out)
+}
+
+/// Squared error of one prediction in the context's normalised target space, summed over
+/// the next-state dims and the reward; returns the sum and the number of terms.
+fn normalised_se(
+    ys: &FeatureStats,
+    reward_feature: usize,
+    pred: &[f32],
+    pred_r: f32,
+    ns: &[f32],
+    r: f32,
+) -> (f64, usize) {
+    let mut se = 0.0;
+    for (j, (p, t)) in pred.iter().zip(ns).enumerate() {
+        se += (ys.normalise(j, *p) as f64 - ys.normalise(j, *t) as f64).powi(2);
+    }
+    se += (ys.normalise(reward_feature, pred_r) as f64 - ys.normalise(reward_feature, r) as f64)
+        .powi(2);
+    (se, pred.len() + 1)
+}
+
+/// Least squares `[s', r] ~ W [s, a, 1]` on the context (a tiny ridge keeps constant
+/// features solvable); returns the coefficient matrix `[inputs, outputs]`.
+pub fn least_squares(ctx: &Transitions) -> Vec<Vec<f64>> {
+    let (ds, da) = (ctx.state_dims(), ctx.action_space().dims());
+    let k = ds + da + 1;
+    let row = |i: usize| -> Vec<f64> {
+        ctx.state(i)
+            .iter()
+            .chain(ctx.action(i))
+            .map(|v| *v as f64)
+            .chain(std::iter::once(1.0))
+            .collect()
+    };
+    let mut xtx = vec![vec![0.0; k]; k];
+    let mut xty = vec![vec![0.0; ds + 1]; k];
+    for i in 0..ctx.len() {
+        let x = row(i);
+        let y: Vec<f64> = ctx
+            .next_state(i)
+            .iter()
+            .map(|v| *v as f64)
+            .chain(std::iter::once(ctx.reward(i) as f64))
+            .collect();
+        for a in 0..k {
+            for b in 0..k {
+                xtx[a][b] += x[a] * x[b];
+            }
+            for (c, yc) in y.iter().enumerate() {
+                xty[a][c] += x[a] * yc;
+            }
+        }
+    }
+    let scale = (0..k).map(|a| xtx[a][a]).fold(0.0f64, f64::max).max(1.0);
+    for (a, r) in xtx.iter_mut().enumerate() {
+        r[a] += 1e-10 * scale;
+    }
+    // Gauss-Jordan elimination with partial pivoting on [X^T X | X^T Y].
+    for col in 0..k {
+        let piv = (col..k)
+            .max_by(|&a, &b| xtx[a][col].abs().total_cmp(&xtx[b][col].abs()))
+            .unwrap_or(col);
+        xtx.swap(col, piv);
+        xty.swap(col, piv);
+        let d = xtx[col][col];
+        if d.abs() < 1e-300 {
+            continue;
+        }
+        for b in 0..k {
+            xtx[col][b] /= d;
+        }
+        for c in 0..=ds {
+            xty[col][c] /= d;
+        }
+        for a in 0..k {
+            if a != col {
+                let f = xtx[a][col];
+                if f != 0.0 {
+                    for b in 0..k {
+                        xtx[a][b] -= f * xtx[col][b];
+                    }
+                    for c in 0..=ds {
+                        xty[a][c] -= f * xty[col][c];
+                    }
+                }
+            }
+        }
+    }
+    xty
+}
+
+/// Proxy losses of OSWM and of least squares for one context against the test sets.
+pub fn proxy_losses(
+    model: &Model,
+    ctx_tr: &Transitions,
+    tests: &[Transitions],
+) -> Result<(f64, f64), String> {
+    let ctx = Context::encode(model, ctx_tr).map_err(|e| e.to_string())?;
+    let w = least_squares(ctx_tr);
+    let rf = model.config.reward_feature();
+    let mut ws = Workspace::new();
+    let (mut oswm, mut ls, mut n) = (0.0, 0.0, 0usize);
+    for t in tests {
+        let ds = t.state_dims();
+        for i in 0..t.len() {
+            let (mut ns, mut r) = (vec![0.0; ds], [0.0]);
+            ws.predict(model, &ctx, t.state(i), t.action(i), &mut ns, &mut r)
+                .map_err(|e| e.to_string())?;
+            let (se, k) = normalised_se(ctx.y_stats(), rf, &ns, r[0], t.next_state(i), t.reward(i));
+            oswm += se;
+            n += k;
+            let x: Vec<f64> = t
+                .state(i)
+                .iter()
+                .chain(t.action(i))
+                .map(|v| *v as f64)
+                .chain(std::iter::once(1.0))
+                .collect();
+            let pred: Vec<f32> = (0..=ds)
+                .map(|c| x.iter().zip(&w).map(|(xv, wr)| xv * wr[c]).sum::<f64>() as f32)
+                .collect();
+            let (se, _) = normalised_se(
+                ctx.y_stats(),
+                rf,
+                &pred[..ds],
+                pred[ds],
+                t.next_state(i),
+                t.reward(i),
+            );
+            ls += se;
+        }
+    }
+    Ok((oswm / n as f64, ls / n as f64))
+}
+
+/// The expert for `env`: loaded from `dir/{env}.safetensors`, or trained and saved there.
+pub fn expert(env: &str, dir: &Path, steps: usize, seed: u64) -> Result<Policy, String> {
+    let path = dir.join(format!("{env}.safetensors"));
+    if path.exists() {
+        return crate::expert::load(&path, env);
+    }
+    let (p, ret) = crate::expert::train(env, steps, seed)?;
+    std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    crate::expert::save(&p, env, &path)?;
+    eprintln!(
+        "trained expert for {env}: test return {ret:.1}, saved to {}",
+        path.display()
+    );
+    Ok(p)
+}
+
+/// Runs the experiment into `out/proxy_loss.md`; returns the table.
+pub fn run(
+    model: &Model,
+    envs: &[String],
+    experts: &Path,
+    expert_steps: usize,
+    seed: u64,
+    out: &Path,
+) -> Result<String, String> {
+    std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
+    let head = STRATEGIES
+        .iter()
+        .map(|(n, _)| *n)
+        .collect::<Vec<_>>()
+        .join(" | ");
+    let mut table = format!(
+        "Proxy loss (normalised MSE over next-state dims and reward; OSWM / least squares on [s, a, 1]):\n\n| env | {head} | paper (raw MSE) |\n|---|---|---|---|---|---|---|\n"
+    );
+    for env in envs {
+        let exp = expert(env, experts, expert_steps, seed)?;
+        let mut rng = Rng::new(seed, &[0x9A0C5]);
+        let tests = test_set(env, &exp, 500, 5000, &mut rng)?;
+        let mut cells = Vec::new();
+        for (name, strategy) in STRATEGIES {
+            let mut e = oswm_env::make(env).map_err(|e| e.to_string())?;
+            let ctx = collect_context(e.as_mut(), strategy, Some(&exp), 1000, 50, &mut rng)?;
+            let (o, l) = proxy_losses(model, &ctx, &tests)?;
+            eprintln!("{env} {name}: OSWM {o:.3e}, least squares {l:.3e}");
+            cells.push(format!("{o:.3e} / {l:.3e}"));
+        }
+        let paper = PAPER
+            .iter()
+            .find(|(n, _)| n == env)
+            .map_or("-".into(), |(_, v)| {
+                v.iter()
+                    .map(|x| {
+                        if x.is_nan() {
+                            "NaN".into()
+                        } else {
+                            format!("{x}")
+                        }
+                    })
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            });
+        let _ = writeln!(table, "| {env} | {} | {paper} |", cells.join(" | "));
+    }
+    let md = out.join("proxy_loss.md");
+    oswm_train::export::write_atomic(&md, table.as_bytes())
+        .map_err(|e| format!("{}: {e}", md.display()))?;
+    Ok(table)
+}

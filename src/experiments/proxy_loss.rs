@@ -84,6 +84,7 @@ fn normalised_se(
 
 /// Least squares `[s', r] ~ W [s, a, 1]` on the context (a tiny ridge keeps constant
 /// features solvable); returns the coefficient matrix `[inputs, outputs]`.
+#[allow(clippy::needless_range_loop)]
 pub fn least_squares(ctx: &Transitions) -> Vec<Vec<f64>> {
     let (ds, da) = (ctx.state_dims(), ctx.action_space().dims());
     let k = ds + da + 1;

@@ -103,3 +103,51 @@ fn predict_command_writes_the_expected_csv() {
     assert!(max_err(&got.rows, &expected()) <= 1e-5);
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn bf16_copy_loads_and_agrees_within_5e2() {
+    // A bf16 file made from the f32 fixture's weights.
+    let f32_model = std::fs::read(fixture("tiny.safetensors")).unwrap();
+    let st = safetensors::SafeTensors::deserialize(&f32_model).unwrap();
+    let (_, md) = safetensors::SafeTensors::read_metadata(&f32_model).unwrap();
+    let meta: Vec<(String, String)> = md.metadata().clone().unwrap().into_iter().collect();
+    let tensors: Vec<_> = md
+        .offset_keys()
+        .into_iter()
+        .map(|n| {
+            let v = st.tensor(&n).unwrap();
+            let bytes: Vec<u8> = v
+                .data()
+                .chunks_exact(4)
+                .flat_map(|c| {
+                    half::bf16::from_f32(f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                        .to_bits()
+                        .to_le_bytes()
+                })
+                .collect();
+            (n, safetensors::Dtype::BF16, v.shape().to_vec(), bytes)
+        })
+        .collect();
+    let model =
+        Model::from_safetensors(&oswm_train::export::safetensors_bytes(&tensors, &meta)).unwrap();
+    let ctx = Context::encode(&model, &context()).unwrap();
+    let (qs, qa) = queries();
+    let (mut ns, mut r) = (vec![0.0; qs.len()], vec![0.0; qa.len()]);
+    Workspace::new()
+        .predict(&model, &ctx, &qs, &qa, &mut ns, &mut r)
+        .unwrap();
+    let got: Vec<Vec<f32>> = (0..qa.len())
+        .map(|i| vec![ns[3 * i], ns[3 * i + 1], ns[3 * i + 2], r[i]])
+        .collect();
+    let err = max_err(&got, &expected());
+    assert!(err <= 5e-2 && err > 0.0, "max abs error {err}");
+}
+
+#[test]
+fn the_portable_kernels_give_the_same_predictions() {
+    let fast = predict("tiny.safetensors", false);
+    oswm_infer::cpu::set_ceiling(Some(oswm_infer::cpu::Isa::Portable));
+    let slow = predict("tiny.safetensors", false);
+    oswm_infer::cpu::set_ceiling(None);
+    assert!(max_err(&fast, &slow) <= 1e-5);
+}

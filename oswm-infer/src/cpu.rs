@@ -16,6 +16,12 @@ pub enum Isa {
 }
 
 static DETECTED: AtomicU8 = AtomicU8::new(0);
+static CEILING: AtomicU8 = AtomicU8::new(u8::MAX);
+
+/// Caps the level the kernels use (benchmarks compare paths with it); `None` lifts the cap.
+pub fn set_ceiling(isa: Option<Isa>) {
+    CEILING.store(isa.map_or(u8::MAX, |i| i as u8), Ordering::Relaxed);
+}
 
 #[cfg(target_arch = "x86_64")]
 fn probe() -> Isa {
@@ -60,8 +66,19 @@ fn probe() -> Isa {
     Isa::Portable
 }
 
-/// The best level this machine runs (detected on first call, then cached).
+/// The level the kernels use: the best this machine runs (detected on first call, then
+/// cached), or lower if [`set_ceiling`] says so.
 pub fn detected() -> Isa {
+    let best = probed_best();
+    match CEILING.load(Ordering::Relaxed) {
+        1 => Isa::Portable,
+        2 => best.min(Isa::Avx2),
+        _ => best,
+    }
+}
+
+/// The best level this machine runs, ignoring [`set_ceiling`].
+pub fn probed_best() -> Isa {
     match DETECTED.load(Ordering::Relaxed) {
         1 => Isa::Portable,
         2 => Isa::Avx2,
@@ -76,7 +93,7 @@ pub fn detected() -> Isa {
 
 /// Every level this machine can run, slowest first (for tests that compare paths).
 pub fn available() -> impl Iterator<Item = Isa> {
-    let best = detected();
+    let best = probed_best();
     [Isa::Portable, Isa::Avx2, Isa::Avx512]
         .into_iter()
         .filter(move |i| *i <= best)

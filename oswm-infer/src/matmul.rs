@@ -201,7 +201,7 @@ pub fn matmul_with(
     if rows == 0 || n == 0 {
         return;
     }
-    let isa = isa.min(cpu::detected());
+    let isa = isa.min(cpu::probed_best());
     #[cfg(target_arch = "x86_64")]
     match isa {
         // SAFETY: the CPU supports AVX-512 F/BW/VL (detected) and the asserts above prove

@@ -41,6 +41,17 @@ pub fn run(model: &Path, no_paper: bool) -> Result<(), String> {
         let m = super::load_model(model)?;
         let r = measure(&model.display().to_string(), &m, 5);
         print!("{}", format(&r, peak));
+        // What the vector kernels (and their `unsafe`) buy: the same steps on the
+        // portable path.
+        oswm_infer::cpu::set_ceiling(Some(oswm_infer::cpu::Isa::Portable));
+        let p = measure("same model, portable kernels (no AVX)", &m, 1);
+        oswm_infer::cpu::set_ceiling(None);
+        println!(
+            "  vector kernels vs portable: batch-1 step {:.1}x, batch-64 throughput {:.1}x, context encoding {:.1}x faster",
+            p.step1_s / r.step1_s,
+            r.qps64 / p.qps64,
+            p.encode_s / r.encode_s
+        );
         Ok(())
     })
 }

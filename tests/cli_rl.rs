@@ -104,3 +104,33 @@ fn proxy_loss_trains_saves_and_reuses_an_expert() {
     assert_eq!(oswm::expert::load(&tmp, "GridWorld").unwrap(), policy);
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn reward_map_draws_every_environment() {
+    let dir = std::env::temp_dir().join(format!("oswm-rm-{}", std::process::id()));
+    let o = oswm(&[
+        "experiment",
+        "reward-map",
+        "--model",
+        "fixtures/tiny.safetensors",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    for e in ["GridWorld", "CartPole-v0", "Pendulum-v1"] {
+        assert!(dir.join(format!("reward_map_{e}.png")).exists(), "{e}");
+        assert!(String::from_utf8_lossy(&o.stdout).contains(e));
+    }
+    let o = oswm(&[
+        "experiment",
+        "reward-map",
+        "--model",
+        "fixtures/tiny.safetensors",
+        "--envs",
+        "SimpleEnv",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    std::fs::remove_dir_all(&dir).unwrap();
+}

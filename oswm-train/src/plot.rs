@@ -336,3 +336,78 @@ pub fn loss_png(history: &[crate::train::HistoryRow], path: &Path) -> std::io::R
         path,
     )
 }
+
+/// A blue-white-red colour for `t` in [0, 1].
+pub fn diverging(t: f64) -> Rgb {
+    let t = t.clamp(0.0, 1.0);
+    let lerp = |a: f64, b: f64, u: f64| (a + (b - a) * u).round() as u8;
+    if t < 0.5 {
+        let u = t / 0.5;
+        [
+            lerp(49.0, 247.0, u),
+            lerp(54.0, 247.0, u),
+            lerp(149.0, 247.0, u),
+        ]
+    } else {
+        let u = (t - 0.5) / 0.5;
+        [
+            lerp(247.0, 165.0, u),
+            lerp(247.0, 0.0, u),
+            lerp(247.0, 38.0, u),
+        ]
+    }
+}
+
+/// Heat maps side by side (one per grid, rows top to bottom), on one colour scale from
+/// the smallest to the largest finite value of all of them.
+pub fn heatmaps(grids: &[Vec<Vec<f64>>], path: &Path) -> std::io::Result<()> {
+    let finite = grids.iter().flatten().flatten().filter(|v| v.is_finite());
+    let (lo, hi) = finite.fold((f64::MAX, f64::MIN), |(a, b), v| (a.min(*v), b.max(*v)));
+    let (lo, hi) = if hi > lo {
+        (lo, hi)
+    } else {
+        (lo - 1.0, lo + 1.0)
+    };
+    let cell = 24i64;
+    let rows = grids.iter().map(|g| g.len()).max().unwrap_or(1) as i64;
+    let cols = grids
+        .iter()
+        .map(|g| g.first().map_or(0, |r| r.len()))
+        .max()
+        .unwrap_or(1) as i64;
+    let gap = 20;
+    let w = (grids.len() as i64 * (cols * cell + gap) + gap) as usize;
+    let h = (rows * cell + 2 * gap + 30) as usize;
+    let mut c = Canvas::new(w, h);
+    for (g, grid) in grids.iter().enumerate() {
+        let x0 = gap + g as i64 * (cols * cell + gap);
+        for (r, row) in grid.iter().enumerate() {
+            for (k, v) in row.iter().enumerate() {
+                let color = if v.is_finite() {
+                    diverging((v - lo) / (hi - lo))
+                } else {
+                    [200, 200, 200]
+                };
+                let (px, py) = (x0 + k as i64 * cell, gap + r as i64 * cell);
+                c.rect(px, py, px + cell - 2, py + cell - 2, color);
+            }
+        }
+    }
+    c.text(gap, h as i64 - 24, &label(lo), [0, 0, 0]);
+    c.text(w as i64 / 2, h as i64 - 24, &label(hi), [0, 0, 0]);
+    c.rect(
+        gap + 70,
+        h as i64 - 22,
+        gap + 80,
+        h as i64 - 14,
+        diverging(0.0),
+    );
+    c.rect(
+        w as i64 / 2 + 70,
+        h as i64 - 22,
+        w as i64 / 2 + 80,
+        h as i64 - 14,
+        diverging(1.0),
+    );
+    c.save(path)
+}

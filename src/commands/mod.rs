@@ -113,6 +113,21 @@ enum Command {
 
 #[derive(Debug, Subcommand)]
 enum ExperimentCommand {
+    /// Reward maps of the real environment beside the model's (the paper's Fig. 4 and 8).
+    RewardMap {
+        /// Model file.
+        #[arg(long, default_value = "models/default/model.safetensors")]
+        model: PathBuf,
+        /// Comma-separated environments (GridWorld, CartPole-v0, Pendulum-v1).
+        #[arg(long, default_value = "GridWorld,CartPole-v0,Pendulum-v1")]
+        envs: String,
+        /// Seed of the context.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Output directory.
+        #[arg(long, default_value = "results")]
+        out: PathBuf,
+    },
     /// Table 3: the proxy loss of each context strategy, beside a least-squares fit.
     ProxyLoss {
         /// Model file.
@@ -200,6 +215,23 @@ pub fn run(cli: Cli) -> Result<(), String> {
         Command::Env {
             command: EnvCommand::Replay { env: name },
         } => env::replay(&name),
+        Command::Experiment {
+            command:
+                ExperimentCommand::RewardMap {
+                    model,
+                    envs,
+                    seed,
+                    out,
+                },
+        } => {
+            let envs: Vec<String> = envs.split(',').map(|s| s.trim().to_string()).collect();
+            let m = load_model(&model)?;
+            print!(
+                "{}",
+                crate::experiments::reward_map::run(&m, &envs, seed, &out)?
+            );
+            Ok(())
+        }
         Command::Experiment {
             command:
                 ExperimentCommand::ProxyLoss {

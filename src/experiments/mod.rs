@@ -2,6 +2,7 @@
 //! figures under its output directory.
 
 pub mod proxy_loss;
+pub mod reward_map;
 pub mod table1;
 
 /// Mean and sample standard deviation.

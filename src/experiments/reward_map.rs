@@ -1,0 +1,145 @@
+//! Reward maps of the real environment beside the model's (the paper's Fig. 4 and 8):
+//! GridWorld per cell and action, CartPole binned by pole angle, Pendulum over angle and
+//! angular velocity. The model's context is 1,000 random transitions.
+
+use crate::world_model::{collect_context, Strategy};
+use oswm_env::Env;
+use oswm_infer::{Context, Model, Workspace};
+use oswm_train::plot::{heatmaps, line_chart, Series, PALETTE};
+use oswm_train::rng::Rng;
+use std::fmt::Write as _;
+use std::path::Path;
+
+fn model_reward(
+    model: &Model,
+    ctx: &Context,
+    ws: &mut Workspace,
+    s: &[f32],
+    a: &[f32],
+) -> Result<f64, String> {
+    let (mut ns, mut r) = (vec![0.0; s.len()], [0.0]);
+    ws.predict(model, ctx, s, a, &mut ns, &mut r)
+        .map_err(|e| e.to_string())?;
+    Ok(r[0] as f64)
+}
+
+fn real_reward(env: &mut dyn Env, s: &[f64], a: &[f32]) -> Result<f64, String> {
+    env.set_state(s, 0).map_err(|e| e.to_string())?;
+    Ok(env.step(a).map_err(|e| e.to_string())?.reward)
+}
+
+/// Writes the maps for `name` into `out`; returns a line of summary (mean absolute gap
+/// between the maps).
+pub fn run_env(model: &Model, name: &str, seed: u64, out: &Path) -> Result<String, String> {
+    let mut env = oswm_env::make(name).map_err(|e| e.to_string())?;
+    let mut rng = Rng::new(seed, &[0x3A9]);
+    let tr = collect_context(env.as_mut(), Strategy::Random, None, 1000, 50, &mut rng)?;
+    let ctx = Context::encode(model, &tr).map_err(|e| e.to_string())?;
+    let mut ws = Workspace::new();
+    let (mut gap, mut n) = (0.0, 0usize);
+    match name {
+        "GridWorld" => {
+            // One map per action; rows are y from 7 down to 0, columns x.
+            let mut grids = Vec::new();
+            for a in 0..4 {
+                let (mut real, mut pred) = (vec![vec![f64::NAN; 8]; 8], vec![vec![f64::NAN; 8]; 8]);
+                for y in 1..7 {
+                    for x in 1..7 {
+                        let act = [a as f32];
+                        real[7 - y][x] = real_reward(env.as_mut(), &[x as f64, y as f64], &act)?;
+                        pred[7 - y][x] =
+                            model_reward(model, &ctx, &mut ws, &[x as f32, y as f32], &act)?;
+                        gap += (real[7 - y][x] - pred[7 - y][x]).abs();
+                        n += 1;
+                    }
+                }
+                grids.push(real);
+                grids.push(pred);
+            }
+            let p = out.join("reward_map_GridWorld.png");
+            heatmaps(&grids, &p).map_err(|e| format!("{}: {e}", p.display()))?;
+        }
+        "CartPole-v0" => {
+            // Mean reward over the context's states with the angle replaced, per angle bin.
+            let bins = 41;
+            let (mut real, mut pred) = (Vec::new(), Vec::new());
+            for b in 0..bins {
+                let theta = -0.3 + 0.6 * b as f64 / (bins - 1) as f64;
+                let (mut r_sum, mut p_sum) = (0.0, 0.0);
+                let k = tr.len().min(100);
+                for i in 0..k {
+                    let mut s: Vec<f64> = tr.state(i).iter().map(|v| *v as f64).collect();
+                    s[2] = theta;
+                    let a = tr.action(i).to_vec();
+                    // The real reward of the step; 0 past the angle threshold, where the
+                    // episode has already ended.
+                    let term = oswm_env::CartPole::out_of_bounds(s[0], s[2]);
+                    r_sum += if term {
+                        0.0
+                    } else {
+                        real_reward(env.as_mut(), &s, &a)?
+                    };
+                    let sf: Vec<f32> = s.iter().map(|v| *v as f32).collect();
+                    p_sum += model_reward(model, &ctx, &mut ws, &sf, &a)?;
+                }
+                real.push((theta, r_sum / k as f64));
+                pred.push((theta, p_sum / k as f64));
+                gap += (r_sum - p_sum).abs() / k as f64;
+                n += 1;
+            }
+            let p = out.join("reward_map_CartPole-v0.png");
+            line_chart(
+                &[
+                    Series {
+                        points: &real,
+                        color: PALETTE[0],
+                    },
+                    Series {
+                        points: &pred,
+                        color: PALETTE[1],
+                    },
+                ],
+                false,
+                &p,
+            )
+            .map_err(|e| format!("{}: {e}", p.display()))?;
+        }
+        "Pendulum-v1" => {
+            let (nt, nv) = (24, 16);
+            let (mut real, mut pred) = (vec![vec![0.0; nt]; nv], vec![vec![0.0; nt]; nv]);
+            for (vi, (rrow, prow)) in real.iter_mut().zip(pred.iter_mut()).enumerate() {
+                let thdot = 8.0 - 16.0 * vi as f64 / (nv - 1) as f64;
+                for t in 0..nt {
+                    let th = -std::f64::consts::PI
+                        + 2.0 * std::f64::consts::PI * t as f64 / (nt - 1) as f64;
+                    rrow[t] = real_reward(env.as_mut(), &[th, thdot], &[0.0])?;
+                    let obs = [th.cos() as f32, th.sin() as f32, thdot as f32];
+                    prow[t] = model_reward(model, &ctx, &mut ws, &obs, &[0.0])?;
+                    gap += (rrow[t] - prow[t]).abs();
+                    n += 1;
+                }
+            }
+            let p = out.join("reward_map_Pendulum-v1.png");
+            heatmaps(&[real, pred], &p).map_err(|e| format!("{}: {e}", p.display()))?;
+        }
+        other => {
+            return Err(format!(
+                "{other}: no reward map (GridWorld, CartPole-v0, Pendulum-v1)"
+            ))
+        }
+    }
+    Ok(format!(
+        "{name}: mean |real - model| reward over the map {:.3}",
+        gap / n.max(1) as f64
+    ))
+}
+
+/// Runs the maps for `envs` into `out`; returns the summary.
+pub fn run(model: &Model, envs: &[String], seed: u64, out: &Path) -> Result<String, String> {
+    std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
+    let mut s = String::new();
+    for e in envs {
+        let _ = writeln!(s, "{}", run_env(model, e, seed, out)?);
+    }
+    Ok(s)
+}

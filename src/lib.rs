@@ -1,5 +1,6 @@
 //! The `oswm` package: the command line and what it needs beyond the two engine crates.
 
+pub mod baselines;
 pub mod bench;
 pub mod commands;
 pub mod csv;

@@ -71,6 +71,8 @@ fn proxy_loss_trains_saves_and_reuses_an_expert() {
             experts.to_str().unwrap().into(),
             "--expert-steps".into(),
             "2048".into(),
+            "--ensemble".into(),
+            "0".into(),
             "--out".into(),
             dir.join(out).to_str().unwrap().into(),
         ]

@@ -145,6 +145,9 @@ enum ExperimentCommand {
         /// PPO steps to train a missing expert.
         #[arg(long, default_value_t = 100_000)]
         expert_steps: usize,
+        /// Members of the MLP-ensemble baseline (0 skips it).
+        #[arg(long, default_value_t = 5)]
+        ensemble: usize,
         /// Seed.
         #[arg(long, default_value_t = 0)]
         seed: u64,
@@ -239,6 +242,7 @@ pub fn run(cli: Cli) -> Result<(), String> {
                     envs,
                     experts,
                     expert_steps,
+                    ensemble,
                     seed,
                     out,
                 },
@@ -250,7 +254,15 @@ pub fn run(cli: Cli) -> Result<(), String> {
             let m = load_model(&model)?;
             print!(
                 "{}",
-                crate::experiments::proxy_loss::run(&m, &envs, &experts, expert_steps, seed, &out)?
+                crate::experiments::proxy_loss::run(
+                    &m,
+                    &envs,
+                    &experts,
+                    expert_steps,
+                    ensemble,
+                    seed,
+                    &out
+                )?
             );
             Ok(())
         }

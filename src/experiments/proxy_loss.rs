@@ -3,7 +3,8 @@
 //! expert, each 500 drawn from 5,000), then for each strategy a context of 1,000
 //! transitions and the mean squared error of the one-step predictions in the context's
 //! normalised target space (next-state dims and reward, z-scored with the context's
-//! statistics). Beside OSWM, least squares on `[s, a, 1]` fitted to the same context.
+//! statistics). Beside OSWM, two models fitted to the same context: least squares on
+//! `[s, a, 1]` and an ensemble of 5 MLPs ([`crate::baselines::Ensemble`]).
 
 use crate::world_model::{collect_context, collect_with_random_fraction, Strategy};
 use oswm_infer::{Context, FeatureStats, Model, Transitions, Workspace};
@@ -153,48 +154,52 @@ pub fn least_squares(ctx: &Transitions) -> Vec<Vec<f64>> {
     xty
 }
 
-/// Proxy losses of OSWM and of least squares for one context against the test sets.
+/// Proxy losses of OSWM, least squares and the MLP ensemble for one context against the
+/// test sets.
 pub fn proxy_losses(
     model: &Model,
     ctx_tr: &Transitions,
     tests: &[Transitions],
-) -> Result<(f64, f64), String> {
+    ensemble_size: usize,
+    seed: u64,
+) -> Result<(f64, f64, f64), String> {
     let ctx = Context::encode(model, ctx_tr).map_err(|e| e.to_string())?;
     let w = least_squares(ctx_tr);
+    let ensemble =
+        (ensemble_size > 0).then(|| crate::baselines::Ensemble::fit(ctx_tr, ensemble_size, seed));
     let rf = model.config.reward_feature();
+    let ys = ctx.y_stats();
     let mut ws = Workspace::new();
-    let (mut oswm, mut ls, mut n) = (0.0, 0.0, 0usize);
+    let (mut oswm, mut ls, mut mlp, mut n) = (0.0, 0.0, 0.0, 0usize);
     for t in tests {
         let ds = t.state_dims();
         for i in 0..t.len() {
+            let (s, a, ns_true, r_true) = (t.state(i), t.action(i), t.next_state(i), t.reward(i));
             let (mut ns, mut r) = (vec![0.0; ds], [0.0]);
-            ws.predict(model, &ctx, t.state(i), t.action(i), &mut ns, &mut r)
+            ws.predict(model, &ctx, s, a, &mut ns, &mut r)
                 .map_err(|e| e.to_string())?;
-            let (se, k) = normalised_se(ctx.y_stats(), rf, &ns, r[0], t.next_state(i), t.reward(i));
+            let (se, k) = normalised_se(ys, rf, &ns, r[0], ns_true, r_true);
             oswm += se;
             n += k;
-            let x: Vec<f64> = t
-                .state(i)
+            let x: Vec<f64> = s
                 .iter()
-                .chain(t.action(i))
+                .chain(a)
                 .map(|v| *v as f64)
                 .chain(std::iter::once(1.0))
                 .collect();
             let pred: Vec<f32> = (0..=ds)
                 .map(|c| x.iter().zip(&w).map(|(xv, wr)| xv * wr[c]).sum::<f64>() as f32)
                 .collect();
-            let (se, _) = normalised_se(
-                ctx.y_stats(),
-                rf,
-                &pred[..ds],
-                pred[ds],
-                t.next_state(i),
-                t.reward(i),
-            );
-            ls += se;
+            ls += normalised_se(ys, rf, &pred[..ds], pred[ds], ns_true, r_true).0;
+            if let Some(e) = &ensemble {
+                let pred = e.predict(s, a);
+                mlp += normalised_se(ys, rf, &pred[..ds], pred[ds], ns_true, r_true).0;
+            } else {
+                mlp = f64::NAN;
+            }
         }
     }
-    Ok((oswm / n as f64, ls / n as f64))
+    Ok((oswm / n as f64, ls / n as f64, mlp / n as f64))
 }
 
 /// The expert for `env`: loaded from `dir/{env}.safetensors`, or trained and saved there.
@@ -219,6 +224,7 @@ pub fn run(
     envs: &[String],
     experts: &Path,
     expert_steps: usize,
+    ensemble_size: usize,
     seed: u64,
     out: &Path,
 ) -> Result<String, String> {
@@ -229,7 +235,7 @@ pub fn run(
         .collect::<Vec<_>>()
         .join(" | ");
     let mut table = format!(
-        "Proxy loss (normalised MSE over next-state dims and reward; OSWM / least squares on [s, a, 1]):\n\n| env | {head} | paper (raw MSE) |\n|---|---|---|---|---|---|---|\n"
+        "Proxy loss (normalised MSE over next-state dims and reward; OSWM / least squares on [s, a, 1] / ensemble of 5 MLPs):\n\n| env | {head} | paper (raw MSE) |\n|---|---|---|---|---|---|---|\n"
     );
     for env in envs {
         let exp = expert(env, experts, expert_steps, seed)?;
@@ -239,9 +245,9 @@ pub fn run(
         for (name, strategy) in STRATEGIES {
             let mut e = oswm_env::make(env).map_err(|e| e.to_string())?;
             let ctx = collect_context(e.as_mut(), strategy, Some(&exp), 1000, 50, &mut rng)?;
-            let (o, l) = proxy_losses(model, &ctx, &tests)?;
-            eprintln!("{env} {name}: OSWM {o:.3e}, least squares {l:.3e}");
-            cells.push(format!("{o:.3e} / {l:.3e}"));
+            let (o, l, e) = proxy_losses(model, &ctx, &tests, ensemble_size, seed)?;
+            eprintln!("{env} {name}: OSWM {o:.3e}, least squares {l:.3e}, MLP ensemble {e:.3e}");
+            cells.push(format!("{o:.2e} / {l:.2e} / {e:.2e}"));
         }
         let paper = PAPER
             .iter()

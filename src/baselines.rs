@@ -1,6 +1,7 @@
 //! Model-based-RL baselines fitted on the same context as OSWM, for the proxy-loss table:
 //! an ensemble of MLPs (two hidden layers of 200, tanh, inputs and targets z-scored, Adam,
 //! early stopping on a held-out tenth), as a model-based-RL user would fit one.
+#![allow(clippy::needless_range_loop)] // layer-indexed dense algebra reads clearer indexed
 
 use oswm_infer::Transitions;
 use oswm_train::matmul::{m, matmul, mt};

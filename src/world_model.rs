@@ -61,28 +61,22 @@ pub fn engine_action_space(space: &Space) -> ActionSpace {
     }
 }
 
-/// Collects `n` transitions from `env`, each action the expert's with probability
-/// `1 - p_random` and uniformly random otherwise, episodes cut at `cut` steps (the
-/// proxy-loss test sets use 0, 0.5 and 1).
-pub fn collect_with_random_fraction(
+/// Rolls `env` for `n` transitions, episodes cut at `cut` steps, with actions from
+/// `choose(transition index, observation, whether it starts an episode, rng)`.
+fn rollout(
     env: &mut dyn Env,
-    expert: &Policy,
-    p_random: f64,
     n: usize,
     cut: usize,
     rng: &mut Rng,
+    mut choose: impl FnMut(usize, &[f32], bool, &mut Rng) -> Vec<f32>,
 ) -> Result<Transitions, String> {
     let space = env.action_space();
     let mut tr = Transitions::new(env.observation_space().dims(), engine_action_space(&space))
         .map_err(|e| e.to_string())?;
     let mut obs = env.reset(rng);
     let mut t = 0;
-    for _ in 0..n {
-        let action = if rng.chance(p_random) {
-            random_action(&space, rng)
-        } else {
-            expert.sample(&obs, rng).env_action
-        };
+    for i in 0..n {
+        let action = choose(i, &obs, t == 0, rng);
         let step = env.step(&action).map_err(|e| e.to_string())?;
         tr.push(&obs, &action, &step.observation, step.reward as f32, t == 0)
             .map_err(|e| e.to_string())?;
@@ -95,6 +89,27 @@ pub fn collect_with_random_fraction(
         }
     }
     Ok(tr)
+}
+
+/// Collects `n` transitions from `env`, each action the expert's with probability
+/// `1 - p_random` and uniformly random otherwise, episodes cut at `cut` steps (the
+/// proxy-loss test sets use 0, 0.5 and 1).
+pub fn collect_with_random_fraction(
+    env: &mut dyn Env,
+    expert: &Policy,
+    p_random: f64,
+    n: usize,
+    cut: usize,
+    rng: &mut Rng,
+) -> Result<Transitions, String> {
+    let space = env.action_space();
+    rollout(env, n, cut, rng, |_, obs, _, rng| {
+        if rng.chance(p_random) {
+            random_action(&space, rng)
+        } else {
+            expert.sample(obs, rng).env_action
+        }
+    })
 }
 
 /// Collects `n` transitions from `env` with `strategy`, episodes cut at `cut` steps.
@@ -110,11 +125,8 @@ pub fn collect_context(
         return Err("this context strategy needs an expert policy".into());
     }
     let space = env.action_space();
-    let mut tr = Transitions::new(env.observation_space().dims(), engine_action_space(&space))
-        .map_err(|e| e.to_string())?;
-    let mut obs = env.reset(rng);
-    let (mut t, mut held, mut hold_left) = (0usize, Vec::new(), 0usize);
-    for i in 0..n {
+    let (mut held, mut hold_left) = (Vec::new(), 0usize);
+    rollout(env, n, cut, rng, |i, obs, episode_start, rng| {
         let phase = match strategy {
             Strategy::Mixture => {
                 [Strategy::Random, Strategy::PExpert, Strategy::Expert][(3 * i / n).min(2)]
@@ -122,8 +134,11 @@ pub fn collect_context(
             s => s,
         };
         let expert_action =
-            |rng: &mut Rng, obs: &[f32]| expert.expect("checked above").sample(obs, rng).env_action;
-        let action = match phase {
+            |rng: &mut Rng| expert.expect("checked above").sample(obs, rng).env_action;
+        if episode_start {
+            hold_left = 0;
+        }
+        match phase {
             Strategy::Random => random_action(&space, rng),
             Strategy::Repeat => {
                 if hold_left == 0 {
@@ -133,28 +148,16 @@ pub fn collect_context(
                 hold_left -= 1;
                 held.clone()
             }
-            Strategy::Expert => expert_action(rng, &obs),
+            Strategy::Expert => expert_action(rng),
             _ => {
                 if rng.chance(0.5) {
-                    expert_action(rng, &obs)
+                    expert_action(rng)
                 } else {
                     random_action(&space, rng)
                 }
             }
-        };
-        let step = env.step(&action).map_err(|e| e.to_string())?;
-        tr.push(&obs, &action, &step.observation, step.reward as f32, t == 0)
-            .map_err(|e| e.to_string())?;
-        t += 1;
-        if step.terminated || step.truncated || t >= cut {
-            obs = env.reset(rng);
-            t = 0;
-            hold_left = 0;
-        } else {
-            obs = step.observation;
         }
-    }
-    Ok(tr)
+    })
 }
 
 /// Where episodes of the learned environment start.

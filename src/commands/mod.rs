@@ -227,7 +227,7 @@ pub fn run(cli: Cli) -> Result<(), String> {
                     out,
                 },
         } => {
-            let envs: Vec<String> = envs.split(',').map(|s| s.trim().to_string()).collect();
+            let envs = names(&envs);
             let m = load_model(&model)?;
             print!(
                 "{}",
@@ -247,7 +247,7 @@ pub fn run(cli: Cli) -> Result<(), String> {
                     out,
                 },
         } => {
-            let envs: Vec<String> = envs.split(',').map(|s| s.trim().to_string()).collect();
+            let envs = names(&envs);
             for e in &envs {
                 oswm_env::make(e).map_err(|err| format!("{e}: {err}"))?;
             }
@@ -289,7 +289,7 @@ pub fn run(cli: Cli) -> Result<(), String> {
                         .map_err(|_| format!("--seeds: `{s}` is not a number"))
                 })
                 .collect::<Result<Vec<_>, _>>()?;
-            let envs = envs.split(',').map(|s| s.trim().to_string()).collect();
+            let envs = names(&envs);
             let m = load_model(&model)?;
             let opts = crate::experiments::table1::Table1Options {
                 envs,
@@ -328,6 +328,14 @@ pub fn run(cli: Cli) -> Result<(), String> {
             )
         }
     }
+}
+
+/// The items of a comma-separated list.
+fn names(list: &str) -> Vec<String> {
+    list.split(',')
+        .map(|s| s.trim().to_string())
+        .filter(|s| !s.is_empty())
+        .collect()
 }
 
 /// Reads a file, naming it in the error.

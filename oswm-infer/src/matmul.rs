@@ -375,13 +375,21 @@ mod x86 {
                 }
                 return;
             }
+            // Up to 12 rows a tile: 24 accumulators of the 32 registers, so each panel of
+            // weights is read once per 12 rows.
             for b in 0..panels {
                 let mut r0 = 0;
-                while r0 + 6 <= rows {
-                    tile512::<6, 1, HALF>(j, r0, b);
-                    r0 += 6;
+                while r0 + 12 <= rows {
+                    tile512::<12, 1, HALF>(j, r0, b);
+                    r0 += 12;
                 }
                 match rows - r0 {
+                    11 => tile512::<11, 1, HALF>(j, r0, b),
+                    10 => tile512::<10, 1, HALF>(j, r0, b),
+                    9 => tile512::<9, 1, HALF>(j, r0, b),
+                    8 => tile512::<8, 1, HALF>(j, r0, b),
+                    7 => tile512::<7, 1, HALF>(j, r0, b),
+                    6 => tile512::<6, 1, HALF>(j, r0, b),
                     5 => tile512::<5, 1, HALF>(j, r0, b),
                     4 => tile512::<4, 1, HALF>(j, r0, b),
                     3 => tile512::<3, 1, HALF>(j, r0, b),

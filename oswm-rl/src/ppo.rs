@@ -258,6 +258,84 @@ pub fn evaluate(
     Ok(total / episodes.max(1) as f64)
 }
 
+/// One stored transition of a minibatch, as the loss sees it.
+#[derive(Debug, Clone)]
+pub struct Sample64 {
+    /// Observation.
+    pub obs: Vec<f64>,
+    /// The sampled (unclipped) action.
+    pub raw: Vec<f64>,
+    /// Its log probability when it was sampled.
+    pub old_log_prob: f64,
+    /// Its advantage (normalised if the config says so).
+    pub advantage: f64,
+    /// Its return (advantage plus value).
+    pub ret: f64,
+}
+
+/// The PPO loss of a minibatch, `mean(-min(A r, A clip(r)) - ent_coef H + vf_coef (R - V)^2)`,
+/// and with `grad` its gradient (laid out as [`Policy::params`]).
+pub fn minibatch_loss(
+    policy: &Policy,
+    c: &PpoConfig,
+    batch: &[Sample64],
+    mut grad: Option<&mut [f64]>,
+) -> f64 {
+    let b = batch.len() as f64;
+    let (na, nc) = (policy.actor.len(), policy.critic.len());
+    let mut trace = Trace::default();
+    let mut loss = 0.0;
+    for smp in batch {
+        let a = smp.advantage;
+        let head = policy.actor.forward(&smp.obs, &mut trace);
+        let (lp, h) = policy.log_prob_entropy(&head, &smp.raw);
+        let ratio = (lp - smp.old_log_prob).exp();
+        let clipped = ratio.clamp(1.0 - c.clip_range, 1.0 + c.clip_range);
+        loss += (-(a * ratio).min(a * clipped) - c.ent_coef * h) / b;
+        // d loss / d log prob: the unclipped term carries the gradient when it is the
+        // minimum; the clipped one is constant.
+        let dlp = if a * ratio <= a * clipped {
+            -a * ratio / b
+        } else {
+            0.0
+        };
+        let dh = -c.ent_coef / b;
+        let v = if let Some(grad) = grad.as_deref_mut() {
+            let mut dhead = vec![0.0; head.len()];
+            match &policy.kind {
+                ActionKind::Discrete(_) => {
+                    let lsm = log_softmax(&head);
+                    let k = smp.raw[0] as usize;
+                    for (j, d) in dhead.iter_mut().enumerate() {
+                        let p = lsm[j].exp();
+                        let onehot = if j == k { 1.0 } else { 0.0 };
+                        *d = dlp * (onehot - p) + dh * (-p * (lsm[j] + h));
+                    }
+                }
+                ActionKind::Continuous { .. } => {
+                    for (j, d) in dhead.iter_mut().enumerate() {
+                        let s2 = (2.0 * policy.log_std[j]).exp();
+                        let diff = smp.raw[j] - head[j];
+                        *d = dlp * diff / s2;
+                        grad[na + nc + j] += dlp * (diff * diff / s2 - 1.0) + dh;
+                    }
+                }
+            }
+            policy.actor.backward(&trace, &dhead, &mut grad[..na]);
+            let v = policy.critic.forward(&smp.obs, &mut trace)[0];
+            let dv = -2.0 * c.vf_coef * (smp.ret - v) / b;
+            policy
+                .critic
+                .backward(&trace, &[dv], &mut grad[na..na + nc]);
+            v
+        } else {
+            policy.critic.forward(&smp.obs, &mut trace)[0]
+        };
+        loss += c.vf_coef * (smp.ret - v) * (smp.ret - v) / b;
+    }
+    loss
+}
+
 /// A PPO learner.
 pub struct Ppo {
     /// Hyperparameters.
@@ -389,7 +467,6 @@ impl Ppo {
         }
         let returns: Vec<f64> = adv.iter().zip(&r.values).map(|(a, v)| a + v).collect();
         let np = self.adam_m.len();
-        let (na, nc) = (self.policy.actor.len(), self.policy.critic.len());
         for _ in 0..c.n_epochs {
             let order = self.rng.permutation(n);
             for batch in order.chunks(c.batch_size) {
@@ -401,56 +478,22 @@ impl Ppo {
                 } else {
                     (0.0, 1.0)
                 };
+                let samples: Vec<Sample64> = batch
+                    .iter()
+                    .map(|&i| Sample64 {
+                        obs: r.obs[i].iter().map(|v| *v as f64).collect(),
+                        raw: r.raw[i].clone(),
+                        old_log_prob: r.log_probs[i],
+                        advantage: if c.normalize_advantage && batch.len() > 1 {
+                            (adv[i] - mean) / (std + 1e-8)
+                        } else {
+                            adv[i]
+                        },
+                        ret: returns[i],
+                    })
+                    .collect();
                 let mut grad = vec![0.0; np];
-                let mut trace = Trace::default();
-                for &i in batch {
-                    let a = if c.normalize_advantage && batch.len() > 1 {
-                        (adv[i] - mean) / (std + 1e-8)
-                    } else {
-                        adv[i]
-                    };
-                    let x: Vec<f64> = r.obs[i].iter().map(|v| *v as f64).collect();
-                    let head = self.policy.actor.forward(&x, &mut trace);
-                    let (lp, _) = self.policy.log_prob_entropy(&head, &r.raw[i]);
-                    let ratio = (lp - r.log_probs[i]).exp();
-                    let clipped = ratio.clamp(1.0 - c.clip_range, 1.0 + c.clip_range);
-                    // d loss / d log prob: the unclipped term carries the gradient when it is
-                    // the minimum; the clipped one is constant.
-                    let dlp = if a * ratio <= a * clipped {
-                        -a * ratio / b
-                    } else {
-                        0.0
-                    };
-                    let dh = -c.ent_coef / b;
-                    let mut dhead = vec![0.0; head.len()];
-                    match &self.policy.kind {
-                        ActionKind::Discrete(_) => {
-                            let lsm = log_softmax(&head);
-                            let h = -lsm.iter().map(|l| l.exp() * l).sum::<f64>();
-                            let k = r.raw[i][0] as usize;
-                            for (j, d) in dhead.iter_mut().enumerate() {
-                                let p = lsm[j].exp();
-                                let onehot = if j == k { 1.0 } else { 0.0 };
-                                *d = dlp * (onehot - p) + dh * (-p * (lsm[j] + h));
-                            }
-                        }
-                        ActionKind::Continuous { .. } => {
-                            for (j, d) in dhead.iter_mut().enumerate() {
-                                let ls = self.policy.log_std[j];
-                                let s2 = (2.0 * ls).exp();
-                                let diff = r.raw[i][j] - head[j];
-                                *d = dlp * diff / s2;
-                                grad[na + nc + j] += dlp * (diff * diff / s2 - 1.0) + dh;
-                            }
-                        }
-                    }
-                    self.policy.actor.backward(&trace, &dhead, &mut grad[..na]);
-                    let v = self.policy.critic.forward(&x, &mut trace)[0];
-                    let dv = -2.0 * c.vf_coef * (returns[i] - v) / b;
-                    self.policy
-                        .critic
-                        .backward(&trace, &[dv], &mut grad[na..na + nc]);
-                }
+                minibatch_loss(&self.policy, &c, &samples, Some(&mut grad));
                 let norm = grad.iter().map(|g| g * g).sum::<f64>().sqrt();
                 if norm > c.max_grad_norm {
                     let s = c.max_grad_norm / (norm + 1e-6);

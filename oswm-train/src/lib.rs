@@ -1,6 +1,7 @@
 //! `oswm-train`: the synthetic prior, the hand-written PFN trainer, and the exporter to
 //! the format of `oswm-infer`.
 
+pub mod error;
 pub mod export;
 pub mod matmul;
 pub mod network;

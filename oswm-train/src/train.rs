@@ -3,6 +3,7 @@
 //! resumed run needs to continue bit for bit: the parameters, both Adam moments, the step
 //! and the loss history; the random state is a pure function of the seed and the step.
 
+use crate::error::TrainError;
 use crate::export::{export, write_atomic, ExportDtype};
 use crate::network::Network;
 use crate::optim::{clip_grad_norm, learning_rate, sample_eval_pos, AdamState, AdamW};
@@ -52,13 +53,14 @@ pub struct ModelSpec {
 
 impl ModelSpec {
     /// The engine's configuration for this shape, with the prior's slot counts.
-    pub fn to_config(&self, prior: &PriorConfig) -> Result<ModelConfig, String> {
-        let branch = |b: &BranchSpec| -> Result<BranchConfig, String> {
+    pub fn to_config(&self, prior: &PriorConfig) -> Result<ModelConfig, TrainError> {
+        let branch = |b: &BranchSpec| -> Result<BranchConfig, TrainError> {
             Ok(BranchConfig {
                 width: b.width,
                 depth: b.depth,
-                activation: Activation::from_name(&b.activation)
-                    .ok_or_else(|| format!("unknown activation `{}`", b.activation))?,
+                activation: Activation::from_name(&b.activation).ok_or_else(|| {
+                    TrainError::Config(format!("unknown activation `{}`", b.activation))
+                })?,
                 bias: b.bias,
                 residual: b.residual,
             })
@@ -74,7 +76,8 @@ impl ModelSpec {
             encoder: branch(&self.encoder)?,
             decoder: branch(&self.decoder)?,
         };
-        c.validate().map_err(|e| e.to_string())?;
+        c.validate()
+            .map_err(|e| TrainError::Config(format!("model: {e}")))?;
         Ok(c)
     }
 
@@ -168,18 +171,19 @@ fn d_clip() -> f64 {
 
 impl TrainConfig {
     /// Parses and checks a TOML configuration.
-    pub fn from_toml(text: &str) -> Result<Self, String> {
-        let c: TrainConfig = toml::from_str(text).map_err(|e| e.to_string())?;
+    pub fn from_toml(text: &str) -> Result<Self, TrainError> {
+        let bad = |m: &str| Err(TrainError::Config(m.to_string()));
+        let c: TrainConfig = toml::from_str(text).map_err(|e| TrainError::Config(e.to_string()))?;
         c.prior.validate()?;
         c.model.to_config(&c.prior)?;
         if c.steps == 0 || c.batch_size == 0 || c.val_batch_size == 0 {
-            return Err("steps, batch_size and val_batch_size must be positive".into());
+            return bad("steps, batch_size and val_batch_size must be positive");
         }
         if c.eval_every == 0 || c.checkpoint_every == 0 {
-            return Err("eval_every and checkpoint_every must be positive".into());
+            return bad("eval_every and checkpoint_every must be positive");
         }
         if c.prior.seq_len < 3 {
-            return Err("prior.seq_len must be at least 3".into());
+            return bad("prior.seq_len must be at least 3");
         }
         Ok(c)
     }
@@ -316,7 +320,7 @@ pub fn retain_freed_memory() {
 
 impl Trainer {
     /// A fresh run.
-    pub fn new(config: TrainConfig) -> Result<Self, String> {
+    pub fn new(config: TrainConfig) -> Result<Self, TrainError> {
         let mc = config.model.to_config(&config.prior)?;
         let net = Network::new(mc);
         let params = init_params(&net, Init::Reference, config.seed);
@@ -422,18 +426,18 @@ impl Trainer {
     }
 
     /// Restores a run from checkpoint bytes; the configuration must equal `config`.
-    pub fn from_checkpoint(config: TrainConfig, bytes: &[u8]) -> Result<Self, String> {
-        let bad = |m: &str| format!("bad checkpoint: {m}");
+    pub fn from_checkpoint(config: TrainConfig, bytes: &[u8]) -> Result<Self, TrainError> {
+        let bad = |m: &str| TrainError::Checkpoint(m.to_string());
         let (_, md) =
             safetensors::SafeTensors::read_metadata(bytes).map_err(|e| bad(&e.to_string()))?;
         let meta = md.metadata().clone().ok_or_else(|| bad("no metadata"))?;
         let stored = TrainConfig::from_toml(meta.get("config").ok_or_else(|| bad("no config"))?)?;
         if stored != config {
-            return Err("checkpoint was written with another configuration".into());
+            return Err(TrainError::ConfigMismatch);
         }
         let mut t = Trainer::new(config)?;
         let st = safetensors::SafeTensors::deserialize(bytes).map_err(|e| bad(&e.to_string()))?;
-        let read = |name: &str, n: usize| -> Result<Vec<f32>, String> {
+        let read = |name: &str, n: usize| -> Result<Vec<f32>, TrainError> {
             let v = st.tensor(name).map_err(|_| bad(name))?;
             if v.shape() != [n] || v.dtype() != safetensors::Dtype::F32 {
                 return Err(bad(name));
@@ -535,25 +539,22 @@ pub fn run(
     out: &Path,
     resume: bool,
     max_steps_now: Option<u64>,
-) -> Result<Trainer, String> {
+) -> Result<Trainer, TrainError> {
     let run = RunDir {
         dir: out.to_path_buf(),
     };
-    std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
+    std::fs::create_dir_all(out).map_err(TrainError::io(out))?;
     let mut t = if resume && run.checkpoint().exists() {
-        let bytes = std::fs::read(run.checkpoint())
-            .map_err(|e| format!("{}: {e}", run.checkpoint().display()))?;
+        let bytes = std::fs::read(run.checkpoint()).map_err(TrainError::io(run.checkpoint()))?;
         Trainer::from_checkpoint(config, &bytes)?
     } else {
         if !resume && run.checkpoint().exists() {
-            return Err(format!(
-                "{} already holds a run; pass --resume to continue it",
-                out.display()
-            ));
+            return Err(TrainError::RunExists(out.to_path_buf()));
         }
         Trainer::new(config)?
     };
-    write_atomic(&run.config(), t.config.to_toml().as_bytes()).map_err(|e| e.to_string())?;
+    write_atomic(&run.config(), t.config.to_toml().as_bytes())
+        .map_err(TrainError::io(run.config()))?;
     let tty = std::io::stderr().is_terminal();
     let total = t.config.steps;
     let start_step = t.step;
@@ -593,7 +594,7 @@ pub fn run(
             eprintln!("{line}");
         }
         if t.step % t.config.checkpoint_every == 0 || t.step == stop_at {
-            save(&t, &run, ExportDtype::F32).map_err(|e| format!("{}: {e}", out.display()))?;
+            save(&t, &run, ExportDtype::F32).map_err(TrainError::io(out))?;
         }
     }
     if tty {

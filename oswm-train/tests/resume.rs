@@ -32,7 +32,17 @@ fn straight_equals_stop_resume_continue() {
     let first = run(cfg.clone(), &dir.join("b"), false, Some(3)).unwrap();
     assert_eq!(first.step, 3);
     // A fresh run refuses to overwrite a run directory.
-    assert!(run(cfg.clone(), &dir.join("b"), false, None).is_err());
+    assert!(matches!(
+        run(cfg.clone(), &dir.join("b"), false, None),
+        Err(oswm_train::error::TrainError::RunExists(_))
+    ));
+    // Another configuration cannot resume it.
+    let mut other = cfg.clone();
+    other.seed += 1;
+    assert!(matches!(
+        run(other, &dir.join("b"), true, None),
+        Err(oswm_train::error::TrainError::ConfigMismatch)
+    ));
     let resumed = run(cfg, &dir.join("b"), true, None).unwrap();
     assert_eq!(resumed.step, 6);
     assert_eq!(straight.params, resumed.params);

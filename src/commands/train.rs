@@ -7,7 +7,7 @@ pub fn run(config: &Path, out: &Path, resume: bool, max_steps: Option<u64>) -> R
     let text = String::from_utf8(super::read(config)?)
         .map_err(|_| format!("{}: not UTF-8", config.display()))?;
     let cfg = TrainConfig::from_toml(&text).map_err(|e| format!("{}: {e}", config.display()))?;
-    let t = oswm_train::train::run(cfg, out, resume, max_steps)?;
+    let t = oswm_train::train::run(cfg, out, resume, max_steps).map_err(|e| e.to_string())?;
     let val = t.history.iter().rev().find_map(|h| h.val_loss);
     println!(
         "step {} of {}; validation loss {}; model {}",

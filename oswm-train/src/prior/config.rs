@@ -1,6 +1,7 @@
 //! The prior's configuration (SPEC §5), read from TOML. [`PriorConfig::default`] is the
 //! reference's BO-tuned configuration; [`PriorConfig::nn_only`] the paper's Table 2 prior.
 
+use crate::error::TrainError;
 use serde::{Deserialize, Serialize};
 
 /// Everything that shapes the synthetic environments.
@@ -126,15 +127,15 @@ impl PriorConfig {
     }
 
     /// Parses TOML; absent keys take the default configuration's values.
-    pub fn from_toml(text: &str) -> Result<Self, String> {
-        let c: PriorConfig = toml::from_str(text).map_err(|e| e.to_string())?;
+    pub fn from_toml(text: &str) -> Result<Self, TrainError> {
+        let c: PriorConfig = toml::from_str(text).map_err(|e| TrainError::Config(e.to_string()))?;
         c.validate()?;
         Ok(c)
     }
 
     /// Checks ranges.
-    pub fn validate(&self) -> Result<(), String> {
-        let bad = |m: &str| Err(m.to_string());
+    pub fn validate(&self) -> Result<(), TrainError> {
+        let bad = |m: &str| Err(TrainError::Config(m.to_string()));
         if self.seq_len < 2 || self.episode_length == 0 {
             return bad("seq_len must be at least 2 and episode_length positive");
         }

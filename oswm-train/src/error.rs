@@ -1,0 +1,59 @@
+//! The trainer's error type.
+
+use std::fmt;
+use std::path::PathBuf;
+
+/// Why a configuration, a checkpoint or a run failed.
+#[derive(Debug)]
+pub enum TrainError {
+    /// A configuration does not parse or is out of range (the message says which key).
+    Config(String),
+    /// A file could not be read or written.
+    Io {
+        /// The file or directory.
+        path: PathBuf,
+        /// What the OS said.
+        source: std::io::Error,
+    },
+    /// A checkpoint is malformed.
+    Checkpoint(String),
+    /// A checkpoint was written with another configuration than the one resuming it.
+    ConfigMismatch,
+    /// The run directory holds a run already and `--resume` was not given.
+    RunExists(PathBuf),
+}
+
+impl fmt::Display for TrainError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            TrainError::Config(m) => write!(f, "{m}"),
+            TrainError::Io { path, source } => write!(f, "{}: {source}", path.display()),
+            TrainError::Checkpoint(m) => write!(f, "bad checkpoint: {m}"),
+            TrainError::ConfigMismatch => {
+                write!(f, "checkpoint was written with another configuration")
+            }
+            TrainError::RunExists(p) => write!(
+                f,
+                "{} already holds a run; pass --resume to continue it",
+                p.display()
+            ),
+        }
+    }
+}
+
+impl std::error::Error for TrainError {
+    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+        match self {
+            TrainError::Io { source, .. } => Some(source),
+            _ => None,
+        }
+    }
+}
+
+impl TrainError {
+    /// An I/O error on `path`.
+    pub fn io(path: impl Into<PathBuf>) -> impl FnOnce(std::io::Error) -> TrainError {
+        let path = path.into();
+        move |source| TrainError::Io { path, source }
+    }
+}

@@ -151,3 +151,26 @@ fn the_portable_kernels_give_the_same_predictions() {
     oswm_infer::cpu::set_ceiling(None);
     assert!(max_err(&fast, &slow) <= 1e-5);
 }
+
+#[test]
+fn f16_model_cached_equals_naive_with_its_f16_cache() {
+    let cached = predict("tiny-f16.safetensors", false);
+    let naive = predict("tiny-f16.safetensors", true);
+    assert!(
+        max_err(&cached, &naive) <= 1e-5,
+        "{}",
+        max_err(&cached, &naive)
+    );
+    let model =
+        Model::from_safetensors(&std::fs::read(fixture("tiny-f16.safetensors")).unwrap()).unwrap();
+    assert!(model.half_cache);
+    let ctx = Context::encode(&model, &context()).unwrap();
+    let full =
+        Model::from_safetensors(&std::fs::read(fixture("tiny.safetensors")).unwrap()).unwrap();
+    let ctx32 = Context::encode(&full, &context()).unwrap();
+    assert_eq!(
+        2 * ctx.cache_bytes(),
+        ctx32.cache_bytes(),
+        "the f16 cache is half the bytes"
+    );
+}

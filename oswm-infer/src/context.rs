@@ -3,7 +3,7 @@
 
 use crate::config::ModelConfig;
 use crate::error::Error;
-use crate::model::{BranchScratch, LayerScratch, Model};
+use crate::model::{BranchScratch, KvSlices, LayerScratch, Model};
 use crate::normalisation::FeatureStats;
 use alloc::vec::Vec;
 
@@ -205,6 +205,13 @@ pub fn layout_y(config: &ModelConfig, next_state: &[f32], reward: f32, out: &mut
     out[config.reward_feature()] = reward;
 }
 
+/// The keys and values of every layer, f32 or f16 (f16 models).
+#[derive(Debug, Clone)]
+pub(crate) enum KvCache {
+    F32(Vec<f32>, Vec<f32>),
+    F16(Vec<u16>, Vec<u16>),
+}
+
 /// An encoded context: normalisation statistics, the normalised rows, and the keys and
 /// values of every layer. Encoding costs one forward over the context; every query after
 /// that costs only its own path.
@@ -217,10 +224,9 @@ pub struct Context {
     pub(crate) y_stats: FeatureStats,
     pub(crate) x_norm: Vec<f32>,
     pub(crate) y_norm: Vec<f32>,
-    /// Per layer and head, the keys transposed (`[d, len]`) and packed.
-    pub(crate) keys: Vec<f32>,
-    /// Per layer and head, the values (`[len, d]`) packed.
-    pub(crate) values: Vec<f32>,
+    /// Per layer and head, the keys transposed (`[d, len]`) and packed, and the values
+    /// (`[len, d]`) packed.
+    pub(crate) cache: KvCache,
     pub(crate) len: usize,
     pub(crate) start_states: Vec<f32>,
 }
@@ -285,7 +291,7 @@ impl Context {
         for (l, layer) in model.layers.iter().enumerate() {
             let k = &mut keys[l * kl..(l + 1) * kl];
             let v = &mut values[l * vl..(l + 1) * vl];
-            layer.forward_full(&c, &mut h, n, n, &mut ls, Some((k, v)));
+            layer.forward_full(&c, &mut h, n, n, model.half_cache, &mut ls, Some((k, v)));
         }
         let mut start_states = Vec::new();
         for &i in transitions.episode_starts() {
@@ -299,8 +305,17 @@ impl Context {
             y_stats,
             x_norm: x,
             y_norm: y,
-            keys,
-            values,
+            cache: if model.half_cache {
+                // Already rounded to f16 by the forward, so this conversion is exact.
+                let bits = |v: &[f32]| {
+                    v.iter()
+                        .map(|x| half::f16::from_f32(*x).to_bits())
+                        .collect()
+                };
+                KvCache::F16(bits(&keys), bits(&values))
+            } else {
+                KvCache::F32(keys, values)
+            },
             len: n,
             start_states,
         })
@@ -347,18 +362,26 @@ impl Context {
     }
 
     /// Keys and values of layer `l`, as [`crate::model::Layer::forward_full`] stores them.
-    pub(crate) fn layer_kv(&self, l: usize) -> (&[f32], &[f32]) {
-        let kl = self.keys.len() / self.config.nlayers;
-        let vl = self.values.len() / self.config.nlayers;
-        (
-            &self.keys[l * kl..(l + 1) * kl],
-            &self.values[l * vl..(l + 1) * vl],
-        )
+    pub(crate) fn layer_kv(&self, l: usize) -> KvSlices<'_> {
+        let nl = self.config.nlayers;
+        match &self.cache {
+            KvCache::F32(k, v) => {
+                let (kl, vl) = (k.len() / nl, v.len() / nl);
+                KvSlices::F32(&k[l * kl..(l + 1) * kl], &v[l * vl..(l + 1) * vl])
+            }
+            KvCache::F16(k, v) => {
+                let (kl, vl) = (k.len() / nl, v.len() / nl);
+                KvSlices::F16(&k[l * kl..(l + 1) * kl], &v[l * vl..(l + 1) * vl])
+            }
+        }
     }
 
     /// Bytes of the key/value cache (what every query reads besides the weights).
     pub fn cache_bytes(&self) -> usize {
-        4 * (self.keys.len() + self.values.len())
+        match &self.cache {
+            KvCache::F32(k, v) => 4 * (k.len() + v.len()),
+            KvCache::F16(k, v) => 2 * (k.len() + v.len()),
+        }
     }
 
     pub(crate) fn check_model(&self, model: &Model) -> Result<(), Error> {

@@ -94,6 +94,7 @@ impl Model {
                 return Err(Error::NonFiniteWeight(spec.name.clone()));
             }
             let f16 = view.dtype() == Dtype::F16;
+            model.half_cache |= f16 && spec.cols > 0;
             // PyTorch's [out, in] becomes the kernels' packed [in, out].
             let pack = |rows: usize, cols: usize, vals: &[f32]| {
                 let mut t = alloc::vec![0.0f32; rows * cols];

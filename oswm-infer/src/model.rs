@@ -161,6 +161,9 @@ pub struct Model {
     pub layers: Vec<Layer>,
     /// `decoder.state`, `decoder.reward`.
     pub decoders: [Branch; 2],
+    /// Whether the context cache holds f16 (true for models loaded from f16 files, so an
+    /// f16 model's step streams half the cache bytes too).
+    pub half_cache: bool,
 }
 
 /// Scratch for one run of layers over `rows` tokens attending to `keys` key rows.
@@ -174,6 +177,58 @@ pub struct LayerScratch {
     pub(crate) scores: Vec<f32>,
     pub(crate) keys_t: Vec<f32>,
     pub(crate) values_p: Vec<f32>,
+}
+
+/// One layer's cached keys and values, per head packed as [`Layer::forward_full`] stores
+/// them, in f32 or (for f16 models) f16.
+#[derive(Debug, Clone, Copy)]
+pub enum KvSlices<'a> {
+    /// f32 keys, values.
+    F32(&'a [f32], &'a [f32]),
+    /// f16 keys, values.
+    F16(&'a [u16], &'a [u16]),
+}
+
+impl<'a> KvSlices<'a> {
+    /// The packed transposed keys and packed values of `head`.
+    pub fn head(
+        &self,
+        config: &ModelConfig,
+        head: usize,
+        keys: usize,
+    ) -> (Weights<'a>, Weights<'a>) {
+        let (d, kl, vl) = (
+            config.head_dim(),
+            head_keys_len(config, keys),
+            head_values_len(config, keys),
+        );
+        match *self {
+            KvSlices::F32(k, v) => (
+                Weights::F32 {
+                    data: &k[head * kl..(head + 1) * kl],
+                    k: d,
+                    n: keys,
+                },
+                Weights::F32 {
+                    data: &v[head * vl..(head + 1) * vl],
+                    k: keys,
+                    n: d,
+                },
+            ),
+            KvSlices::F16(k, v) => (
+                Weights::F16 {
+                    data: &k[head * kl..(head + 1) * kl],
+                    k: d,
+                    n: keys,
+                },
+                Weights::F16 {
+                    data: &v[head * vl..(head + 1) * vl],
+                    k: keys,
+                    n: d,
+                },
+            ),
+        }
+    }
 }
 
 /// Elements of one head's packed transposed keys for `keys` context tokens.
@@ -229,8 +284,8 @@ impl Layer {
         head: usize,
         q: &[f32],
         q_stride: usize,
-        keys_t: &[f32],
-        values: &[f32],
+        kt: Weights,
+        vp: Weights,
         rows: usize,
         keys: usize,
         scores: &mut [f32],
@@ -238,11 +293,6 @@ impl Layer {
     ) {
         let (e, d) = (config.emsize, config.head_dim());
         let scores = &mut scores[..rows * keys];
-        let kt = Weights::F32 {
-            data: keys_t,
-            k: d,
-            n: keys,
-        };
         matmul(
             &q[head * d..],
             q_stride,
@@ -254,11 +304,6 @@ impl Layer {
             false,
         );
         kernels::softmax_rows(scores, keys, 1.0 / libm::sqrtf(d as f32));
-        let vp = Weights::F32 {
-            data: values,
-            k: keys,
-            n: d,
-        };
         matmul(
             scores,
             keys,
@@ -274,13 +319,16 @@ impl Layer {
     /// Full layer over `rows` tokens whose first `keys` rows are the context: every token
     /// attends to the context tokens only (the PFN mask). `h` is updated in place and, if
     /// given, the context's keys (per head, transposed and packed, [`head_keys_len`]
-    /// each) and values (per head, packed, [`head_values_len`] each) are stored.
+    /// each) and values (per head, packed, [`head_values_len`] each) are stored. With
+    /// `half_cache` (f16 models) keys and values are rounded to f16, as the cache keeps them.
+    #[allow(clippy::too_many_arguments)]
     pub fn forward_full(
         &self,
         config: &ModelConfig,
         h: &mut [f32],
         rows: usize,
         keys: usize,
+        half_cache: bool,
         s: &mut LayerScratch,
         mut kv_out: Option<(&mut [f32], &mut [f32])>,
     ) {
@@ -300,17 +348,32 @@ impl Layer {
             pack_into(&mut s.values_p[..vl], keys, d, |i, c| {
                 vbuf[i * e + head * d + c]
             });
+            if half_cache {
+                for v in s.keys_t[..kl].iter_mut().chain(s.values_p[..vl].iter_mut()) {
+                    *v = half::f16::from_f32(*v).to_f32();
+                }
+            }
             if let Some((k_out, v_out)) = kv_out.as_mut() {
                 k_out[head * kl..(head + 1) * kl].copy_from_slice(&s.keys_t[..kl]);
                 v_out[head * vl..(head + 1) * vl].copy_from_slice(&s.values_p[..vl]);
             }
+            let kt = Weights::F32 {
+                data: &s.keys_t[..kl],
+                k: d,
+                n: keys,
+            };
+            let vp = Weights::F32 {
+                data: &s.values_p[..vl],
+                k: keys,
+                n: d,
+            };
             Self::attend(
                 config,
                 head,
                 &s.q,
                 e,
-                &s.keys_t[..kl],
-                &s.values_p[..vl],
+                kt,
+                vp,
                 rows,
                 keys,
                 &mut s.scores,
@@ -328,18 +391,15 @@ impl Layer {
         config: &ModelConfig,
         h: &mut [f32],
         rows: usize,
-        keys_t: &[f32],
-        values: &[f32],
+        kv: KvSlices<'_>,
         keys: usize,
         s: &mut LayerScratch,
     ) {
         let e = config.emsize;
-        let (kl, vl) = (head_keys_len(config, keys), head_values_len(config, keys));
         self.q_proj
             .forward(h, e, rows, &mut s.q[..rows * e], e, false);
         for head in 0..config.nhead {
-            let kt = &keys_t[head * kl..(head + 1) * kl];
-            let vp = &values[head * vl..(head + 1) * vl];
+            let (kt, vp) = kv.head(config, head, keys);
             Self::attend(
                 config,
                 head,
@@ -479,6 +539,7 @@ impl Model {
             encoders,
             layers,
             decoders,
+            half_cache: false,
         }
     }
 

@@ -156,8 +156,7 @@ impl Workspace {
         let h = &mut self.h[..b * c.emsize];
         model.embed(x, None, b, h, &mut self.branch);
         for (l, layer) in model.layers.iter().enumerate() {
-            let (k, v) = ctx.layer_kv(l);
-            layer.forward_cached(c, h, b, k, v, ctx.len, &mut self.layer);
+            layer.forward_cached(c, h, b, ctx.layer_kv(l), ctx.len, &mut self.layer);
         }
         let out = &mut self.out[..b * f];
         model.decode(h, b, out, &mut self.branch);
@@ -192,7 +191,7 @@ pub fn predict_naive(
     let mut ls = LayerScratch::default();
     ls.reserve(c, rows, n, true);
     for layer in &model.layers {
-        layer.forward_full(c, &mut h, rows, n, &mut ls, None);
+        layer.forward_full(c, &mut h, rows, n, model.half_cache, &mut ls, None);
     }
     let mut out = alloc::vec![0.0; b * f];
     model.decode(&h[n * e..], b, &mut out, &mut bs);

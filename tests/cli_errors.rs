@@ -108,3 +108,26 @@ fn inspect_prints_config_and_parameter_count() {
         "{s}"
     );
 }
+
+#[test]
+fn bench_prints_every_figure_and_ratio() {
+    let o = Command::new(env!("CARGO_BIN_EXE_oswm"))
+        .args(["bench", "--no-paper", "--model"])
+        .arg(fixture("tiny.safetensors"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let s = String::from_utf8_lossy(&o.stdout);
+    for want in [
+        "matmul peak",
+        "context encoding",
+        "batch 1",
+        "batch 64",
+        "naive step",
+        "faster",
+        "step / stream",
+        "vector kernels vs portable",
+    ] {
+        assert!(s.contains(want), "missing `{want}` in\n{s}");
+    }
+}

@@ -66,8 +66,7 @@ pub fn read(path: &Path) -> Result<Table, String> {
     parse(&path.display().to_string(), &text)
 }
 
-/// Counts the columns `prefix0, prefix1, ...` starting at column `at`; errors (naming
-/// line 1 and the column) if the header deviates from `expected` names.
+/// Counts the consecutive columns `prefix0, prefix1, ...` starting at column `at`.
 pub fn count_prefixed(header: &[String], at: usize, prefix: &str) -> usize {
     let mut n = 0;
     while at + n < header.len() && header[at + n] == format!("{prefix}{n}") {

@@ -150,15 +150,6 @@ pub fn max(v: &[f32]) -> f32 {
     m
 }
 
-/// Softmax in place, shifted by the maximum for stability.
-#[inline]
-pub fn softmax(v: &mut [f32]) {
-    let m = max(v);
-    v.iter_mut().for_each(|x| *x = exp(*x - m));
-    let inv = 1.0 / sum(v);
-    v.iter_mut().for_each(|x| *x *= inv);
-}
-
 /// Defines a function whose body is compiled twice, once for the baseline target and
 /// once with AVX-512 enabled, and which runs the second where [`crate::cpu`] finds it:
 /// element-wise loops then vectorise 16 wide without target-cpu flags.

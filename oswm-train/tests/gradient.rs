@@ -2,10 +2,9 @@
 //! differences of the loss, on a tiny model with every tensor non-zero.
 //!
 //! Tolerance: per tensor, `|g_fd - g|_2 <= 3e-2 * |g|_2 + 1e-5`. The forward runs in f32,
-//! so a finite difference with step 1e-2... carries about 1e-4 relative noise at the
-//! loss scale used here; a wrong term (a missing residual branch, a dropped softmax
-//! Jacobian term, a transposed product) changes a tensor's gradient by tens of percent
-//! or more, far outside 3 %.
+//! so a central difference with step 1e-2 carries rounding noise of about 1e-5 / 1e-2 and
+//! a truncation error of order h^2 = 1e-4 relative; a wrong term (a dropped softmax
+//! Jacobian term or LayerNorm's xhat term was measured at 8 % and 30 %) lies outside 3 %.
 
 use oswm_infer::config::{Activation, BranchConfig, ModelConfig};
 use oswm_train::network::Network;

@@ -1,4 +1,5 @@
 //! The Rust environments against transitions recorded from gymnasium 1.4 / numpy 2.4
+//! (Reacher-v4: on MuJoCo 4.0.1, `tools/reacher_traces.py`)
 //! (`fixtures/gym/`, made by `tools/gym_traces.py`): every observation, next state,
 //! reward and flag, through the same code path as `oswm env replay`.
 
@@ -100,4 +101,85 @@ fn replay_command_answers_line_by_line_and_rejects_bad_lines() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("stdin:2"));
     let o = run("Nope-v0", "");
     assert_eq!(o.status.code(), Some(1));
+}
+
+/// Reacher-v4 against gymnasium 1.4 on MuJoCo 4.0.1 (`tools/reacher_traces.py`): the
+/// largest error of any observation entry or next state (relative to max(|x|, 1)) and of
+/// any reward, over the lines replayed one by one and over the nine whole episodes, and
+/// the largest next-state error alone (f64, where the observations are f32).
+fn reacher_errors() -> [f64; 4] {
+    let path = format!(
+        "{}/fixtures/gym/Reacher-v4.jsonl",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    let lines: Vec<Value> = std::fs::read_to_string(path)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines.len(), 450);
+    let floats = |v: &Value| -> Vec<f64> {
+        v.as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect()
+    };
+    let rel = |a: &[f64], b: &[f64]| {
+        assert_eq!(a.len(), b.len());
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| (x - y).abs() / y.abs().max(1.0))
+            .fold(0.0, f64::max)
+    };
+    // One step from each recorded state, as `oswm env replay` runs it.
+    let mut env = oswm_env::make("Reacher-v4").unwrap();
+    let (mut replay, mut state) = (0.0f64, 0.0f64);
+    for want in &lines {
+        let got = replay_line(env.as_mut(), want).unwrap();
+        state = state.max(rel(&floats(&got["state"]), &floats(&want["next_state"])));
+        replay = replay
+            .max(rel(
+                &floats(&got["observation"]),
+                &floats(&want["observation"]),
+            ))
+            .max(state)
+            .max((got["reward"].as_f64().unwrap() - want["reward"].as_f64().unwrap()).abs());
+        assert_eq!(got["terminated"], want["terminated"]);
+        assert_eq!(got["truncated"], want["truncated"]);
+    }
+    // Whole episodes: the first state only, then the actions.
+    let (mut episode_obs, mut episode_reward) = (0.0f64, 0.0f64);
+    for episode in lines.chunks(50) {
+        env.set_state(&floats(&episode[0]["state"]), 0).unwrap();
+        for want in episode {
+            let action: Vec<f32> = floats(&want["action"]).iter().map(|a| *a as f32).collect();
+            let step = env.step(&action).unwrap();
+            let obs: Vec<f64> = step.observation.iter().map(|v| *v as f64).collect();
+            episode_obs = episode_obs
+                .max(rel(&obs, &floats(&want["observation"])))
+                .max(rel(&env.state(), &floats(&want["next_state"])));
+            episode_reward =
+                episode_reward.max((step.reward - want["episode_reward"].as_f64().unwrap()).abs());
+            assert_eq!(step.truncated, want["truncated"].as_bool().unwrap());
+        }
+    }
+    [replay, state, episode_obs, episode_reward]
+}
+
+#[test]
+fn reacher_matches_gymnasium_mujoco() {
+    let [replay, state, episode_obs, episode_reward] = reacher_errors();
+    eprintln!(
+        "Reacher-v4: replay {replay:e} (next state {state:e}), whole episodes: observation {episode_obs:e}, reward {episode_reward:e}"
+    );
+    assert!(replay <= 1e-4, "replay error {replay}");
+    assert!(
+        episode_obs <= 1e-4,
+        "episode observation error {episode_obs}"
+    );
+    assert!(
+        episode_reward <= 1e-4,
+        "episode reward error {episode_reward}"
+    );
 }

@@ -3,7 +3,9 @@
 //! CartPole-v0, MountainCar-v0 and Pendulum-v1 follow gymnasium 1.x to the constant and to
 //! the float precision of each operation (their physics runs in f64, observations are
 //! f32; Pendulum's torque terms are f32 as numpy 2 computes them); the test data under
-//! `fixtures/gym/` was recorded from gymnasium itself. GridWorld and SimpleEnv are the
+//! `fixtures/gym/` was recorded from gymnasium itself. Reacher-v4 is gymnasium's MuJoCo
+//! model ported to plain Rust: the dynamics MuJoCo derives from `reacher.xml`, its soft
+//! joint limits and its Runge-Kutta integrator. GridWorld and SimpleEnv are the
 //! paper's custom environments (its appendix). Each environment also exports its
 //! termination function, for use inside a world model (termination is known, not learned).
 #![no_std]
@@ -14,12 +16,14 @@ mod cartpole;
 mod gridworld;
 mod mountain_car;
 mod pendulum;
+mod reacher;
 mod simple_env;
 
 pub use cartpole::CartPole;
 pub use gridworld::GridWorld;
 pub use mountain_car::MountainCar;
 pub use pendulum::Pendulum;
+pub use reacher::Reacher;
 pub use simple_env::SimpleEnv;
 
 use alloc::boxed::Box;
@@ -85,7 +89,7 @@ impl fmt::Display for EnvError {
             EnvError::BadAction => "invalid action for this action space",
             EnvError::BadState => "invalid internal state for this environment",
             EnvError::NotReset => "reset the environment before stepping",
-            EnvError::UnknownEnv => "unknown environment (GridWorld, SimpleEnv, CartPole-v0, MountainCar-v0, Pendulum-v1)",
+            EnvError::UnknownEnv => "unknown environment (GridWorld, SimpleEnv, CartPole-v0, MountainCar-v0, Pendulum-v1, Reacher-v4)",
             EnvError::Simulator(m) => m,
         })
     }
@@ -129,17 +133,19 @@ pub fn make(name: &str) -> Result<Box<dyn Env>, EnvError> {
         "CartPole-v0" => Box::new(CartPole::default()),
         "MountainCar-v0" => Box::new(MountainCar::default()),
         "Pendulum-v1" => Box::new(Pendulum::default()),
+        "Reacher-v4" => Box::new(Reacher::default()),
         _ => return Err(EnvError::UnknownEnv),
     })
 }
 
 /// Names [`make`] knows.
-pub const NAMES: [&str; 5] = [
+pub const NAMES: [&str; 6] = [
     "GridWorld",
     "SimpleEnv",
     "CartPole-v0",
     "MountainCar-v0",
     "Pendulum-v1",
+    "Reacher-v4",
 ];
 
 /// Uniform f64 in [lo, hi) from 53 random bits.

@@ -73,7 +73,7 @@ enum Command {
     /// Train PPO inside OSWM from 1,000 real random transitions and report the real
     /// return of the best checkpoint (the paper's loop for one environment and seed).
     Solve {
-        /// GridWorld, SimpleEnv, CartPole-v0, MountainCar-v0 or Pendulum-v1.
+        /// GridWorld, SimpleEnv, CartPole-v0, MountainCar-v0, Pendulum-v1 or Reacher-v4.
         env: String,
         /// Model file.
         #[arg(long, default_value = "models/default/model.safetensors")]
@@ -136,7 +136,7 @@ enum ExperimentCommand {
         /// Comma-separated environments.
         #[arg(
             long,
-            default_value = "GridWorld,CartPole-v0,SimpleEnv,MountainCar-v0,Pendulum-v1"
+            default_value = "GridWorld,CartPole-v0,SimpleEnv,MountainCar-v0,Pendulum-v1,Reacher-v4"
         )]
         envs: String,
         /// Directory of expert policies ({env}.safetensors); missing ones are trained and saved.
@@ -163,7 +163,7 @@ enum ExperimentCommand {
         /// Comma-separated environments.
         #[arg(
             long,
-            default_value = "GridWorld,CartPole-v0,SimpleEnv,MountainCar-v0,Pendulum-v1"
+            default_value = "GridWorld,CartPole-v0,SimpleEnv,MountainCar-v0,Pendulum-v1,Reacher-v4"
         )]
         envs: String,
         /// Comma-separated seeds.
@@ -190,7 +190,7 @@ enum EnvCommand {
     /// internal state and step count, step once, and print {"observation", "state",
     /// "reward", "terminated", "truncated"}.
     Replay {
-        /// GridWorld, SimpleEnv, CartPole-v0, MountainCar-v0 or Pendulum-v1.
+        /// GridWorld, SimpleEnv, CartPole-v0, MountainCar-v0, Pendulum-v1 or Reacher-v4.
         #[arg(long)]
         env: String,
     },

@@ -23,7 +23,7 @@ pub const STRATEGIES: [(&str, Strategy); 5] = [
 ];
 
 /// The paper's Table 3 (its MSE is in raw units, so comparable only in ranking).
-pub const PAPER: [(&str, [f64; 5]); 5] = [
+pub const PAPER: [(&str, [f64; 5]); 6] = [
     ("GridWorld", [0.468, 0.413, f64::NAN, 0.218, 0.203]),
     ("CartPole-v0", [0.0048, 0.0054, 0.0138, 0.00079, 0.00186]),
     (
@@ -32,6 +32,7 @@ pub const PAPER: [(&str, [f64; 5]); 5] = [
     ),
     ("SimpleEnv", [0.38, 0.701, 9.614, 0.103, 0.139]),
     ("Pendulum-v1", [0.025, 0.03173, 0.0779, 0.0578, 0.018]),
+    ("Reacher-v4", [0.312, 0.552, 1.456, 0.347, 0.322]),
 ];
 
 /// A test set: `n` of `pool` transitions at each random fraction.

@@ -13,7 +13,7 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 /// The paper's Table 1 (SPEC §8): OSWM-PPO, PPO, random; mean and std.
-pub const PAPER: [(&str, [(f64, f64); 3]); 5] = [
+pub const PAPER: [(&str, [(f64, f64); 3]); 6] = [
     ("GridWorld", [(5.2, 0.0), (5.2, 0.0), (-14.2, 0.3)]),
     ("CartPole-v0", [(196.5, 4.2), (200.0, 0.0), (21.3, 3.9)]),
     ("SimpleEnv", [(-4.7, 5.2), (-0.8, 0.1), (-256.2, 16.6)]),
@@ -25,6 +25,7 @@ pub const PAPER: [(&str, [(f64, f64); 3]); 5] = [
         "Pendulum-v1",
         [(-1185.4, 31.2), (-268.9, 22.2), (-1230.3, 8.6)],
     ),
+    ("Reacher-v4", [(-10.2, 0.9), (-4.6, 0.3), (-42.8, 0.3)]),
 ];
 
 /// Mean real return of uniformly random actions over `episodes` episodes.

@@ -1,7 +1,7 @@
 //! The Rust environments against transitions recorded from gymnasium 1.4 / numpy 2.4
-//! (Reacher-v4: on MuJoCo 4.0.1, `tools/reacher_traces.py`)
-//! (`fixtures/gym/`, made by `tools/gym_traces.py`): every observation, next state,
-//! reward and flag, through the same code path as `oswm env replay`.
+//! (`fixtures/gym/`, made by `tools/gym_traces.py`, and for Reacher-v4 on MuJoCo 4.0.1 by
+//! `tools/reacher_traces.py`): every observation, next state, reward and flag, through
+//! the same code path as `oswm env replay`.
 
 use oswm::commands::env::replay_line;
 use serde_json::Value;

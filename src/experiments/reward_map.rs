@@ -134,12 +134,49 @@ pub fn run_env(model: &Model, name: &str, seed: u64, out: &Path) -> Result<Strin
     ))
 }
 
-/// Runs the maps for `envs` into `out`; returns the summary.
+/// What the figure of an environment shows, for the markdown beside it.
+fn caption(name: &str) -> &'static str {
+    match name {
+        "GridWorld" => {
+            "Eight maps, one pair per action (up, down, left, right): the real reward, then \
+             the model's; rows are y from 7 (top) to 0, columns x from 0 to 7; the grey ring \
+             is the terminal border, not evaluated. Blue is low, red high."
+        }
+        "CartPole-v0" => {
+            "Mean reward over 100 context states with the pole angle replaced, against the \
+             angle (rad): blue the real environment (0 past the angle threshold, where the \
+             episode has ended), red the model."
+        }
+        _ => {
+            "Reward of a zero torque, real (left) and the model's (right): columns are the \
+             angle from -pi to pi, rows the angular velocity from 8 (top) to -8. Blue is low, \
+             red high."
+        }
+    }
+}
+
+/// Runs the maps for `envs` into `out`, with `reward_map.md` describing them; returns
+/// the summary.
 pub fn run(model: &Model, envs: &[String], seed: u64, out: &Path) -> Result<String, String> {
     std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
     let mut s = String::new();
+    let mut md = format!(
+        "# Reward maps: the real environment beside the model\n\n\
+         `oswm experiment reward-map --envs {} --seed {seed}`; the model's context is 1,000 \
+         random transitions of the real environment (episodes cut at 50 steps).\n",
+        envs.join(",")
+    );
     for e in envs {
-        let _ = writeln!(s, "{}", run_env(model, e, seed, out)?);
+        let line = run_env(model, e, seed, out)?;
+        let _ = writeln!(s, "{line}");
+        let _ = write!(
+            md,
+            "\n## {e}\n\n![{e}](reward_map_{e}.png)\n\n{}\n\n{line}.\n",
+            caption(e)
+        );
     }
+    let path = out.join("reward_map.md");
+    oswm_train::export::write_atomic(&path, md.as_bytes())
+        .map_err(|e| format!("{}: {e}", path.display()))?;
     Ok(s)
 }

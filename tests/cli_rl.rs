@@ -24,6 +24,16 @@ fn solve_runs_the_loop_and_reports_a_test_return() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let s = String::from_utf8_lossy(&o.stdout);
     assert!(s.contains("real return over 100 test episodes"), "{s}");
+    let o = oswm(&[
+        "solve",
+        "Reacher-v4",
+        "--model",
+        "fixtures/tiny.safetensors",
+        "--steps",
+        "200",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stdout).starts_with("Reacher-v4 seed 0:"));
     let o = oswm(&["solve", "Nope-v0", "--model", "fixtures/tiny.safetensors"]);
     assert_eq!(o.status.code(), Some(1));
 }
@@ -37,7 +47,7 @@ fn table1_writes_a_table_with_the_paper_beside_it() {
         "--model",
         "fixtures/tiny.safetensors",
         "--envs",
-        "GridWorld",
+        "GridWorld,Reacher-v4",
         "--seeds",
         "0,1",
         "--steps",
@@ -51,7 +61,12 @@ fn table1_writes_a_table_with_the_paper_beside_it() {
         md.contains("| GridWorld |") && md.contains("5.2 ± 0.0 | 5.2 ± 0.0 | -14.2 ± 0.3"),
         "{md}"
     );
+    assert!(
+        md.contains("| Reacher-v4 |") && md.contains("-10.2 ± 0.9 | -4.6 ± 0.3 | -42.8 ± 0.3"),
+        "{md}"
+    );
     assert!(dir.join("table1_GridWorld.png").exists());
+    assert!(dir.join("table1_Reacher-v4.png").exists());
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
@@ -123,6 +138,11 @@ fn reward_map_draws_every_environment() {
         assert!(dir.join(format!("reward_map_{e}.png")).exists(), "{e}");
         assert!(String::from_utf8_lossy(&o.stdout).contains(e));
     }
+    let md = std::fs::read_to_string(dir.join("reward_map.md")).unwrap();
+    assert!(
+        md.contains("![Pendulum-v1](reward_map_Pendulum-v1.png)"),
+        "{md}"
+    );
     let o = oswm(&[
         "experiment",
         "reward-map",

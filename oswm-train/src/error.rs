@@ -17,7 +17,9 @@ pub enum TrainError {
     },
     /// A checkpoint is malformed.
     Checkpoint(String),
-    /// A checkpoint was written with another configuration than the one resuming it.
+    /// A checkpoint was written with another configuration than the one resuming it (one
+    /// that differs only by more steps and restarts that keep every step already taken is
+    /// accepted).
     ConfigMismatch,
     /// The run directory holds a run already and `--resume` was not given.
     RunExists(PathBuf),
@@ -30,7 +32,11 @@ impl fmt::Display for TrainError {
             TrainError::Io { path, source } => write!(f, "{}: {source}", path.display()),
             TrainError::Checkpoint(m) => write!(f, "bad checkpoint: {m}"),
             TrainError::ConfigMismatch => {
-                write!(f, "checkpoint was written with another configuration")
+                write!(
+                    f,
+                    "checkpoint was written with another configuration (a finished run \
+                     continues only with more steps and a restart at its last step)"
+                )
             }
             TrainError::RunExists(p) => write!(
                 f,

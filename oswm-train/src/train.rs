@@ -119,9 +119,15 @@ pub struct TrainConfig {
     /// Peak learning rate.
     #[serde(default = "d_lr")]
     pub lr: f64,
-    /// Fraction of the steps spent in linear warm-up.
+    /// Fraction of each schedule cycle spent in linear warm-up.
     #[serde(default = "d_warmup")]
     pub warmup_fraction: f64,
+    /// Steps at which the learning-rate schedule restarts (SGDR-style warm restarts): a
+    /// cycle of warm-up and cosine decay runs from step 0, and from each restart, to the
+    /// next restart or to `steps`. A finished run continues under a configuration that
+    /// adds a restart at its last step and more steps, as if it had been planned so.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub restarts: Vec<u64>,
     /// AdamW beta1.
     #[serde(default = "d_b1")]
     pub beta1: f64,
@@ -185,7 +191,47 @@ impl TrainConfig {
         if c.prior.seq_len < 3 {
             return bad("prior.seq_len must be at least 3");
         }
+        let mut last = 0;
+        for &r in &c.restarts {
+            if r <= last || r >= c.steps {
+                return bad("restarts must increase strictly and lie between 0 and steps");
+            }
+            last = r;
+        }
         Ok(c)
+    }
+
+    /// Learning rate of the update at `step` (0-based): warm-up then cosine decay within
+    /// the schedule cycle that holds it.
+    pub fn learning_rate(&self, step: u64) -> f64 {
+        let start = self
+            .restarts
+            .iter()
+            .rev()
+            .find(|&&r| r <= step)
+            .copied()
+            .unwrap_or(0);
+        let end = self
+            .restarts
+            .iter()
+            .find(|&&r| r > step)
+            .copied()
+            .unwrap_or(self.steps);
+        let len = end - start;
+        let warmup = (len as f64 * self.warmup_fraction).round() as u64;
+        learning_rate(self.lr, step - start, len, warmup)
+    }
+
+    /// Whether a run trained under `stored` for `taken` steps continues under `self`
+    /// exactly as a run of `self` from scratch would: the same configuration except for
+    /// `steps` and `restarts`, and the same learning rate at every step already taken.
+    pub fn continues(&self, stored: &TrainConfig, taken: u64) -> bool {
+        let mut same = stored.clone();
+        same.steps = self.steps;
+        same.restarts.clone_from(&self.restarts);
+        same == *self
+            && taken <= self.steps
+            && (0..taken).all(|s| stored.learning_rate(s) == self.learning_rate(s))
     }
 
     /// The TOML text of this configuration.
@@ -358,8 +404,7 @@ impl Trainer {
         );
         let loss = batch_loss(&self.net, &self.params, &batch, pos, Some(grad));
         let norm = clip_grad_norm(&mut grad.total, c.clip_norm);
-        let warmup = (c.steps as f64 * c.warmup_fraction).round() as u64;
-        let lr = learning_rate(c.lr, self.step, c.steps, warmup);
+        let lr = c.learning_rate(self.step);
         c.adamw()
             .update(&mut self.params, &grad.total, &mut self.adam, lr);
         self.step += 1;
@@ -432,7 +477,11 @@ impl Trainer {
             safetensors::SafeTensors::read_metadata(bytes).map_err(|e| bad(&e.to_string()))?;
         let meta = md.metadata().clone().ok_or_else(|| bad("no metadata"))?;
         let stored = TrainConfig::from_toml(meta.get("config").ok_or_else(|| bad("no config"))?)?;
-        if stored != config {
+        let step: u64 = meta
+            .get("step")
+            .and_then(|s| s.parse().ok())
+            .ok_or_else(|| bad("step"))?;
+        if !config.continues(&stored, step) {
             return Err(TrainError::ConfigMismatch);
         }
         let mut t = Trainer::new(config)?;
@@ -450,10 +499,7 @@ impl Trainer {
         t.params = read("params", t.net.n_params)?;
         t.adam.m = read("adam_m", t.net.n_params)?;
         t.adam.v = read("adam_v", t.net.n_params)?;
-        t.step = meta
-            .get("step")
-            .and_then(|s| s.parse().ok())
-            .ok_or_else(|| bad("step"))?;
+        t.step = step;
         t.adam.t = meta
             .get("adam_t")
             .and_then(|s| s.parse().ok())

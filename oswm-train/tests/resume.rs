@@ -56,3 +56,41 @@ fn straight_equals_stop_resume_continue() {
     assert_eq!(model.config.parameter_count(), straight.net.n_params);
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// A finished run, continued with more steps and a restart at its last step, ends where a
+/// run planned with that schedule from the start ends; a schedule that would have changed
+/// the steps already taken cannot continue it.
+#[test]
+fn a_finished_run_extends_with_a_warm_restart() {
+    let cfg = TrainConfig::from_toml(CONFIG).unwrap();
+    let mut longer = cfg.clone();
+    longer.steps = 10;
+    longer.restarts = vec![6];
+    let dir = std::env::temp_dir().join(format!("oswm-extend-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let planned = run(longer.clone(), &dir.join("a"), false, None).unwrap();
+    run(cfg.clone(), &dir.join("b"), false, None).unwrap();
+    let mut rescheduled = cfg.clone();
+    rescheduled.steps = 10;
+    assert!(matches!(
+        run(rescheduled, &dir.join("b"), true, None),
+        Err(oswm_train::error::TrainError::ConfigMismatch)
+    ));
+    let extended = run(longer.clone(), &dir.join("b"), true, None).unwrap();
+    assert_eq!(extended.step, 10);
+    assert_eq!(planned.params, extended.params);
+    assert_eq!(planned.history, extended.history);
+    // The schedule restarts: warm-up from 0 again at step 6.
+    assert_eq!(longer.learning_rate(6), 0.0);
+    assert!(longer.learning_rate(7) > 0.0);
+    assert_eq!(longer.learning_rate(5), cfg.learning_rate(5));
+    let a = std::fs::read(dir.join("a/model.safetensors")).unwrap();
+    let b = std::fs::read(dir.join("b/model.safetensors")).unwrap();
+    assert!(a == b, "exported models differ");
+    for bad in [vec![0], vec![10], vec![4, 4]] {
+        let mut c = longer.clone();
+        c.restarts = bad;
+        assert!(TrainConfig::from_toml(&c.to_toml()).is_err());
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}

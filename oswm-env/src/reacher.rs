@@ -148,13 +148,16 @@ fn impedance(pos: f64) -> f64 {
     d0 + y * (dwidth - d0)
 }
 
-/// The acceleration a joint limit adds along its own degree of freedom, given the joint
-/// value and velocity, the unconstrained acceleration, the inverse-inertia diagonal `a`
-/// (`J M⁻¹ Jᵀ`) and `invweight0`; returns the constraint force (zero when inactive).
+/// The generalised force (N m for a hinge, N for a slide) that a joint's soft limit
+/// applies along its own degree of freedom, given the joint's value and velocity, its
+/// unconstrained acceleration, `a = J M⁻¹ Jᵀ` (the joint's diagonal of the inverse mass
+/// matrix) and its `invweight0`; zero while the limit is not violated or not pushing.
 ///
 /// With one active row, MuJoCo's soft-constraint problem (minimise
-/// `½‖q̈ - q̈₀‖²_M + ½ D (J q̈ - a_ref)²` while `J q̈ < a_ref`) has the closed-form
-/// solution `f = -(J q̈₀ - a_ref) / (A + R)`, which its Newton solver converges to.
+/// `½‖q̈ - q̈₀‖²_M + ½ D (J q̈ - a_ref)²`, the second term only while `J q̈ < a_ref`) has
+/// the closed-form solution `f = -(J q̈₀ - a_ref) / (A + R)`, which its Newton solver
+/// converges to. The elbow's and the target's limits act on separate blocks of the mass
+/// matrix, so each is solved on its own.
 fn limit_force(range: [f64; 2], q: f64, v: f64, acc: f64, a: f64, invweight0: f64) -> f64 {
     let timeconst = SOLREF[0].max(2.0 * TIMESTEP);
     let dampratio = SOLREF[1];

@@ -7,8 +7,9 @@
 //! `[s, a, 1]` and an ensemble of 5 MLPs ([`crate::baselines::Ensemble`]).
 
 use crate::world_model::{collect_context, collect_with_random_fraction, Strategy};
+use oswm_env::ActionRepeat;
 use oswm_infer::{Context, FeatureStats, Model, Transitions, Workspace};
-use oswm_rl::ppo::Policy;
+use oswm_rl::ppo::{evaluate, Policy};
 use oswm_train::rng::Rng;
 use std::fmt::Write as _;
 use std::path::Path;
@@ -236,10 +237,30 @@ pub fn run(
         .collect::<Vec<_>>()
         .join(" | ");
     let mut table = format!(
-        "Proxy loss (normalised MSE over next-state dims and reward; OSWM / least squares on [s, a, 1] / ensemble of 5 MLPs):\n\n| env | {head} | paper (raw MSE) |\n|---|---|---|---|---|---|---|\n"
+        "# Proxy loss of each context strategy (the paper's Table 3)\n\n\
+         `oswm experiment proxy-loss --envs {} --ensemble {ensemble_size} --seed {seed}`. \
+         Test set: 1,500 real transitions, 500 each with 0, 50 and 100 % random actions \
+         from the expert's trajectories. Each cell: the MSE over the next-state dimensions \
+         and the reward, in the context's normalised target space, of OSWM / least squares \
+         on [s, a, 1] / {ensemble}, all fitted on the same 1,000-transition context. The \
+         expert is PPO on the real environment; its return is the mean over 100 real \
+         episodes.\n\n\
+         | env | expert return | {head} | paper (raw MSE) |\n|---|---|---|---|---|---|---|---|\n",
+        envs.join(","),
+        ensemble = if ensemble_size == 0 {
+            "no MLP ensemble (skipped, NaN)".to_string()
+        } else {
+            format!("an ensemble of {ensemble_size} MLPs (two hidden layers of 200)")
+        }
     );
     for env in envs {
         let exp = expert(env, experts, expert_steps, seed)?;
+        let mut real = ActionRepeat {
+            inner: oswm_env::make(env).map_err(|e| e.to_string())?,
+            k: crate::commands::solve::action_repeat(env),
+        };
+        let expert_return = evaluate(&exp, &mut real, 100, &mut Rng::new(seed, &[0xE7A1]))
+            .map_err(|e| e.to_string())?;
         let mut rng = Rng::new(seed, &[0x9A0C5]);
         let tests = test_set(env, &exp, 500, 5000, &mut rng)?;
         let mut cells = Vec::new();
@@ -265,7 +286,11 @@ pub fn run(
                     .collect::<Vec<_>>()
                     .join(", ")
             });
-        let _ = writeln!(table, "| {env} | {} | {paper} |", cells.join(" | "));
+        let _ = writeln!(
+            table,
+            "| {env} | {expert_return:.1} | {} | {paper} |",
+            cells.join(" | ")
+        );
     }
     let md = out.join("proxy_loss.md");
     oswm_train::export::write_atomic(&md, table.as_bytes())

@@ -183,3 +183,39 @@ fn reacher_matches_gymnasium_mujoco() {
         "episode reward error {episode_reward}"
     );
 }
+
+/// Single replay steps from states episodes do not reach (`Reacher-v4-edges.jsonl`): the
+/// target moving into its slide limits, the elbow past its limit at speed.
+#[test]
+fn reacher_matches_gymnasium_mujoco_at_its_limits() {
+    let path = format!(
+        "{}/fixtures/gym/Reacher-v4-edges.jsonl",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut env = oswm_env::make("Reacher-v4").unwrap();
+    let (mut worst_state, mut worst_reward, mut n) = (0.0f64, 0.0f64, 0);
+    for line in text.lines() {
+        let want: Value = serde_json::from_str(line).unwrap();
+        let got = replay_line(env.as_mut(), &want).unwrap();
+        for (key, wkey) in [("observation", "observation"), ("state", "next_state")] {
+            let (g, w) = (got[key].as_array().unwrap(), want[wkey].as_array().unwrap());
+            assert_eq!(g.len(), w.len());
+            for (a, b) in g.iter().zip(w) {
+                let (a, b) = (a.as_f64().unwrap(), b.as_f64().unwrap());
+                let err = (a - b).abs() / b.abs().max(1.0);
+                if key == "state" {
+                    worst_state = worst_state.max(err);
+                }
+                assert!(err <= 1e-4, "{key}: {a} vs {b} in {line}");
+            }
+        }
+        worst_reward = worst_reward
+            .max((got["reward"].as_f64().unwrap() - want["reward"].as_f64().unwrap()).abs());
+        assert_eq!(got["truncated"], want["truncated"]);
+        n += 1;
+    }
+    assert_eq!(n, 200);
+    eprintln!("Reacher-v4 edges: next state {worst_state:e}, reward {worst_reward:e}");
+    assert!(worst_reward <= 1e-4);
+}

@@ -12,7 +12,9 @@ previous step, which `set_state` refreshes.
 
 Actions are float32 (as a policy's are), uniform in [-1.5, 1.5] so that the control
 range clamps some, or for some episodes held at one sign on the elbow so that it runs
-into its joint limit.
+into its joint limit. A second file, `Reacher-v4-edges.jsonl`, holds single replay steps
+from states no episode reaches: the target moving into its slide limits, the elbow past
+its limit at speed.
 
     python3 -m venv /tmp/gym && /tmp/gym/bin/pip install "gymnasium[mujoco]"
     /tmp/gym/bin/python tools/reacher_traces.py fixtures/gym
@@ -74,12 +76,44 @@ def record(episodes, seed):
     return lines
 
 
+def edges(n, seed):
+    """Replay lines from states that episodes do not reach: a moving target that runs
+    into its own limits at +-0.27, and an elbow beyond its limit at speed."""
+    env = gym.make("Reacher-v4")
+    env.reset(seed=seed)
+    u = env.unwrapped
+    rng = np.random.default_rng(seed)
+    lines = []
+    for i in range(n):
+        qpos = np.concatenate([rng.uniform(-np.pi, np.pi, 1), rng.uniform(-3.3, 3.3, 1),
+                               rng.uniform(-0.3, 0.3, 2)])
+        qvel = np.concatenate([rng.uniform(-20, 20, 2), rng.uniform(-5, 5, 2)])
+        act = rng.uniform(-1.2, 1.2, size=2).astype(np.float32)
+        u.set_state(qpos, qvel)
+        time_limit(env)._elapsed_steps = int(rng.integers(0, 50))
+        t = time_limit(env)._elapsed_steps
+        obs, rew, term, trunc, _ = env.step(act)
+        lines.append(
+            {
+                "state": floats(qpos) + floats(qvel),
+                "action": floats(act),
+                "t": t,
+                "observation": floats(obs),
+                "next_state": floats(u.data.qpos) + floats(u.data.qvel),
+                "reward": float(rew),
+                "terminated": bool(term),
+                "truncated": bool(trunc),
+            }
+        )
+    return lines
+
+
 def main():
     out = sys.argv[1] if len(sys.argv) > 1 else "fixtures/gym"
-    lines = record(9, 7)
-    with open(f"{out}/Reacher-v4.jsonl", "w") as f:
-        for line in lines:
-            f.write(json.dumps(line) + "\n")
+    for name, lines in [("Reacher-v4", record(9, 7)), ("Reacher-v4-edges", edges(200, 8))]:
+        with open(f"{out}/{name}.jsonl", "w") as f:
+            for line in lines:
+                f.write(json.dumps(line) + "\n")
     print(f"gymnasium {gym.__version__}, mujoco {mujoco.__version__}, numpy {np.__version__}")
 
 

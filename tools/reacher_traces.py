@@ -32,6 +32,21 @@ def floats(x):
     return [float(v) for v in np.asarray(x, dtype=np.float64).ravel()]
 
 
+def replay_line(qpos, qvel, act, t, env, step):
+    """A replay input (state, action, steps taken) with what `env` returned for it."""
+    obs, rew, term, trunc = step
+    return {
+        "state": floats(qpos) + floats(qvel),
+        "action": floats(act),
+        "t": t,
+        "observation": floats(obs),
+        "next_state": floats(env.data.qpos) + floats(env.data.qvel),
+        "reward": float(rew),
+        "terminated": bool(term),
+        "truncated": bool(trunc),
+    }
+
+
 def time_limit(env):
     w = env
     while not isinstance(w, gym.wrappers.TimeLimit):
@@ -60,19 +75,9 @@ def record(episodes, seed):
             obs_b, rew_b, term_b, trunc_b, _ = b_env.step(act)
             assert np.allclose(obs_a, obs_b, rtol=0, atol=1e-9), (e, t)
             assert (term_a, trunc_a) == (term_b, trunc_b)
-            lines.append(
-                {
-                    "state": floats(qpos) + floats(qvel),
-                    "action": floats(act),
-                    "t": t,
-                    "observation": floats(obs_b),
-                    "next_state": floats(b.data.qpos) + floats(b.data.qvel),
-                    "reward": float(rew_b),
-                    "terminated": bool(term_b),
-                    "truncated": bool(trunc_b),
-                    "episode_reward": float(rew_a),
-                }
-            )
+            line = replay_line(qpos, qvel, act, t, b, (obs_b, rew_b, term_b, trunc_b))
+            line["episode_reward"] = float(rew_a)
+            lines.append(line)
     return lines
 
 
@@ -93,18 +98,7 @@ def edges(n, seed):
         time_limit(env)._elapsed_steps = int(rng.integers(0, 50))
         t = time_limit(env)._elapsed_steps
         obs, rew, term, trunc, _ = env.step(act)
-        lines.append(
-            {
-                "state": floats(qpos) + floats(qvel),
-                "action": floats(act),
-                "t": t,
-                "observation": floats(obs),
-                "next_state": floats(u.data.qpos) + floats(u.data.qvel),
-                "reward": float(rew),
-                "terminated": bool(term),
-                "truncated": bool(trunc),
-            }
-        )
+        lines.append(replay_line(qpos, qvel, act, t, u, (obs, rew, term, trunc)))
     return lines
 
 

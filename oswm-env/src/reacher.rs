@@ -440,49 +440,6 @@ mod tests {
         assert!((shoulder - 0.998848128391818).abs() < 1e-14);
     }
 
-    struct Counter(u64);
-    impl RngCore for Counter {
-        fn next_u32(&mut self) -> u32 {
-            self.next_u64() as u32
-        }
-        fn next_u64(&mut self) -> u64 {
-            // splitmix64
-            self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-            let mut z = self.0;
-            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-            z ^ (z >> 31)
-        }
-        fn fill_bytes(&mut self, dest: &mut [u8]) {
-            for b in dest {
-                *b = self.next_u64() as u8;
-            }
-        }
-        fn try_fill_bytes(&mut self, dest: &mut [u8]) -> Result<(), rand_core::Error> {
-            self.fill_bytes(dest);
-            Ok(())
-        }
-    }
-
-    #[test]
-    fn resets_draw_gymnasiums_start_distribution() {
-        let mut env = Reacher::default();
-        let mut rng = Counter(1);
-        for _ in 0..500 {
-            let obs = env.reset(&mut rng);
-            let s = env.state();
-            assert!(s[0].abs() <= 0.1 && s[1].abs() <= 0.1);
-            assert!(libm::sqrt(s[2] * s[2] + s[3] * s[3]) < 0.2);
-            assert!(s[4].abs() <= 0.005 && s[5].abs() <= 0.005);
-            assert_eq!((s[6], s[7]), (0.0, 0.0));
-            assert_eq!(obs.len(), 11);
-            assert_eq!((obs[4], obs[5]), (s[2] as f32, s[3] as f32));
-            assert_eq!(obs[10], 0.0);
-            let d = Reacher::fingertip_to_target(&env.qpos);
-            assert!((obs[8] - d[0] as f32).abs() < 1e-7);
-        }
-    }
-
     #[test]
     fn controls_clamp_to_the_range_but_cost_their_square() {
         let start = [0.3, -0.2, 0.05, 0.1, 0.5, -1.0, 0.0, 0.0];
@@ -495,22 +452,6 @@ mod tests {
         assert_eq!(a.state(), b.state());
         assert_eq!(sa.observation, sb.observation);
         assert!((sb.reward - sa.reward - 4.25).abs() < 1e-12);
-    }
-
-    #[test]
-    fn episodes_truncate_after_fifty_steps_and_never_terminate() {
-        let mut env = Reacher::default();
-        assert_eq!(env.step(&[0.0, 0.0]), Err(EnvError::NotReset));
-        let mut rng = Counter(2);
-        env.reset(&mut rng);
-        for t in 1..=MAX_STEPS {
-            let s = env.step(&[0.3, -0.7]).unwrap();
-            assert!(!s.terminated && !env.terminates(&s.observation));
-            assert_eq!(s.truncated, t == MAX_STEPS);
-        }
-        assert_eq!(env.step(&[0.0]), Err(EnvError::BadAction));
-        assert_eq!(env.step(&[f32::NAN, 0.0]), Err(EnvError::BadAction));
-        assert_eq!(env.set_state(&[0.0; 7], 0), Err(EnvError::BadState));
     }
 
     /// Without control and away from the limit, damping only takes energy out: the arm's

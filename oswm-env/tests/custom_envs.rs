@@ -3,27 +3,9 @@
 
 use oswm_env::{make, Env, GridWorld, SimpleEnv, NAMES};
 
-struct Lcg(u64);
+mod common;
 
-impl rand_core::RngCore for Lcg {
-    fn next_u32(&mut self) -> u32 {
-        (self.next_u64() >> 32) as u32
-    }
-    fn next_u64(&mut self) -> u64 {
-        self.0 = self
-            .0
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        self.0 ^ (self.0 >> 29)
-    }
-    fn fill_bytes(&mut self, d: &mut [u8]) {
-        d.iter_mut().for_each(|b| *b = self.next_u64() as u8);
-    }
-    fn try_fill_bytes(&mut self, d: &mut [u8]) -> Result<(), rand_core::Error> {
-        self.fill_bytes(d);
-        Ok(())
-    }
-}
+use common::Lcg;
 
 #[test]
 fn gridworld_optimal_return_is_5_2_and_random_is_far_below() {

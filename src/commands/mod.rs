@@ -8,7 +8,7 @@ mod prior;
 pub mod solve;
 mod train;
 
-use clap::{Parser, Subcommand};
+use clap::{Args, Parser, Subcommand};
 use std::path::PathBuf;
 
 /// One-Shot World Models: a transformer trained on a synthetic prior that predicts an
@@ -81,15 +81,8 @@ enum Command {
         /// Seed.
         #[arg(long, default_value_t = 0)]
         seed: u64,
-        /// PPO steps inside OSWM (default 50,000; MountainCar 200,000 with action repeat 5).
-        #[arg(long)]
-        steps: Option<usize>,
-        /// PPO rollout length (the reference code used 128; stable-baselines3's default is 2048).
-        #[arg(long, default_value_t = 128)]
-        n_steps: usize,
-        /// Steps between evaluations on the real environment (10 episodes each).
-        #[arg(long, default_value_t = 100)]
-        eval_every: usize,
+        #[command(flatten)]
+        ppo: PpoArgs,
         /// Start OSWM episodes from the context's episode starts, not real resets.
         #[arg(long)]
         context_starts: bool,
@@ -109,6 +102,30 @@ enum Command {
         #[command(subcommand)]
         command: prior::PriorCommand,
     },
+}
+
+/// The PPO protocol of `solve` and `table1`.
+#[derive(Debug, Args)]
+struct PpoArgs {
+    /// PPO steps inside OSWM (default 50,000; MountainCar 200,000 with action repeat 5).
+    #[arg(long)]
+    steps: Option<usize>,
+    /// PPO rollout length (the reference code used 128; stable-baselines3's default is 2048).
+    #[arg(long, default_value_t = 128)]
+    n_steps: usize,
+    /// Steps between evaluations on the real environment (10 episodes each).
+    #[arg(long, default_value_t = 100)]
+    eval_every: usize,
+}
+
+impl PpoArgs {
+    /// `(steps, n_steps, eval_every)`, checked.
+    fn checked(&self) -> Result<(Option<usize>, usize, usize), String> {
+        if self.n_steps == 0 || self.eval_every == 0 {
+            return Err("--n-steps and --eval-every must be positive".into());
+        }
+        Ok((self.steps, self.n_steps, self.eval_every))
+    }
 }
 
 #[derive(Debug, Subcommand)]
@@ -133,12 +150,9 @@ enum ExperimentCommand {
         /// Model file.
         #[arg(long, default_value = "models/default/model.safetensors")]
         model: PathBuf,
-        /// Comma-separated environments.
-        #[arg(
-            long,
-            default_value = "GridWorld,CartPole-v0,SimpleEnv,MountainCar-v0,Pendulum-v1,Reacher-v4"
-        )]
-        envs: String,
+        /// Comma-separated environments [default: all six].
+        #[arg(long)]
+        envs: Option<String>,
         /// Directory of expert policies ({env}.safetensors); missing ones are trained and saved.
         #[arg(long, default_value = "models/experts")]
         experts: PathBuf,
@@ -160,24 +174,14 @@ enum ExperimentCommand {
         /// Model file.
         #[arg(long, default_value = "models/default/model.safetensors")]
         model: PathBuf,
-        /// Comma-separated environments.
-        #[arg(
-            long,
-            default_value = "GridWorld,CartPole-v0,SimpleEnv,MountainCar-v0,Pendulum-v1,Reacher-v4"
-        )]
-        envs: String,
+        /// Comma-separated environments [default: all six].
+        #[arg(long)]
+        envs: Option<String>,
         /// Comma-separated seeds.
         #[arg(long, default_value = "0,1,2")]
         seeds: String,
-        /// PPO steps per run (default: 50,000; MountainCar 200,000).
-        #[arg(long)]
-        steps: Option<usize>,
-        /// PPO rollout length.
-        #[arg(long, default_value_t = 128)]
-        n_steps: usize,
-        /// Steps between evaluations on the real environment.
-        #[arg(long, default_value_t = 100)]
-        eval_every: usize,
+        #[command(flatten)]
+        ppo: PpoArgs,
         /// Output directory.
         #[arg(long, default_value = "results")]
         out: PathBuf,
@@ -247,7 +251,7 @@ pub fn run(cli: Cli) -> Result<(), String> {
                     out,
                 },
         } => {
-            let envs = names(&envs);
+            let envs = env_names(envs.as_deref());
             for e in &envs {
                 oswm_env::make(e).map_err(|err| format!("{e}: {err}"))?;
             }
@@ -272,15 +276,11 @@ pub fn run(cli: Cli) -> Result<(), String> {
                     model,
                     envs,
                     seeds,
-                    steps,
-                    n_steps,
-                    eval_every,
+                    ppo,
                     out,
                 },
         } => {
-            if n_steps == 0 || eval_every == 0 {
-                return Err("--n-steps and --eval-every must be positive".into());
-            }
+            let (steps, n_steps, eval_every) = ppo.checked()?;
             let seeds = seeds
                 .split(',')
                 .map(|s| {
@@ -289,7 +289,7 @@ pub fn run(cli: Cli) -> Result<(), String> {
                         .map_err(|_| format!("--seeds: `{s}` is not a number"))
                 })
                 .collect::<Result<Vec<_>, _>>()?;
-            let envs = names(&envs);
+            let envs = env_names(envs.as_deref());
             let m = load_model(&model)?;
             let opts = crate::experiments::table1::Table1Options {
                 envs,
@@ -305,14 +305,10 @@ pub fn run(cli: Cli) -> Result<(), String> {
             env,
             model,
             seed,
-            steps,
-            n_steps,
-            eval_every,
+            ppo,
             context_starts,
         } => {
-            if n_steps == 0 || eval_every == 0 {
-                return Err("--n-steps and --eval-every must be positive".into());
-            }
+            let (steps, n_steps, eval_every) = ppo.checked()?;
             let strategy = crate::world_model::Strategy::Random;
             solve::run(
                 &model,
@@ -328,6 +324,14 @@ pub fn run(cli: Cli) -> Result<(), String> {
             )
         }
     }
+}
+
+/// The environments of `--envs`, or every environment `oswm_env::make` knows.
+fn env_names(list: Option<&str>) -> Vec<String> {
+    list.map_or_else(
+        || oswm_env::NAMES.iter().map(|n| n.to_string()).collect(),
+        names,
+    )
 }
 
 /// The items of a comma-separated list.

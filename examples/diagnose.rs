@@ -1,6 +1,6 @@
 //! One-step prediction error of a model on an environment (normalised by the context's
 //! target std), random-action transitions. `cargo run --release --example diagnose -- MODEL ENV`
-use oswm::world_model::{collect_context, Strategy};
+use oswm::world_model::{collect_context, reference_past_end, Strategy};
 use oswm_infer::{Context, Model, Workspace};
 use oswm_train::rng::Rng;
 
@@ -9,8 +9,17 @@ fn main() {
     let model = Model::from_safetensors(&std::fs::read(&args[1]).unwrap()).unwrap();
     let mut env = oswm_env::make(&args[2]).unwrap();
     let mut rng = Rng::new(0, &[]);
-    let ctx_tr = collect_context(env.as_mut(), Strategy::Random, None, 1000, 50, &mut rng).unwrap();
-    let test = collect_context(env.as_mut(), Strategy::Random, None, 500, 50, &mut rng).unwrap();
+    let ctx_tr = collect_context(
+        env.as_mut(),
+        Strategy::Random,
+        None,
+        1000,
+        (50, reference_past_end(&args[2])),
+        &mut rng,
+    )
+    .unwrap();
+    let test =
+        collect_context(env.as_mut(), Strategy::Random, None, 500, (50, 0), &mut rng).unwrap();
     let ctx = Context::encode(&model, &ctx_tr).unwrap();
     let ds = test.state_dims();
     let mut ws = Workspace::new();

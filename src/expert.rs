@@ -2,7 +2,7 @@
 //! reloaded (the context strategies `expert`, `p-expert` and `mixture` and the proxy-loss
 //! test sets need one).
 
-use crate::commands::solve::{train_and_test, SolveOptions};
+use crate::commands::solve::{train_and_test, Protocol, SolveOptions};
 use crate::world_model::Strategy;
 use oswm_env::{ActionRepeat, Space};
 use oswm_rl::mlp::{Dense, Mlp};
@@ -21,9 +21,12 @@ pub fn train(env: &str, steps: usize, seed: u64) -> Result<(Policy, f64), String
     let opts = SolveOptions {
         env: env.to_string(),
         seed,
-        steps: Some(steps),
-        n_steps: 2048,
-        eval_every: 2048,
+        protocol: Protocol {
+            steps: Some(steps),
+            n_steps: 2048,
+            eval_every: 2048,
+            past_end: Some(0),
+        },
         strategy: Strategy::Random,
         context_starts: false,
     };

@@ -61,12 +61,25 @@ pub fn engine_action_space(space: &Space) -> ActionSpace {
     }
 }
 
-/// Rolls `env` for `n` transitions, episodes cut at `cut` steps, with actions from
+/// How many steps the reference's context collection keeps stepping the real environment
+/// after an episode ends (terminated, truncated or cut) before it resets: 4 for
+/// CartPole-v0 (its `steps_after_done`), whose context then holds states beyond the
+/// termination thresholds with gymnasium's reward of 0 there; 0 for the others.
+pub fn reference_past_end(env: &str) -> usize {
+    if env == "CartPole-v0" {
+        4
+    } else {
+        0
+    }
+}
+
+/// Rolls `env` for `n` transitions, episodes cut at `cut` steps and run `past_end` steps
+/// past their end before the reset, with actions from
 /// `choose(transition index, observation, whether it starts an episode, rng)`.
 fn rollout(
     env: &mut dyn Env,
     n: usize,
-    cut: usize,
+    (cut, past_end): (usize, usize),
     rng: &mut Rng,
     mut choose: impl FnMut(usize, &[f32], bool, &mut Rng) -> Vec<f32>,
 ) -> Result<Transitions, String> {
@@ -74,16 +87,21 @@ fn rollout(
     let mut tr = Transitions::new(env.observation_space().dims(), engine_action_space(&space))
         .map_err(|e| e.to_string())?;
     let mut obs = env.reset(rng);
-    let mut t = 0;
+    let (mut t, mut past) = (0, None);
     for i in 0..n {
         let action = choose(i, &obs, t == 0, rng);
         let step = env.step(&action).map_err(|e| e.to_string())?;
         tr.push(&obs, &action, &step.observation, step.reward as f32, t == 0)
             .map_err(|e| e.to_string())?;
         t += 1;
-        if step.terminated || step.truncated || t >= cut {
+        if past.is_none() && (step.terminated || step.truncated || t >= cut) {
+            past = Some(0);
+        } else if let Some(k) = past.as_mut() {
+            *k += 1;
+        }
+        if past.is_some_and(|k| k >= past_end) {
             obs = env.reset(rng);
-            t = 0;
+            (t, past) = (0, None);
         } else {
             obs = step.observation;
         }
@@ -103,7 +121,7 @@ pub fn collect_with_random_fraction(
     rng: &mut Rng,
 ) -> Result<Transitions, String> {
     let space = env.action_space();
-    rollout(env, n, cut, rng, |_, obs, _, rng| {
+    rollout(env, n, (cut, 0), rng, |_, obs, _, rng| {
         if rng.chance(p_random) {
             random_action(&space, rng)
         } else {
@@ -112,13 +130,14 @@ pub fn collect_with_random_fraction(
     })
 }
 
-/// Collects `n` transitions from `env` with `strategy`, episodes cut at `cut` steps.
+/// Collects `n` transitions from `env` with `strategy`, episodes cut at `cut` steps and
+/// run `past_end` steps past their end (see [`reference_past_end`]).
 pub fn collect_context(
     env: &mut dyn Env,
     strategy: Strategy,
     expert: Option<&Policy>,
     n: usize,
-    cut: usize,
+    (cut, past_end): (usize, usize),
     rng: &mut Rng,
 ) -> Result<Transitions, String> {
     if strategy.needs_expert() && expert.is_none() {
@@ -126,38 +145,44 @@ pub fn collect_context(
     }
     let space = env.action_space();
     let (mut held, mut hold_left) = (Vec::new(), 0usize);
-    rollout(env, n, cut, rng, |i, obs, episode_start, rng| {
-        let phase = match strategy {
-            Strategy::Mixture => {
-                [Strategy::Random, Strategy::PExpert, Strategy::Expert][(3 * i / n).min(2)]
-            }
-            s => s,
-        };
-        let expert_action =
-            |rng: &mut Rng| expert.expect("checked above").sample(obs, rng).env_action;
-        if episode_start {
-            hold_left = 0;
-        }
-        match phase {
-            Strategy::Random => random_action(&space, rng),
-            Strategy::Repeat => {
-                if hold_left == 0 {
-                    held = random_action(&space, rng);
-                    hold_left = 3;
+    rollout(
+        env,
+        n,
+        (cut, past_end),
+        rng,
+        |i, obs, episode_start, rng| {
+            let phase = match strategy {
+                Strategy::Mixture => {
+                    [Strategy::Random, Strategy::PExpert, Strategy::Expert][(3 * i / n).min(2)]
                 }
-                hold_left -= 1;
-                held.clone()
+                s => s,
+            };
+            let expert_action =
+                |rng: &mut Rng| expert.expect("checked above").sample(obs, rng).env_action;
+            if episode_start {
+                hold_left = 0;
             }
-            Strategy::Expert => expert_action(rng),
-            _ => {
-                if rng.chance(0.5) {
-                    expert_action(rng)
-                } else {
-                    random_action(&space, rng)
+            match phase {
+                Strategy::Random => random_action(&space, rng),
+                Strategy::Repeat => {
+                    if hold_left == 0 {
+                        held = random_action(&space, rng);
+                        hold_left = 3;
+                    }
+                    hold_left -= 1;
+                    held.clone()
+                }
+                Strategy::Expert => expert_action(rng),
+                _ => {
+                    if rng.chance(0.5) {
+                        expert_action(rng)
+                    } else {
+                        random_action(&space, rng)
+                    }
                 }
             }
-        }
-    })
+        },
+    )
 }
 
 /// Where episodes of the learned environment start.

@@ -6,6 +6,23 @@
 use oswm::commands::env::replay_line;
 use serde_json::Value;
 
+fn floats(v: &Value) -> Vec<f64> {
+    v.as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect()
+}
+
+/// The largest error of `a` against `b`, relative to max(|b|, 1).
+fn rel(a: &[f64], b: &[f64]) -> f64 {
+    assert_eq!(a.len(), b.len());
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs() / y.abs().max(1.0))
+        .fold(0.0, f64::max)
+}
+
 fn check(name: &str) -> (usize, f64) {
     let path = format!("{}/fixtures/gym/{name}.jsonl", env!("CARGO_MANIFEST_DIR"));
     let text = std::fs::read_to_string(path).unwrap();
@@ -54,6 +71,40 @@ fn cartpole_matches_gymnasium() {
     let (n, worst) = check("CartPole-v0");
     assert_eq!(n, 600);
     eprintln!("CartPole-v0: worst relative error {worst:e}");
+}
+
+/// Whole episodes stepped four steps past termination, as the reference collects its
+/// CartPole contexts: the physics goes on, the reward is 0 after the first terminal step.
+#[test]
+fn cartpole_past_termination_matches_gymnasium() {
+    let path = format!(
+        "{}/fixtures/gym/CartPole-v0-past-termination.jsonl",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut env = oswm_env::make("CartPole-v0").unwrap();
+    let (mut episodes, mut zero_rewards, mut worst) = (0, 0, 0.0f64);
+    for line in text.lines() {
+        let want: serde_json::Value = serde_json::from_str(line).unwrap();
+        env.set_state(&floats(&want["start_state"]), 0).unwrap();
+        for (k, action) in floats(&want["actions"]).iter().enumerate() {
+            let step = env.step(&[*action as f32]).unwrap();
+            let obs: Vec<f64> = step.observation.iter().map(|v| *v as f64).collect();
+            worst = worst.max(rel(&obs, &floats(&want["observations"][k])));
+            assert_eq!(
+                step.reward,
+                want["rewards"][k].as_f64().unwrap(),
+                "step {k}"
+            );
+            assert_eq!(step.terminated, want["terminated"][k].as_bool().unwrap());
+            assert_eq!(step.truncated, want["truncated"][k].as_bool().unwrap());
+            zero_rewards += usize::from(step.reward == 0.0);
+        }
+        episodes += 1;
+    }
+    assert_eq!(episodes, 20);
+    assert_eq!(zero_rewards, 20 * 4, "four zero rewards an episode");
+    assert!(worst <= 1e-12, "observation error {worst}");
 }
 
 #[test]
@@ -118,20 +169,6 @@ fn reacher_errors() -> [f64; 4] {
         .map(|l| serde_json::from_str(l).unwrap())
         .collect();
     assert_eq!(lines.len(), 450);
-    let floats = |v: &Value| -> Vec<f64> {
-        v.as_array()
-            .unwrap()
-            .iter()
-            .map(|x| x.as_f64().unwrap())
-            .collect()
-    };
-    let rel = |a: &[f64], b: &[f64]| {
-        assert_eq!(a.len(), b.len());
-        a.iter()
-            .zip(b)
-            .map(|(x, y)| (x - y).abs() / y.abs().max(1.0))
-            .fold(0.0, f64::max)
-    };
     // One step from each recorded state, as `oswm env replay` runs it.
     let mut env = oswm_env::make("Reacher-v4").unwrap();
     let (mut replay, mut state) = (0.0f64, 0.0f64);

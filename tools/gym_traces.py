@@ -72,12 +72,52 @@ def record(name, n, seed):
     return lines
 
 
+def record_past_termination(episodes, extra, seed):
+    """Whole CartPole-v0 episodes stepped `extra` steps past termination, as the
+    reference's context collection does: gymnasium keeps integrating, and its reward
+    drops to 0 after the first terminal step."""
+    env = gym.make("CartPole-v0")
+    rng = np.random.default_rng(seed)
+    lines = []
+    for e in range(episodes):
+        env.reset(seed=seed + e)
+        start = [float(v) for v in np.asarray(env.unwrapped.state, dtype=np.float64)]
+        actions, observations, rewards, terminated, truncated = [], [], [], [], []
+        past = None
+        while past is None or past < extra:
+            action = int(rng.integers(2))
+            obs, reward, term, trunc, _ = env.step(action)
+            actions.append(action)
+            observations.append([float(v) for v in obs])
+            rewards.append(float(reward))
+            terminated.append(bool(term))
+            truncated.append(bool(trunc))
+            if past is not None:
+                past += 1
+            elif term or trunc:
+                past = 0
+        lines.append(
+            {
+                "start_state": start,
+                "actions": actions,
+                "observations": observations,
+                "rewards": rewards,
+                "terminated": terminated,
+                "truncated": truncated,
+            }
+        )
+    return lines
+
+
 def main():
     out = sys.argv[1] if len(sys.argv) > 1 else "fixtures/gym"
     for i, name in enumerate(["CartPole-v0", "MountainCar-v0", "Pendulum-v1"]):
         with open(f"{out}/{name}.jsonl", "w") as f:
             for line in record(name, 600, 100 + i):
                 f.write(json.dumps(line) + "\n")
+    with open(f"{out}/CartPole-v0-past-termination.jsonl", "w") as f:
+        for line in record_past_termination(20, 4, 200):
+            f.write(json.dumps(line) + "\n")
     print(f"gymnasium {gym.__version__}, numpy {np.__version__}")
 
 

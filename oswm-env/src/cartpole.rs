@@ -1,4 +1,6 @@
-//! CartPole-v0 as gymnasium 1.x: Euler integration in f64, 200 steps.
+//! CartPole-v0 as gymnasium 1.x: Euler integration in f64, 200 steps. Stepped past
+//! termination it goes on integrating, and its reward drops to 0 after the first
+//! terminal step, as gymnasium's does (the reference's context collection relies on it).
 
 use crate::{check_state, discrete, uniform, Env, EnvError, Space, Step};
 use alloc::vec;
@@ -31,6 +33,8 @@ pub fn theta_threshold() -> f64 {
 pub struct CartPole {
     state: Option<[f64; 4]>,
     steps: usize,
+    /// gymnasium's `steps_beyond_terminated`: `None` until a step ends out of bounds.
+    steps_beyond_terminated: Option<usize>,
 }
 
 impl CartPole {
@@ -67,6 +71,7 @@ impl Env for CartPole {
         let s = [(); 4].map(|_| uniform(rng, -0.05, 0.05));
         self.state = Some(s);
         self.steps = 0;
+        self.steps_beyond_terminated = None;
         self.observation()
     }
     fn step(&mut self, action: &[f32]) -> Result<Step, EnvError> {
@@ -88,9 +93,20 @@ impl Env for CartPole {
         self.state = Some(s);
         self.steps += 1;
         let terminated = Self::out_of_bounds(s[0], s[2]);
+        let reward = match (terminated, self.steps_beyond_terminated) {
+            (false, _) => 1.0,
+            (true, None) => {
+                self.steps_beyond_terminated = Some(0);
+                1.0
+            }
+            (true, Some(k)) => {
+                self.steps_beyond_terminated = Some(k + 1);
+                0.0
+            }
+        };
         Ok(Step {
             observation: self.observation(),
-            reward: 1.0,
+            reward,
             terminated,
             truncated: !terminated && self.steps >= 200,
         })
@@ -102,6 +118,7 @@ impl Env for CartPole {
         check_state(state, 4)?;
         self.state = Some([state[0], state[1], state[2], state[3]]);
         self.steps = steps;
+        self.steps_beyond_terminated = None;
         Ok(())
     }
     fn observation(&self) -> Vec<f32> {

@@ -113,7 +113,9 @@ pub trait Env {
     fn step(&mut self, action: &[f32]) -> Result<Step, EnvError>;
     /// The internal state (what gymnasium keeps in `env.unwrapped.state`).
     fn state(&self) -> Vec<f64>;
-    /// Sets the internal state and the number of steps already taken.
+    /// Sets the internal state and the number of steps already taken. The episode counts
+    /// as not yet terminated (CartPole's count of steps past termination is cleared, as
+    /// `tools/gym_traces.py` clears gymnasium's).
     fn set_state(&mut self, state: &[f64], steps: usize) -> Result<(), EnvError>;
     /// The observation of the current state.
     fn observation(&self) -> Vec<f32>;

@@ -116,15 +116,24 @@ struct PpoArgs {
     /// Steps between evaluations on the real environment (10 episodes each).
     #[arg(long, default_value_t = 100)]
     eval_every: usize,
+    /// Steps the real environment runs past each context episode's end before its reset
+    /// [default: the reference's, 4 for CartPole-v0 and 0 for the others].
+    #[arg(long)]
+    past_end: Option<usize>,
 }
 
 impl PpoArgs {
-    /// `(steps, n_steps, eval_every)`, checked.
-    fn checked(&self) -> Result<(Option<usize>, usize, usize), String> {
+    /// The protocol, checked.
+    fn checked(&self) -> Result<solve::Protocol, String> {
         if self.n_steps == 0 || self.eval_every == 0 {
             return Err("--n-steps and --eval-every must be positive".into());
         }
-        Ok((self.steps, self.n_steps, self.eval_every))
+        Ok(solve::Protocol {
+            steps: self.steps,
+            n_steps: self.n_steps,
+            eval_every: self.eval_every,
+            past_end: self.past_end,
+        })
     }
 }
 
@@ -280,7 +289,7 @@ pub fn run(cli: Cli) -> Result<(), String> {
                     out,
                 },
         } => {
-            let (steps, n_steps, eval_every) = ppo.checked()?;
+            let protocol = ppo.checked()?;
             let seeds = seeds
                 .split(',')
                 .map(|s| {
@@ -294,9 +303,7 @@ pub fn run(cli: Cli) -> Result<(), String> {
             let opts = crate::experiments::table1::Table1Options {
                 envs,
                 seeds,
-                steps,
-                n_steps,
-                eval_every,
+                protocol,
             };
             print!("{}", crate::experiments::table1::run(&m, &opts, &out)?);
             Ok(())
@@ -308,16 +315,14 @@ pub fn run(cli: Cli) -> Result<(), String> {
             ppo,
             context_starts,
         } => {
-            let (steps, n_steps, eval_every) = ppo.checked()?;
+            let protocol = ppo.checked()?;
             let strategy = crate::world_model::Strategy::Random;
             solve::run(
                 &model,
                 solve::SolveOptions {
                     env,
                     seed,
-                    steps,
-                    n_steps,
-                    eval_every,
+                    protocol,
                     strategy,
                     context_starts,
                 },

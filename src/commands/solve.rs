@@ -3,13 +3,27 @@
 //! on the real environment every `--eval-every` steps over 10 deterministic episodes, and
 //! test the best checkpoint on 100 real episodes.
 
-use crate::world_model::{collect_context, OswmEnv, Starts, Strategy};
+use crate::world_model::{collect_context, reference_past_end, OswmEnv, Starts, Strategy};
 use oswm_env::{ActionRepeat, Env};
 use oswm_infer::Context;
 use oswm_rl::ppo::{evaluate, Policy, Ppo, PpoConfig};
 use oswm_train::rng::Rng;
 use std::io::{IsTerminal, Write};
 use std::path::Path;
+
+/// The paper's protocol, shared by `solve` and `table1`.
+#[derive(Debug, Clone, Copy)]
+pub struct Protocol {
+    /// PPO steps inside the world model (default: 50k, MountainCar 200k).
+    pub steps: Option<usize>,
+    /// PPO rollout length (the reference used 128).
+    pub n_steps: usize,
+    /// Steps between evaluations on the real environment.
+    pub eval_every: usize,
+    /// Steps the real environment runs past each context episode's end before its reset
+    /// (default: [`reference_past_end`]).
+    pub past_end: Option<usize>,
+}
 
 /// Options of one run.
 #[derive(Debug, Clone)]
@@ -18,12 +32,8 @@ pub struct SolveOptions {
     pub env: String,
     /// Seed of context, PPO and evaluation.
     pub seed: u64,
-    /// PPO steps inside the world model (default: 50k, MountainCar 200k).
-    pub steps: Option<usize>,
-    /// PPO rollout length (the reference used 128).
-    pub n_steps: usize,
-    /// Steps between evaluations on the real environment.
-    pub eval_every: usize,
+    /// Steps, rollout length, evaluation and context collection.
+    pub protocol: Protocol,
     /// Context strategy.
     pub strategy: Strategy,
     /// Episodes start from context episode starts instead of real resets.
@@ -75,9 +85,10 @@ pub fn train_and_test(
         inner: oswm_env::make(name).map_err(|e| e.to_string())?,
         k,
     };
-    let steps = opts.steps.unwrap_or(default_steps(name));
+    let steps = opts.protocol.steps.unwrap_or(default_steps(name));
+    let eval_every = opts.protocol.eval_every;
     let cfg = PpoConfig {
-        n_steps: opts.n_steps,
+        n_steps: opts.protocol.n_steps,
         seed: opts.seed,
         ..PpoConfig::default()
     };
@@ -88,7 +99,7 @@ pub fn train_and_test(
     let mut failure = None;
     let tty = std::io::stderr().is_terminal();
     ppo.learn(train_env, steps, |policy, t| {
-        if t % opts.eval_every != 0 || failure.is_some() {
+        if t % eval_every != 0 || failure.is_some() {
             return;
         }
         match evaluate(policy, &mut eval_env, 10, &mut eval_rng) {
@@ -102,7 +113,7 @@ pub fn train_and_test(
                 if tty {
                     eprint!("\r{line}   ");
                     let _ = std::io::stderr().flush();
-                } else if t % (opts.eval_every * 50) == 0 {
+                } else if t % (eval_every * 50) == 0 {
                     eprintln!("{line}");
                 }
             }
@@ -142,7 +153,18 @@ pub fn solve(
 ) -> Result<SolveResult, String> {
     let mut real = oswm_env::make(&opts.env).map_err(|e| e.to_string())?;
     let mut rng = Rng::new(opts.seed, &[0xC0_47E7]);
-    let tr = collect_context(real.as_mut(), opts.strategy, expert, 1000, 50, &mut rng)?;
+    let past_end = opts
+        .protocol
+        .past_end
+        .unwrap_or(reference_past_end(&opts.env));
+    let tr = collect_context(
+        real.as_mut(),
+        opts.strategy,
+        expert,
+        1000,
+        (50, past_end),
+        &mut rng,
+    )?;
     let ctx = Context::encode(model, &tr).map_err(|e| e.to_string())?;
     let starts = if opts.context_starts {
         Starts::Context

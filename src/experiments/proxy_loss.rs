@@ -6,7 +6,9 @@
 //! statistics). Beside OSWM, two models fitted to the same context: least squares on
 //! `[s, a, 1]` and an ensemble of 5 MLPs ([`crate::baselines::Ensemble`]).
 
-use crate::world_model::{collect_context, collect_with_random_fraction, Strategy};
+use crate::world_model::{
+    collect_context, collect_with_random_fraction, reference_past_end, Strategy,
+};
 use oswm_env::ActionRepeat;
 use oswm_infer::{Context, FeatureStats, Model, Transitions, Workspace};
 use oswm_rl::ppo::{evaluate, Policy};
@@ -266,7 +268,14 @@ pub fn run(
         let mut cells = Vec::new();
         for (name, strategy) in STRATEGIES {
             let mut e = oswm_env::make(env).map_err(|e| e.to_string())?;
-            let ctx = collect_context(e.as_mut(), strategy, Some(&exp), 1000, 50, &mut rng)?;
+            let ctx = collect_context(
+                e.as_mut(),
+                strategy,
+                Some(&exp),
+                1000,
+                (50, reference_past_end(env)),
+                &mut rng,
+            )?;
             let (o, l, e) = proxy_losses(model, &ctx, &tests, ensemble_size, seed)?;
             eprintln!("{env} {name}: OSWM {o:.3e}, least squares {l:.3e}, MLP ensemble {e:.3e}");
             cells.push(format!("{o:.2e} / {l:.2e} / {e:.2e}"));

@@ -2,7 +2,7 @@
 //! GridWorld per cell and action, CartPole binned by pole angle, Pendulum over angle and
 //! angular velocity. The model's context is 1,000 random transitions.
 
-use crate::world_model::{collect_context, Strategy};
+use crate::world_model::{collect_context, reference_past_end, Strategy};
 use oswm_env::Env;
 use oswm_infer::{Context, Model, Workspace};
 use oswm_train::plot::{heatmaps, line_chart, Series, PALETTE};
@@ -33,7 +33,14 @@ fn real_reward(env: &mut dyn Env, s: &[f64], a: &[f32]) -> Result<f64, String> {
 pub fn run_env(model: &Model, name: &str, seed: u64, out: &Path) -> Result<String, String> {
     let mut env = oswm_env::make(name).map_err(|e| e.to_string())?;
     let mut rng = Rng::new(seed, &[0x3A9]);
-    let tr = collect_context(env.as_mut(), Strategy::Random, None, 1000, 50, &mut rng)?;
+    let tr = collect_context(
+        env.as_mut(),
+        Strategy::Random,
+        None,
+        1000,
+        (50, reference_past_end(name)),
+        &mut rng,
+    )?;
     let ctx = Context::encode(model, &tr).map_err(|e| e.to_string())?;
     let mut ws = Workspace::new();
     let (mut gap, mut n) = (0.0, 0usize);

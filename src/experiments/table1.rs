@@ -4,7 +4,9 @@
 //! seeds; learning curves (mean, best and worst seed) like the paper's Fig. 2.
 
 use super::mean_std;
-use crate::commands::solve::{action_repeat, solve, train_and_test, SolveOptions, SolveResult};
+use crate::commands::solve::{
+    action_repeat, solve, train_and_test, Protocol, SolveOptions, SolveResult,
+};
 use crate::world_model::{random_action, Strategy};
 use oswm_env::{ActionRepeat, Env};
 use oswm_train::plot::{line_chart, Series, PALETTE};
@@ -59,12 +61,8 @@ pub struct Table1Options {
     pub envs: Vec<String>,
     /// Seeds.
     pub seeds: Vec<u64>,
-    /// PPO steps (default: the paper's per environment).
-    pub steps: Option<usize>,
-    /// PPO rollout length.
-    pub n_steps: usize,
-    /// Steps between evaluations.
-    pub eval_every: usize,
+    /// Steps, rollout length, evaluation and context collection.
+    pub protocol: Protocol,
 }
 
 fn curves_png(name: &str, runs: &[SolveResult], path: &Path) -> std::io::Result<()> {
@@ -131,9 +129,7 @@ pub fn run(model: &oswm_infer::Model, opts: &Table1Options, out: &Path) -> Resul
             let so = SolveOptions {
                 env: name.clone(),
                 seed,
-                steps: opts.steps,
-                n_steps: opts.n_steps,
-                eval_every: opts.eval_every,
+                protocol: opts.protocol,
                 strategy: Strategy::Random,
                 context_starts: false,
             };

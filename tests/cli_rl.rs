@@ -109,9 +109,15 @@ fn proxy_loss_trains_saves_and_reuses_an_expert() {
         !String::from_utf8_lossy(&o.stderr).contains("trained expert"),
         "the saved expert is reused"
     );
+    let table = |md: &str| -> Vec<String> {
+        md.lines()
+            .filter(|l| l.starts_with('|'))
+            .map(String::from)
+            .collect()
+    };
     assert_eq!(
-        md,
-        std::fs::read_to_string(dir.join("b/proxy_loss.md")).unwrap(),
+        table(&md),
+        table(&std::fs::read_to_string(dir.join("b/proxy_loss.md")).unwrap()),
         "same seed, same table"
     );
     let policy = oswm::expert::load(&experts.join("GridWorld.safetensors"), "GridWorld").unwrap();

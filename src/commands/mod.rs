@@ -137,28 +137,45 @@ impl PpoArgs {
     }
 }
 
+/// What every experiment takes: the model and where its results go.
+#[derive(Debug, Args)]
+struct ExperimentArgs {
+    /// Model file.
+    #[arg(long, default_value = "models/default/model.safetensors")]
+    model: PathBuf,
+    /// Output directory [default: results/EXPERIMENT].
+    #[arg(long)]
+    out: Option<PathBuf>,
+}
+
+impl ExperimentArgs {
+    /// The model and the output directory of `experiment`.
+    fn open(&self, experiment: &str) -> Result<(oswm_infer::Model, PathBuf), String> {
+        let out = self
+            .out
+            .clone()
+            .unwrap_or_else(|| PathBuf::from("results").join(experiment));
+        Ok((load_model(&self.model)?, out))
+    }
+}
+
 #[derive(Debug, Subcommand)]
 enum ExperimentCommand {
     /// Reward maps of the real environment beside the model's (the paper's Fig. 4 and 8).
     RewardMap {
-        /// Model file.
-        #[arg(long, default_value = "models/default/model.safetensors")]
-        model: PathBuf,
+        #[command(flatten)]
+        common: ExperimentArgs,
         /// Comma-separated environments (GridWorld, CartPole-v0, Pendulum-v1).
         #[arg(long, default_value = "GridWorld,CartPole-v0,Pendulum-v1")]
         envs: String,
         /// Seed of the context.
         #[arg(long, default_value_t = 0)]
         seed: u64,
-        /// Output directory.
-        #[arg(long, default_value = "results")]
-        out: PathBuf,
     },
     /// Table 3: the proxy loss of each context strategy, beside a least-squares fit.
     ProxyLoss {
-        /// Model file.
-        #[arg(long, default_value = "models/default/model.safetensors")]
-        model: PathBuf,
+        #[command(flatten)]
+        common: ExperimentArgs,
         /// Comma-separated environments [default: all six].
         #[arg(long)]
         envs: Option<String>,
@@ -174,15 +191,11 @@ enum ExperimentCommand {
         /// Seed.
         #[arg(long, default_value_t = 0)]
         seed: u64,
-        /// Output directory.
-        #[arg(long, default_value = "results")]
-        out: PathBuf,
     },
     /// Table 1: OSWM-PPO, PPO on the real environment and random, mean ± std over seeds.
     Table1 {
-        /// Model file.
-        #[arg(long, default_value = "models/default/model.safetensors")]
-        model: PathBuf,
+        #[command(flatten)]
+        common: ExperimentArgs,
         /// Comma-separated environments [default: all six].
         #[arg(long)]
         envs: Option<String>,
@@ -191,9 +204,6 @@ enum ExperimentCommand {
         seeds: String,
         #[command(flatten)]
         ppo: PpoArgs,
-        /// Output directory.
-        #[arg(long, default_value = "results")]
-        out: PathBuf,
     },
 }
 
@@ -232,16 +242,10 @@ pub fn run(cli: Cli) -> Result<(), String> {
             command: EnvCommand::Replay { env: name },
         } => env::replay(&name),
         Command::Experiment {
-            command:
-                ExperimentCommand::RewardMap {
-                    model,
-                    envs,
-                    seed,
-                    out,
-                },
+            command: ExperimentCommand::RewardMap { common, envs, seed },
         } => {
             let envs = names(&envs);
-            let m = load_model(&model)?;
+            let (m, out) = common.open("reward-map")?;
             print!(
                 "{}",
                 crate::experiments::reward_map::run(&m, &envs, seed, &out)?
@@ -251,20 +255,19 @@ pub fn run(cli: Cli) -> Result<(), String> {
         Command::Experiment {
             command:
                 ExperimentCommand::ProxyLoss {
-                    model,
+                    common,
                     envs,
                     experts,
                     expert_steps,
                     ensemble,
                     seed,
-                    out,
                 },
         } => {
             let envs = env_names(envs.as_deref());
             for e in &envs {
                 oswm_env::make(e).map_err(|err| format!("{e}: {err}"))?;
             }
-            let m = load_model(&model)?;
+            let (m, out) = common.open("proxy-loss")?;
             print!(
                 "{}",
                 crate::experiments::proxy_loss::run(
@@ -282,11 +285,10 @@ pub fn run(cli: Cli) -> Result<(), String> {
         Command::Experiment {
             command:
                 ExperimentCommand::Table1 {
-                    model,
+                    common,
                     envs,
                     seeds,
                     ppo,
-                    out,
                 },
         } => {
             let protocol = ppo.checked()?;
@@ -299,7 +301,7 @@ pub fn run(cli: Cli) -> Result<(), String> {
                 })
                 .collect::<Result<Vec<_>, _>>()?;
             let envs = env_names(envs.as_deref());
-            let m = load_model(&model)?;
+            let (m, out) = common.open("table1")?;
             let opts = crate::experiments::table1::Table1Options {
                 envs,
                 seeds,

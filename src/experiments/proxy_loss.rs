@@ -6,9 +6,7 @@
 //! statistics). Beside OSWM, two models fitted to the same context: least squares on
 //! `[s, a, 1]` and an ensemble of 5 MLPs ([`crate::baselines::Ensemble`]).
 
-use crate::world_model::{
-    collect_context, collect_with_random_fraction, reference_past_end, Strategy,
-};
+use crate::world_model::{collect_context, collect_with_random_fraction, Strategy};
 use oswm_env::ActionRepeat;
 use oswm_infer::{Context, FeatureStats, Model, Transitions, Workspace};
 use oswm_rl::ppo::{evaluate, Policy};
@@ -240,8 +238,9 @@ pub fn run(
         .join(" | ");
     let mut table = format!(
         "# Proxy loss of each context strategy (the paper's Table 3)\n\n\
-         `oswm experiment proxy-loss --envs {} --ensemble {ensemble_size} --seed {seed}`. \
-         Test set: 1,500 real transitions, 500 each with 0, 50 and 100 % random actions \
+         `oswm experiment proxy-loss --envs {} --ensemble {ensemble_size} --seed {seed} --out {}`. \
+         Contexts: 1,000 transitions, episodes cut at 50 steps and reset at their end (no \
+         steps past it: the test set holds none). Test set: 1,500 real transitions, 500 each with 0, 50 and 100 % random actions \
          from the expert's trajectories. Each cell: the MSE over the next-state dimensions \
          and the reward, in the context's normalised target space, of OSWM / least squares \
          on [s, a, 1] / {ensemble}, all fitted on the same 1,000-transition context. The \
@@ -249,6 +248,7 @@ pub fn run(
          episodes.\n\n\
          | env | expert return | {head} | paper (raw MSE) |\n|---|---|---|---|---|---|---|---|\n",
         envs.join(","),
+        out.display(),
         ensemble = if ensemble_size == 0 {
             "no MLP ensemble (skipped, NaN)".to_string()
         } else {
@@ -268,14 +268,7 @@ pub fn run(
         let mut cells = Vec::new();
         for (name, strategy) in STRATEGIES {
             let mut e = oswm_env::make(env).map_err(|e| e.to_string())?;
-            let ctx = collect_context(
-                e.as_mut(),
-                strategy,
-                Some(&exp),
-                1000,
-                (50, reference_past_end(env)),
-                &mut rng,
-            )?;
+            let ctx = collect_context(e.as_mut(), strategy, Some(&exp), 1000, (50, 0), &mut rng)?;
             let (o, l, e) = proxy_losses(model, &ctx, &tests, ensemble_size, seed)?;
             eprintln!("{env} {name}: OSWM {o:.3e}, least squares {l:.3e}, MLP ensemble {e:.3e}");
             cells.push(format!("{o:.2e} / {l:.2e} / {e:.2e}"));

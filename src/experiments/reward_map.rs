@@ -169,9 +169,11 @@ pub fn run(model: &Model, envs: &[String], seed: u64, out: &Path) -> Result<Stri
     let mut s = String::new();
     let mut md = format!(
         "# Reward maps: the real environment beside the model\n\n\
-         `oswm experiment reward-map --envs {} --seed {seed}`; the model's context is 1,000 \
-         random transitions of the real environment (episodes cut at 50 steps).\n",
-        envs.join(",")
+         `oswm experiment reward-map --envs {} --seed {seed} --out {}`; the model's context \
+         is 1,000 random transitions of the real environment (episodes cut at 50 steps; \
+         CartPole's run 4 steps past their end, as the reference collects them).\n",
+        envs.join(","),
+        out.display()
     );
     for e in envs {
         let line = run_env(model, e, seed, out)?;

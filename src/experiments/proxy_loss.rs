@@ -10,6 +10,7 @@ use crate::world_model::{collect_context, collect_with_random_fraction, Strategy
 use oswm_env::ActionRepeat;
 use oswm_infer::{Context, FeatureStats, Model, Transitions, Workspace};
 use oswm_rl::ppo::{evaluate, Policy};
+use oswm_train::plot::{line_chart, Series, PALETTE};
 use oswm_train::rng::Rng;
 use std::fmt::Write as _;
 use std::path::Path;
@@ -255,6 +256,11 @@ pub fn run(
             format!("an ensemble of {ensemble_size} MLPs (two hidden layers of 200)")
         }
     );
+    let mut figures = String::from(
+        "\nFigures, one per environment: the MSE (log scale) of each strategy, from left to \
+         right random, repeat, expert, p-expert, mixture; blue OSWM, red least squares, green \
+         the MLP ensemble.\n",
+    );
     for env in envs {
         let exp = expert(env, experts, expert_steps, seed)?;
         let mut real = ActionRepeat {
@@ -266,13 +272,25 @@ pub fn run(
         let mut rng = Rng::new(seed, &[0x9A0C5]);
         let tests = test_set(env, &exp, 500, 5000, &mut rng)?;
         let mut cells = Vec::new();
-        for (name, strategy) in STRATEGIES {
+        let mut curves: [Vec<(f64, f64)>; 3] = Default::default();
+        for (k, (name, strategy)) in STRATEGIES.into_iter().enumerate() {
             let mut e = oswm_env::make(env).map_err(|e| e.to_string())?;
             let ctx = collect_context(e.as_mut(), strategy, Some(&exp), 1000, (50, 0), &mut rng)?;
             let (o, l, e) = proxy_losses(model, &ctx, &tests, ensemble_size, seed)?;
             eprintln!("{env} {name}: OSWM {o:.3e}, least squares {l:.3e}, MLP ensemble {e:.3e}");
             cells.push(format!("{o:.2e} / {l:.2e} / {e:.2e}"));
+            for (curve, v) in curves.iter_mut().zip([o, l, e]) {
+                curve.push((k as f64, v));
+            }
         }
+        let png = out.join(format!("proxy_loss_{env}.png"));
+        let series: Vec<Series> = curves
+            .iter()
+            .zip(PALETTE)
+            .map(|(points, color)| Series { points, color })
+            .collect();
+        line_chart(&series, true, &png).map_err(|e| format!("{}: {e}", png.display()))?;
+        figures.push_str(&format!("\n![{env}](proxy_loss_{env}.png)\n"));
         let paper = PAPER
             .iter()
             .find(|(n, _)| n == env)
@@ -295,7 +313,7 @@ pub fn run(
         );
     }
     let md = out.join("proxy_loss.md");
-    oswm_train::export::write_atomic(&md, table.as_bytes())
+    oswm_train::export::write_atomic(&md, (table.clone() + &figures).as_bytes())
         .map_err(|e| format!("{}: {e}", md.display()))?;
     Ok(table)
 }

@@ -100,7 +100,10 @@ fn proxy_loss_trains_saves_and_reuses_an_expert() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("trained expert for GridWorld"));
     let md = std::fs::read_to_string(dir.join("a/proxy_loss.md")).unwrap();
     assert!(md.contains("| GridWorld |"), "{md}");
-    assert!(md.contains("![GridWorld](proxy_loss_GridWorld.png)"), "{md}");
+    assert!(
+        md.contains("![GridWorld](proxy_loss_GridWorld.png)"),
+        "{md}"
+    );
     assert!(dir.join("a/proxy_loss_GridWorld.png").exists());
     let o = Command::new(env!("CARGO_BIN_EXE_oswm"))
         .args(args("b"))

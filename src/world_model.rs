@@ -130,14 +130,14 @@ pub fn collect_with_random_fraction(
     })
 }
 
-/// Collects `n` transitions from `env` with `strategy`, episodes cut at `cut` steps and
-/// run `past_end` steps past their end (see [`reference_past_end`]).
+/// Collects `n` transitions from `env` with `strategy`; `ends = (cut, past_end)`: episodes
+/// cut at `cut` steps and run `past_end` steps past their end (see [`reference_past_end`]).
 pub fn collect_context(
     env: &mut dyn Env,
     strategy: Strategy,
     expert: Option<&Policy>,
     n: usize,
-    (cut, past_end): (usize, usize),
+    ends: (usize, usize),
     rng: &mut Rng,
 ) -> Result<Transitions, String> {
     if strategy.needs_expert() && expert.is_none() {
@@ -145,44 +145,38 @@ pub fn collect_context(
     }
     let space = env.action_space();
     let (mut held, mut hold_left) = (Vec::new(), 0usize);
-    rollout(
-        env,
-        n,
-        (cut, past_end),
-        rng,
-        |i, obs, episode_start, rng| {
-            let phase = match strategy {
-                Strategy::Mixture => {
-                    [Strategy::Random, Strategy::PExpert, Strategy::Expert][(3 * i / n).min(2)]
-                }
-                s => s,
-            };
-            let expert_action =
-                |rng: &mut Rng| expert.expect("checked above").sample(obs, rng).env_action;
-            if episode_start {
-                hold_left = 0;
+    rollout(env, n, ends, rng, |i, obs, episode_start, rng| {
+        let phase = match strategy {
+            Strategy::Mixture => {
+                [Strategy::Random, Strategy::PExpert, Strategy::Expert][(3 * i / n).min(2)]
             }
-            match phase {
-                Strategy::Random => random_action(&space, rng),
-                Strategy::Repeat => {
-                    if hold_left == 0 {
-                        held = random_action(&space, rng);
-                        hold_left = 3;
-                    }
-                    hold_left -= 1;
-                    held.clone()
+            s => s,
+        };
+        let expert_action =
+            |rng: &mut Rng| expert.expect("checked above").sample(obs, rng).env_action;
+        if episode_start {
+            hold_left = 0;
+        }
+        match phase {
+            Strategy::Random => random_action(&space, rng),
+            Strategy::Repeat => {
+                if hold_left == 0 {
+                    held = random_action(&space, rng);
+                    hold_left = 3;
                 }
-                Strategy::Expert => expert_action(rng),
-                _ => {
-                    if rng.chance(0.5) {
-                        expert_action(rng)
-                    } else {
-                        random_action(&space, rng)
-                    }
+                hold_left -= 1;
+                held.clone()
+            }
+            Strategy::Expert => expert_action(rng),
+            _ => {
+                if rng.chance(0.5) {
+                    expert_action(rng)
+                } else {
+                    random_action(&space, rng)
                 }
             }
-        },
-    )
+        }
+    })
 }
 
 /// Where episodes of the learned environment start.

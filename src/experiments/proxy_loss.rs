@@ -313,7 +313,7 @@ pub fn run(
         );
     }
     let md = out.join("proxy_loss.md");
-    oswm_train::export::write_atomic(&md, (table.clone() + &figures).as_bytes())
+    oswm_train::export::write_atomic(&md, format!("{table}{figures}").as_bytes())
         .map_err(|e| format!("{}: {e}", md.display()))?;
     Ok(table)
 }

@@ -1,10 +1,10 @@
 //! Regenerates `fixtures/`: a tiny model with every tensor random and non-zero (f32 and an
-//! f16 copy), a context and queries from a small damped system, and the predictions that
-//! oswm-train's own forward computes for them.
+//! f16 copy), the same weights as a delta-target model, a context and queries from a small
+//! damped system, and the predictions that oswm-train's own forward computes for them.
 //!
 //! `cargo run --release --example regenerate_fixtures -- fixtures`
 
-use oswm_infer::config::{Activation, BranchConfig, ModelConfig};
+use oswm_infer::config::{Activation, BranchConfig, ModelConfig, Target};
 use oswm_infer::{ActionSpace, Transitions};
 use oswm_train::export::{to_safetensors, write_atomic, ExportDtype};
 use oswm_train::network::Network;
@@ -13,7 +13,7 @@ use oswm_train::rng::Rng;
 use std::path::PathBuf;
 
 /// The fixture model: paper slot counts, tiny widths.
-fn tiny() -> ModelConfig {
+fn tiny(target: Target) -> ModelConfig {
     ModelConfig {
         max_state_dims: 11,
         max_action_dims: 3,
@@ -36,6 +36,7 @@ fn tiny() -> ModelConfig {
             bias: false,
             residual: true,
         },
+        target,
     }
 }
 
@@ -51,8 +52,10 @@ fn system(s: &[f32], a: f32) -> (Vec<f32>, f32) {
 fn main() {
     let dir = PathBuf::from(std::env::args().nth(1).unwrap_or_else(|| "fixtures".into()));
     std::fs::create_dir_all(&dir).unwrap();
-    let net = Network::new(tiny());
+    let net = Network::new(tiny(Target::NextState));
     let params = init_params(&net, Init::NonZero, 2024);
+    // Same tensors, other target: the parameter layout does not depend on it.
+    let delta = Network::new(tiny(Target::Delta));
     write_atomic(
         &dir.join("tiny.safetensors"),
         &to_safetensors(&net, &params, ExportDtype::F32),
@@ -61,6 +64,11 @@ fn main() {
     write_atomic(
         &dir.join("tiny-f16.safetensors"),
         &to_safetensors(&net, &params, ExportDtype::F16),
+    )
+    .unwrap();
+    write_atomic(
+        &dir.join("tiny-delta.safetensors"),
+        &to_safetensors(&delta, &params, ExportDtype::F32),
     )
     .unwrap();
 
@@ -91,19 +99,21 @@ fn main() {
         qs.extend(q);
         qa.push(a);
     }
-    let (ns, r) = net.predict_raw(&params, &tr, &qs, &qa);
-    let mut expected = String::from("ns0,ns1,ns2,r\n");
-    for i in 0..12 {
-        expected.push_str(&format!(
-            "{},{},{},{}\n",
-            ns[3 * i],
-            ns[3 * i + 1],
-            ns[3 * i + 2],
-            r[i]
-        ));
+    for (net, file) in [(&net, "expected.csv"), (&delta, "expected-delta.csv")] {
+        let (ns, r) = net.predict_raw(&params, &tr, &qs, &qa);
+        let mut expected = String::from("ns0,ns1,ns2,r\n");
+        for i in 0..12 {
+            expected.push_str(&format!(
+                "{},{},{},{}\n",
+                ns[3 * i],
+                ns[3 * i + 1],
+                ns[3 * i + 2],
+                r[i]
+            ));
+        }
+        write_atomic(&dir.join(file), expected.as_bytes()).unwrap();
     }
     write_atomic(&dir.join("context.csv"), ctx.as_bytes()).unwrap();
     write_atomic(&dir.join("queries.csv"), queries.as_bytes()).unwrap();
-    write_atomic(&dir.join("expected.csv"), expected.as_bytes()).unwrap();
     println!("wrote {}", dir.display());
 }

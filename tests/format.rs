@@ -239,3 +239,44 @@ proptest! {
         }
     }
 }
+
+fn set_meta(p: &mut Parts, key: &str, value: Option<&str>) {
+    p.1.retain(|(k, _)| k != key);
+    if let Some(v) = value {
+        p.1.push((key.to_string(), v.to_string()));
+    }
+}
+
+#[test]
+fn the_target_key_is_read_and_checked() {
+    use oswm_infer::Target;
+    let mut p = parts();
+    set_meta(&mut p, "oswm.target", Some("delta"));
+    assert_eq!(load(&p).unwrap().config.target, Target::Delta);
+    set_meta(&mut p, "oswm.target", Some("next_state"));
+    assert_eq!(load(&p).unwrap().config.target, Target::NextState);
+    set_meta(&mut p, "oswm.target", None);
+    assert_eq!(load(&p).unwrap().config.target, Target::NextState);
+    set_meta(&mut p, "oswm.target", Some("residual"));
+    assert!(matches!(
+        load(&p),
+        Err(Error::BadMetadata {
+            key: "oswm.target",
+            ..
+        })
+    ));
+    // Version 1 predates the key: a file that says version 1 and names a target lies.
+    set_meta(&mut p, "oswm.format_version", Some("1"));
+    set_meta(&mut p, "oswm.target", Some("delta"));
+    assert!(matches!(
+        load(&p),
+        Err(Error::BadMetadata {
+            key: "oswm.target",
+            ..
+        })
+    ));
+    set_meta(&mut p, "oswm.target", None);
+    assert_eq!(load(&p).unwrap().config.target, Target::NextState);
+    set_meta(&mut p, "oswm.format_version", Some("3"));
+    assert!(matches!(load(&p), Err(Error::UnsupportedVersion(_))));
+}

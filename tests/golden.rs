@@ -33,6 +33,10 @@ fn expected() -> Vec<Vec<f32>> {
     csv::read(&fixture("expected.csv")).unwrap().rows
 }
 
+fn expected_delta() -> Vec<Vec<f32>> {
+    csv::read(&fixture("expected-delta.csv")).unwrap().rows
+}
+
 fn predict(model_file: &str, naive: bool) -> Vec<Vec<f32>> {
     let model = Model::from_safetensors(&std::fs::read(fixture(model_file)).unwrap()).unwrap();
     let ctx = Context::encode(&model, &context()).unwrap();
@@ -68,6 +72,33 @@ fn cached_path_reproduces_the_trainer() {
 #[test]
 fn naive_path_reproduces_the_trainer() {
     let err = max_err(&predict("tiny.safetensors", true), &expected());
+    assert!(err <= 1e-5, "max abs error {err}");
+}
+
+#[test]
+fn delta_model_cached_and_naive_paths_reproduce_the_trainer() {
+    for naive in [false, true] {
+        let err = max_err(&predict("tiny-delta.safetensors", naive), &expected_delta());
+        assert!(err <= 1e-5, "naive {naive}: max abs error {err}");
+    }
+    // Same weights, other target: the predictions must differ, or the target was ignored.
+    let gap = max_err(&expected(), &expected_delta());
+    assert!(
+        gap > 0.05,
+        "next-state and delta fixtures differ by only {gap}"
+    );
+}
+
+#[test]
+fn a_format_version_1_file_loads_as_a_next_state_model() {
+    let bytes = std::fs::read(fixture("tiny-v1.safetensors")).unwrap();
+    let (_, md) = safetensors::SafeTensors::read_metadata(&bytes).unwrap();
+    let meta = md.metadata().clone().unwrap();
+    assert_eq!(meta["oswm.format_version"], "1");
+    assert!(!meta.contains_key("oswm.target"));
+    let model = Model::from_safetensors(&bytes).unwrap();
+    assert_eq!(model.config.target, oswm_infer::Target::NextState);
+    let err = max_err(&predict("tiny-v1.safetensors", false), &expected());
     assert!(err <= 1e-5, "max abs error {err}");
 }
 

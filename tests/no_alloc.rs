@@ -35,11 +35,15 @@ static GLOBAL: Counting = Counting;
 
 #[test]
 fn queries_and_steps_allocate_nothing_after_the_first_call() {
-    let bytes = std::fs::read(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/fixtures/tiny.safetensors"
-    ))
-    .unwrap();
+    // Next-state and delta-target models: both kinds take the same step path.
+    for file in ["tiny.safetensors", "tiny-delta.safetensors"] {
+        check_no_alloc(file);
+    }
+}
+
+fn check_no_alloc(file: &str) {
+    let path = format!("{}/fixtures/{file}", env!("CARGO_MANIFEST_DIR"));
+    let bytes = std::fs::read(path).unwrap();
     let model = Model::from_safetensors(&bytes).unwrap();
     let mut tr = Transitions::new(2, ActionSpace::Continuous { dims: 1 }).unwrap();
     for i in 0..50 {
@@ -91,7 +95,7 @@ fn queries_and_steps_allocate_nothing_after_the_first_call() {
     assert_eq!(
         after - before,
         0,
-        "the step path allocated {} times",
+        "{file}: the step path allocated {} times",
         after - before
     );
     assert!(before > 0, "the counter counts");

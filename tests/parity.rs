@@ -2,14 +2,14 @@
 //! forward against the engine's hand-written kernels (cached and naive paths), through the
 //! exported weight format.
 
-use oswm_infer::config::{Activation, BranchConfig, ModelConfig};
+use oswm_infer::config::{Activation, BranchConfig, ModelConfig, Target};
 use oswm_infer::{predict_naive, ActionSpace, Context, Model, Transitions, Workspace};
 use oswm_train::export::{to_safetensors, ExportDtype};
 use oswm_train::network::Network;
 use oswm_train::params::{init_params, Init};
 use oswm_train::rng::Rng;
 
-fn small() -> ModelConfig {
+fn small(target: Target) -> ModelConfig {
     ModelConfig {
         max_state_dims: 11,
         max_action_dims: 3,
@@ -32,6 +32,7 @@ fn small() -> ModelConfig {
             bias: false,
             residual: true,
         },
+        target,
     }
 }
 
@@ -87,7 +88,12 @@ fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
 }
 
 fn check(c: Case) {
-    let net = Network::new(small());
+    check_target(&c, Target::NextState);
+    check_target(&c, Target::Delta);
+}
+
+fn check_target(c: &Case, target: Target) {
+    let net = Network::new(small(target));
     let p = init_params(&net, Init::NonZero, 21);
     let model = Model::from_safetensors(&to_safetensors(&net, &p, ExportDtype::F32)).unwrap();
     let ctx = Context::encode(&model, &c.transitions).unwrap();
@@ -143,4 +149,55 @@ fn discrete_actions_match() {
 #[test]
 fn full_state_width_matches() {
     check(case(11, ActionSpace::Continuous { dims: 3 }, 25, 4, 3));
+}
+
+/// A delta model's prediction is the query state plus what the same weights predict as a
+/// next-state model on a context whose next states are replaced by the deltas: the two
+/// contexts' `y` rows are then identical. This checks the engine's delta handling
+/// without going through its `Target` code twice.
+#[test]
+fn a_delta_model_predicts_state_plus_the_relabelled_next_state_model() {
+    let c = case(4, ActionSpace::Continuous { dims: 2 }, 30, 6, 9);
+    let net = Network::new(small(Target::NextState));
+    let p = init_params(&net, Init::NonZero, 5);
+    let delta_net = Network::new(small(Target::Delta));
+    let load =
+        |n: &Network| Model::from_safetensors(&to_safetensors(n, &p, ExportDtype::F32)).unwrap();
+    let (plain, delta) = (load(&net), load(&delta_net));
+    assert_eq!(delta.config.target, Target::Delta);
+    let t = &c.transitions;
+    let mut relabelled = Transitions::new(c.ds, t.action_space()).unwrap();
+    for i in 0..t.len() {
+        let d: Vec<f32> = t
+            .next_state(i)
+            .iter()
+            .zip(t.state(i))
+            .map(|(n, s)| n - s)
+            .collect();
+        let start = t.episode_starts().contains(&i);
+        relabelled
+            .push(t.state(i), t.action(i), &d, t.reward(i), start)
+            .unwrap();
+    }
+    let nq = c.qs.len() / c.ds;
+    let run = |m: &Model, tr: &Transitions| {
+        let ctx = Context::encode(m, tr).unwrap();
+        let (mut ns, mut r) = (vec![0.0; nq * c.ds], vec![0.0; nq]);
+        Workspace::new()
+            .predict(m, &ctx, &c.qs, &c.qa, &mut ns, &mut r)
+            .unwrap();
+        (ns, r)
+    };
+    let (dns, dr) = run(&delta, t);
+    let (pns, pr) = run(&plain, &relabelled);
+    let want: Vec<f32> = pns.iter().zip(&c.qs).map(|(d, s)| s + d).collect();
+    assert!(
+        max_abs_diff(&dns, &want) <= 1e-5,
+        "{}",
+        max_abs_diff(&dns, &want)
+    );
+    assert_eq!(dr, pr);
+    // And it is not what the plain model predicts on the original context.
+    let (ons, _) = run(&plain, t);
+    assert!(max_abs_diff(&dns, &ons) > 1e-3);
 }

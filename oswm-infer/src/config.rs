@@ -9,8 +9,62 @@ use alloc::format;
 use alloc::string::{String, ToString};
 use alloc::vec::Vec;
 
-/// Version of the weight format this crate reads and writes (metadata key `oswm.format_version`).
-pub const FORMAT_VERSION: u32 = 1;
+/// Version of the weight format this crate writes (metadata key `oswm.format_version`).
+/// Version 2 added `oswm.target`; version 1 files (which lack it) still load, as
+/// next-state models.
+pub const FORMAT_VERSION: u32 = 2;
+
+/// Format versions this crate reads.
+const READABLE_VERSIONS: [&str; 2] = ["1", "2"];
+
+/// What the state slots of `y` hold, and so what the model predicts there (SPEC §10).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Target {
+    /// The next state `s'` (the paper's choice).
+    #[default]
+    NextState,
+    /// The state change `s' - s` (PETS, MBPO): the engine adds the raw state back after
+    /// de-normalising the prediction.
+    Delta,
+}
+
+impl Target {
+    /// The name used in the metadata and in training configurations.
+    pub fn name(self) -> &'static str {
+        match self {
+            Target::NextState => "next_state",
+            Target::Delta => "delta",
+        }
+    }
+
+    /// Parses a metadata or configuration name.
+    pub fn from_name(name: &str) -> Option<Self> {
+        match name {
+            "next_state" => Some(Target::NextState),
+            "delta" => Some(Target::Delta),
+            _ => None,
+        }
+    }
+
+    /// The value a state slot of `y` holds for state `s` and next state `next` (raw units).
+    #[inline]
+    pub fn encode(self, s: f32, next: f32) -> f32 {
+        match self {
+            Target::NextState => next,
+            Target::Delta => next - s,
+        }
+    }
+
+    /// The next state (raw units) from state `s` and the de-normalised value `v` that
+    /// the model predicted for its slot; the inverse of [`Target::encode`].
+    #[inline]
+    pub fn decode(self, s: f32, v: f32) -> f32 {
+        match self {
+            Target::NextState => v,
+            Target::Delta => s + v,
+        }
+    }
+}
 
 /// Element-wise non-linearity of an encoder or decoder branch.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -86,6 +140,8 @@ pub struct ModelConfig {
     pub encoder: BranchConfig,
     /// Decoder branches (`decoder.state`, `decoder.reward`).
     pub decoder: BranchConfig,
+    /// What the state outputs predict: next state or state change.
+    pub target: Target,
 }
 
 /// One tensor of the format: name, PyTorch-style shape (`[out, in]` for a Linear weight,
@@ -151,6 +207,7 @@ impl ModelConfig {
                 bias: false,
                 residual: true,
             },
+            target: Target::NextState,
         }
     }
 
@@ -301,6 +358,7 @@ impl ModelConfig {
             put(&format!("oswm.{p}_bias"), b.bias.to_string());
             put(&format!("oswm.{p}_residual"), b.residual.to_string());
         }
+        put("oswm.target", self.target.name().to_string());
         m
     }
 
@@ -308,7 +366,7 @@ impl ModelConfig {
     pub fn from_metadata<'a>(get: impl Fn(&str) -> Option<&'a str>) -> Result<Self, Error> {
         let version =
             get("oswm.format_version").ok_or(Error::MissingMetadata("oswm.format_version"))?;
-        if version != FORMAT_VERSION.to_string() {
+        if !READABLE_VERSIONS.contains(&version) {
             return Err(Error::UnsupportedVersion(version.to_string()));
         }
         fn value<'a>(
@@ -373,6 +431,19 @@ impl ModelConfig {
                 activation: act(&get, "oswm.decoder_activation")?,
                 bias: flag(&get, "oswm.decoder_bias")?,
                 residual: flag(&get, "oswm.decoder_residual")?,
+            },
+            target: match (version, get("oswm.target")) {
+                (_, None) => Target::NextState,
+                ("1", Some(_)) => {
+                    return Err(Error::BadMetadata {
+                        key: "oswm.target",
+                        value: "present in a version 1 file".to_string(),
+                    })
+                }
+                (_, Some(v)) => Target::from_name(v).ok_or(Error::BadMetadata {
+                    key: "oswm.target",
+                    value: v.to_string(),
+                })?,
             },
         };
         c.validate()?;

@@ -197,11 +197,20 @@ pub fn layout_x(config: &ModelConfig, state: &[f32], action: &[f32], out: &mut [
     out[config.max_state_dims..config.max_state_dims + action.len()].copy_from_slice(action);
 }
 
-/// Writes the target `y = [s', 0.., r]` into `out` (`features` long).
+/// Writes the target `y = [t, 0.., r]` into `out` (`features` long), where `t` is the
+/// next state or the state change `next_state - state`, as `config.target` says.
 #[inline]
-pub fn layout_y(config: &ModelConfig, next_state: &[f32], reward: f32, out: &mut [f32]) {
+pub fn layout_y(
+    config: &ModelConfig,
+    state: &[f32],
+    next_state: &[f32],
+    reward: f32,
+    out: &mut [f32],
+) {
     out.iter_mut().for_each(|v| *v = 0.0);
-    out[..next_state.len()].copy_from_slice(next_state);
+    for ((o, s), n) in out.iter_mut().zip(state).zip(next_state) {
+        *o = config.target.encode(*s, *n);
+    }
     out[config.reward_feature()] = reward;
 }
 
@@ -267,6 +276,7 @@ impl Context {
             );
             layout_y(
                 &c,
+                transitions.state(i),
                 transitions.next_state(i),
                 transitions.reward(i),
                 &mut y[i * f..(i + 1) * f],

@@ -27,7 +27,7 @@ pub mod normalisation;
 pub mod query;
 pub mod simulator;
 
-pub use config::{Activation, BranchConfig, ModelConfig, FORMAT_VERSION};
+pub use config::{Activation, BranchConfig, ModelConfig, Target, FORMAT_VERSION};
 pub use context::{ActionSpace, Context, Transitions};
 pub use error::Error;
 pub use model::Model;

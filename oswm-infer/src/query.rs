@@ -86,11 +86,12 @@ fn normalised_queries(ctx: &Context, states: &[f32], actions: &[f32], b: usize, 
     }
 }
 
-/// Maps `b` normalised predictions back to raw next states and rewards.
+/// Maps `b` normalised predictions back to raw next states and rewards; `states` are the
+/// queries' raw states, which a delta model's prediction is added to.
 fn denormalised_outputs(
     ctx: &Context,
     out: &[f32],
-    b: usize,
+    states: &[f32],
     next_states: &mut [f32],
     rewards: &mut [f32],
 ) {
@@ -98,12 +99,13 @@ fn denormalised_outputs(
     let f = c.features();
     let ds = ctx.state_dims;
     let rf = c.reward_feature();
-    for i in 0..b {
+    for (i, r) in rewards.iter_mut().enumerate() {
         let row = &out[i * f..(i + 1) * f];
         for j in 0..ds {
-            next_states[i * ds + j] = ctx.y_stats.denormalise(j, row[j]);
+            let v = ctx.y_stats.denormalise(j, row[j]);
+            next_states[i * ds + j] = c.target.decode(states[i * ds + j], v);
         }
-        rewards[i] = ctx.y_stats.denormalise(rf, row[rf]);
+        *r = ctx.y_stats.denormalise(rf, row[rf]);
     }
 }
 
@@ -160,7 +162,7 @@ impl Workspace {
         }
         let out = &mut self.out[..b * f];
         model.decode(h, b, out, &mut self.branch);
-        denormalised_outputs(ctx, out, b, next_states, rewards);
+        denormalised_outputs(ctx, out, states, next_states, rewards);
         Ok(())
     }
 }
@@ -195,6 +197,6 @@ pub fn predict_naive(
     }
     let mut out = alloc::vec![0.0; b * f];
     model.decode(&h[n * e..], b, &mut out, &mut bs);
-    denormalised_outputs(ctx, &out, b, next_states, rewards);
+    denormalised_outputs(ctx, &out, states, next_states, rewards);
     Ok(())
 }

@@ -5,6 +5,7 @@
 //!
 //! `cargo bench -p oswm-train --bench prior`
 
+use oswm_infer::Target;
 use oswm_train::prior::{sample_batch, PriorConfig};
 use std::time::Instant;
 
@@ -32,7 +33,7 @@ fn main() {
         let all = median_seconds(
             || {
                 seed += 1;
-                std::hint::black_box(sample_batch(&cfg, seed, &[0], 8));
+                std::hint::black_box(sample_batch(&cfg, Target::NextState, seed, &[0], 8));
             },
             21,
         );
@@ -44,7 +45,7 @@ fn main() {
             median_seconds(
                 || {
                     seed += 1;
-                    std::hint::black_box(sample_batch(&cfg, seed, &[0], 8));
+                    std::hint::black_box(sample_batch(&cfg, Target::NextState, seed, &[0], 8));
                 },
                 11,
             )

@@ -32,7 +32,13 @@ fn main() {
         let mut times = Vec::new();
         for step in 0..=reps {
             let t = Instant::now();
-            let batch = sample_batch(&cfg.prior, 0, &[step as u64], cfg.batch_size);
+            let batch = sample_batch(
+                &cfg.prior,
+                net.config.target,
+                0,
+                &[step as u64],
+                cfg.batch_size,
+            );
             batch_loss(&net, &params, &batch, pos, Some(&mut grad));
             clip_grad_norm(&mut grad.total, cfg.clip_norm);
             cfg.adamw()

@@ -3,7 +3,13 @@ fn main() {
     let path = std::env::args().nth(1).unwrap();
     let c = TrainConfig::from_toml(&std::fs::read_to_string(path).unwrap()).unwrap();
     let t0 = std::time::Instant::now();
-    let b = oswm_train::prior::sample_batch(&c.prior, 1, &[1], c.batch_size);
+    let b = oswm_train::prior::sample_batch(
+        &c.prior,
+        oswm_infer::Target::NextState,
+        1,
+        &[1],
+        c.batch_size,
+    );
     println!("prior batch {:?}", t0.elapsed());
     let _ = b;
     let mut t = Trainer::new(c).unwrap();

@@ -778,6 +778,7 @@ impl Network {
             );
             layout_y(
                 &cfg,
+                context.state(i),
                 context.next_state(i),
                 context.reward(i),
                 &mut y[i * f..(i + 1) * f],
@@ -802,7 +803,8 @@ impl Network {
         let mut r = vec![0.0; nq];
         for q in 0..nq {
             for j in 0..ds {
-                ns[q * ds + j] = ys.denormalise(j, out[q * f + j]);
+                let v = ys.denormalise(j, out[q * f + j]);
+                ns[q * ds + j] = cfg.target.decode(states[q * ds + j], v);
             }
             r[q] = ys.denormalise(rf, out[q * f + rf]);
         }

@@ -10,7 +10,7 @@ use crate::optim::{clip_grad_norm, learning_rate, sample_eval_pos, AdamState, Ad
 use crate::params::{init_params, Init};
 use crate::prior::{sample_batch, Batch, PriorConfig};
 use crate::rng::Rng;
-use oswm_infer::config::{Activation, BranchConfig, ModelConfig};
+use oswm_infer::config::{Activation, BranchConfig, ModelConfig, Target};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::io::IsTerminal;
@@ -49,6 +49,13 @@ pub struct ModelSpec {
     pub encoder: BranchSpec,
     /// Decoder branches.
     pub decoder: BranchSpec,
+    /// What the state outputs predict: `next_state` (the paper) or `delta` (`s' - s`).
+    #[serde(default = "d_target")]
+    pub target: String,
+}
+
+fn d_target() -> String {
+    Target::NextState.name().to_string()
 }
 
 impl ModelSpec {
@@ -75,6 +82,12 @@ impl ModelSpec {
             layer_norm_eps: 1e-5,
             encoder: branch(&self.encoder)?,
             decoder: branch(&self.decoder)?,
+            target: Target::from_name(&self.target).ok_or_else(|| {
+                TrainError::Config(format!(
+                    "model.target: unknown target `{}` (next_state or delta)",
+                    self.target
+                ))
+            })?,
         };
         c.validate()
             .map_err(|e| TrainError::Config(format!("model: {e}")))?;
@@ -102,6 +115,7 @@ impl ModelSpec {
                 bias: false,
                 residual: true,
             },
+            target: d_target(),
         }
     }
 }
@@ -119,9 +133,22 @@ pub struct TrainConfig {
     /// Peak learning rate.
     #[serde(default = "d_lr")]
     pub lr: f64,
-    /// Fraction of each schedule cycle spent in linear warm-up.
+    /// The learning-rate schedule: `cosine` (the paper's; warm-up over `warmup_fraction`
+    /// of each cycle, then cosine decay to 0, cycles split by `restarts`) or `constant`
+    /// (warm-up over `warmup_steps`, the peak rate held, then a cosine decay to 0 over the
+    /// last `decay_steps`: for a run whose final length is not known in advance, since
+    /// raising `steps` only moves the decay, which no step taken so far has reached).
+    #[serde(default, skip_serializing_if = "Schedule::is_cosine")]
+    pub schedule: Schedule,
+    /// Fraction of each schedule cycle spent in linear warm-up (`cosine` schedule).
     #[serde(default = "d_warmup")]
     pub warmup_fraction: f64,
+    /// Steps of linear warm-up (`constant` schedule).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub warmup_steps: u64,
+    /// Steps of the final cosine decay to 0 (`constant` schedule).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub decay_steps: u64,
     /// Steps at which the learning-rate schedule restarts (SGDR-style warm restarts): a
     /// cycle of warm-up and cosine decay runs from step 0, and from each restart, to the
     /// next restart or to `steps`. A finished run continues under a configuration that
@@ -154,6 +181,27 @@ pub struct TrainConfig {
     /// The prior.
     #[serde(default)]
     pub prior: PriorConfig,
+}
+
+/// The shape of the learning rate over a run; see [`TrainConfig::schedule`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Schedule {
+    /// Warm-up then cosine decay, per restart cycle (SPEC §4).
+    #[default]
+    Cosine,
+    /// Warm-up, a constant phase, and a cosine decay over the last `decay_steps`.
+    Constant,
+}
+
+impl Schedule {
+    fn is_cosine(&self) -> bool {
+        *self == Schedule::Cosine
+    }
+}
+
+fn is_zero(v: &u64) -> bool {
+    *v == 0
 }
 
 fn d_lr() -> f64 {
@@ -191,6 +239,16 @@ impl TrainConfig {
         if c.prior.seq_len < 3 {
             return bad("prior.seq_len must be at least 3");
         }
+        if c.schedule == Schedule::Constant {
+            if !c.restarts.is_empty() {
+                return bad("restarts belong to the cosine schedule, not to `constant`");
+            }
+            if c.warmup_steps.saturating_add(c.decay_steps) > c.steps {
+                return bad("warmup_steps + decay_steps must not exceed steps");
+            }
+        } else if c.warmup_steps != 0 || c.decay_steps != 0 {
+            return bad("warmup_steps and decay_steps belong to schedule = \"constant\"");
+        }
         let mut last = 0;
         for &r in &c.restarts {
             if r <= last || r >= c.steps {
@@ -202,8 +260,19 @@ impl TrainConfig {
     }
 
     /// Learning rate of the update at `step` (0-based): warm-up then cosine decay within
-    /// the schedule cycle that holds it.
+    /// the schedule cycle that holds it, or for the `constant` schedule warm-up, the peak,
+    /// then the final decay.
     pub fn learning_rate(&self, step: u64) -> f64 {
+        if self.schedule == Schedule::Constant {
+            if step < self.warmup_steps {
+                return self.lr * step as f64 / self.warmup_steps as f64;
+            }
+            let decay_start = self.steps - self.decay_steps;
+            if step < decay_start {
+                return self.lr;
+            }
+            return learning_rate(self.lr, step - decay_start, self.decay_steps, 0);
+        }
         let start = self
             .restarts
             .iter()
@@ -373,6 +442,7 @@ impl Trainer {
         let adam = AdamState::new(net.n_params);
         let val_batch = sample_batch(
             &config.prior,
+            mc.target,
             config.seed,
             &[VAL_STREAM],
             config.val_batch_size,
@@ -397,7 +467,13 @@ impl Trainer {
     /// One optimiser step; returns its history row.
     pub fn train_step(&mut self, grad: &mut Gradients) -> HistoryRow {
         let c = &self.config;
-        let batch = sample_batch(&c.prior, c.seed, &[self.step], c.batch_size);
+        let batch = sample_batch(
+            &c.prior,
+            self.net.config.target,
+            c.seed,
+            &[self.step],
+            c.batch_size,
+        );
         let pos = sample_eval_pos(
             c.prior.seq_len,
             &mut Rng::new(c.seed, &[POS_STREAM, self.step]),
@@ -592,7 +668,11 @@ pub fn run(
     std::fs::create_dir_all(out).map_err(TrainError::io(out))?;
     let mut t = if resume && run.checkpoint().exists() {
         let bytes = std::fs::read(run.checkpoint()).map_err(TrainError::io(run.checkpoint()))?;
-        Trainer::from_checkpoint(config, &bytes)?
+        let t = Trainer::from_checkpoint(config, &bytes)?;
+        // A kill after the checkpoint but before the export or the curves leaves those
+        // at an older step: the checkpoint is the truth, so write them again from it.
+        save(&t, &run, ExportDtype::F32).map_err(TrainError::io(out))?;
+        t
     } else {
         if !resume && run.checkpoint().exists() {
             return Err(TrainError::RunExists(out.to_path_buf()));

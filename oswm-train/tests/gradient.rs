@@ -34,6 +34,7 @@ fn tiny(act: Activation) -> ModelConfig {
             bias: false,
             residual: true,
         },
+        target: oswm_infer::Target::NextState,
     }
 }
 

@@ -1,5 +1,6 @@
 //! Invariants of the synthetic prior (SPEC §5).
 
+use oswm_infer::Target;
 use oswm_train::prior::momentum::{Pair, PairKind};
 use oswm_train::prior::{sample_batch, sample_dataset, MomentumConfig, PriorConfig};
 use oswm_train::rng::Rng;
@@ -7,7 +8,7 @@ use oswm_train::rng::Rng;
 #[test]
 fn batch_shapes_and_normalisation() {
     let cfg = PriorConfig::default();
-    let b = sample_batch(&cfg, 11, &[0], 6);
+    let b = sample_batch(&cfg, Target::NextState, 11, &[0], 6);
     let (t, f) = (cfg.seq_len, 14);
     assert_eq!(b.x.len(), 6 * t * f);
     assert_eq!(b.y.len(), 6 * t * f);
@@ -123,14 +124,14 @@ fn same_seed_same_batch_any_thread_count() {
         .num_threads(1)
         .build()
         .unwrap();
-    let a = one.install(|| sample_batch(&cfg, 3, &[7], 4));
+    let a = one.install(|| sample_batch(&cfg, Target::NextState, 3, &[7], 4));
     let two = rayon::ThreadPoolBuilder::new()
         .num_threads(2)
         .build()
         .unwrap();
-    let b = two.install(|| sample_batch(&cfg, 3, &[7], 4));
+    let b = two.install(|| sample_batch(&cfg, Target::NextState, 3, &[7], 4));
     assert_eq!(a, b);
-    let c = sample_batch(&cfg, 4, &[7], 4);
+    let c = sample_batch(&cfg, Target::NextState, 4, &[7], 4);
     assert_ne!(a, c);
 }
 
@@ -152,4 +153,38 @@ fn nn_only_config_has_no_momentum_and_toml_round_trips() {
     );
     assert!(PriorConfig::from_toml("state_dims_min = 0").is_err());
     assert!(PriorConfig::from_toml("bogus = 1").is_err());
+}
+
+#[test]
+fn delta_targets_hold_the_state_change_of_the_same_environments() {
+    let cfg = PriorConfig::default();
+    let f = cfg.max_state_dims + cfg.max_action_dims;
+    let mut rng = oswm_train::rng::Rng::new(5, &[1]);
+    let d = sample_dataset(&cfg, &mut rng);
+    let y = oswm_train::prior::target_rows(&cfg, Target::Delta, &d);
+    let mut changed = 0;
+    for t in 0..cfg.seq_len {
+        let (xr, yr, raw) = (&d.x[t * f..], &y[t * f..], &d.y[t * f..]);
+        for slot in 0..cfg.max_state_dims {
+            assert_eq!(yr[slot], raw[slot] - xr[slot], "step {t} slot {slot}");
+            changed += usize::from(yr[slot] != raw[slot]);
+        }
+        for j in cfg.max_state_dims..f {
+            assert_eq!(yr[j], raw[j], "non-state feature {j} must not change");
+        }
+    }
+    assert!(
+        changed > cfg.seq_len,
+        "the deltas differ from the next states"
+    );
+    assert_eq!(
+        oswm_train::prior::target_rows(&cfg, Target::NextState, &d),
+        d.y
+    );
+    // A delta batch draws the same environments and eval rows as a next-state batch:
+    // the inputs agree, the targets do not.
+    let a = sample_batch(&cfg, Target::NextState, 3, &[2], 2);
+    let b = sample_batch(&cfg, Target::Delta, 3, &[2], 2);
+    assert_eq!(a.x, b.x);
+    assert_ne!(a.y, b.y);
 }

@@ -94,3 +94,62 @@ fn a_finished_run_extends_with_a_warm_restart() {
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// The `constant` schedule: warm-up, the peak held, a cosine decay over the last steps.
+#[test]
+fn the_constant_schedule_holds_the_peak_until_its_final_decay() {
+    let text = CONFIG.replace(
+        "steps = 6\n",
+        "steps = 100\nschedule = \"constant\"\nwarmup_steps = 10\ndecay_steps = 20\nlr = 1e-3\n",
+    );
+    let c = TrainConfig::from_toml(&text).unwrap();
+    let close = |a: f64, b: f64| (a - b).abs() <= 1e-12;
+    assert!(close(c.learning_rate(0), 0.0));
+    assert!(close(c.learning_rate(5), 5e-4));
+    for s in [10, 40, 79] {
+        assert!(close(c.learning_rate(s), 1e-3), "step {s}");
+    }
+    assert!(close(c.learning_rate(80), 1e-3));
+    assert!(close(c.learning_rate(90), 5e-4));
+    assert!(c.learning_rate(99) > 0.0 && c.learning_rate(99) < 1e-5);
+    // The config round-trips through its TOML.
+    assert_eq!(TrainConfig::from_toml(&c.to_toml()).unwrap(), c);
+    // Raising `steps` continues a run that has not reached its decay, not one that has.
+    let mut longer = c.clone();
+    longer.steps = 300;
+    // (the update at step 80, 0-based, is the decay's first and still at the peak).
+    assert!(longer.continues(&c, 81));
+    assert!(!longer.continues(&c, 82));
+    // Its fields are checked.
+    for bad in [
+        text.replace("decay_steps = 20", "decay_steps = 95"),
+        text.replace("steps = 100\n", "steps = 100\nrestarts = [50]\n"),
+        CONFIG.replace("steps = 6\n", "steps = 6\nwarmup_steps = 2\n"),
+        text.replace("\"constant\"", "\"linear\""),
+    ] {
+        assert!(TrainConfig::from_toml(&bad).is_err(), "{bad}");
+    }
+}
+
+/// A kill after the checkpoint but before the export leaves an older model beside it;
+/// `--resume` writes the model and the curves again from the checkpoint.
+#[test]
+fn resume_rewrites_a_stale_export_from_the_checkpoint() {
+    let cfg = TrainConfig::from_toml(CONFIG).unwrap();
+    let dir = std::env::temp_dir().join(format!("oswm-stale-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    run(cfg.clone(), &dir, false, Some(3)).unwrap();
+    let old_model = std::fs::read(dir.join("model.safetensors")).unwrap();
+    let old_csv = std::fs::read(dir.join("loss.csv")).unwrap();
+    run(cfg.clone(), &dir, true, None).unwrap();
+    let model = std::fs::read(dir.join("model.safetensors")).unwrap();
+    // The process "died" after writing step 6's checkpoint: the export is step 3's.
+    std::fs::write(dir.join("model.safetensors"), &old_model).unwrap();
+    std::fs::write(dir.join("loss.csv"), &old_csv).unwrap();
+    let t = run(cfg, &dir, true, None).unwrap();
+    assert_eq!(t.step, 6);
+    assert!(std::fs::read(dir.join("model.safetensors")).unwrap() == model);
+    let csv = std::fs::read_to_string(dir.join("loss.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 7, "header and six steps");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

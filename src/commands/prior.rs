@@ -1,5 +1,6 @@
 //! `oswm prior sample` and `oswm prior histograms`.
 
+use oswm_infer::Target;
 use oswm_train::export::{safetensors_bytes, write_atomic};
 use oswm_train::plot;
 use oswm_train::prior::{sample_batch, sample_dataset, PriorConfig};
@@ -20,6 +21,9 @@ pub enum PriorCommand {
         /// Sequences in the batch.
         #[arg(long, default_value_t = 8)]
         batch: usize,
+        /// What the state slots of `y` hold: `next_state` or `delta` (`s' - s`).
+        #[arg(long, default_value = "next_state")]
+        target: String,
         /// Output file.
         #[arg(long)]
         out: PathBuf,
@@ -58,13 +62,17 @@ pub fn run(cmd: PriorCommand) -> Result<(), String> {
             config: c,
             seed,
             batch,
+            target,
             out,
         } => {
             let cfg = config(c.as_deref())?;
             if batch == 0 {
                 return Err("--batch must be positive".into());
             }
-            let b = sample_batch(&cfg, seed, &[], batch);
+            let target = Target::from_name(&target).ok_or_else(|| {
+                format!("--target: unknown target `{target}` (next_state or delta)")
+            })?;
+            let b = sample_batch(&cfg, target, seed, &[], batch);
             let shape = vec![b.size, b.seq_len, b.features];
             let bytes = |v: &[f32]| v.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
             let tensors = vec![
@@ -77,6 +85,7 @@ pub fn run(cmd: PriorCommand) -> Result<(), String> {
                     toml::to_string(&cfg).map_err(|e| e.to_string())?,
                 ),
                 ("oswm.seed".to_string(), seed.to_string()),
+                ("oswm.target".to_string(), target.name().to_string()),
             ];
             write_atomic(&out, &safetensors_bytes(&tensors, &meta))
                 .map_err(|e| format!("{}: {e}", out.display()))?;

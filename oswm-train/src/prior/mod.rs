@@ -13,7 +13,7 @@ pub use config::{MomentumConfig, PriorConfig};
 use crate::rng::Rng;
 use momentum::Pair;
 use nn::SmallNet;
-use oswm_infer::FeatureStats;
+use oswm_infer::{FeatureStats, Target};
 use rayon::prelude::*;
 
 /// The action space of one synthetic environment.
@@ -263,26 +263,53 @@ impl Batch {
     }
 }
 
-/// Normalises (SPEC §2, with the zero-std rule) and time-shuffles one dataset.
-pub fn training_sequence(cfg: &PriorConfig, d: &Dataset, rng: &mut Rng) -> (Vec<f32>, Vec<f32>) {
+/// The dataset's `y` rows as `target` defines them: for [`Target::Delta`], every state slot
+/// holds `s' - s` (the slots of `s` and `s'` match, and unused slots are 0 in both).
+pub fn target_rows(cfg: &PriorConfig, target: Target, d: &Dataset) -> Vec<f32> {
+    let f = cfg.max_state_dims + cfg.max_action_dims;
+    let mut y = d.y.clone();
+    for (yr, xr) in y.chunks_exact_mut(f).zip(d.x.chunks_exact(f)) {
+        for (v, s) in yr[..cfg.max_state_dims].iter_mut().zip(xr) {
+            *v = target.encode(*s, *v);
+        }
+    }
+    y
+}
+
+/// Sets the dataset's targets (next state or delta), normalises (SPEC §2, with the
+/// zero-std rule) and time-shuffles it.
+pub fn training_sequence(
+    cfg: &PriorConfig,
+    target: Target,
+    d: &Dataset,
+    rng: &mut Rng,
+) -> (Vec<f32>, Vec<f32>) {
     let f = cfg.max_state_dims + cfg.max_action_dims;
     let t = cfg.seq_len;
+    let raw_y = target_rows(cfg, target, d);
     let xs = FeatureStats::from_rows(&d.x, t, f);
-    let ys = FeatureStats::from_rows(&d.y, t, f);
+    let ys = FeatureStats::from_rows(&raw_y, t, f);
     let order = rng.permutation(t);
     let mut x = vec![0.0; t * f];
     let mut y = vec![0.0; t * f];
     for (dst, &src) in order.iter().enumerate() {
         x[dst * f..(dst + 1) * f].copy_from_slice(&d.x[src * f..(src + 1) * f]);
-        y[dst * f..(dst + 1) * f].copy_from_slice(&d.y[src * f..(src + 1) * f]);
+        y[dst * f..(dst + 1) * f].copy_from_slice(&raw_y[src * f..(src + 1) * f]);
     }
     xs.normalise_rows(&mut x);
     ys.normalise_rows(&mut y);
     (x, y)
 }
 
-/// Samples `size` sequences, in parallel; sequence `i` draws from `Rng::new(seed, path + [i])`.
-pub fn sample_batch(cfg: &PriorConfig, seed: u64, path: &[u64], size: usize) -> Batch {
+/// Samples `size` sequences with `target`'s targets, in parallel; sequence `i` draws from
+/// `Rng::new(seed, path + [i])` (the same environments for either target).
+pub fn sample_batch(
+    cfg: &PriorConfig,
+    target: Target,
+    seed: u64,
+    path: &[u64],
+    size: usize,
+) -> Batch {
     let seqs: Vec<(Vec<f32>, Vec<f32>)> = (0..size)
         .into_par_iter()
         .map(|i| {
@@ -290,7 +317,7 @@ pub fn sample_batch(cfg: &PriorConfig, seed: u64, path: &[u64], size: usize) -> 
             p.push(i as u64);
             let mut rng = Rng::new(seed, &p);
             let d = sample_dataset(cfg, &mut rng);
-            training_sequence(cfg, &d, &mut rng)
+            training_sequence(cfg, target, &d, &mut rng)
         })
         .collect();
     let f = cfg.max_state_dims + cfg.max_action_dims;

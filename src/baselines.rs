@@ -3,6 +3,7 @@
 //! early stopping on a held-out tenth), as a model-based-RL user would fit one.
 #![allow(clippy::needless_range_loop)] // layer-indexed dense algebra reads clearer indexed
 
+use oswm_infer::Target;
 use oswm_infer::Transitions;
 use oswm_train::matmul::{m, matmul, mt};
 use oswm_train::rng::Rng;
@@ -59,6 +60,7 @@ impl Net {
 
 /// An ensemble whose prediction is the members' mean.
 pub struct Ensemble {
+    target: Target,
     nets: Vec<Net>,
     x_mean: Vec<f32>,
     x_std: Vec<f32>,
@@ -66,14 +68,16 @@ pub struct Ensemble {
     y_std: Vec<f32>,
 }
 
-fn rows_of(tr: &Transitions) -> (Vec<f32>, Vec<f32>, usize, usize) {
+/// Inputs `[s, a]` and targets `[t, r]` (`t` the next state or the delta) of every row.
+fn rows_of(tr: &Transitions, target: Target) -> (Vec<f32>, Vec<f32>, usize, usize) {
     let (ds, da) = (tr.state_dims(), tr.action_space().dims());
     let mut x = Vec::with_capacity(tr.len() * (ds + da));
     let mut y = Vec::with_capacity(tr.len() * (ds + 1));
     for i in 0..tr.len() {
         x.extend_from_slice(tr.state(i));
         x.extend_from_slice(tr.action(i));
-        y.extend_from_slice(tr.next_state(i));
+        let (s, ns) = (tr.state(i), tr.next_state(i));
+        y.extend(s.iter().zip(ns).map(|(a, b)| target.encode(*a, *b)));
         y.push(tr.reward(i));
     }
     (x, y, ds + da, ds + 1)
@@ -91,9 +95,10 @@ fn stats(v: &[f32], cols: usize) -> (Vec<f32>, Vec<f32>) {
 
 impl Ensemble {
     /// Fits `members` networks on the context, each from its own initialisation and
-    /// minibatch order.
-    pub fn fit(tr: &Transitions, members: usize, seed: u64) -> Self {
-        let (x, y, nin, nout) = rows_of(tr);
+    /// minibatch order, to predict `target` (next state, or `s' - s` as PETS and MBPO
+    /// do) and the reward, inputs and targets standardised.
+    pub fn fit(tr: &Transitions, members: usize, seed: u64, target: Target) -> Self {
+        let (x, y, nin, nout) = rows_of(tr, target);
         let (x_mean, x_std) = stats(&x, nin);
         let (y_mean, y_std) = stats(&y, nout);
         let norm = |v: &[f32], mean: &[f32], std: &[f32], cols: usize| -> Vec<f32> {
@@ -120,6 +125,7 @@ impl Ensemble {
             })
             .collect();
         Ensemble {
+            target,
             nets,
             x_mean,
             x_std,
@@ -143,10 +149,15 @@ impl Ensemble {
                 .zip(&acts[2])
                 .for_each(|(o, v)| *o += v / self.nets.len() as f32);
         }
-        out.iter()
+        let mut raw: Vec<f32> = out
+            .iter()
             .zip(self.y_mean.iter().zip(&self.y_std))
             .map(|(v, (m, sd))| v * sd + m)
-            .collect()
+            .collect();
+        for (v, st) in raw.iter_mut().zip(s) {
+            *v = self.target.decode(*st, *v);
+        }
+        raw
     }
 }
 
@@ -280,16 +291,22 @@ mod tests {
             let (ns, r) = f(&s, a);
             tr.push(&s, &[a], &ns, r, i == 0).unwrap();
         }
-        let e = Ensemble::fit(&tr, 2, 0);
-        let (mut err, mut var) = (0.0, 0.0);
-        for _ in 0..200 {
-            let s = [rng.range_f32(-0.9, 0.9), rng.range_f32(-0.9, 0.9)];
-            let a = rng.range_f32(-0.9, 0.9);
-            let (ns, r) = f(&s, a);
-            let p = e.predict(&s, &[a]);
-            err += (p[1] - ns[1]).powi(2) + (p[2] - r).powi(2);
-            var += ns[1].powi(2) + (r + 0.33).powi(2);
+        for target in [Target::NextState, Target::Delta] {
+            let e = Ensemble::fit(&tr, 2, 0, target);
+            let mut rng = Rng::new(5, &[]);
+            let (mut err, mut var) = (0.0, 0.0);
+            for _ in 0..200 {
+                let s = [rng.range_f32(-0.9, 0.9), rng.range_f32(-0.9, 0.9)];
+                let a = rng.range_f32(-0.9, 0.9);
+                let (ns, r) = f(&s, a);
+                let p = e.predict(&s, &[a]);
+                err += (p[0] - ns[0]).powi(2) + (p[1] - ns[1]).powi(2) + (p[2] - r).powi(2);
+                var += ns[0].powi(2) + ns[1].powi(2) + (r + 0.33).powi(2);
+            }
+            assert!(
+                err < 0.02 * var,
+                "{target:?}: error {err} vs variance {var}"
+            );
         }
-        assert!(err < 0.02 * var, "ensemble error {err} vs variance {var}");
     }
 }

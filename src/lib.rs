@@ -6,4 +6,5 @@ pub mod commands;
 pub mod csv;
 pub mod experiments;
 pub mod expert;
+pub mod finetune;
 pub mod world_model;

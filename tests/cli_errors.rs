@@ -131,3 +131,47 @@ fn bench_prints_every_figure_and_ratio() {
         assert!(s.contains(want), "missing `{want}` in\n{s}");
     }
 }
+
+#[test]
+fn finetune_writes_a_loadable_model_and_refuses_bad_flags_cleanly() {
+    let dir = std::env::temp_dir().join(format!("oswm-cli-ft-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let out = dir.join("tuned.safetensors");
+    let run = |extra: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_oswm"))
+            .args(["finetune", "--model"])
+            .arg(fixture("tiny.safetensors"))
+            .arg("--context")
+            .arg(fixture("context.csv"))
+            .arg("--out")
+            .arg(&out)
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    for bad in [
+        &["--lr", "nan"][..],
+        &["--l2=-1"],
+        &["--trainable", "encoders"],
+        &["--seconds=-2"],
+    ] {
+        let o = run(bad);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{bad:?}: {err}");
+        assert_eq!(err.trim().lines().count(), 1, "{bad:?}: {err}");
+        assert!(!out.exists(), "{bad:?} wrote a file");
+    }
+    let o = run(&["--steps", "3"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let bytes = std::fs::read(&out).unwrap();
+    let model = oswm_infer::Model::from_safetensors(&bytes).unwrap();
+    let plain =
+        oswm_infer::Model::from_safetensors(&std::fs::read(fixture("tiny.safetensors")).unwrap())
+            .unwrap();
+    assert_eq!(model.config, plain.config);
+    let (_, md) = safetensors::SafeTensors::read_metadata(&bytes).unwrap();
+    let meta = md.metadata().clone().unwrap();
+    assert_eq!(meta["oswm.finetune_transitions"], "64");
+    assert_eq!(meta["oswm.finetune_steps"], "3");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

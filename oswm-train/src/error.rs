@@ -23,6 +23,13 @@ pub enum TrainError {
     ConfigMismatch,
     /// The run directory holds a run already and `--resume` was not given.
     RunExists(PathBuf),
+    /// A model file the engine refuses, or transitions it cannot encode.
+    Model(oswm_infer::Error),
+    /// The loss became NaN or infinite: the step that produced it is not applied.
+    NonFiniteLoss {
+        /// The step (0-based) whose loss was not finite.
+        step: u64,
+    },
 }
 
 impl fmt::Display for TrainError {
@@ -42,6 +49,11 @@ impl fmt::Display for TrainError {
                 f,
                 "{} already holds a run; pass --resume to continue it",
                 p.display()
+            ),
+            TrainError::Model(e) => write!(f, "{e}"),
+            TrainError::NonFiniteLoss { step } => write!(
+                f,
+                "the loss is not finite at step {step}; the last good parameters are kept"
             ),
         }
     }

@@ -98,6 +98,17 @@ pub fn safetensors_bytes(
 
 /// The bytes of a safetensors file holding `params` of `net`.
 pub fn to_safetensors(net: &Network, params: &[f32], dtype: ExportDtype) -> Vec<u8> {
+    to_safetensors_with(net, params, dtype, &[])
+}
+
+/// [`to_safetensors`] with `extra` metadata entries beside the configuration's (their keys
+/// must not be the configuration's).
+pub fn to_safetensors_with(
+    net: &Network,
+    params: &[f32],
+    dtype: ExportDtype,
+    extra: &[(String, String)],
+) -> Vec<u8> {
     let tensors: Vec<(String, Dtype, Vec<usize>, Vec<u8>)> = net
         .layout
         .iter()
@@ -125,7 +136,51 @@ pub fn to_safetensors(net: &Network, params: &[f32], dtype: ExportDtype) -> Vec<
             (spec.name.clone(), dt, spec.shape(), bytes)
         })
         .collect();
-    safetensors_bytes(&tensors, &net.config.to_metadata())
+    let mut meta = net.config.to_metadata();
+    meta.extend(extra.iter().cloned());
+    safetensors_bytes(&tensors, &meta)
+}
+
+/// The network and its parameters (as f32) from a model file in the engine's format,
+/// which the engine's loader validates first; the inverse of [`to_safetensors`].
+pub fn from_safetensors(bytes: &[u8]) -> Result<(Network, Vec<f32>), crate::error::TrainError> {
+    use crate::error::TrainError;
+    let model = oswm_infer::Model::from_safetensors(bytes).map_err(TrainError::Model)?;
+    let net = Network::new(model.config);
+    let st = safetensors::SafeTensors::deserialize(bytes)
+        .map_err(|e| TrainError::Checkpoint(e.to_string()))?;
+    let mut params = vec![0.0f32; net.n_params];
+    for (i, spec) in net.layout.iter().enumerate() {
+        let view = st
+            .tensor(&spec.name)
+            .map_err(|e| TrainError::Checkpoint(format!("{}: {e}", spec.name)))?;
+        let out = &mut params[net.offsets[i]..net.offsets[i] + spec.numel()];
+        let data = view.data();
+        match view.dtype() {
+            Dtype::F32 => {
+                for (o, c) in out.iter_mut().zip(data.chunks_exact(4)) {
+                    *o = f32::from_le_bytes([c[0], c[1], c[2], c[3]]);
+                }
+            }
+            Dtype::F16 => {
+                for (o, c) in out.iter_mut().zip(data.chunks_exact(2)) {
+                    *o = half::f16::from_le_bytes([c[0], c[1]]).to_f32();
+                }
+            }
+            Dtype::BF16 => {
+                for (o, c) in out.iter_mut().zip(data.chunks_exact(2)) {
+                    *o = half::bf16::from_le_bytes([c[0], c[1]]).to_f32();
+                }
+            }
+            other => {
+                return Err(TrainError::Checkpoint(format!(
+                    "{}: dtype {other:?}",
+                    spec.name
+                )))
+            }
+        }
+    }
+    Ok((net, params))
 }
 
 /// Writes `bytes` to `path` atomically: a temporary file beside it, then a rename.

@@ -3,6 +3,7 @@
 
 pub mod error;
 pub mod export;
+pub mod finetune;
 pub mod matmul;
 pub mod network;
 pub mod optim;

@@ -3,12 +3,14 @@
 mod bench;
 pub mod env;
 mod inspect;
-mod predict;
+pub mod predict;
 mod prior;
 pub mod solve;
 mod train;
 
+use crate::finetune::ModelFile;
 use clap::{Args, Parser, Subcommand};
+use oswm_train::finetune::{FinetuneOptions, Trainable};
 use std::path::PathBuf;
 
 /// One-Shot World Models: a transformer trained on a synthetic prior that predicts an
@@ -83,9 +85,45 @@ enum Command {
         seed: u64,
         #[command(flatten)]
         ppo: PpoArgs,
+        #[command(flatten)]
+        finetune: FinetuneArgs,
         /// Start OSWM episodes from the context's episode starts, not real resets.
         #[arg(long)]
         context_starts: bool,
+    },
+    /// Fine-tune a model on a context of real transitions: a few hundred AdamW steps of
+    /// the PFN loss on random context/query splits of them, from the pretrained weights.
+    Finetune {
+        /// Model file to start from.
+        #[arg(long)]
+        model: PathBuf,
+        /// Context CSV: s0..s{n-1}, a0..a{m-1}, ns0..ns{n-1}, r.
+        #[arg(long)]
+        context: PathBuf,
+        /// Number of discrete actions, if the single action column holds an index.
+        #[arg(long)]
+        discrete: Option<usize>,
+        /// The fine-tuned model file to write.
+        #[arg(long)]
+        out: PathBuf,
+        /// At most this many AdamW steps.
+        #[arg(long, default_value_t = 300)]
+        steps: u64,
+        /// Wall-clock budget in seconds.
+        #[arg(long, default_value_t = 15.0)]
+        seconds: f64,
+        /// Learning rate.
+        #[arg(long, default_value_t = 1e-4)]
+        lr: f64,
+        /// Strength of the pull towards the pretrained weights (0: none; inf keeps them).
+        #[arg(long, default_value_t = 0.0)]
+        l2: f64,
+        /// Which tensors train: all, last-layer or decoders.
+        #[arg(long, default_value = "all")]
+        trainable: String,
+        /// Seed of the splits.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
     },
     /// The paper's experiments.
     Experiment {
@@ -137,6 +175,84 @@ impl PpoArgs {
     }
 }
 
+/// How to fine-tune, as flags (`solve`, `table1`, `experiment finetune`).
+#[derive(Debug, Args)]
+struct FinetuneSettings {
+    /// Fine-tuning: at most this many AdamW steps.
+    #[arg(long, default_value_t = 300)]
+    finetune_steps: u64,
+    /// Fine-tuning: wall-clock budget in seconds.
+    #[arg(long, default_value_t = 15.0)]
+    finetune_seconds: f64,
+    /// Fine-tuning: learning rate.
+    #[arg(long, default_value_t = 1e-4)]
+    finetune_lr: f64,
+    /// Fine-tuning: strength of the pull towards the pretrained weights (0: none; inf).
+    #[arg(long, default_value_t = 0.0)]
+    finetune_l2: f64,
+    /// Fine-tuning: which tensors train (all, last-layer, decoders).
+    #[arg(long, default_value = "all")]
+    finetune_trainable: String,
+}
+
+impl FinetuneSettings {
+    /// The options, checked; `seed` seeds the splits.
+    fn checked(&self, seed: u64) -> Result<FinetuneOptions, String> {
+        finetune_options(
+            self.finetune_steps,
+            self.finetune_seconds,
+            self.finetune_lr,
+            self.finetune_l2,
+            &self.finetune_trainable,
+            seed,
+        )
+    }
+}
+
+/// Fine-tuning of the model on each run's own context (`solve`, `table1`).
+#[derive(Debug, Args)]
+struct FinetuneArgs {
+    /// Fine-tune the model on the context before PPO trains inside it.
+    #[arg(long)]
+    finetune: bool,
+    #[command(flatten)]
+    settings: FinetuneSettings,
+}
+
+impl FinetuneArgs {
+    /// The options, checked, or None without `--finetune`.
+    fn checked(&self, seed: u64) -> Result<Option<FinetuneOptions>, String> {
+        if !self.finetune {
+            return Ok(None);
+        }
+        self.settings.checked(seed).map(Some)
+    }
+}
+
+/// Fine-tuning options from their flags, checked.
+fn finetune_options(
+    steps: u64,
+    seconds: f64,
+    lr: f64,
+    l2: f64,
+    trainable: &str,
+    seed: u64,
+) -> Result<FinetuneOptions, String> {
+    let o = FinetuneOptions {
+        steps,
+        seconds,
+        lr,
+        l2_to_start: l2,
+        trainable: Trainable::from_name(trainable).ok_or_else(|| {
+            format!("unknown trainable set `{trainable}` (all, last-layer or decoders)")
+        })?,
+        seed,
+        ..FinetuneOptions::default()
+    };
+    o.validate().map_err(|e| e.to_string())?;
+    Ok(o)
+}
+
 /// What every experiment takes: the model and where its results go.
 #[derive(Debug, Args)]
 struct ExperimentArgs {
@@ -150,17 +266,37 @@ struct ExperimentArgs {
 
 impl ExperimentArgs {
     /// The model and the output directory of `experiment`.
-    fn open(&self, experiment: &str) -> Result<(oswm_infer::Model, PathBuf), String> {
+    fn open(&self, experiment: &str) -> Result<(ModelFile, PathBuf), String> {
         let out = self
             .out
             .clone()
             .unwrap_or_else(|| PathBuf::from("results").join(experiment));
-        Ok((load_model(&self.model)?, out))
+        Ok((ModelFile::load(&self.model)?, out))
     }
 }
 
 #[derive(Debug, Subcommand)]
 enum ExperimentCommand {
+    /// One-step error against context size: OSWM, OSWM fine-tuned on the context, least
+    /// squares and the MLP ensembles, on the same random-action transitions.
+    Finetune {
+        #[command(flatten)]
+        common: ExperimentArgs,
+        /// Comma-separated environments [default: all six].
+        #[arg(long)]
+        envs: Option<String>,
+        /// Comma-separated context sizes.
+        #[arg(long, default_value = "50,200,1000")]
+        sizes: String,
+        /// Seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// MLP ensemble members (0: no ensembles).
+        #[arg(long, default_value_t = 5)]
+        ensemble: usize,
+        #[command(flatten)]
+        settings: FinetuneSettings,
+    },
     /// Reward maps of the real environment beside the model's (the paper's Fig. 4 and 8).
     RewardMap {
         #[command(flatten)]
@@ -204,6 +340,8 @@ enum ExperimentCommand {
         seeds: String,
         #[command(flatten)]
         ppo: PpoArgs,
+        #[command(flatten)]
+        finetune: FinetuneArgs,
     },
 }
 
@@ -242,13 +380,49 @@ pub fn run(cli: Cli) -> Result<(), String> {
             command: EnvCommand::Replay { env: name },
         } => env::replay(&name),
         Command::Experiment {
+            command:
+                ExperimentCommand::Finetune {
+                    common,
+                    envs,
+                    sizes,
+                    seed,
+                    ensemble,
+                    settings,
+                },
+        } => {
+            let finetune = settings.checked(seed)?;
+            let sizes = names(&sizes)
+                .iter()
+                .map(|s| match s.parse::<usize>() {
+                    Ok(n) if n >= 10 => Ok(n),
+                    _ => Err(format!(
+                        "--sizes: `{s}` is not a context size of 10 or more"
+                    )),
+                })
+                .collect::<Result<Vec<_>, _>>()?;
+            let envs = env_names(envs.as_deref());
+            for e in &envs {
+                oswm_env::make(e).map_err(|err| format!("{e}: {err}"))?;
+            }
+            let (m, out) = common.open("finetune")?;
+            let opts = crate::experiments::finetune::FinetuneExperiment {
+                envs,
+                sizes,
+                seed,
+                finetune,
+                ensemble,
+            };
+            print!("{}", crate::experiments::finetune::run(&m, &opts, &out)?);
+            Ok(())
+        }
+        Command::Experiment {
             command: ExperimentCommand::RewardMap { common, envs, seed },
         } => {
             let envs = names(&envs);
             let (m, out) = common.open("reward-map")?;
             print!(
                 "{}",
-                crate::experiments::reward_map::run(&m, &envs, seed, &out)?
+                crate::experiments::reward_map::run(&m.model, &envs, seed, &out)?
             );
             Ok(())
         }
@@ -271,7 +445,7 @@ pub fn run(cli: Cli) -> Result<(), String> {
             print!(
                 "{}",
                 crate::experiments::proxy_loss::run(
-                    &m,
+                    &m.model,
                     &envs,
                     &experts,
                     expert_steps,
@@ -289,9 +463,11 @@ pub fn run(cli: Cli) -> Result<(), String> {
                     envs,
                     seeds,
                     ppo,
+                    finetune,
                 },
         } => {
             let protocol = ppo.checked()?;
+            let finetune = finetune.checked(0)?;
             let seeds = seeds
                 .split(',')
                 .map(|s| {
@@ -306,6 +482,7 @@ pub fn run(cli: Cli) -> Result<(), String> {
                 envs,
                 seeds,
                 protocol,
+                finetune,
             };
             print!("{}", crate::experiments::table1::run(&m, &opts, &out)?);
             Ok(())
@@ -315,9 +492,11 @@ pub fn run(cli: Cli) -> Result<(), String> {
             model,
             seed,
             ppo,
+            finetune,
             context_starts,
         } => {
             let protocol = ppo.checked()?;
+            let finetune = finetune.checked(seed)?;
             let strategy = crate::world_model::Strategy::Random;
             solve::run(
                 &model,
@@ -327,8 +506,30 @@ pub fn run(cli: Cli) -> Result<(), String> {
                     protocol,
                     strategy,
                     context_starts,
+                    finetune,
                 },
             )
+        }
+        Command::Finetune {
+            model,
+            context,
+            discrete,
+            out,
+            steps,
+            seconds,
+            lr,
+            l2,
+            trainable,
+            seed,
+        } => {
+            let opts = finetune_options(steps, seconds, lr, l2, &trainable, seed)?;
+            let file = ModelFile::load(&model)?;
+            let tr = predict::read_context(&context, discrete)?;
+            let (bytes, _) = file.finetuned_bytes(&tr, &opts, "")?;
+            oswm_train::export::write_atomic(&out, &bytes)
+                .map_err(|e| format!("{}: {e}", out.display()))?;
+            println!("wrote {}", out.display());
+            Ok(())
         }
     }
 }

@@ -12,46 +12,10 @@ pub fn run(
     discrete: Option<usize>,
 ) -> Result<(), String> {
     let model = super::load_model(model)?;
+    let tr = read_context(context, discrete)?;
     let cname = context.display().to_string();
-    let ctx_table = csv::read(context)?;
-    let n = csv::count_prefixed(&ctx_table.header, 0, "s");
-    let m = csv::count_prefixed(&ctx_table.header, n, "a");
-    if n == 0 {
-        return Err(format!(
-            "{cname}:1:1: the header must start with state columns s0, s1, ..."
-        ));
-    }
-    if m == 0 {
-        return Err(format!(
-            "{cname}:1:{}: expected action columns a0, a1, ... after the states",
-            n + 1
-        ));
-    }
-    let mut want = csv::names("s", n);
-    want.extend(csv::names("a", m));
-    want.extend(csv::names("ns", n));
-    want.push("r".into());
-    csv::expect_header(&cname, &ctx_table.header, &want)?;
-    let space = match discrete {
-        Some(k) if m == 1 => ActionSpace::Discrete { n: k },
-        Some(_) => {
-            return Err(format!(
-                "{cname}: --discrete needs exactly one action column, found {m}"
-            ))
-        }
-        None => ActionSpace::Continuous { dims: m },
-    };
-    let mut tr = Transitions::new(n, space).map_err(|e| format!("{cname}: {e}"))?;
-    for (i, row) in ctx_table.rows.iter().enumerate() {
-        tr.push(
-            &row[..n],
-            &row[n..n + m],
-            &row[n + m..2 * n + m],
-            row[2 * n + m],
-            i == 0,
-        )
-        .map_err(|e| format!("{cname}:{}: {e}", i + 2))?;
-    }
+    let n = tr.state_dims();
+    let m = tr.action_space().dims();
     let ctx = Context::encode(&model, &tr).map_err(|e| format!("{cname}: {e}"))?;
 
     let qname = queries.display().to_string();
@@ -92,4 +56,50 @@ pub fn run(
             Ok(())
         }
     }
+}
+
+/// Reads a context CSV (`s0..`, `a0..`, `ns0..`, `r`) into transitions; `discrete` gives
+/// the number of actions when the single action column holds an index.
+pub fn read_context(context: &Path, discrete: Option<usize>) -> Result<Transitions, String> {
+    let cname = context.display().to_string();
+    let ctx_table = csv::read(context)?;
+    let n = csv::count_prefixed(&ctx_table.header, 0, "s");
+    let m = csv::count_prefixed(&ctx_table.header, n, "a");
+    if n == 0 {
+        return Err(format!(
+            "{cname}:1:1: the header must start with state columns s0, s1, ..."
+        ));
+    }
+    if m == 0 {
+        return Err(format!(
+            "{cname}:1:{}: expected action columns a0, a1, ... after the states",
+            n + 1
+        ));
+    }
+    let mut want = csv::names("s", n);
+    want.extend(csv::names("a", m));
+    want.extend(csv::names("ns", n));
+    want.push("r".into());
+    csv::expect_header(&cname, &ctx_table.header, &want)?;
+    let space = match discrete {
+        Some(k) if m == 1 => ActionSpace::Discrete { n: k },
+        Some(_) => {
+            return Err(format!(
+                "{cname}: --discrete needs exactly one action column, found {m}"
+            ))
+        }
+        None => ActionSpace::Continuous { dims: m },
+    };
+    let mut tr = Transitions::new(n, space).map_err(|e| format!("{cname}: {e}"))?;
+    for (i, row) in ctx_table.rows.iter().enumerate() {
+        tr.push(
+            &row[..n],
+            &row[n..n + m],
+            &row[n + m..2 * n + m],
+            row[2 * n + m],
+            i == 0,
+        )
+        .map_err(|e| format!("{cname}:{}: {e}", i + 2))?;
+    }
+    Ok(tr)
 }

@@ -3,10 +3,12 @@
 //! on the real environment every `--eval-every` steps over 10 deterministic episodes, and
 //! test the best checkpoint on 100 real episodes.
 
+use crate::finetune::ModelFile;
 use crate::world_model::{collect_context, reference_past_end, OswmEnv, Starts, Strategy};
 use oswm_env::{ActionRepeat, Env};
 use oswm_infer::Context;
 use oswm_rl::ppo::{evaluate, Policy, Ppo, PpoConfig};
+use oswm_train::finetune::FinetuneOptions;
 use oswm_train::rng::Rng;
 use std::io::{IsTerminal, Write};
 use std::path::Path;
@@ -38,6 +40,8 @@ pub struct SolveOptions {
     pub strategy: Strategy,
     /// Episodes start from context episode starts instead of real resets.
     pub context_starts: bool,
+    /// Fine-tune the model on the context first (its seed is replaced by the run's).
+    pub finetune: Option<FinetuneOptions>,
 }
 
 /// The outcome of one run.
@@ -147,7 +151,7 @@ pub fn train_and_test(
 
 /// OSWM-PPO for one environment and seed.
 pub fn solve(
-    model: &oswm_infer::Model,
+    file: &ModelFile,
     opts: &SolveOptions,
     expert: Option<&Policy>,
 ) -> Result<SolveResult, String> {
@@ -165,6 +169,13 @@ pub fn solve(
         (50, past_end),
         &mut rng,
     )?;
+    let finetune = opts.finetune.map(|f| FinetuneOptions {
+        seed: opts.seed,
+        ..f
+    });
+    let label = format!("{} seed {}: ", opts.env, opts.seed);
+    let tuned = file.for_context(&tr, finetune.as_ref(), &label)?;
+    let model = tuned.as_ref().unwrap_or(&file.model);
     let ctx = Context::encode(model, &tr).map_err(|e| e.to_string())?;
     let starts = if opts.context_starts {
         Starts::Context
@@ -185,7 +196,7 @@ pub fn solve(
 }
 
 pub fn run(model: &Path, opts: SolveOptions) -> Result<(), String> {
-    let m = super::load_model(model)?;
+    let m = ModelFile::load(model)?;
     oswm_env::make(&opts.env).map_err(|e| format!("{}: {e}", opts.env))?;
     let r = solve(&m, &opts, None)?;
     println!(

@@ -8,7 +8,8 @@
 
 use crate::world_model::{collect_context, collect_with_random_fraction, Strategy};
 use oswm_env::ActionRepeat;
-use oswm_infer::{Context, FeatureStats, Model, Transitions, Workspace};
+use oswm_infer::context::layout_y;
+use oswm_infer::{Context, FeatureStats, Model, ModelConfig, Target, Transitions, Workspace};
 use oswm_rl::ppo::{evaluate, Policy};
 use oswm_train::plot::{line_chart, Series, PALETTE};
 use oswm_train::rng::Rng;
@@ -157,6 +158,81 @@ pub fn least_squares(ctx: &Transitions) -> Vec<Vec<f64>> {
     xty
 }
 
+/// Statistics of a context's `[s', 0.., r]` rows laid out as a next-state model's `y`:
+/// the space every model's error is measured in, whatever its target (a delta model's own
+/// `y` statistics are those of `s' - s`).
+pub fn next_state_stats(c: &ModelConfig, tr: &Transitions) -> FeatureStats {
+    let c = ModelConfig {
+        target: Target::NextState,
+        ..*c
+    };
+    let f = c.features();
+    let mut y = vec![0.0; tr.len() * f];
+    for (i, row) in y.chunks_exact_mut(f).enumerate() {
+        layout_y(&c, tr.state(i), tr.next_state(i), tr.reward(i), row);
+    }
+    FeatureStats::from_rows(&y, tr.len(), f)
+}
+
+/// A world model under test: `(s, a) -> (s', r)` in raw units.
+pub type Predictor<'a> = dyn FnMut(&[f32], &[f32]) -> Result<(Vec<f32>, f32), String> + 'a;
+
+/// Mean squared one-step error of `predict` over the test sets, per term (each next-state
+/// dim and the reward), in the normalised space of `ys`.
+pub fn one_step_mse(
+    ys: &FeatureStats,
+    reward_feature: usize,
+    tests: &[Transitions],
+    predict: &mut Predictor<'_>,
+) -> Result<f64, String> {
+    let (mut total, mut n) = (0.0, 0usize);
+    for t in tests {
+        for i in 0..t.len() {
+            let (ns, r) = predict(t.state(i), t.action(i))?;
+            let (se, k) = normalised_se(ys, reward_feature, &ns, r, t.next_state(i), t.reward(i));
+            total += se;
+            n += k;
+        }
+    }
+    Ok(total / n.max(1) as f64)
+}
+
+/// OSWM with `ctx` as a [`Predictor`].
+pub fn oswm_predictor<'a>(model: &'a Model, ctx: &'a Context) -> Box<Predictor<'a>> {
+    let mut ws = Workspace::new();
+    Box::new(move |s: &[f32], a: &[f32]| {
+        let (mut ns, mut r) = (vec![0.0; s.len()], [0.0]);
+        ws.predict(model, ctx, s, a, &mut ns, &mut r)
+            .map_err(|e| e.to_string())?;
+        Ok((ns, r[0]))
+    })
+}
+
+/// Least squares (coefficients of [`least_squares`]) as a [`Predictor`].
+pub fn least_squares_predictor(w: &[Vec<f64>]) -> Box<Predictor<'_>> {
+    Box::new(move |s: &[f32], a: &[f32]| {
+        let x: Vec<f64> = s
+            .iter()
+            .chain(a)
+            .map(|v| *v as f64)
+            .chain(std::iter::once(1.0))
+            .collect();
+        let ds = s.len();
+        let pred: Vec<f32> = (0..=ds)
+            .map(|c| x.iter().zip(w).map(|(xv, wr)| xv * wr[c]).sum::<f64>() as f32)
+            .collect();
+        Ok((pred[..ds].to_vec(), pred[ds]))
+    })
+}
+
+/// The MLP ensemble as a [`Predictor`].
+pub fn ensemble_predictor(e: &crate::baselines::Ensemble) -> Box<Predictor<'_>> {
+    Box::new(move |s: &[f32], a: &[f32]| {
+        let pred = e.predict(s, a);
+        Ok((pred[..s.len()].to_vec(), pred[s.len()]))
+    })
+}
+
 /// Proxy losses of OSWM, least squares and the MLP ensemble for one context against the
 /// test sets.
 pub fn proxy_losses(
@@ -167,42 +243,21 @@ pub fn proxy_losses(
     seed: u64,
 ) -> Result<(f64, f64, f64), String> {
     let ctx = Context::encode(model, ctx_tr).map_err(|e| e.to_string())?;
-    let w = least_squares(ctx_tr);
-    let ensemble =
-        (ensemble_size > 0).then(|| crate::baselines::Ensemble::fit(ctx_tr, ensemble_size, seed));
     let rf = model.config.reward_feature();
-    let ys = ctx.y_stats();
-    let mut ws = Workspace::new();
-    let (mut oswm, mut ls, mut mlp, mut n) = (0.0, 0.0, 0.0, 0usize);
-    for t in tests {
-        let ds = t.state_dims();
-        for i in 0..t.len() {
-            let (s, a, ns_true, r_true) = (t.state(i), t.action(i), t.next_state(i), t.reward(i));
-            let (mut ns, mut r) = (vec![0.0; ds], [0.0]);
-            ws.predict(model, &ctx, s, a, &mut ns, &mut r)
-                .map_err(|e| e.to_string())?;
-            let (se, k) = normalised_se(ys, rf, &ns, r[0], ns_true, r_true);
-            oswm += se;
-            n += k;
-            let x: Vec<f64> = s
-                .iter()
-                .chain(a)
-                .map(|v| *v as f64)
-                .chain(std::iter::once(1.0))
-                .collect();
-            let pred: Vec<f32> = (0..=ds)
-                .map(|c| x.iter().zip(&w).map(|(xv, wr)| xv * wr[c]).sum::<f64>() as f32)
-                .collect();
-            ls += normalised_se(ys, rf, &pred[..ds], pred[ds], ns_true, r_true).0;
-            if let Some(e) = &ensemble {
-                let pred = e.predict(s, a);
-                mlp += normalised_se(ys, rf, &pred[..ds], pred[ds], ns_true, r_true).0;
-            } else {
-                mlp = f64::NAN;
-            }
-        }
-    }
-    Ok((oswm / n as f64, ls / n as f64, mlp / n as f64))
+    let ys = next_state_stats(&model.config, ctx_tr);
+    let mut p = oswm_predictor(model, &ctx);
+    let oswm = one_step_mse(&ys, rf, tests, &mut *p)?;
+    let w = least_squares(ctx_tr);
+    let mut p = least_squares_predictor(&w);
+    let ls = one_step_mse(&ys, rf, tests, &mut *p)?;
+    let mlp = if ensemble_size > 0 {
+        let e = crate::baselines::Ensemble::fit(ctx_tr, ensemble_size, seed, Target::NextState);
+        let mut p = ensemble_predictor(&e);
+        one_step_mse(&ys, rf, tests, &mut *p)?
+    } else {
+        f64::NAN
+    };
+    Ok((oswm, ls, mlp))
 }
 
 /// The expert for `env`: loaded from `dir/{env}.safetensors`, or trained and saved there.

@@ -63,6 +63,9 @@ pub struct Table1Options {
     pub seeds: Vec<u64>,
     /// Steps, rollout length, evaluation and context collection.
     pub protocol: Protocol,
+    /// Fine-tune the model on each run's context first (OSWM-PPO becomes fine-tuned
+    /// OSWM-PPO; the markdown says so).
+    pub finetune: Option<oswm_train::finetune::FinetuneOptions>,
 }
 
 fn curves_png(name: &str, runs: &[SolveResult], path: &Path) -> std::io::Result<()> {
@@ -115,7 +118,11 @@ fn curves_png(name: &str, runs: &[SolveResult], path: &Path) -> std::io::Result<
 }
 
 /// Runs the experiment into `out` (`table1.md`, `table1_{env}.png`); returns the table.
-pub fn run(model: &oswm_infer::Model, opts: &Table1Options, out: &Path) -> Result<String, String> {
+pub fn run(
+    model: &crate::finetune::ModelFile,
+    opts: &Table1Options,
+    out: &Path,
+) -> Result<String, String> {
     std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
     let mut table = String::from(
         "| env | OSWM-PPO | PPO (real env) | random | paper OSWM-PPO | paper PPO | paper random |\n|---|---|---|---|---|---|---|\n",
@@ -132,6 +139,7 @@ pub fn run(model: &oswm_infer::Model, opts: &Table1Options, out: &Path) -> Resul
                 protocol: opts.protocol,
                 strategy: Strategy::Random,
                 context_starts: false,
+                finetune: opts.finetune,
             };
             oswm_runs.push(solve(model, &so, None)?);
             let mut real = ActionRepeat {
@@ -183,6 +191,19 @@ pub fn run(model: &oswm_infer::Model, opts: &Table1Options, out: &Path) -> Resul
             cell(&o),
             cell(&p),
             cell(&randoms)
+        );
+    }
+    if let Some(f) = &opts.finetune {
+        let _ = writeln!(
+            table,
+            "\nOSWM-PPO here is fine-tuned OSWM: the model was fine-tuned on each run's \
+             context first (at most {} steps or {} s, lr {:e}, pull towards the pretrained \
+             weights {}, trainable: {}).",
+            f.steps,
+            f.seconds,
+            f.lr,
+            f.l2_to_start,
+            f.trainable.name()
         );
     }
     let md = out.join("table1.md");

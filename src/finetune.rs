@@ -1,0 +1,98 @@
+//! A model file as the engine runs it and as fine-tuning starts from it: `oswm finetune`
+//! and the `--finetune` of `solve` and the experiments.
+
+use oswm_infer::{Model, Transitions};
+use oswm_train::export::{from_safetensors, to_safetensors_with, ExportDtype};
+use oswm_train::finetune::{finetune, FinetuneOptions, FinetuneReport, FinetuneRow};
+use oswm_train::network::Network;
+use std::io::IsTerminal;
+use std::path::Path;
+
+/// A loaded model file: the engine's model and the trainer's network and parameters.
+pub struct ModelFile {
+    /// What the engine runs.
+    pub model: Model,
+    /// The structure fine-tuning differentiates.
+    pub net: Network,
+    /// The parameters, f32, in the trainer's layout.
+    pub params: Vec<f32>,
+}
+
+impl ModelFile {
+    /// Reads and validates `path`.
+    pub fn load(path: &Path) -> Result<Self, String> {
+        let bytes = crate::commands::read(path)?;
+        let named = |e: &dyn std::fmt::Display| format!("{}: {e}", path.display());
+        let model = Model::from_safetensors(&bytes).map_err(|e| named(&e))?;
+        let (net, params) = from_safetensors(&bytes).map_err(|e| named(&e))?;
+        Ok(ModelFile { model, net, params })
+    }
+
+    /// The bytes of this model fine-tuned on `tr` (f32, metadata saying how), and the
+    /// report. Progress goes to stderr, `label` first.
+    pub fn finetuned_bytes(
+        &self,
+        tr: &Transitions,
+        opts: &FinetuneOptions,
+        label: &str,
+    ) -> Result<(Vec<u8>, FinetuneReport), String> {
+        let tty = std::io::stderr().is_terminal();
+        let mut last_print = 0.0f64;
+        let mut show = |r: &FinetuneRow| {
+            if r.seconds - last_print >= 1.0 || r.step == 0 {
+                last_print = r.seconds;
+                let h = r.holdout_loss.map_or("-".into(), |v| format!("{v:.5}"));
+                let line = format!(
+                    "{label}fine-tuning step {} ({:.1} s): query loss {:.5}, held-out {h}",
+                    r.step, r.seconds, r.train_loss
+                );
+                if tty {
+                    eprint!("\r{line}   ");
+                } else {
+                    eprintln!("{line}");
+                }
+            }
+        };
+        let (params, report) =
+            finetune(&self.net, &self.params, tr, opts, &mut show).map_err(|e| e.to_string())?;
+        if tty {
+            eprintln!();
+        }
+        let first = report.history[0].holdout_loss;
+        let chosen = report
+            .history
+            .iter()
+            .find(|r| r.step == report.best_step)
+            .and_then(|r| r.holdout_loss);
+        eprintln!(
+            "{label}fine-tuned {} steps in {:.1} s on {} transitions ({} held out); held-out loss {} -> {} (step {})",
+            report.steps,
+            report.seconds,
+            report.transitions,
+            report.held_out,
+            first.map_or("-".into(), |v| format!("{v:.5}")),
+            chosen.map_or("-".into(), |v| format!("{v:.5}")),
+            report.best_step
+        );
+        let bytes =
+            to_safetensors_with(&self.net, &params, ExportDtype::F32, &report.metadata(opts));
+        Ok((bytes, report))
+    }
+
+    /// The engine's model for a context of `tr`: this one, or with `finetune`, this one
+    /// fine-tuned on `tr`.
+    pub fn for_context(
+        &self,
+        tr: &Transitions,
+        finetune: Option<&FinetuneOptions>,
+        label: &str,
+    ) -> Result<Option<Model>, String> {
+        let Some(opts) = finetune else {
+            return Ok(None);
+        };
+        let (bytes, _) = self.finetuned_bytes(tr, opts, label)?;
+        Model::from_safetensors(&bytes)
+            .map(Some)
+            .map_err(|e| format!("the fine-tuned model: {e}"))
+    }
+}

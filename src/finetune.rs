@@ -47,16 +47,16 @@ impl ModelFile {
                     r.step, r.seconds, r.train_loss
                 );
                 if tty {
-                    eprint!("\r{line}   ");
+                    crate::err!("\r{line}   ");
                 } else {
-                    eprintln!("{line}");
+                    crate::errln!("{line}");
                 }
             }
         };
         let (params, report) =
             finetune(&self.net, &self.params, tr, opts, &mut show).map_err(|e| e.to_string())?;
         if tty {
-            eprintln!();
+            crate::errln!();
         }
         let first = report.history[0].holdout_loss;
         let chosen = report
@@ -64,7 +64,7 @@ impl ModelFile {
             .iter()
             .find(|r| r.step == report.best_step)
             .and_then(|r| r.holdout_loss);
-        eprintln!(
+        crate::errln!(
             "{label}fine-tuned {} steps in {:.1} s on {} transitions ({} held out); held-out loss {} -> {} (step {})",
             report.steps,
             report.seconds,

@@ -7,4 +7,5 @@ pub mod csv;
 pub mod experiments;
 pub mod expert;
 pub mod finetune;
+pub mod output;
 pub mod world_model;

@@ -5,7 +5,7 @@ use clap::Parser;
 fn main() {
     let cli = oswm::commands::Cli::parse();
     if let Err(e) = oswm::commands::run(cli) {
-        eprintln!("oswm: {e}");
+        oswm::errln!("oswm: {e}");
         std::process::exit(1);
     }
 }

@@ -175,3 +175,33 @@ fn finetune_writes_a_loadable_model_and_refuses_bad_flags_cleanly() {
     assert_eq!(meta["oswm.finetune_steps"], "3");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// stdout to a full disk is a one-line error with status 1; to a closed pipe, a quiet
+/// exit with the shell's SIGPIPE status. Neither panics.
+#[test]
+fn a_full_disk_or_a_closed_pipe_on_stdout_does_not_panic() {
+    let predict = || {
+        let mut c = Command::new(env!("CARGO_BIN_EXE_oswm"));
+        c.args(["predict", "--model"])
+            .arg(fixture("tiny.safetensors"))
+            .arg("--context")
+            .arg(fixture("context.csv"))
+            .arg("--queries")
+            .arg(fixture("queries.csv"));
+        c
+    };
+    if let Ok(full) = std::fs::File::create("/dev/full") {
+        let o = predict().stdout(full).output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{err}");
+        assert_eq!(err.trim().lines().count(), 1, "{err}");
+        assert!(err.contains("standard output"), "{err}");
+        assert!(!err.contains("panicked"), "{err}");
+    }
+    let (reader, writer) = std::io::pipe().unwrap();
+    drop(reader);
+    let o = predict().stdout(writer).output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(141), "{err}");
+    assert!(err.is_empty(), "{err}");
+}

@@ -280,3 +280,44 @@ fn the_target_key_is_read_and_checked() {
     set_meta(&mut p, "oswm.format_version", Some("3"));
     assert!(matches!(load(&p), Err(Error::UnsupportedVersion(_))));
 }
+
+/// The fixture with its header text changed by `edit` (the length prefix follows).
+fn with_header(edit: impl Fn(&str) -> String) -> Vec<u8> {
+    let b = fixture_bytes();
+    let n = u64::from_le_bytes(b[..8].try_into().unwrap()) as usize;
+    let header = std::str::from_utf8(&b[8..8 + n]).unwrap();
+    let new = edit(header);
+    assert_ne!(new, header, "the edit changed nothing");
+    let mut out = (new.len() as u64).to_le_bytes().to_vec();
+    out.extend_from_slice(new.as_bytes());
+    out.extend_from_slice(&b[8 + n..]);
+    out
+}
+
+#[test]
+fn a_header_naming_a_tensor_or_a_metadata_key_twice_fails() {
+    let dup_meta = with_header(|h| {
+        let at = h.find("\"oswm.emsize\"").unwrap();
+        format!("{}\"oswm.emsize\":\"32\",{}", &h[..at], &h[at..])
+    });
+    match Model::from_safetensors(&dup_meta) {
+        Err(Error::Format(m)) => assert!(m.contains("oswm.emsize"), "{m}"),
+        other => panic!("duplicate metadata key accepted: {:?}", other.map(|_| ())),
+    }
+    let dup_tensor = with_header(|h| {
+        let key = "\"decoder.state.output.weight\":";
+        let at = h.find(key).unwrap();
+        let end = at + h[at..].find('}').unwrap() + 1;
+        format!("{},{}{}", &h[..end], &h[at..end], &h[end..])
+    });
+    match Model::from_safetensors(&dup_tensor) {
+        Err(Error::Format(m)) => assert!(m.contains("decoder.state.output.weight"), "{m}"),
+        other => panic!("duplicate tensor accepted: {:?}", other.map(|_| ())),
+    }
+    // The same edit with a new key loads: the duplication is what is refused.
+    let other_key = with_header(|h| {
+        let at = h.find("\"oswm.emsize\"").unwrap();
+        format!("{}\"oswm.note\":\"32\",{}", &h[..at], &h[at..])
+    });
+    Model::from_safetensors(&other_key).unwrap();
+}

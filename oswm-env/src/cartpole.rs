@@ -91,7 +91,7 @@ impl Env for CartPole {
             theta_dot + TAU * thetaacc,
         ];
         self.state = Some(s);
-        self.steps += 1;
+        self.steps = self.steps.saturating_add(1);
         let terminated = Self::out_of_bounds(s[0], s[2]);
         let reward = match (terminated, self.steps_beyond_terminated) {
             (false, _) => 1.0,

@@ -65,7 +65,7 @@ impl Env for GridWorld {
         x = x.clamp(0, SIZE - 1);
         y = y.clamp(0, SIZE - 1);
         self.state = Some([x, y]);
-        self.steps += 1;
+        self.steps = self.steps.saturating_add(1);
         let mut reward = -1.0 + 0.01 * x as f64;
         let terminated = if Self::on_ring(x, y) {
             reward -= 10.0;

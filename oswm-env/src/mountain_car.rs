@@ -59,7 +59,7 @@ impl Env for MountainCar {
             velocity = 0.0;
         }
         self.state = Some([position, velocity]);
-        self.steps += 1;
+        self.steps = self.steps.saturating_add(1);
         let terminated = Self::at_goal(position, velocity);
         Ok(Step {
             observation: self.observation(),

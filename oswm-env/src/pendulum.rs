@@ -66,7 +66,7 @@ impl Env for Pendulum {
             .clamp(-MAX_SPEED, MAX_SPEED);
         let newth = th + newthdot * DT;
         self.state = Some([newth, newthdot]);
-        self.steps += 1;
+        self.steps = self.steps.saturating_add(1);
         Ok(Step {
             observation: self.observation(),
             reward: -costs,

@@ -367,7 +367,7 @@ impl Env for Reacher {
         for _ in 0..FRAME_SKIP {
             self.mj_step(ctrl);
         }
-        self.steps += 1;
+        self.steps = self.steps.saturating_add(1);
         Ok(Step {
             observation: self.observation(),
             reward: reward_dist + reward_ctrl as f64,

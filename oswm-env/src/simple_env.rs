@@ -42,7 +42,7 @@ impl Env for SimpleEnv {
         let s = self.state.ok_or(EnvError::NotReset)?;
         let next = (s + a).clamp(-30.0, 30.0);
         self.state = Some(next);
-        self.steps += 1;
+        self.steps = self.steps.saturating_add(1);
         Ok(Step {
             observation: self.observation(),
             reward: -next.abs(),

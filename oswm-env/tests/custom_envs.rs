@@ -97,3 +97,18 @@ fn every_registered_env_resets_and_steps() {
     }
     assert!(make("Acrobot-v1").is_err());
 }
+
+/// The step count saturates: a state set at the last representable step is truncated
+/// after its step, not wrapped back to step 0 (`env replay` with `"t": u64::MAX`).
+#[test]
+fn a_step_at_the_largest_count_is_truncated_not_wrapped() {
+    for name in NAMES {
+        let mut env = make(name).unwrap();
+        env.reset(&mut Lcg(3));
+        let s = env.state();
+        env.set_state(&s, usize::MAX).unwrap();
+        let action = vec![0.0f32; env.action_space().dims()];
+        let step = env.step(&action).unwrap();
+        assert!(step.truncated || step.terminated, "{name}: not truncated");
+    }
+}

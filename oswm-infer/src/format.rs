@@ -43,9 +43,56 @@ pub fn decode_f32(name: &str, dtype: Dtype, bytes: &[u8], out: &mut [f32]) -> Re
     Ok(())
 }
 
+/// Refuses a header that names a tensor twice or a metadata key twice: the safetensors
+/// parser keeps the last of each silently, so a file could say two things at once.
+/// `header` is the JSON text of a header the safetensors parser has accepted.
+fn check_unique_keys(header: &[u8]) -> Result<(), Error> {
+    use serde::de::{Deserializer, IgnoredAny, MapAccess, Visitor};
+
+    /// An object whose keys must be unique; with `nested`, its `__metadata__` value is
+    /// checked the same way.
+    struct Unique {
+        nested: bool,
+    }
+    impl<'de> Visitor<'de> for Unique {
+        type Value = ();
+        fn expecting(&self, f: &mut core::fmt::Formatter) -> core::fmt::Result {
+            f.write_str("a JSON object")
+        }
+        fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<(), A::Error> {
+            let mut seen = BTreeSet::new();
+            while let Some(key) = map.next_key::<String>()? {
+                if self.nested && key == "__metadata__" {
+                    map.next_value_seed(UniqueSeed)?;
+                } else {
+                    map.next_value::<IgnoredAny>()?;
+                }
+                if !seen.insert(key.clone()) {
+                    return Err(serde::de::Error::custom(alloc::format!(
+                        "the header names `{key}` twice"
+                    )));
+                }
+            }
+            Ok(())
+        }
+    }
+    struct UniqueSeed;
+    impl<'de> serde::de::DeserializeSeed<'de> for UniqueSeed {
+        type Value = ();
+        fn deserialize<D: Deserializer<'de>>(self, d: D) -> Result<(), D::Error> {
+            d.deserialize_map(Unique { nested: false })
+        }
+    }
+    let mut de = serde_json::Deserializer::from_slice(header);
+    de.deserialize_map(Unique { nested: true })
+        .map_err(|e| Error::Format(e.to_string()))
+}
+
 /// Reads only the configuration from a model file's metadata.
 pub fn read_config(bytes: &[u8]) -> Result<ModelConfig, Error> {
-    let (_, meta) = SafeTensors::read_metadata(bytes).map_err(|e| Error::Format(e.to_string()))?;
+    let (n, meta) = SafeTensors::read_metadata(bytes).map_err(|e| Error::Format(e.to_string()))?;
+    // read_metadata checked that the 8-byte length prefix and its n header bytes exist.
+    check_unique_keys(&bytes[8..8 + n])?;
     let md = meta.metadata().as_ref();
     ModelConfig::from_metadata(|k| md.and_then(|m| m.get(k)).map(String::as_str))
 }

@@ -18,7 +18,7 @@ fn main() {
     let mut g = oswm_train::train::Gradients::default();
     for _ in 0..2 {
         let t0 = std::time::Instant::now();
-        let r = t.train_step(&mut g);
+        let r = t.train_step(&mut g).unwrap();
         println!("step {:?} loss {}", t0.elapsed(), r.train_loss);
     }
 }

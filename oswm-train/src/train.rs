@@ -239,6 +239,7 @@ impl TrainConfig {
         if c.prior.seq_len < 3 {
             return bad("prior.seq_len must be at least 3");
         }
+        c.check_ranges()?;
         if c.schedule == Schedule::Constant {
             if !c.restarts.is_empty() {
                 return bad("restarts belong to the cosine schedule, not to `constant`");
@@ -257,6 +258,60 @@ impl TrainConfig {
             last = r;
         }
         Ok(c)
+    }
+
+    /// Every optimiser value against its range, and the sizes against what a step would
+    /// allocate, before anything is allocated.
+    fn check_ranges(&self) -> Result<(), TrainError> {
+        let fail = |m: String| Err(TrainError::Config(m));
+        let finite_in = |key: &str, v: f64, lo: f64, hi: f64, open_lo: bool| {
+            let ok = v.is_finite() && v <= hi && if open_lo { v > lo } else { v >= lo };
+            if ok {
+                Ok(())
+            } else {
+                let l = if open_lo { "(" } else { "[" };
+                Err(TrainError::Config(format!(
+                    "{key} = {v} must lie in {l}{lo}, {hi}]"
+                )))
+            }
+        };
+        finite_in("lr", self.lr, 0.0, 1.0, true)?;
+        finite_in("beta1", self.beta1, 0.0, 1.0 - f64::EPSILON, false)?;
+        finite_in("beta2", self.beta2, 0.0, 1.0 - f64::EPSILON, false)?;
+        finite_in("eps", self.eps, 0.0, 1.0, true)?;
+        finite_in("weight_decay", self.weight_decay, 0.0, 1.0, false)?;
+        finite_in("clip_norm", self.clip_norm, 0.0, f64::MAX, true)?;
+        finite_in("warmup_fraction", self.warmup_fraction, 0.0, 1.0, false)?;
+        for (key, v, max) in [
+            ("steps", self.steps, 1u64 << 32),
+            ("batch_size", self.batch_size as u64, 4096),
+            ("val_batch_size", self.val_batch_size as u64, 4096),
+        ] {
+            if v > max {
+                return fail(format!("{key} = {v} exceeds its limit {max}"));
+            }
+        }
+        // What one sequence's forward keeps for the backward pass, roughly: per layer the
+        // attention scores of every head ([n, n] each) and a few [n, E] and [n, nhid]
+        // activations. A batch runs one sequence per worker thread.
+        let m = &self.model;
+        let n = self.prior.seq_len as f64;
+        let per_layer = (m.nhead as f64) * n * n + 12.0 * n * (m.emsize + m.nhid) as f64;
+        let bytes = 4.0 * m.nlayers as f64 * per_layer;
+        let workers = rayon::current_num_threads().min(self.batch_size.max(self.val_batch_size));
+        let total = bytes * workers as f64;
+        const LIMIT: f64 = 64.0 * (1u64 << 30) as f64;
+        if total > LIMIT {
+            return fail(format!(
+                "a step would keep about {:.1} GiB of activations ({} workers x {:.2} GiB for \
+                 sequences of {} tokens): reduce prior.seq_len, the model or the threads",
+                total / (1u64 << 30) as f64,
+                workers,
+                bytes / (1u64 << 30) as f64,
+                self.prior.seq_len
+            ));
+        }
+        Ok(())
     }
 
     /// Learning rate of the update at `step` (0-based): warm-up then cosine decay within
@@ -464,8 +519,9 @@ impl Trainer {
         batch_loss(&self.net, &self.params, &self.val_batch, pos, None)
     }
 
-    /// One optimiser step; returns its history row.
-    pub fn train_step(&mut self, grad: &mut Gradients) -> HistoryRow {
+    /// One optimiser step; returns its history row. A non-finite loss or gradient is an
+    /// error and leaves the parameters and the optimiser as they were.
+    pub fn train_step(&mut self, grad: &mut Gradients) -> Result<HistoryRow, TrainError> {
         let c = &self.config;
         let batch = sample_batch(
             &c.prior,
@@ -479,7 +535,13 @@ impl Trainer {
             &mut Rng::new(c.seed, &[POS_STREAM, self.step]),
         );
         let loss = batch_loss(&self.net, &self.params, &batch, pos, Some(grad));
+        if !loss.is_finite() {
+            return Err(TrainError::NonFiniteLoss { step: self.step });
+        }
         let norm = clip_grad_norm(&mut grad.total, c.clip_norm);
+        if !norm.is_finite() {
+            return Err(TrainError::NonFiniteLoss { step: self.step });
+        }
         let lr = c.learning_rate(self.step);
         c.adamw()
             .update(&mut self.params, &grad.total, &mut self.adam, lr);
@@ -494,7 +556,7 @@ impl Trainer {
             grad_norm: norm,
         };
         self.history.push(row);
-        row
+        Ok(row)
     }
 
     /// The checkpoint's bytes (a safetensors file).
@@ -685,16 +747,16 @@ pub fn run(
     let total = t.config.steps;
     let start_step = t.step;
     let stop_at = max_steps_now.map_or(total, |m| (start_step + m).min(total));
-    eprintln!(
-        "training {} parameters, batch {} x {}, steps {}..{} of {}",
+    note(&format!(
+        "training {} parameters, batch {} x {}, steps {}..{} of {}\n",
         t.net.n_params, t.config.batch_size, t.config.prior.seq_len, start_step, stop_at, total
-    );
+    ));
     let started = Instant::now();
     retain_freed_memory();
     let mut grad = Gradients::default();
     let mut last_val = t.history.iter().rev().find_map(|h| h.val_loss);
     while t.step < stop_at {
-        let row = t.train_step(&mut grad);
+        let row = t.train_step(&mut grad)?;
         if let Some(v) = row.val_loss {
             last_val = Some(v);
         }
@@ -715,16 +777,23 @@ pub fn run(
             fmt_duration(eta)
         );
         if tty {
-            eprint!("\r{line}");
+            note(&format!("\r{line}"));
         } else if row.val_loss.is_some() || t.step % 10 == 0 {
-            eprintln!("{line}");
+            note(&format!("{line}\n"));
         }
         if t.step % t.config.checkpoint_every == 0 || t.step == stop_at {
             save(&t, &run, ExportDtype::F32).map_err(TrainError::io(out))?;
         }
     }
     if tty {
-        eprintln!();
+        note("\n");
     }
     Ok(t)
+}
+
+/// Progress on stderr, best effort: a closed or full stderr must not stop (or panic) a
+/// training run, and there is nowhere else to report it.
+fn note(text: &str) {
+    use std::io::Write;
+    let _ = std::io::stderr().write_all(text.as_bytes());
 }

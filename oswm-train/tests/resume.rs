@@ -153,3 +153,68 @@ fn resume_rewrites_a_stale_export_from_the_checkpoint() {
     assert_eq!(csv.lines().count(), 7, "header and six steps");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// Every optimiser value and every size is checked, with the key named, before anything
+/// is allocated (a config of `batch_size = 1e12` used to abort the process).
+#[test]
+fn out_of_range_config_values_are_refused_by_name() {
+    for (edit, key) in [
+        ("lr = nan", "lr"),
+        ("lr = -1e-4", "lr"),
+        ("beta1 = 2.0", "beta1"),
+        ("beta2 = 1.0", "beta2"),
+        ("eps = 0.0", "eps"),
+        ("clip_norm = -1.0", "clip_norm"),
+        ("warmup_fraction = -0.25", "warmup_fraction"),
+        ("weight_decay = inf", "weight_decay"),
+    ] {
+        let text = CONFIG.replace("seed = 4\n", &format!("seed = 4\n{edit}\n"));
+        let err = TrainConfig::from_toml(&text).unwrap_err().to_string();
+        assert!(err.contains(key), "{edit}: {err}");
+    }
+    for (from, to, key) in [
+        ("batch_size = 3", "batch_size = 1000000000000", "batch_size"),
+        (
+            "val_batch_size = 2",
+            "val_batch_size = 1000000000000",
+            "val_batch_size",
+        ),
+        ("seq_len = 41", "seq_len = 1000000000000", "seq_len"),
+        (
+            "episode_length = 11",
+            "episode_length = 11\nnn_width = 1000000000000",
+            "nn_width",
+        ),
+        (
+            "episode_length = 11",
+            "episode_length = 11\ndiscrete_actions = [2, 1000000000000]",
+            "discrete_actions",
+        ),
+        ("emsize = 16", "emsize = 1000000000000", "65536"),
+        ("seq_len = 41", "seq_len = 90000", "GiB"),
+    ] {
+        let text = CONFIG.replace(from, to);
+        assert_ne!(text, CONFIG);
+        let err = TrainConfig::from_toml(&text).unwrap_err().to_string();
+        assert!(err.contains(key), "{to}: {err}");
+    }
+}
+
+/// A step whose loss is not finite is an error and changes nothing.
+#[test]
+fn a_non_finite_loss_stops_training_without_applying_the_step() {
+    let cfg = TrainConfig::from_toml(CONFIG).unwrap();
+    let mut t = oswm_train::train::Trainer::new(cfg).unwrap();
+    let mut g = oswm_train::train::Gradients::default();
+    t.train_step(&mut g).unwrap();
+    t.params[0] = f32::NAN;
+    let (params, adam, step) = (t.params.clone(), t.adam.clone(), t.step);
+    let err = t.train_step(&mut g).unwrap_err();
+    assert!(matches!(
+        err,
+        oswm_train::error::TrainError::NonFiniteLoss { step: 1 }
+    ));
+    assert!(t.params.iter().skip(1).eq(params.iter().skip(1)));
+    assert_eq!((t.adam.m.clone(), t.step), (adam.m, step));
+    assert_eq!(t.history.len(), 1);
+}

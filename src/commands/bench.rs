@@ -14,44 +14,44 @@ pub fn run(model: &Path, no_paper: bool) -> Result<(), String> {
         .build()
         .map_err(|e| e.to_string())?;
     pool.install(|| {
-        println!("kernels: {:?}", oswm_infer::cpu::detected());
+        crate::outln!("kernels: {:?}", oswm_infer::cpu::detected())?;
         let peak = matmul_peak_flops();
-        println!(
+        crate::outln!(
             "f32 matmul peak (gemm, 1 thread, 1024^3): {:.1} GFLOP/s\n",
             peak / 1e9
-        );
+        )?;
         if !no_paper {
             let net = Network::new(ModelConfig::paper());
             let p = init_params(&net, Init::NonZero, 0);
             let f32_model = Model::from_safetensors(&to_safetensors(&net, &p, ExportDtype::F32))
                 .map_err(|e| e.to_string())?;
             let r32 = measure("paper size, f32 weights (random)", &f32_model, 3);
-            print!("{}", format(&r32, peak));
+            crate::out!("{}", format(&r32, peak))?;
             drop(f32_model);
             let f16_model = Model::from_safetensors(&to_safetensors(&net, &p, ExportDtype::F16))
                 .map_err(|e| e.to_string())?;
             let r16 = measure("paper size, f16 weights (random)", &f16_model, 3);
-            print!("{}", format(&r16, peak));
-            println!(
+            crate::out!("{}", format(&r16, peak))?;
+            crate::outln!(
                 "  f16 / f32: batch-1 step {:.2}, bytes read {:.2}\n",
                 r16.step1_s / r32.step1_s,
                 r16.step_bytes as f64 / r32.step_bytes as f64
-            );
+            )?;
         }
         let m = super::load_model(model)?;
         let r = measure(&model.display().to_string(), &m, 5);
-        print!("{}", format(&r, peak));
+        crate::out!("{}", format(&r, peak))?;
         // What the vector kernels (and their `unsafe`) buy: the same steps on the
         // portable path.
         oswm_infer::cpu::set_ceiling(Some(oswm_infer::cpu::Isa::Portable));
         let p = measure("same model, portable kernels (no AVX)", &m, 1);
         oswm_infer::cpu::set_ceiling(None);
-        println!(
+        crate::outln!(
             "  vector kernels vs portable: batch-1 step {:.1}x, batch-64 throughput {:.1}x, context encoding {:.1}x faster",
             p.step1_s / r.step1_s,
             r.qps64 / p.qps64,
             p.encode_s / r.encode_s
-        );
+        )?;
         Ok(())
     })
 }

@@ -51,7 +51,9 @@ pub fn replay(name: &str) -> Result<(), String> {
         }
         let v: Value = serde_json::from_str(&line).map_err(|e| format!("stdin:{}: {e}", i + 1))?;
         let o = replay_line(env.as_mut(), &v).map_err(|e| format!("stdin:{}: {e}", i + 1))?;
-        writeln!(out, "{o}").map_err(|e| e.to_string())?;
+        if let Err(e) = writeln!(out, "{o}").and_then(|_| out.flush()) {
+            crate::output::fail(e)?;
+        }
     }
     Ok(())
 }

@@ -412,7 +412,7 @@ pub fn run(cli: Cli) -> Result<(), String> {
                 finetune,
                 ensemble,
             };
-            print!("{}", crate::experiments::finetune::run(&m, &opts, &out)?);
+            crate::out!("{}", crate::experiments::finetune::run(&m, &opts, &out)?)?;
             Ok(())
         }
         Command::Experiment {
@@ -420,10 +420,10 @@ pub fn run(cli: Cli) -> Result<(), String> {
         } => {
             let envs = names(&envs);
             let (m, out) = common.open("reward-map")?;
-            print!(
+            crate::out!(
                 "{}",
                 crate::experiments::reward_map::run(&m.model, &envs, seed, &out)?
-            );
+            )?;
             Ok(())
         }
         Command::Experiment {
@@ -442,7 +442,7 @@ pub fn run(cli: Cli) -> Result<(), String> {
                 oswm_env::make(e).map_err(|err| format!("{e}: {err}"))?;
             }
             let (m, out) = common.open("proxy-loss")?;
-            print!(
+            crate::out!(
                 "{}",
                 crate::experiments::proxy_loss::run(
                     &m.model,
@@ -453,7 +453,7 @@ pub fn run(cli: Cli) -> Result<(), String> {
                     seed,
                     &out
                 )?
-            );
+            )?;
             Ok(())
         }
         Command::Experiment {
@@ -484,7 +484,7 @@ pub fn run(cli: Cli) -> Result<(), String> {
                 protocol,
                 finetune,
             };
-            print!("{}", crate::experiments::table1::run(&m, &opts, &out)?);
+            crate::out!("{}", crate::experiments::table1::run(&m, &opts, &out)?)?;
             Ok(())
         }
         Command::Solve {
@@ -528,7 +528,7 @@ pub fn run(cli: Cli) -> Result<(), String> {
             let (bytes, _) = file.finetuned_bytes(&tr, &opts, "")?;
             oswm_train::export::write_atomic(&out, &bytes)
                 .map_err(|e| format!("{}: {e}", out.display()))?;
-            println!("wrote {}", out.display());
+            crate::outln!("wrote {}", out.display())?;
             Ok(())
         }
     }

@@ -52,7 +52,7 @@ pub fn run(
         Some(p) => oswm_train::export::write_atomic(p, text.as_bytes())
             .map_err(|e| format!("{}: {e}", p.display())),
         None => {
-            print!("{text}");
+            crate::out!("{text}")?;
             Ok(())
         }
     }

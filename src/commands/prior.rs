@@ -89,12 +89,12 @@ pub fn run(cmd: PriorCommand) -> Result<(), String> {
             ];
             write_atomic(&out, &safetensors_bytes(&tensors, &meta))
                 .map_err(|e| format!("{}: {e}", out.display()))?;
-            println!(
+            crate::outln!(
                 "wrote {} sequences of {} transitions to {}",
                 b.size,
                 b.seq_len,
                 out.display()
-            );
+            )?;
             Ok(())
         }
         PriorCommand::Histograms {
@@ -128,7 +128,7 @@ pub fn run(cmd: PriorCommand) -> Result<(), String> {
                     .map_err(|e| format!("{}: {e}", path.display()))?;
                 written += 1;
             }
-            println!("wrote {written} histograms to {}", out.display());
+            crate::outln!("wrote {written} histograms to {}", out.display())?;
             Ok(())
         }
     }

@@ -115,10 +115,10 @@ pub fn train_and_test(
                 let b = best.as_ref().map_or(f64::NAN, |b| b.0);
                 let line = format!("{label} step {t}/{steps}: eval {r:.1}, best {b:.1}");
                 if tty {
-                    eprint!("\r{line}   ");
+                    crate::err!("\r{line}   ");
                     let _ = std::io::stderr().flush();
                 } else if t % (eval_every * 50) == 0 {
-                    eprintln!("{line}");
+                    crate::errln!("{line}");
                 }
             }
             Err(e) => failure = Some(e.to_string()),
@@ -126,7 +126,7 @@ pub fn train_and_test(
     })
     .map_err(|e| e.to_string())?;
     if tty {
-        eprintln!();
+        crate::errln!();
     }
     if let Some(e) = failure {
         return Err(e);
@@ -199,9 +199,9 @@ pub fn run(model: &Path, opts: SolveOptions) -> Result<(), String> {
     let m = ModelFile::load(model)?;
     oswm_env::make(&opts.env).map_err(|e| format!("{}: {e}", opts.env))?;
     let r = solve(&m, &opts, None)?;
-    println!(
+    crate::outln!(
         "{} seed {}: best checkpoint at step {} (evaluation {:.1}); real return over 100 test episodes: {:.1}",
         opts.env, opts.seed, r.best_step, r.best_eval, r.test_return
-    );
+    )?;
     Ok(())
 }

@@ -9,12 +9,12 @@ pub fn run(config: &Path, out: &Path, resume: bool, max_steps: Option<u64>) -> R
     let cfg = TrainConfig::from_toml(&text).map_err(|e| format!("{}: {e}", config.display()))?;
     let t = oswm_train::train::run(cfg, out, resume, max_steps).map_err(|e| e.to_string())?;
     let val = t.history.iter().rev().find_map(|h| h.val_loss);
-    println!(
+    crate::outln!(
         "step {} of {}; validation loss {}; model {}",
         t.step,
         t.config.steps,
         val.map_or("-".into(), |v| format!("{v:.5}")),
         out.join("model.safetensors").display()
-    );
+    )?;
     Ok(())
 }

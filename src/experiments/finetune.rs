@@ -121,7 +121,7 @@ pub fn run(file: &ModelFile, opts: &FinetuneExperiment, out: &Path) -> Result<St
                 report.best_step,
                 fit_s
             );
-            eprintln!("{row}");
+            crate::errln!("{row}");
             let _ = writeln!(table, "{row}");
         }
     }

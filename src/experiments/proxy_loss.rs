@@ -269,7 +269,7 @@ pub fn expert(env: &str, dir: &Path, steps: usize, seed: u64) -> Result<Policy, 
     let (p, ret) = crate::expert::train(env, steps, seed)?;
     std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
     crate::expert::save(&p, env, &path)?;
-    eprintln!(
+    crate::errln!(
         "trained expert for {env}: test return {ret:.1}, saved to {}",
         path.display()
     );
@@ -332,7 +332,9 @@ pub fn run(
             let mut e = oswm_env::make(env).map_err(|e| e.to_string())?;
             let ctx = collect_context(e.as_mut(), strategy, Some(&exp), 1000, (50, 0), &mut rng)?;
             let (o, l, e) = proxy_losses(model, &ctx, &tests, ensemble_size, seed)?;
-            eprintln!("{env} {name}: OSWM {o:.3e}, least squares {l:.3e}, MLP ensemble {e:.3e}");
+            crate::errln!(
+                "{env} {name}: OSWM {o:.3e}, least squares {l:.3e}, MLP ensemble {e:.3e}"
+            );
             cells.push(format!("{o:.2e} / {l:.2e} / {e:.2e}"));
             for (curve, v) in curves.iter_mut().zip([o, l, e]) {
                 curve.push((k as f64, v));

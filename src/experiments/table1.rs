@@ -153,7 +153,7 @@ pub fn run(
                 &format!("PPO {name} seed {seed}"),
             )?);
             randoms.push(random_return(name, 100, seed)?);
-            eprintln!(
+            crate::errln!(
                 "{name} seed {seed}: OSWM-PPO {:.2} (best at step {}), PPO {:.2} (best at step {}), random {:.2}",
                 oswm_runs[oswm_runs.len() - 1].test_return,
                 oswm_runs[oswm_runs.len() - 1].best_step,
@@ -186,7 +186,7 @@ pub fn run(
         );
         let png = out.join(format!("table1_{name}.png"));
         curves_png(name, &oswm_runs, &png).map_err(|e| format!("{}: {e}", png.display()))?;
-        eprintln!(
+        crate::errln!(
             "{name}: OSWM-PPO {} | PPO {} | random {}",
             cell(&o),
             cell(&p),

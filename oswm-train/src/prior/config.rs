@@ -166,6 +166,39 @@ impl PriorConfig {
         if self.nn_width == 0 || self.action_bound_min > self.action_bound_max {
             return bad("nn_width must be positive and action_bound_min <= action_bound_max");
         }
+        // Sizes bound what one dataset allocates (`seq_len x features` floats, networks of
+        // `nn_width`): checked here, before any allocation, with the size named.
+        for (key, v, max) in [
+            ("seq_len", self.seq_len, 100_000),
+            ("episode_length", self.episode_length, 100_000),
+            ("max_state_dims", self.max_state_dims, 64),
+            ("max_action_dims", self.max_action_dims, 16),
+            ("nn_width", self.nn_width, 1024),
+        ] {
+            if v > max {
+                return Err(TrainError::Config(format!(
+                    "prior.{key} = {v} exceeds its limit {max}"
+                )));
+            }
+        }
+        if let Some(&n) = self.discrete_actions.iter().find(|&&n| n > 1024) {
+            return Err(TrainError::Config(format!(
+                "prior.discrete_actions holds {n}, more than 1024 actions"
+            )));
+        }
+        for (key, v) in [
+            ("discrete_value_bound", self.discrete_value_bound),
+            ("action_bound_min", self.action_bound_min),
+            ("action_bound_max", self.action_bound_max),
+            ("init_offset", self.init_offset),
+            ("init_scale", self.init_scale),
+        ] {
+            if !v.is_finite() {
+                return Err(TrainError::Config(format!(
+                    "prior.{key} must be finite, not {v}"
+                )));
+            }
+        }
         Ok(())
     }
 }

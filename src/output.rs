@@ -1,0 +1,58 @@
+//! Writing to standard output and standard error without panicking. `println!` panics
+//! when stdout is a closed pipe (`oswm predict ... | head -1`) or a full disk; here a
+//! closed pipe ends the process quietly, with the status a shell reports for SIGPIPE
+//! (141), and any other failure is a one-line error. Progress and diagnostics on stderr
+//! are best effort: when stderr itself fails there is nowhere to report it.
+
+use std::io::Write;
+
+/// Exit status after a closed stdout pipe: 128 + SIGPIPE, as a shell reports it.
+pub const CLOSED_PIPE_STATUS: i32 = 141;
+
+/// Writes `text` to stdout and flushes it.
+pub fn stdout(text: &str) -> Result<(), String> {
+    let mut out = std::io::stdout().lock();
+    match out.write_all(text.as_bytes()).and_then(|_| out.flush()) {
+        Ok(()) => Ok(()),
+        Err(e) => fail(e),
+    }
+}
+
+/// The outcome of a failed write to stdout: a quiet exit for a closed pipe, else an error.
+pub fn fail(e: std::io::Error) -> Result<(), String> {
+    if e.kind() == std::io::ErrorKind::BrokenPipe {
+        std::process::exit(CLOSED_PIPE_STATUS);
+    }
+    Err(format!("standard output: {e}"))
+}
+
+/// Writes `text` to stderr, ignoring failure.
+pub fn stderr(text: &str) {
+    let mut err = std::io::stderr().lock();
+    let _ = err.write_all(text.as_bytes()).and_then(|_| err.flush());
+}
+
+/// `println!` to stdout without the panic; evaluates to `Result<(), String>`.
+#[macro_export]
+macro_rules! outln {
+    ($($t:tt)*) => { $crate::output::stdout(&format!("{}\n", format_args!($($t)*))) };
+}
+
+/// `print!` to stdout without the panic; evaluates to `Result<(), String>`.
+#[macro_export]
+macro_rules! out {
+    ($($t:tt)*) => { $crate::output::stdout(&format!($($t)*)) };
+}
+
+/// `eprintln!` without the panic (best effort).
+#[macro_export]
+macro_rules! errln {
+    () => { $crate::output::stderr("\n") };
+    ($($t:tt)*) => { $crate::output::stderr(&format!("{}\n", format_args!($($t)*))) };
+}
+
+/// `eprint!` without the panic (best effort).
+#[macro_export]
+macro_rules! err {
+    ($($t:tt)*) => { $crate::output::stderr(&format!($($t)*)) };
+}

@@ -201,3 +201,11 @@ fn a_delta_model_predicts_state_plus_the_relabelled_next_state_model() {
     let (ons, _) = run(&plain, t);
     assert!(max_abs_diff(&dns, &ons) > 1e-3);
 }
+
+/// A context longer than the attention's row tile (256): encoding runs attention a tile
+/// of rows at a time, and still matches the trainer's untiled forward.
+#[test]
+fn a_context_of_several_attention_tiles_matches() {
+    assert!(700 > oswm_infer::model::ATTENTION_ROW_TILE * 2);
+    check(case(3, ActionSpace::Continuous { dims: 1 }, 700, 5, 4));
+}

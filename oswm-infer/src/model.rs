@@ -179,6 +179,9 @@ pub struct LayerScratch {
     pub(crate) values_p: Vec<f32>,
 }
 
+/// Query rows whose attention scores are held at once (`[tile, keys]` floats).
+pub const ATTENTION_ROW_TILE: usize = 256;
+
 /// One layer's cached keys and values, per head packed as [`Layer::forward_full`] stores
 /// them, in f32 or (for f16 models) f16.
 #[derive(Debug, Clone, Copy)]
@@ -249,7 +252,7 @@ impl LayerScratch {
         grow(&mut self.q, rows * e);
         grow(&mut self.attn, rows * e);
         grow(&mut self.ffn, rows * config.nhid);
-        grow(&mut self.scores, rows * keys);
+        grow(&mut self.scores, rows.min(ATTENTION_ROW_TILE) * keys);
         if full {
             grow(&mut self.k, keys * e);
             grow(&mut self.v, keys * e);
@@ -292,28 +295,35 @@ impl Layer {
         attn: &mut [f32],
     ) {
         let (e, d) = (config.emsize, config.head_dim());
-        let scores = &mut scores[..rows * keys];
-        matmul(
-            &q[head * d..],
-            q_stride,
-            rows,
-            kt,
-            None,
-            scores,
-            keys,
-            false,
-        );
-        kernels::softmax_rows(scores, keys, 1.0 / libm::sqrtf(d as f32));
-        matmul(
-            scores,
-            keys,
-            rows,
-            vp,
-            None,
-            &mut attn[head * d..],
-            e,
-            false,
-        );
+        // Row tiles: each row's softmax spans all keys but no other row, so a tile of rows
+        // at a time gives the same result with scores of [ATTENTION_ROW_TILE, keys], memory
+        // linear in the context length (a context of 100,000 transitions would need 40 GB
+        // of [n, n] scores).
+        for r0 in (0..rows).step_by(ATTENTION_ROW_TILE) {
+            let tile = ATTENTION_ROW_TILE.min(rows - r0);
+            let scores = &mut scores[..tile * keys];
+            matmul(
+                &q[r0 * q_stride + head * d..],
+                q_stride,
+                tile,
+                kt,
+                None,
+                scores,
+                keys,
+                false,
+            );
+            kernels::softmax_rows(scores, keys, 1.0 / libm::sqrtf(d as f32));
+            matmul(
+                scores,
+                keys,
+                tile,
+                vp,
+                None,
+                &mut attn[r0 * e + head * d..],
+                e,
+                false,
+            );
+        }
     }
 
     /// Full layer over `rows` tokens whose first `keys` rows are the context: every token

@@ -183,25 +183,60 @@ pub fn from_safetensors(bytes: &[u8]) -> Result<(Network, Vec<f32>), crate::erro
     Ok((net, params))
 }
 
-/// Writes `bytes` to `path` atomically: a temporary file beside it, then a rename.
+/// Writes `bytes` to `path` atomically: a temporary file in the same directory, synced,
+/// then renamed over the target, so a reader sees the old file or the new one and never
+/// half of one. The temporary file is removed on every failure path (a full disk
+/// included). A symlink is written through: its target is replaced and the link stays.
+/// Anything that exists and is not a regular file (a directory, a FIFO, a device node,
+/// or a link to one) is refused with `InvalidInput`.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
-    let dir = path
+    let target = match std::fs::symlink_metadata(path) {
+        Ok(m) if m.file_type().is_symlink() => {
+            let resolved = std::fs::canonicalize(path).or_else(|_| {
+                // A dangling link: write the file it names.
+                let link = std::fs::read_link(path)?;
+                Ok::<_, std::io::Error>(match path.parent() {
+                    Some(dir) if link.is_relative() => dir.join(link),
+                    _ => link,
+                })
+            })?;
+            match std::fs::metadata(&resolved) {
+                Ok(m) if !m.is_file() => return Err(not_a_file(path)),
+                _ => resolved,
+            }
+        }
+        Ok(m) if !m.is_file() => return Err(not_a_file(path)),
+        _ => path.to_path_buf(),
+    };
+    let dir = target
         .parent()
         .filter(|d| !d.as_os_str().is_empty())
         .unwrap_or(Path::new("."));
-    let name = path
+    let name = target
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
     let tmp = dir.join(format!(".{name}.tmp{}", std::process::id()));
-    {
+    let written = (|| {
         let mut f = std::fs::File::create(&tmp)?;
         f.write_all(bytes)?;
         f.sync_all()?;
-    }
-    std::fs::rename(&tmp, path).inspect_err(|_| {
+        std::fs::rename(&tmp, &target)
+    })();
+    if written.is_err() {
         let _ = std::fs::remove_file(&tmp);
-    })
+    }
+    written
+}
+
+fn not_a_file(path: &Path) -> std::io::Error {
+    std::io::Error::new(
+        std::io::ErrorKind::InvalidInput,
+        format!(
+            "{} exists and is not a regular file; refusing to replace it",
+            path.display()
+        ),
+    )
 }
 
 /// Exports `params` of `net` to `path` in the engine's format.

@@ -206,6 +206,6 @@ fn a_delta_model_predicts_state_plus_the_relabelled_next_state_model() {
 /// of rows at a time, and still matches the trainer's untiled forward.
 #[test]
 fn a_context_of_several_attention_tiles_matches() {
-    assert!(700 > oswm_infer::model::ATTENTION_ROW_TILE * 2);
+    const { assert!(700 > oswm_infer::model::ATTENTION_ROW_TILE * 2) };
     check(case(3, ActionSpace::Continuous { dims: 1 }, 700, 5, 4));
 }

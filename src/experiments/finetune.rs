@@ -43,6 +43,20 @@ fn fmt(v: f64) -> String {
     }
 }
 
+/// The CPU's model name (Linux) and the engine's kernel path, for the timing columns.
+fn cpu_name() -> String {
+    let name = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|t| {
+            t.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split(':').nth(1))
+                .map(|n| n.trim().to_string())
+        })
+        .unwrap_or_else(|| "an unnamed CPU".into());
+    format!("{name} ({:?} kernels)", oswm_infer::cpu::detected())
+}
+
 /// Runs the experiment into `out` (`finetune.md`); returns the table.
 pub fn run(file: &ModelFile, opts: &FinetuneExperiment, out: &Path) -> Result<String, String> {
     std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
@@ -51,7 +65,7 @@ pub fn run(file: &ModelFile, opts: &FinetuneExperiment, out: &Path) -> Result<St
         "One-step normalised MSE on 500 random-action test transitions; contexts of random \
          actions, episodes cut at 50 steps; seed {}. Fine-tuning: at most {} steps or {} s, \
          lr {:e}, pull towards the pretrained weights {}, trainable: {}, {} splits a step, \
-         {:.0} % held out. Times in seconds on this machine.\n\n\
+         {:.0} % held out. Times in seconds on {}.\n\n\
          | env | context | OSWM | fine-tuned OSWM | least squares | MLP ensemble (next state) \
          | MLP ensemble (delta) | fine-tune s (steps) | held-out loss before -> after | \
          ensemble fit s |\n|---|---|---|---|---|---|---|---|---|---|\n",
@@ -62,7 +76,8 @@ pub fn run(file: &ModelFile, opts: &FinetuneExperiment, out: &Path) -> Result<St
         f.l2_to_start,
         f.trainable.name(),
         f.splits_per_step,
-        100.0 * f.holdout_fraction
+        100.0 * f.holdout_fraction,
+        cpu_name()
     );
     let rf = file.model.config.reward_feature();
     for name in &opts.envs {

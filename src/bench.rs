@@ -204,3 +204,62 @@ pub fn format(r: &Report, peak: f64) -> String {
         pct = 100.0 * r.flops64 / peak,
     )
 }
+
+/// The context ensemble's cost on one thread: for each member count, the encoding time,
+/// the key/value bytes and the batch-1 and batch-64 query times (every member queried).
+pub fn ensemble_lines(model: &Model, members: &[usize]) -> Result<String, String> {
+    use oswm_infer::{ContextEnsemble, EnsemblePrediction, EnsembleWorkspace, Resample};
+    let tr = transitions(CONTEXT, 7);
+    let mut out = String::from(
+        "context ensemble (bootstrap members of 1,000 transitions; mean and std of every output):\n",
+    );
+    for &k in members {
+        let mut ens = None;
+        let encode_s = median_seconds(1, || {
+            let mut rng = Rng::new(1, &[k as u64]);
+            ens = Some(ContextEnsemble::encode(
+                model,
+                &tr,
+                k,
+                Resample::Bootstrap,
+                &mut rng,
+            ));
+        });
+        let ens = ens
+            .expect("ran")
+            .map_err(|e| format!("ensemble of {k}: {e}"))?;
+        let step = |b: usize| -> Result<f64, String> {
+            let mut ws = EnsembleWorkspace::with_capacity(model, &ens, b);
+            let s = vec![0.1f32; b * STATE_DIMS];
+            let a = vec![0.2f32; b];
+            let (mut ns, mut sd, mut r, mut rs) = (
+                vec![0.0; b * STATE_DIMS],
+                vec![0.0; b * STATE_DIMS],
+                vec![0.0; b],
+                vec![0.0; b],
+            );
+            let mut failed = None;
+            let t = median_seconds(5, || {
+                let mut p = EnsemblePrediction {
+                    next_states: &mut ns,
+                    next_state_std: &mut sd,
+                    rewards: &mut r,
+                    reward_std: &mut rs,
+                };
+                if let Err(e) = ws.predict(model, &ens, &s, &a, &mut p) {
+                    failed = Some(e.to_string());
+                }
+            });
+            failed.map_or(Ok(t), Err)
+        };
+        let (t1, t64) = (step(1)?, step(64)?);
+        out.push_str(&format!(
+            "  K = {k}: encode {:.1} ms, K/V cache {:.1} MB, batch-1 query {:.3} ms, batch-64 {:.3} ms\n",
+            encode_s * 1e3,
+            ens.cache_bytes() as f64 / 1e6,
+            t1 * 1e3,
+            t64 * 1e3
+        ));
+    }
+    Ok(out)
+}

@@ -30,6 +30,7 @@ pub fn train(env: &str, steps: usize, seed: u64) -> Result<(Policy, f64), String
         strategy: Strategy::Random,
         context_starts: false,
         finetune: None,
+        uncertainty: None,
     };
     let r = train_and_test(&mut real, env, &opts, &format!("expert {env}"))?;
     let policy = r.best_policy.ok_or("no checkpoint")?;

@@ -3,7 +3,10 @@
 //! `oswm_env::Env` trait, with the real environment's known termination function.
 
 use oswm_env::{Env, EnvError, Space, Step};
-use oswm_infer::{ActionSpace, Context, Model, Simulator, SimulatorOptions, Transitions};
+use oswm_infer::{
+    ActionSpace, Context, ContextEnsemble, EnsemblePrediction, EnsembleWorkspace, Model, Simulator,
+    SimulatorOptions, Transitions,
+};
 use oswm_rl::ppo::Policy;
 use oswm_train::rng::Rng;
 
@@ -190,11 +193,40 @@ pub enum Starts {
 
 type Term = Box<dyn FnMut(&[f32], usize) -> bool>;
 
+/// How the learned environment answers its own uncertainty (MOPO, MOReL): the spread
+/// of a context ensemble at each step's `(s, a)` ([`EnsemblePrediction::spread`]: the
+/// largest member std over the outputs, in units of each output's std in the context).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct UncertaintyOptions {
+    /// Ensemble members (bootstrap resamples of the context).
+    pub members: usize,
+    /// λ: the reward of a step is the predicted reward minus λ times the spread.
+    pub penalty: f64,
+    /// An imagined episode is truncated at a step whose spread exceeds this.
+    pub max_spread: f64,
+}
+
+/// The ensemble, its buffers and the options, for [`OswmEnv::with_uncertainty`].
+struct Uncertain<'a> {
+    ensemble: &'a ContextEnsemble,
+    workspace: EnsembleWorkspace,
+    options: UncertaintyOptions,
+    /// `[d_s]` the state before the step; `[d_s]`, `[d_s]`, `[1]`, `[1]` the ensemble's
+    /// outputs.
+    state: Vec<f32>,
+    ns: Vec<f32>,
+    ns_std: Vec<f32>,
+    r: [f32; 1],
+    r_std: [f32; 1],
+}
+
 /// OSWM behind the environment trait.
 pub struct OswmEnv<'a> {
     sim: Simulator<'a, Term>,
     real: Box<dyn Env>,
     starts: Starts,
+    uncertain: Option<Uncertain<'a>>,
+    model: &'a Model,
 }
 
 impl<'a> OswmEnv<'a> {
@@ -213,7 +245,34 @@ impl<'a> OswmEnv<'a> {
             round_states: real.integer_states(),
         };
         let sim = Simulator::new(model, context, term, options).map_err(|e| e.to_string())?;
-        Ok(OswmEnv { sim, real, starts })
+        Ok(OswmEnv {
+            sim,
+            real,
+            starts,
+            uncertain: None,
+            model,
+        })
+    }
+
+    /// The same environment whose rewards are penalised by, and whose episodes end at,
+    /// the spread of `ensemble` (encoded by `model` over resamples of the context).
+    pub fn with_uncertainty(
+        mut self,
+        ensemble: &'a ContextEnsemble,
+        options: UncertaintyOptions,
+    ) -> Self {
+        let d = self.sim.state().len();
+        self.uncertain = Some(Uncertain {
+            ensemble,
+            workspace: EnsembleWorkspace::with_capacity(self.model, ensemble, 1),
+            options,
+            state: vec![0.0; d],
+            ns: vec![0.0; d],
+            ns_std: vec![0.0; d],
+            r: [0.0],
+            r_std: [0.0],
+        });
+        self
     }
 }
 
@@ -246,16 +305,34 @@ impl Env for OswmEnv<'_> {
         }
     }
     fn step(&mut self, action: &[f32]) -> Result<Step, EnvError> {
-        let s = self
-            .sim
-            .step(action)
-            .map_err(|e| EnvError::Simulator(e.to_string()))?;
-        Ok(Step {
+        let simulator = |e: oswm_infer::Error| EnvError::Simulator(e.to_string());
+        if let Some(u) = self.uncertain.as_mut() {
+            u.state.copy_from_slice(self.sim.state());
+        }
+        let s = self.sim.step(action).map_err(simulator)?;
+        let mut step = Step {
             observation: self.sim.state().to_vec(),
             reward: s.reward as f64,
             terminated: s.terminated,
             truncated: s.truncated,
-        })
+        };
+        if let Some(u) = self.uncertain.as_mut() {
+            let mut p = EnsemblePrediction {
+                next_states: &mut u.ns,
+                next_state_std: &mut u.ns_std,
+                rewards: &mut u.r,
+                reward_std: &mut u.r_std,
+            };
+            u.workspace
+                .predict(self.model, u.ensemble, &u.state, action, &mut p)
+                .map_err(simulator)?;
+            let spread = p.spread(u.ensemble, 0) as f64;
+            step.reward -= u.options.penalty * spread;
+            if !step.terminated && spread > u.options.max_spread {
+                step.truncated = true;
+            }
+        }
+        Ok(step)
     }
     fn state(&self) -> Vec<f64> {
         self.sim.state().iter().map(|v| *v as f64).collect()

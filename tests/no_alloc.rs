@@ -1,9 +1,9 @@
 //! After its first call, the query path allocates nothing: a counting global allocator
-//! watches batch predictions and simulator steps.
+//! watches batch predictions, context-ensemble predictions and simulator steps.
 
 use oswm_infer::{
-    ActionSpace, Context, Model, NeverTerminates, Simulator, SimulatorOptions, Transitions,
-    Workspace,
+    ActionSpace, Context, ContextEnsemble, EnsemblePrediction, EnsembleWorkspace, Model,
+    NeverTerminates, Resample, Simulator, SimulatorOptions, Transitions, Workspace,
 };
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -75,6 +75,11 @@ fn check_no_alloc(file: &str) {
     )
     .unwrap();
     sim.reset(&[0.0, 0.0]).unwrap();
+    let mut rng = oswm_train::rng::Rng::new(2, &[]);
+    let ens = ContextEnsemble::encode(&model, &tr, 3, Resample::Bootstrap, &mut rng).unwrap();
+    let mut ews = EnsembleWorkspace::with_capacity(&model, &ens, 4);
+    let (mut ens_ns, mut ens_std, mut ens_r, mut ens_rstd) =
+        ([0.0f32; 8], [0.0f32; 8], [0.0f32; 4], [0.0f32; 4]);
 
     let before = ALLOCATIONS.load(Ordering::SeqCst);
     for k in 0..100 {
@@ -88,6 +93,14 @@ fn check_no_alloc(file: &str) {
             &mut r[..b],
         )
         .unwrap();
+        let mut p = EnsemblePrediction {
+            next_states: &mut ens_ns[..2 * b],
+            next_state_std: &mut ens_std[..2 * b],
+            rewards: &mut ens_r[..b],
+            reward_std: &mut ens_rstd[..b],
+        };
+        ews.predict(&model, &ens, &states[..2 * b], &actions[..b], &mut p)
+            .unwrap();
         let step = sim.step(&[0.3]).unwrap();
         assert!(step.reward.is_finite() && !step.terminated);
     }

@@ -57,6 +57,8 @@ pub enum Error {
     NotReset,
     /// The context holds no episode start to reset from.
     NoEpisodeStarts,
+    /// A context ensemble needs 1..=64 members.
+    EnsembleSize(usize),
 }
 
 impl fmt::Display for Error {
@@ -118,6 +120,9 @@ impl fmt::Display for Error {
             Error::ContextModelMismatch => write!(f, "context was encoded by a different model"),
             Error::NotReset => write!(f, "simulator must be reset before stepping"),
             Error::NoEpisodeStarts => write!(f, "context holds no episode start"),
+            Error::EnsembleSize(k) => {
+                write!(f, "a context ensemble needs 1 to 64 members, not {k}")
+            }
         }
     }
 }

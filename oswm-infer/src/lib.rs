@@ -16,6 +16,7 @@ pub mod config;
 pub mod context;
 #[allow(unsafe_code)]
 pub mod cpu;
+pub mod ensemble;
 pub mod error;
 pub mod format;
 #[allow(unsafe_code)]
@@ -29,6 +30,7 @@ pub mod simulator;
 
 pub use config::{Activation, BranchConfig, ModelConfig, Target, FORMAT_VERSION};
 pub use context::{ActionSpace, Context, Transitions};
+pub use ensemble::{ContextEnsemble, EnsemblePrediction, EnsembleWorkspace, Resample};
 pub use error::Error;
 pub use model::Model;
 pub use normalisation::FeatureStats;

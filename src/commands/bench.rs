@@ -52,6 +52,7 @@ pub fn run(model: &Path, no_paper: bool) -> Result<(), String> {
             r.qps64 / p.qps64,
             p.encode_s / r.encode_s
         )?;
+        crate::out!("\n{}", crate::bench::ensemble_lines(&m, &[1, 4, 8])?)?;
         Ok(())
     })
 }

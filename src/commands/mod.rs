@@ -87,6 +87,8 @@ enum Command {
         ppo: PpoArgs,
         #[command(flatten)]
         finetune: FinetuneArgs,
+        #[command(flatten)]
+        uncertainty: UncertaintyArgs,
         /// Start OSWM episodes from the context's episode starts, not real resets.
         #[arg(long)]
         context_starts: bool,
@@ -209,6 +211,49 @@ impl FinetuneSettings {
     }
 }
 
+/// Uncertainty-aware imagined steps (`solve`, `table1`).
+#[derive(Debug, Args)]
+struct UncertaintyArgs {
+    /// λ: subtract λ times the context ensemble's spread from each imagined reward.
+    #[arg(long, default_value_t = 0.0)]
+    penalty: f64,
+    /// Truncate an imagined episode where the ensemble's spread exceeds this.
+    #[arg(long, default_value_t = f64::INFINITY)]
+    max_spread: f64,
+    /// Context-ensemble members (bootstrap resamples of the context).
+    #[arg(long, default_value_t = 4)]
+    members: usize,
+}
+
+impl UncertaintyArgs {
+    /// The options, checked, or None when neither a penalty nor a threshold is set.
+    fn checked(&self) -> Result<Option<crate::world_model::UncertaintyOptions>, String> {
+        if !(self.penalty.is_finite() && self.penalty >= 0.0) {
+            return Err(format!("--penalty must be 0 or more, not {}", self.penalty));
+        }
+        if self.max_spread.is_nan() || self.max_spread <= 0.0 {
+            return Err(format!(
+                "--max-spread must be positive, not {}",
+                self.max_spread
+            ));
+        }
+        if !(2..=64).contains(&self.members) {
+            return Err(format!(
+                "--members must lie in 2..=64, not {}",
+                self.members
+            ));
+        }
+        if self.penalty == 0.0 && self.max_spread.is_infinite() {
+            return Ok(None);
+        }
+        Ok(Some(crate::world_model::UncertaintyOptions {
+            members: self.members,
+            penalty: self.penalty,
+            max_spread: self.max_spread,
+        }))
+    }
+}
+
 /// Fine-tuning of the model on each run's own context (`solve`, `table1`).
 #[derive(Debug, Args)]
 struct FinetuneArgs {
@@ -277,6 +322,24 @@ impl ExperimentArgs {
 
 #[derive(Debug, Subcommand)]
 enum ExperimentCommand {
+    /// Whether a context ensemble's spread ranks the model's one-step errors on held-out
+    /// real transitions (Spearman's rank correlation per environment).
+    Uncertainty {
+        #[command(flatten)]
+        common: ExperimentArgs,
+        /// Comma-separated environments [default: all six].
+        #[arg(long)]
+        envs: Option<String>,
+        /// Ensemble members.
+        #[arg(long, default_value_t = 5)]
+        members: usize,
+        /// Directory of expert policies (trained and saved there if absent).
+        #[arg(long, default_value = "models/experts")]
+        experts: PathBuf,
+        /// Seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
     /// One-step error against context size: OSWM, OSWM fine-tuned on the context, least
     /// squares and the MLP ensembles, on the same random-action transitions.
     Finetune {
@@ -342,6 +405,8 @@ enum ExperimentCommand {
         ppo: PpoArgs,
         #[command(flatten)]
         finetune: FinetuneArgs,
+        #[command(flatten)]
+        uncertainty: UncertaintyArgs,
     },
 }
 
@@ -379,6 +444,32 @@ pub fn run(cli: Cli) -> Result<(), String> {
         Command::Env {
             command: EnvCommand::Replay { env: name },
         } => env::replay(&name),
+        Command::Experiment {
+            command:
+                ExperimentCommand::Uncertainty {
+                    common,
+                    envs,
+                    members,
+                    experts,
+                    seed,
+                },
+        } => {
+            if !(2..=64).contains(&members) {
+                return Err(format!("--members must lie in 2..=64, not {members}"));
+            }
+            let envs = env_names(envs.as_deref());
+            for e in &envs {
+                oswm_env::make(e).map_err(|err| format!("{e}: {err}"))?;
+            }
+            let (m, out) = common.open("uncertainty")?;
+            crate::out!(
+                "{}",
+                crate::experiments::uncertainty::run(
+                    &m.model, &envs, members, &experts, seed, &out
+                )?
+            )?;
+            Ok(())
+        }
         Command::Experiment {
             command:
                 ExperimentCommand::Finetune {
@@ -464,10 +555,12 @@ pub fn run(cli: Cli) -> Result<(), String> {
                     seeds,
                     ppo,
                     finetune,
+                    uncertainty,
                 },
         } => {
             let protocol = ppo.checked()?;
             let finetune = finetune.checked(0)?;
+            let uncertainty = uncertainty.checked()?;
             let seeds = seeds
                 .split(',')
                 .map(|s| {
@@ -483,6 +576,7 @@ pub fn run(cli: Cli) -> Result<(), String> {
                 seeds,
                 protocol,
                 finetune,
+                uncertainty,
             };
             crate::out!("{}", crate::experiments::table1::run(&m, &opts, &out)?)?;
             Ok(())
@@ -493,10 +587,12 @@ pub fn run(cli: Cli) -> Result<(), String> {
             seed,
             ppo,
             finetune,
+            uncertainty,
             context_starts,
         } => {
             let protocol = ppo.checked()?;
             let finetune = finetune.checked(seed)?;
+            let uncertainty = uncertainty.checked()?;
             let strategy = crate::world_model::Strategy::Random;
             solve::run(
                 &model,
@@ -507,6 +603,7 @@ pub fn run(cli: Cli) -> Result<(), String> {
                     strategy,
                     context_starts,
                     finetune,
+                    uncertainty,
                 },
             )
         }

@@ -4,9 +4,11 @@
 //! test the best checkpoint on 100 real episodes.
 
 use crate::finetune::ModelFile;
-use crate::world_model::{collect_context, reference_past_end, OswmEnv, Starts, Strategy};
+use crate::world_model::{
+    collect_context, reference_past_end, OswmEnv, Starts, Strategy, UncertaintyOptions,
+};
 use oswm_env::{ActionRepeat, Env};
-use oswm_infer::Context;
+use oswm_infer::{Context, ContextEnsemble, Resample};
 use oswm_rl::ppo::{evaluate, Policy, Ppo, PpoConfig};
 use oswm_train::finetune::FinetuneOptions;
 use oswm_train::rng::Rng;
@@ -42,6 +44,8 @@ pub struct SolveOptions {
     pub context_starts: bool,
     /// Fine-tune the model on the context first (its seed is replaced by the run's).
     pub finetune: Option<FinetuneOptions>,
+    /// Penalise or end imagined steps where a context ensemble disagrees.
+    pub uncertainty: Option<UncertaintyOptions>,
 }
 
 /// The outcome of one run.
@@ -182,7 +186,23 @@ pub fn solve(
     } else {
         Starts::RealResets
     };
-    let wm = OswmEnv::new(model, &ctx, &opts.env, starts)?;
+    let ensemble = match opts.uncertainty {
+        Some(u) => Some(
+            ContextEnsemble::encode(
+                model,
+                &tr,
+                u.members,
+                Resample::Bootstrap,
+                &mut Rng::new(opts.seed, &[0xE45E]),
+            )
+            .map_err(|e| e.to_string())?,
+        ),
+        None => None,
+    };
+    let mut wm = OswmEnv::new(model, &ctx, &opts.env, starts)?;
+    if let (Some(e), Some(u)) = (&ensemble, opts.uncertainty) {
+        wm = wm.with_uncertainty(e, u);
+    }
     let mut train_env = ActionRepeat {
         inner: wm,
         k: action_repeat(&opts.env),

@@ -5,6 +5,7 @@ pub mod finetune;
 pub mod proxy_loss;
 pub mod reward_map;
 pub mod table1;
+pub mod uncertainty;
 
 /// Mean and sample standard deviation.
 pub fn mean_std(v: &[f64]) -> (f64, f64) {

@@ -66,6 +66,9 @@ pub struct Table1Options {
     /// Fine-tune the model on each run's context first (OSWM-PPO becomes fine-tuned
     /// OSWM-PPO; the markdown says so).
     pub finetune: Option<oswm_train::finetune::FinetuneOptions>,
+    /// Penalise or end imagined steps where a context ensemble disagrees (the markdown
+    /// says so).
+    pub uncertainty: Option<crate::world_model::UncertaintyOptions>,
 }
 
 fn curves_png(name: &str, runs: &[SolveResult], path: &Path) -> std::io::Result<()> {
@@ -140,6 +143,7 @@ pub fn run(
                 strategy: Strategy::Random,
                 context_starts: false,
                 finetune: opts.finetune,
+                uncertainty: opts.uncertainty,
             };
             oswm_runs.push(solve(model, &so, None)?);
             let mut real = ActionRepeat {
@@ -204,6 +208,14 @@ pub fn run(
             f.lr,
             f.l2_to_start,
             f.trainable.name()
+        );
+    }
+    if let Some(u) = &opts.uncertainty {
+        let _ = writeln!(
+            table,
+            "\nOSWM-PPO here trains with a context ensemble of {} bootstrap members: reward \
+             minus {} x spread, episodes truncated where the spread exceeds {}.",
+            u.members, u.penalty, u.max_spread
         );
     }
     let md = out.join("table1.md");

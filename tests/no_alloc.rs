@@ -1,5 +1,5 @@
 //! After its first call, the query path allocates nothing: a counting global allocator
-//! watches batch predictions, context-ensemble predictions and simulator steps.
+//! watches batch predictions, context-ensemble predictions, plans and simulator steps.
 
 use oswm_infer::{
     ActionSpace, Context, ContextEnsemble, EnsemblePrediction, EnsembleWorkspace, Model,
@@ -12,10 +12,22 @@ struct Counting;
 
 static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
 
+thread_local! {
+    /// Whether this thread's allocations count: only the test's own thread is watched
+    /// (the test harness allocates on its threads now and then, which is not the step path).
+    static WATCHED: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+fn count() {
+    if WATCHED.with(|w| w.get()) {
+        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+    }
+}
+
 // SAFETY: forwards every call to the system allocator unchanged; only counts.
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        count();
         // SAFETY: same contract as the caller's.
         unsafe { System.alloc(layout) }
     }
@@ -24,7 +36,7 @@ unsafe impl GlobalAlloc for Counting {
         unsafe { System.dealloc(ptr, layout) }
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        count();
         // SAFETY: same contract as the caller's.
         unsafe { System.realloc(ptr, layout, new_size) }
     }
@@ -35,6 +47,8 @@ static GLOBAL: Counting = Counting;
 
 #[test]
 fn queries_and_steps_allocate_nothing_after_the_first_call() {
+    // The test's thread is watched; every other thread (the harness's) is not.
+    WATCHED.with(|w| w.set(true));
     // Next-state and delta-target models: both kinds take the same step path.
     for file in ["tiny.safetensors", "tiny-delta.safetensors"] {
         check_no_alloc(file);
@@ -81,6 +95,30 @@ fn check_no_alloc(file: &str) {
     let (mut ens_ns, mut ens_std, mut ens_r, mut ens_rstd) =
         ([0.0f32; 8], [0.0f32; 8], [0.0f32; 4], [0.0f32; 4]);
 
+    let plan_config = oswm_infer::plan::PlanConfig {
+        horizon: 3,
+        population: 8,
+        iterations: 2,
+        ..Default::default()
+    };
+    let boxed = oswm_infer::plan::PlanActions::Box {
+        low: vec![-1.0],
+        high: vec![1.0],
+    };
+    let mut planner = oswm_infer::plan::Planner::new(&model, &ctx, boxed, plan_config).unwrap();
+    let mut plan_rng = oswm_train::rng::Rng::new(4, &[]);
+    let mut objective = oswm_infer::plan::PredictedReward;
+    planner
+        .plan(
+            &model,
+            &ctx,
+            &[0.1, 0.2],
+            &mut NeverTerminates,
+            &mut objective,
+            &mut plan_rng,
+        )
+        .unwrap();
+
     let before = ALLOCATIONS.load(Ordering::SeqCst);
     for k in 0..100 {
         let b = 1 + k % 4;
@@ -101,6 +139,17 @@ fn check_no_alloc(file: &str) {
         };
         ews.predict(&model, &ens, &states[..2 * b], &actions[..b], &mut p)
             .unwrap();
+        let a = planner
+            .plan(
+                &model,
+                &ctx,
+                &[0.1, 0.2],
+                &mut NeverTerminates,
+                &mut objective,
+                &mut plan_rng,
+            )
+            .unwrap()[0];
+        assert!((-1.0..=1.0).contains(&a));
         let step = sim.step(&[0.3]).unwrap();
         assert!(step.reward.is_finite() && !step.terminated);
     }

@@ -155,7 +155,12 @@ fn mean_std(v: &[f32], k: usize, stride: usize, at: usize) -> (f32, f32) {
     if k < 2 {
         return (mean, 0.0);
     }
-    let ss: f32 = (0..k).map(|m| (v[m * stride + at] - mean).powi(2)).sum();
+    let ss: f32 = (0..k)
+        .map(|m| {
+            let d = v[m * stride + at] - mean;
+            d * d
+        })
+        .sum();
     (mean, libm::sqrtf(ss / (k - 1) as f32))
 }
 

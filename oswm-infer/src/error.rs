@@ -59,6 +59,8 @@ pub enum Error {
     NoEpisodeStarts,
     /// A context ensemble needs 1..=64 members.
     EnsembleSize(usize),
+    /// A planner's settings or action space are out of range (the message says which).
+    BadPlan(&'static str),
 }
 
 impl fmt::Display for Error {
@@ -120,6 +122,7 @@ impl fmt::Display for Error {
             Error::ContextModelMismatch => write!(f, "context was encoded by a different model"),
             Error::NotReset => write!(f, "simulator must be reset before stepping"),
             Error::NoEpisodeStarts => write!(f, "context holds no episode start"),
+            Error::BadPlan(m) => write!(f, "planner: {m}"),
             Error::EnsembleSize(k) => {
                 write!(f, "a context ensemble needs 1 to 64 members, not {k}")
             }

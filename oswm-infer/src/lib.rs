@@ -25,6 +25,7 @@ pub mod kernels;
 pub mod matmul;
 pub mod model;
 pub mod normalisation;
+pub mod plan;
 pub mod query;
 pub mod simulator;
 

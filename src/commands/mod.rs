@@ -3,6 +3,7 @@
 mod bench;
 pub mod env;
 mod inspect;
+pub mod plan;
 pub mod predict;
 mod prior;
 pub mod solve;
@@ -92,6 +93,35 @@ enum Command {
         /// Start OSWM episodes from the context's episode starts, not real resets.
         #[arg(long)]
         context_starts: bool,
+    },
+    /// Model-predictive control on the real environment: a context of 1,000 random
+    /// transitions, then a CEM or MPPI plan inside OSWM at every real step.
+    Plan {
+        /// GridWorld, SimpleEnv, CartPole-v0, MountainCar-v0, Pendulum-v1 or Reacher-v4.
+        env: String,
+        /// Model file.
+        #[arg(long, default_value = "models/default/model.safetensors")]
+        model: PathBuf,
+        /// cem or mppi.
+        #[arg(long, default_value = "cem")]
+        planner: String,
+        /// Steps of each imagined rollout.
+        #[arg(long, default_value_t = 15)]
+        horizon: usize,
+        /// Action sequences per iteration.
+        #[arg(long, default_value_t = 100)]
+        population: usize,
+        /// Refits per control step.
+        #[arg(long, default_value_t = 3)]
+        iterations: usize,
+        /// Real episodes.
+        #[arg(long, default_value_t = 5)]
+        episodes: usize,
+        /// Seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        #[command(flatten)]
+        finetune: FinetuneArgs,
     },
     /// Fine-tune a model on a context of real transitions: a few hundred AdamW steps of
     /// the PFN loss on random context/query splits of them, from the pretrained weights.
@@ -606,6 +636,51 @@ pub fn run(cli: Cli) -> Result<(), String> {
                     uncertainty,
                 },
             )
+        }
+        Command::Plan {
+            env,
+            model,
+            planner,
+            horizon,
+            population,
+            iterations,
+            episodes,
+            seed,
+            finetune,
+        } => {
+            let method = match planner.as_str() {
+                "cem" => oswm_infer::plan::Method::Cem,
+                "mppi" => oswm_infer::plan::Method::Mppi,
+                other => {
+                    return Err(format!(
+                        "--planner: unknown planner `{other}` (cem or mppi)"
+                    ))
+                }
+            };
+            if episodes == 0 {
+                return Err("--episodes must be positive".into());
+            }
+            let run = plan::PlanRun {
+                env: env.clone(),
+                config: oswm_infer::plan::PlanConfig {
+                    method,
+                    horizon,
+                    population,
+                    iterations,
+                    ..Default::default()
+                },
+                episodes,
+                seed,
+                finetune: finetune.checked(seed)?,
+            };
+            let file = ModelFile::load(&model)?;
+            let r = plan::plan(&file, &run)?;
+            let (m, sd) = crate::experiments::mean_std(&r.returns);
+            crate::outln!(
+                "{env} seed {seed}: {planner} H={horizon} P={population} I={iterations}: real return {m:.1} ± {sd:.1} over {episodes} episodes, {:.1} ms per control step",
+                r.ms_per_step
+            )?;
+            Ok(())
         }
         Command::Finetune {
             model,

@@ -1,0 +1,449 @@
+//! Planning with the model: model-predictive control by the cross-entropy method (CEM;
+//! a categorical CEM for discrete actions) or MPPI. Each control step samples a
+//! population of action sequences over a horizon, rolls every one out in the model (one
+//! batched cached query per horizon step, so a plan costs `iterations x horizon` batch
+//! calls), scores them by the objective, and refits the sampling distribution to the
+//! best (CEM) or to all, weighted by `exp(return / temperature)` (MPPI). The first action
+//! of the final mean (or the most likely action) is returned; the rest of the plan, shifted
+//! by one step, warm-starts the next call.
+//!
+//! The objective is the model's predicted reward or a cost the caller supplies (a
+//! control engineer usually knows the cost); the known termination function ends
+//! rollouts (a terminated rollout earns nothing after it). Setup allocates; planning
+//! allocates nothing.
+
+use crate::context::{ActionSpace, Context};
+use crate::error::Error;
+use crate::model::Model;
+use crate::query::Workspace;
+use alloc::vec::Vec;
+use rand_core::RngCore;
+
+/// Which planner.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Method {
+    /// Cross-entropy method: refit to the elite fraction.
+    Cem,
+    /// Model-predictive path integral: refit to all samples, softmax-weighted.
+    Mppi,
+}
+
+/// The planner's settings.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlanConfig {
+    /// CEM or MPPI.
+    pub method: Method,
+    /// Steps of each imagined rollout.
+    pub horizon: usize,
+    /// Action sequences sampled per iteration.
+    pub population: usize,
+    /// Refits per control step.
+    pub iterations: usize,
+    /// CEM: share of the population that refits the distribution.
+    pub elite_fraction: f32,
+    /// MPPI: temperature of the return weights, in return units.
+    pub temperature: f32,
+    /// Initial standard deviation of continuous actions, as a share of the box's width.
+    pub init_std: f32,
+    /// Start each control step from the previous plan shifted by one step.
+    pub warm_start: bool,
+    /// Discount of rewards within the horizon.
+    pub discount: f32,
+}
+
+impl Default for PlanConfig {
+    fn default() -> Self {
+        PlanConfig {
+            method: Method::Cem,
+            horizon: 15,
+            population: 100,
+            iterations: 3,
+            elite_fraction: 0.1,
+            temperature: 1.0,
+            init_std: 0.5,
+            warm_start: true,
+            discount: 0.99,
+        }
+    }
+}
+
+/// What a rollout step earns: the model's predicted reward, or a reward the caller
+/// computes (minus the cost it knows).
+pub trait Objective {
+    /// Reward of the step `state --action--> next` whose predicted reward is `predicted`.
+    fn reward(&mut self, state: &[f32], action: &[f32], next: &[f32], predicted: f32) -> f32;
+}
+
+/// The model's own reward (the paper's setting).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct PredictedReward;
+
+impl Objective for PredictedReward {
+    fn reward(&mut self, _: &[f32], _: &[f32], _: &[f32], predicted: f32) -> f32 {
+        predicted
+    }
+}
+
+/// The action space a plan is made in.
+#[derive(Debug, Clone, PartialEq)]
+pub enum PlanActions {
+    /// A box, per dimension `[low, high]`.
+    Box {
+        /// Lower bounds.
+        low: Vec<f32>,
+        /// Upper bounds.
+        high: Vec<f32>,
+    },
+    /// `n` discrete actions.
+    Discrete(usize),
+}
+
+impl PlanActions {
+    /// Features of one action.
+    fn dims(&self) -> usize {
+        match self {
+            PlanActions::Box { low, .. } => low.len(),
+            PlanActions::Discrete(_) => 1,
+        }
+    }
+}
+
+/// A uniform draw in [0, 1) from 24 random bits.
+fn uniform(rng: &mut impl RngCore) -> f32 {
+    (rng.next_u32() >> 8) as f32 / (1u32 << 24) as f32
+}
+
+/// A standard normal draw (Box-Muller).
+fn normal(rng: &mut impl RngCore) -> f32 {
+    let u1 = uniform(rng).max(1e-7);
+    let u2 = uniform(rng);
+    libm::sqrtf(-2.0 * libm::logf(u1)) * libm::cosf(core::f32::consts::TAU * u2)
+}
+
+/// A planner's state and buffers, allocated once for one model, context and config.
+pub struct Planner {
+    config: PlanConfig,
+    actions: PlanActions,
+    state_dims: usize,
+    workspace: Workspace,
+    /// `[H, d_a]` mean (continuous) or `[H, n]` probabilities (discrete).
+    mean: Vec<f32>,
+    /// `[H, d_a]` standard deviations (continuous).
+    std: Vec<f32>,
+    /// `[P, H, d_a]` sampled action sequences.
+    samples: Vec<f32>,
+    /// `[P, d_s]` rollout states, `[P, d_s]` next states, `[P]` rewards.
+    states: Vec<f32>,
+    next: Vec<f32>,
+    rewards: Vec<f32>,
+    /// `[P, d_a]` the actions of one horizon step.
+    step_actions: Vec<f32>,
+    /// `[P]` discounted returns, liveness, and the order by return.
+    returns: Vec<f32>,
+    alive: Vec<bool>,
+    order: Vec<usize>,
+    /// `[P]` MPPI weights.
+    weights: Vec<f32>,
+    /// `[d_a]` the action returned.
+    chosen: Vec<f32>,
+}
+
+impl Planner {
+    /// A planner for `ctx`'s environment (its action space must match `actions`).
+    pub fn new(
+        model: &Model,
+        ctx: &Context,
+        actions: PlanActions,
+        config: PlanConfig,
+    ) -> Result<Self, Error> {
+        ctx.check_model(model)?;
+        let da = actions.dims();
+        let ok = match (&actions, ctx.action_space()) {
+            (PlanActions::Box { low, high }, ActionSpace::Continuous { dims }) => {
+                dims == low.len()
+                    && dims == high.len()
+                    && low
+                        .iter()
+                        .zip(high)
+                        .all(|(l, h)| l.is_finite() && h.is_finite() && l < h)
+            }
+            (PlanActions::Discrete(n), ActionSpace::Discrete { n: m }) => *n == m && *n > 0,
+            _ => false,
+        };
+        if !ok {
+            return Err(Error::BadPlan(
+                "the action space does not match the context's",
+            ));
+        }
+        let c = &config;
+        if c.horizon == 0 || c.horizon > 1000 || c.population < 2 || c.population > 100_000 {
+            return Err(Error::BadPlan(
+                "horizon must lie in 1..=1000 and population in 2..=100000",
+            ));
+        }
+        if c.iterations == 0 || c.iterations > 100 {
+            return Err(Error::BadPlan("iterations must lie in 1..=100"));
+        }
+        if !(c.elite_fraction > 0.0 && c.elite_fraction <= 1.0)
+            || !(c.temperature.is_finite() && c.temperature > 0.0)
+            || !(c.init_std.is_finite() && c.init_std > 0.0)
+            || !(0.0..=1.0).contains(&c.discount)
+        {
+            return Err(Error::BadPlan(
+                "elite_fraction in (0, 1], temperature and init_std positive, discount in [0, 1]",
+            ));
+        }
+        let (h, p, ds) = (c.horizon, c.population, ctx.state_dims());
+        let width = match &actions {
+            PlanActions::Box { .. } => da,
+            PlanActions::Discrete(n) => *n,
+        };
+        let mut planner = Planner {
+            config,
+            actions,
+            state_dims: ds,
+            workspace: Workspace::with_capacity(model, ctx, p),
+            mean: alloc::vec![0.0; h * width],
+            std: alloc::vec![0.0; h * da],
+            samples: alloc::vec![0.0; p * h * da],
+            states: alloc::vec![0.0; p * ds],
+            next: alloc::vec![0.0; p * ds],
+            rewards: alloc::vec![0.0; p],
+            step_actions: alloc::vec![0.0; p * da],
+            returns: alloc::vec![0.0; p],
+            alive: alloc::vec![true; p],
+            order: (0..p).collect(),
+            weights: alloc::vec![0.0; p],
+            chosen: alloc::vec![0.0; da],
+        };
+        planner.reset();
+        Ok(planner)
+    }
+
+    /// Forgets the previous plan (call at the start of an episode).
+    pub fn reset(&mut self) {
+        let h = self.config.horizon;
+        match &self.actions {
+            PlanActions::Box { low, high } => {
+                let da = low.len();
+                for t in 0..h {
+                    for j in 0..da {
+                        self.mean[t * da + j] = 0.5 * (low[j] + high[j]);
+                        self.std[t * da + j] = self.config.init_std * (high[j] - low[j]);
+                    }
+                }
+            }
+            PlanActions::Discrete(n) => self.mean.iter_mut().for_each(|v| *v = 1.0 / *n as f32),
+        }
+    }
+
+    /// Shifts the plan one step forward, the last step starting afresh.
+    fn shift(&mut self) {
+        let h = self.config.horizon;
+        let width = self.mean.len() / h;
+        self.mean.copy_within(width.., 0);
+        let da = self.std.len() / h;
+        self.std.copy_within(da.., 0);
+        match &self.actions {
+            PlanActions::Box { low, high } => {
+                for j in 0..da {
+                    self.mean[(h - 1) * da + j] = 0.5 * (low[j] + high[j]);
+                    self.std[(h - 1) * da + j] = self.config.init_std * (high[j] - low[j]);
+                }
+            }
+            PlanActions::Discrete(n) => {
+                for v in &mut self.mean[(h - 1) * width..] {
+                    *v = 1.0 / *n as f32;
+                }
+            }
+        }
+    }
+
+    /// Draws the population's action sequences from the current distribution.
+    fn sample(&mut self, rng: &mut impl RngCore) {
+        let (h, p) = (self.config.horizon, self.config.population);
+        match &self.actions {
+            PlanActions::Box { low, high } => {
+                let da = low.len();
+                for i in 0..p {
+                    for t in 0..h {
+                        for j in 0..da {
+                            let k = t * da + j;
+                            let v = self.mean[k] + self.std[k] * normal(rng);
+                            self.samples[(i * h + t) * da + j] = v.clamp(low[j], high[j]);
+                        }
+                    }
+                }
+                // Member 0 is the mean itself, so a good plan is never lost to sampling.
+                self.samples[..h * da].copy_from_slice(&self.mean[..h * da]);
+            }
+            PlanActions::Discrete(n) => {
+                let n = *n;
+                for i in 0..p {
+                    for t in 0..h {
+                        let probs = &self.mean[t * n..(t + 1) * n];
+                        let mut u = uniform(rng);
+                        let mut a = n - 1;
+                        for (k, q) in probs.iter().enumerate() {
+                            if u < *q {
+                                a = k;
+                                break;
+                            }
+                            u -= q;
+                        }
+                        self.samples[i * h + t] = a as f32;
+                    }
+                }
+            }
+        }
+    }
+
+    /// Rolls every sampled sequence out from `state`; fills `returns`.
+    fn evaluate<T: crate::Termination, O: Objective>(
+        &mut self,
+        model: &Model,
+        ctx: &Context,
+        state: &[f32],
+        termination: &mut T,
+        objective: &mut O,
+    ) -> Result<(), Error> {
+        let (h, p, ds) = (self.config.horizon, self.config.population, self.state_dims);
+        let da = self.actions.dims();
+        for i in 0..p {
+            self.states[i * ds..(i + 1) * ds].copy_from_slice(state);
+        }
+        self.returns.iter_mut().for_each(|r| *r = 0.0);
+        self.alive.iter_mut().for_each(|a| *a = true);
+        let mut discount = 1.0;
+        for t in 0..h {
+            for i in 0..p {
+                let src = &self.samples[(i * h + t) * da..(i * h + t + 1) * da];
+                self.step_actions[i * da..(i + 1) * da].copy_from_slice(src);
+            }
+            self.workspace.predict(
+                model,
+                ctx,
+                &self.states,
+                &self.step_actions,
+                &mut self.next,
+                &mut self.rewards,
+            )?;
+            for i in 0..p {
+                if !self.alive[i] {
+                    continue;
+                }
+                let (s, a) = (
+                    &self.states[i * ds..(i + 1) * ds],
+                    &self.step_actions[i * da..(i + 1) * da],
+                );
+                let next = &self.next[i * ds..(i + 1) * ds];
+                let r = objective.reward(s, a, next, self.rewards[i]);
+                self.returns[i] += discount * if r.is_finite() { r } else { -1e30 };
+                if termination.terminated(next, t + 1) || next.iter().any(|v| !v.is_finite()) {
+                    self.alive[i] = false;
+                }
+            }
+            core::mem::swap(&mut self.states, &mut self.next);
+            discount *= self.config.discount;
+        }
+        Ok(())
+    }
+
+    /// Refits the distribution to the population's returns.
+    fn refit(&mut self) {
+        let (h, p) = (self.config.horizon, self.config.population);
+        let returns = &self.returns;
+        self.order
+            .sort_unstable_by(|&a, &b| returns[b].total_cmp(&returns[a]));
+        // Weights: uniform over the elites (CEM) or softmax of the returns (MPPI).
+        self.weights.iter_mut().for_each(|w| *w = 0.0);
+        match self.config.method {
+            Method::Cem => {
+                let elites = ((p as f32 * self.config.elite_fraction) as usize).clamp(1, p);
+                for &i in &self.order[..elites] {
+                    self.weights[i] = 1.0 / elites as f32;
+                }
+            }
+            Method::Mppi => {
+                let best = self.returns[self.order[0]];
+                let mut total = 0.0;
+                for i in 0..p {
+                    let w = libm::expf((self.returns[i] - best) / self.config.temperature);
+                    self.weights[i] = w;
+                    total += w;
+                }
+                self.weights.iter_mut().for_each(|w| *w /= total);
+            }
+        }
+        match &self.actions {
+            PlanActions::Box { low, high } => {
+                let da = low.len();
+                for k in 0..h * da {
+                    let mut m = 0.0;
+                    for i in 0..p {
+                        m += self.weights[i] * self.samples[i * h * da + k];
+                    }
+                    let mut v = 0.0;
+                    for i in 0..p {
+                        let d = self.samples[i * h * da + k] - m;
+                        v += self.weights[i] * d * d;
+                    }
+                    let j = k % da;
+                    self.mean[k] = m;
+                    // A floor keeps the search alive.
+                    self.std[k] = libm::sqrtf(v).max(1e-3 * (high[j] - low[j]));
+                }
+            }
+            PlanActions::Discrete(n) => {
+                let n = *n;
+                for t in 0..h {
+                    let probs = &mut self.mean[t * n..(t + 1) * n];
+                    probs.iter_mut().for_each(|q| *q = 0.0);
+                    for i in 0..p {
+                        probs[self.samples[i * h + t] as usize] += self.weights[i];
+                    }
+                    // Smoothing keeps every action possible.
+                    for q in probs.iter_mut() {
+                        *q = 0.9 * *q + 0.1 / n as f32;
+                    }
+                }
+            }
+        }
+    }
+
+    /// Plans from `state` and returns the first action (raw units; a discrete action is
+    /// its index).
+    pub fn plan<T: crate::Termination, O: Objective>(
+        &mut self,
+        model: &Model,
+        ctx: &Context,
+        state: &[f32],
+        termination: &mut T,
+        objective: &mut O,
+        rng: &mut impl RngCore,
+    ) -> Result<&[f32], Error> {
+        crate::context::check_state("state", 0, self.state_dims, state)?;
+        if self.config.warm_start {
+            self.shift();
+        } else {
+            self.reset();
+        }
+        for _ in 0..self.config.iterations {
+            self.sample(rng);
+            self.evaluate(model, ctx, state, termination, objective)?;
+            self.refit();
+        }
+        match &self.actions {
+            PlanActions::Box { low, .. } => {
+                let da = low.len();
+                self.chosen.copy_from_slice(&self.mean[..da]);
+            }
+            PlanActions::Discrete(n) => {
+                let probs = &self.mean[..*n];
+                let best = (0..*n).fold(0, |b, k| if probs[k] > probs[b] { k } else { b });
+                self.chosen[0] = best as f32;
+            }
+        }
+        Ok(&self.chosen)
+    }
+}

@@ -1,14 +1,16 @@
-//! oswm-infer inside a control loop: a one-step model-predictive controller.
+//! oswm-infer inside a control loop: model-predictive control with the engine's planner.
 //!
 //! A real system (here SimpleEnv of the paper: `s' = clip(s + a, -30, 30)`, `r = -|s'|`)
-//! gives 200 random transitions as the context. Then, at every control step, the
-//! controller asks the world model about 16 candidate actions in one batch and applies
-//! the one with the best predicted reward. No allocation happens inside the loop.
+//! gives 200 random transitions as the context. Then, at every control step, a CEM plan
+//! over a 5-step horizon (64 sequences, 3 refits, each horizon step one batched query)
+//! picks the action, warm-started from the previous plan. No allocation happens inside
+//! the loop.
 //!
 //! `cargo run --release --example control_loop -- [MODEL]` (default: the fixture model,
 //! whose random weights make a poor controller; pass a trained model to see it work).
 
-use oswm_infer::{ActionSpace, Context, Model, Transitions, Workspace};
+use oswm_infer::plan::{Method, PlanActions, PlanConfig, Planner, PredictedReward};
+use oswm_infer::{ActionSpace, Context, Model, NeverTerminates, Transitions};
 
 fn real_step(s: f32, a: f32) -> (f32, f32) {
     let next = (s + a).clamp(-30.0, 30.0);
@@ -25,6 +27,33 @@ impl Lcg {
             .wrapping_mul(6364136223846793005)
             .wrapping_add(1442695040888963407);
         lo + (hi - lo) * ((self.0 >> 40) as f32 / (1u64 << 24) as f32)
+    }
+}
+
+/// The same generator as the planner's random source.
+struct PlanRng(Lcg);
+
+impl rand_core::RngCore for PlanRng {
+    fn next_u32(&mut self) -> u32 {
+        (self.next_u64() >> 32) as u32
+    }
+    fn next_u64(&mut self) -> u64 {
+        self.0 .0 = self
+            .0
+             .0
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        self.0 .0
+    }
+    fn fill_bytes(&mut self, dest: &mut [u8]) {
+        for chunk in dest.chunks_mut(8) {
+            let v = self.next_u64().to_le_bytes();
+            chunk.copy_from_slice(&v[..chunk.len()]);
+        }
+    }
+    fn try_fill_bytes(&mut self, dest: &mut [u8]) -> Result<(), rand_core::Error> {
+        self.fill_bytes(dest);
+        Ok(())
     }
 }
 
@@ -47,30 +76,33 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     let ctx = Context::encode(&model, &context)?;
 
-    const CANDIDATES: usize = 16;
-    let actions: Vec<f32> = (0..CANDIDATES)
-        .map(|i| -10.0 + 20.0 * i as f32 / (CANDIDATES - 1) as f32)
-        .collect();
-    let mut states = [0.0f32; CANDIDATES];
-    let (mut predicted, mut rewards) = ([0.0f32; CANDIDATES], [0.0f32; CANDIDATES]);
-    let mut ws = Workspace::with_capacity(&model, &ctx, CANDIDATES);
+    let config = PlanConfig {
+        method: Method::Cem,
+        horizon: 5,
+        population: 64,
+        iterations: 3,
+        ..PlanConfig::default()
+    };
+    let actions = PlanActions::Box {
+        low: vec![-10.0],
+        high: vec![10.0],
+    };
+    let mut planner = Planner::new(&model, &ctx, actions, config)?;
+    let mut plan_rng = PlanRng(Lcg(11));
     for episode in 0..3 {
         let mut s = rng.uniform(-5.0, 5.0);
+        planner.reset();
         let mut ret = 0.0;
         for _ in 0..20 {
-            states.iter_mut().for_each(|x| *x = s);
-            ws.predict(
+            let a = planner.plan(
                 &model,
                 &ctx,
-                &states,
-                &actions,
-                &mut predicted,
-                &mut rewards,
-            )?;
-            let best = (0..CANDIDATES)
-                .max_by(|&i, &j| rewards[i].total_cmp(&rewards[j]))
-                .unwrap_or(0);
-            let (next, r) = real_step(s, actions[best]);
+                &[s],
+                &mut NeverTerminates,
+                &mut PredictedReward,
+                &mut plan_rng,
+            )?[0];
+            let (next, r) = real_step(s, a);
             ret += r;
             s = next;
         }

@@ -184,11 +184,14 @@ impl Planner {
         if c.iterations == 0 || c.iterations > 100 {
             return Err(Error::BadPlan("iterations must lie in 1..=100"));
         }
-        if !(c.elite_fraction > 0.0 && c.elite_fraction <= 1.0)
-            || !(c.temperature.is_finite() && c.temperature > 0.0)
-            || !(c.init_std.is_finite() && c.init_std > 0.0)
-            || !(0.0..=1.0).contains(&c.discount)
-        {
+        let in_range = c.elite_fraction > 0.0
+            && c.elite_fraction <= 1.0
+            && c.temperature.is_finite()
+            && c.temperature > 0.0
+            && c.init_std.is_finite()
+            && c.init_std > 0.0
+            && (0.0..=1.0).contains(&c.discount);
+        if !in_range {
             return Err(Error::BadPlan(
                 "elite_fraction in (0, 1], temperature and init_std positive, discount in [0, 1]",
             ));

@@ -117,6 +117,10 @@ enum Command {
         /// Real episodes.
         #[arg(long, default_value_t = 5)]
         episodes: usize,
+        /// What the plan maximises: `model` (its predicted reward) or `known` (a cost
+        /// written from the environment's definition; CartPole-v0, Pendulum-v1, Reacher-v4).
+        #[arg(long, default_value = "model")]
+        objective: String,
         /// Seed.
         #[arg(long, default_value_t = 0)]
         seed: u64,
@@ -645,9 +649,15 @@ pub fn run(cli: Cli) -> Result<(), String> {
             population,
             iterations,
             episodes,
+            objective,
             seed,
             finetune,
         } => {
+            let objective = match objective.as_str() {
+                "model" => plan::PlanObjective::Model,
+                "known" => plan::PlanObjective::Known,
+                other => return Err(format!("--objective: `{other}` is not model or known")),
+            };
             let method = match planner.as_str() {
                 "cem" => oswm_infer::plan::Method::Cem,
                 "mppi" => oswm_infer::plan::Method::Mppi,
@@ -672,12 +682,14 @@ pub fn run(cli: Cli) -> Result<(), String> {
                 episodes,
                 seed,
                 finetune: finetune.checked(seed)?,
+                objective,
             };
             let file = ModelFile::load(&model)?;
             let r = plan::plan(&file, &run)?;
             let (m, sd) = crate::experiments::mean_std(&r.returns);
             crate::outln!(
-                "{env} seed {seed}: {planner} H={horizon} P={population} I={iterations}: real return {m:.1} ± {sd:.1} over {episodes} episodes, {:.1} ms per control step",
+                "{env} seed {seed}: {planner} H={horizon} P={population} I={iterations}, {:?} objective: real return {m:.1} ± {sd:.1} over {episodes} episodes, {:.1} ms per control step",
+                run.objective,
                 r.ms_per_step
             )?;
             Ok(())

@@ -6,7 +6,7 @@
 use crate::finetune::ModelFile;
 use crate::world_model::{collect_context, reference_past_end, Strategy};
 use oswm_env::Space;
-use oswm_infer::plan::{PlanActions, PlanConfig, Planner, PredictedReward};
+use oswm_infer::plan::{Objective, PlanActions, PlanConfig, Planner, PredictedReward};
 use oswm_infer::Context;
 use oswm_train::finetune::FinetuneOptions;
 use oswm_train::rng::Rng;
@@ -25,6 +25,57 @@ pub struct PlanRun {
     pub seed: u64,
     /// Fine-tune the model on the context first.
     pub finetune: Option<FinetuneOptions>,
+    /// Plan for the model's predicted reward, or for a cost a control engineer knows.
+    pub objective: PlanObjective,
+}
+
+/// What the planner maximises.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PlanObjective {
+    /// The model's predicted reward (the paper's setting).
+    Model,
+    /// A known cost of the state and action, written from the environment's definition
+    /// ([`KnownCost`]); the model supplies only the dynamics.
+    Known,
+}
+
+/// Per-environment costs an engineer would write down, as rewards (higher is better),
+/// from the observation the model predicts:
+/// - CartPole-v0: 1 - (theta / 0.2095 rad)^2 - (x / 2.4 m)^2, the pole upright and the
+///   cart centred, scaled to the termination limits (gymnasium pays 1 a step alive, which
+///   a short horizon cannot tell apart);
+/// - Pendulum-v1: gymnasium's own reward, -(theta^2 + 0.1 thetadot^2 + 0.001 u^2), with
+///   theta = atan2(sin, cos) from the observation;
+/// - Reacher-v4: gymnasium's own reward, -|fingertip - target| - |u|^2, the distance from
+///   the observation's last three entries.
+pub struct KnownCost {
+    env: String,
+}
+
+impl KnownCost {
+    /// The cost of `env`, if one is written here.
+    pub fn new(env: &str) -> Option<Self> {
+        matches!(env, "CartPole-v0" | "Pendulum-v1" | "Reacher-v4").then(|| KnownCost {
+            env: env.to_string(),
+        })
+    }
+}
+
+impl Objective for KnownCost {
+    fn reward(&mut self, _: &[f32], a: &[f32], next: &[f32], _: f32) -> f32 {
+        match self.env.as_str() {
+            "CartPole-v0" => 1.0 - (next[2] / 0.2095).powi(2) - (next[0] / 2.4).powi(2),
+            "Pendulum-v1" => {
+                let theta = next[1].atan2(next[0]);
+                -(theta * theta + 0.1 * next[2] * next[2] + 0.001 * a[0] * a[0])
+            }
+            _ => {
+                let d = &next[next.len() - 3..];
+                -(d.iter().map(|v| v * v).sum::<f32>()).sqrt()
+                    - a.iter().map(|u| u * u).sum::<f32>()
+            }
+        }
+    }
 }
 
 /// What a run measured.
@@ -63,6 +114,15 @@ pub fn plan(file: &ModelFile, run: &PlanRun) -> Result<PlanResult, String> {
     let mut planner = Planner::new(model, &ctx, actions, run.config).map_err(|e| e.to_string())?;
     let judge = oswm_env::make(&run.env).map_err(|e| e.to_string())?;
     let mut term = |s: &[f32], _: usize| judge.terminates(s);
+    let mut known = match run.objective {
+        PlanObjective::Known => Some(KnownCost::new(&run.env).ok_or_else(|| {
+            format!(
+                "no known cost is written for {} (CartPole-v0, Pendulum-v1, Reacher-v4)",
+                run.env
+            )
+        })?),
+        PlanObjective::Model => None,
+    };
     let mut plan_rng = Rng::new(run.seed, &[0x91A4]);
     let mut episode_rng = Rng::new(run.seed, &[0x7E57]);
     let (mut returns, mut steps, mut seconds) = (Vec::new(), 0usize, 0.0f64);
@@ -72,17 +132,18 @@ pub fn plan(file: &ModelFile, run: &PlanRun) -> Result<PlanResult, String> {
         let mut ret = 0.0;
         loop {
             let t = Instant::now();
-            let a = planner
-                .plan(
+            let planned = match known.as_mut() {
+                Some(k) => planner.plan(model, &ctx, &obs, &mut term, k, &mut plan_rng),
+                None => planner.plan(
                     model,
                     &ctx,
                     &obs,
                     &mut term,
                     &mut PredictedReward,
                     &mut plan_rng,
-                )
-                .map_err(|e| e.to_string())?
-                .to_vec();
+                ),
+            };
+            let a = planned.map_err(|e| e.to_string())?.to_vec();
             seconds += t.elapsed().as_secs_f64();
             steps += 1;
             let s = real.step(&a).map_err(|e| e.to_string())?;

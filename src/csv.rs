@@ -10,10 +10,29 @@ pub struct Table {
     pub header: Vec<String>,
     /// Rows of `header.len()` values.
     pub rows: Vec<Vec<f32>>,
+    /// The 1-based line of the file each row came from (blank lines are skipped, so
+    /// errors about row `i` must name `lines[i]`, not `i + 2`).
+    pub lines: Vec<usize>,
+}
+
+/// At most this many characters of a bad cell are echoed in an error.
+const ECHO: usize = 40;
+
+/// `cell`, cut to [`ECHO`] characters with an ellipsis.
+fn echo(cell: &str) -> String {
+    let mut it = cell.chars();
+    let head: String = it.by_ref().take(ECHO).collect();
+    if it.next().is_some() {
+        format!("{head}...")
+    } else {
+        head
+    }
 }
 
 /// Parses CSV text; `name` labels errors (usually the file path).
 pub fn parse(name: &str, text: &str) -> Result<Table, String> {
+    // A UTF-8 byte-order mark (spreadsheets write one) is not part of the first name.
+    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     let mut lines = text
         .lines()
         .enumerate()
@@ -22,7 +41,7 @@ pub fn parse(name: &str, text: &str) -> Result<Table, String> {
         .next()
         .ok_or_else(|| format!("{name}:1:1: empty file, expected a header row"))?;
     let header: Vec<String> = head.split(',').map(|h| h.trim().to_string()).collect();
-    let mut rows = Vec::new();
+    let (mut rows, mut line_numbers) = (Vec::new(), Vec::new());
     for (i, line) in lines {
         let fields: Vec<&str> = line.split(',').collect();
         if fields.len() != header.len() {
@@ -41,8 +60,8 @@ pub fn parse(name: &str, text: &str) -> Result<Table, String> {
                     "{name}:{}:{}: `{}` in column {} is not a number",
                     i + 1,
                     j + 1,
-                    f.trim(),
-                    header[j]
+                    echo(f.trim()),
+                    echo(&header[j])
                 )
             })?;
             if !v.is_finite() {
@@ -56,14 +75,28 @@ pub fn parse(name: &str, text: &str) -> Result<Table, String> {
             row.push(v);
         }
         rows.push(row);
+        line_numbers.push(i + 1);
     }
-    Ok(Table { header, rows })
+    Ok(Table {
+        header,
+        rows,
+        lines: line_numbers,
+    })
 }
 
-/// Reads and parses a CSV file.
+/// Reads and parses a CSV file; text that is not UTF-8 is an error naming the line and
+/// column of the first bad byte.
 pub fn read(path: &Path) -> Result<Table, String> {
-    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    parse(&path.display().to_string(), &text)
+    let name = path.display().to_string();
+    let bytes = std::fs::read(path).map_err(|e| format!("{name}: {e}"))?;
+    let text = std::str::from_utf8(&bytes).map_err(|e| {
+        let good = &bytes[..e.valid_up_to()];
+        let line = good.iter().filter(|b| **b == b'\n').count() + 1;
+        let start = good.iter().rposition(|b| *b == b'\n').map_or(0, |p| p + 1);
+        let col = String::from_utf8_lossy(&good[start..]).chars().count() + 1;
+        format!("{name}:{line}:{col}: not UTF-8 text")
+    })?;
+    parse(&name, text)
 }
 
 /// Counts the consecutive columns `prefix0, prefix1, ...` starting at column `at`.

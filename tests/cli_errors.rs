@@ -205,3 +205,71 @@ fn a_full_disk_or_a_closed_pipe_on_stdout_does_not_panic() {
     assert_eq!(o.status.code(), Some(141), "{err}");
     assert!(err.is_empty(), "{err}");
 }
+
+/// Line numbers count blank lines; a byte-order mark is accepted; a huge bad cell is
+/// echoed cut short; errors about the context's size name the header or the last line.
+#[test]
+fn csv_errors_name_the_real_line_and_stay_short() {
+    let (code, err, out) = predict("s0,a0,ns0,r\n\n0,1,1,0\n\n1,x,2,0\n", GOOD_Q);
+    assert_eq!(code, 1);
+    assert!(err.contains("ctx.csv:5:2"), "{err}");
+    assert!(!out);
+    let (code, err, out) = predict(&format!("\u{feff}{GOOD_CTX}"), GOOD_Q);
+    assert_eq!(code, 0, "a BOM is refused: {err}");
+    assert!(out);
+    let huge = "9".repeat(100_000) + "x";
+    let (code, err, _) = predict(&format!("s0,a0,ns0,r\n0,1,1,0\n1,{huge},2,0\n"), GOOD_Q);
+    assert_eq!(code, 1);
+    assert!(
+        err.len() < 300,
+        "the cell was echoed in full ({} bytes)",
+        err.len()
+    );
+    assert!(err.contains("ctx.csv:3:2"), "{err}");
+    // More state columns than the model has slots: the header is at fault.
+    let wide: Vec<String> = (0..12).map(|i| format!("s{i}")).collect();
+    let ns: Vec<String> = (0..12).map(|i| format!("ns{i}")).collect();
+    let row = vec!["0"; 26].join(",");
+    let row2 = vec!["1"; 26].join(",");
+    let ctx = format!("{},a0,{},r\n{row}\n{row2}\n", wide.join(","), ns.join(","));
+    let (code, err, _) = predict(&ctx, GOOD_Q);
+    assert_eq!(code, 1);
+    assert!(err.contains("ctx.csv:1:1"), "{err}");
+    // One row: too few, named where the next row should be.
+    let (code, err, _) = predict("s0,a0,ns0,r\n0,1,1,0\n", GOOD_Q);
+    assert_eq!(code, 1);
+    assert!(err.contains("ctx.csv:3:1"), "{err}");
+}
+
+#[test]
+fn non_utf8_input_and_zero_discrete_actions_are_named() {
+    let dir = std::env::temp_dir().join(format!("oswm-cli-utf8-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let c = dir.join("ctx.csv");
+    std::fs::write(&c, b"s0,a0,ns0,r\n0,1,1,0\n1,\xff1,2,0\n").unwrap();
+    let run = |extra: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_oswm"))
+            .args(["predict", "--model"])
+            .arg(fixture("tiny.safetensors"))
+            .arg("--context")
+            .arg(&c)
+            .arg("--queries")
+            .arg(fixture("queries.csv"))
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    let o = run(&[]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(err.contains("ctx.csv:3:3: not UTF-8"), "{err}");
+    std::fs::write(&c, GOOD_CTX).unwrap();
+    let o = run(&["--discrete", "0"]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(
+        err.contains("at least 1") && !err.contains("18446744073709551615"),
+        "{err}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}

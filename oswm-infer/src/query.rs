@@ -86,6 +86,24 @@ fn normalised_queries(ctx: &Context, states: &[f32], actions: &[f32], b: usize, 
     }
 }
 
+/// A typed error for the first query whose prediction is not finite (an input near the
+/// f32 limits, or weights that overflow on it): the engine never returns NaN silently.
+fn check_finite(ds: usize, next_states: &[f32], rewards: &[f32]) -> Result<(), Error> {
+    for (i, r) in rewards.iter().enumerate() {
+        if !r.is_finite()
+            || next_states[i * ds..(i + 1) * ds]
+                .iter()
+                .any(|v| !v.is_finite())
+        {
+            return Err(Error::NonFinite {
+                what: "prediction",
+                row: i,
+            });
+        }
+    }
+    Ok(())
+}
+
 /// Maps `b` normalised predictions back to raw next states and rewards; `states` are the
 /// queries' raw states, which a delta model's prediction is added to.
 fn denormalised_outputs(
@@ -163,7 +181,7 @@ impl Workspace {
         let out = &mut self.out[..b * f];
         model.decode(h, b, out, &mut self.branch);
         denormalised_outputs(ctx, out, states, next_states, rewards);
-        Ok(())
+        check_finite(ctx.state_dims, next_states, rewards)
     }
 }
 
@@ -198,5 +216,5 @@ pub fn predict_naive(
     let mut out = alloc::vec![0.0; b * f];
     model.decode(&h[n * e..], b, &mut out, &mut bs);
     denormalised_outputs(ctx, &out, states, next_states, rewards);
-    Ok(())
+    check_finite(ctx.state_dims, next_states, rewards)
 }

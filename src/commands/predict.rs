@@ -16,7 +16,12 @@ pub fn run(
     let cname = context.display().to_string();
     let n = tr.state_dims();
     let m = tr.action_space().dims();
-    let ctx = Context::encode(&model, &tr).map_err(|e| format!("{cname}: {e}"))?;
+    let ctx = Context::encode(&model, &tr).map_err(|e| match e {
+        // The header says how many dims; too few rows end where a row is missing.
+        oswm_infer::Error::DimsOutOfRange { .. } => format!("{cname}:1:1: {e}"),
+        oswm_infer::Error::ContextTooSmall(n) => format!("{cname}:{}:1: {e}", n + 2),
+        _ => format!("{cname}: {e}"),
+    })?;
 
     let qname = queries.display().to_string();
     let q = csv::read(queries)?;
@@ -38,7 +43,7 @@ pub fn run(
             &mut next[i * n..(i + 1) * n],
             &mut rewards[i..i + 1],
         )
-        .map_err(|e| format!("{qname}:{}: {e}", i + 2))?;
+        .map_err(|e| format!("{qname}:{}: {e}", q.lines[i]))?;
     }
     let mut text = csv::names("ns", n).join(",") + ",r\n";
     for i in 0..q.rows.len() {
@@ -81,6 +86,9 @@ pub fn read_context(context: &Path, discrete: Option<usize>) -> Result<Transitio
     want.extend(csv::names("ns", n));
     want.push("r".into());
     csv::expect_header(&cname, &ctx_table.header, &want)?;
+    if discrete == Some(0) {
+        return Err("--discrete: the number of actions must be at least 1".into());
+    }
     let space = match discrete {
         Some(k) if m == 1 => ActionSpace::Discrete { n: k },
         Some(_) => {
@@ -99,7 +107,7 @@ pub fn read_context(context: &Path, discrete: Option<usize>) -> Result<Transitio
             row[2 * n + m],
             i == 0,
         )
-        .map_err(|e| format!("{cname}:{}: {e}", i + 2))?;
+        .map_err(|e| format!("{cname}:{}: {e}", ctx_table.lines[i]))?;
     }
     Ok(tr)
 }

@@ -31,9 +31,17 @@ pub fn replay_line(env: &mut dyn Env, line: &Value) -> Result<Value, String> {
     env.set_state(&state, t).map_err(|e| e.to_string())?;
     let step = env.step(&action).map_err(|e| e.to_string())?;
     let obs: Vec<f64> = step.observation.iter().map(|v| *v as f64).collect();
+    let next = env.state();
+    if !(step.reward.is_finite()
+        && obs.iter().all(|v| v.is_finite())
+        && next.iter().all(|v| v.is_finite()))
+    {
+        // JSON has no infinity: it would print null and pass for an answer.
+        return Err("the step from this state and action is not finite (values too large)".into());
+    }
     Ok(json!({
         "observation": obs,
-        "state": env.state(),
+        "state": next,
         "reward": step.reward,
         "terminated": step.terminated,
         "truncated": step.truncated,

@@ -259,3 +259,36 @@ fn a_paper_size_model_loads_and_runs() {
         .unwrap();
     assert!(ns.iter().chain(&r).all(|v| v.is_finite()));
 }
+
+/// A context remembers the model that encoded it: other weights of the same shape are a
+/// typed error, not silently wrong predictions.
+#[test]
+fn a_context_refuses_a_model_with_other_weights_of_the_same_shape() {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/fixtures/tiny.safetensors");
+    let bytes = std::fs::read(path).unwrap();
+    let a = oswm_infer::Model::from_safetensors(&bytes).unwrap();
+    let mut other = bytes.clone();
+    let last = other.len() - 1;
+    other[last] ^= 1; // the last weight's lowest exponent bit: it doubles or halves
+    let b = oswm_infer::Model::from_safetensors(&other).unwrap();
+    assert_eq!(a.config, b.config);
+    assert_ne!(a.fingerprint, b.fingerprint);
+    let again = oswm_infer::Model::from_safetensors(&bytes).unwrap();
+    assert_eq!(a.fingerprint, again.fingerprint);
+    let mut tr =
+        oswm_infer::Transitions::new(1, oswm_infer::ActionSpace::Continuous { dims: 1 }).unwrap();
+    for i in 0..10 {
+        let s = i as f32 * 0.1;
+        tr.push(&[s], &[0.5], &[s + 0.05], -s, i == 0).unwrap();
+    }
+    let ctx = oswm_infer::Context::encode(&a, &tr).unwrap();
+    assert_eq!(ctx.model_fingerprint(), a.fingerprint);
+    let (mut ns, mut r) = ([0.0f32], [0.0f32]);
+    let mut ws = oswm_infer::Workspace::new();
+    ws.predict(&again, &ctx, &[0.2], &[0.5], &mut ns, &mut r)
+        .unwrap();
+    assert!(matches!(
+        ws.predict(&b, &ctx, &[0.2], &[0.5], &mut ns, &mut r),
+        Err(oswm_infer::Error::ContextModelMismatch)
+    ));
+}

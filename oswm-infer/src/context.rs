@@ -227,6 +227,8 @@ pub(crate) enum KvCache {
 #[derive(Debug, Clone)]
 pub struct Context {
     pub(crate) config: ModelConfig,
+    /// [`Model::fingerprint`] of the model that encoded it.
+    pub(crate) model_fingerprint: u64,
     pub(crate) state_dims: usize,
     pub(crate) action_space: ActionSpace,
     pub(crate) x_stats: FeatureStats,
@@ -309,6 +311,7 @@ impl Context {
         }
         Ok(Context {
             config: c,
+            model_fingerprint: model.fingerprint,
             state_dims: ds,
             action_space: transitions.action_space(),
             x_stats,
@@ -394,8 +397,13 @@ impl Context {
         }
     }
 
+    /// The fingerprint of the model that encoded this context.
+    pub fn model_fingerprint(&self) -> u64 {
+        self.model_fingerprint
+    }
+
     pub(crate) fn check_model(&self, model: &Model) -> Result<(), Error> {
-        if self.config != model.config {
+        if self.config != model.config || self.model_fingerprint != model.fingerprint {
             return Err(Error::ContextModelMismatch);
         }
         Ok(())

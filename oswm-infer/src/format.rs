@@ -129,6 +129,7 @@ impl Model {
             }
         }
         let mut model = Model::zeros(config);
+        model.fingerprint = crate::model::fingerprint(bytes);
         let mut values = Vec::new();
         for spec in &layout {
             let view = st

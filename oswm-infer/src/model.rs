@@ -164,6 +164,25 @@ pub struct Model {
     /// Whether the context cache holds f16 (true for models loaded from f16 files, so an
     /// f16 model's step streams half the cache bytes too).
     pub half_cache: bool,
+    /// A 64-bit hash of the file the model was loaded from: contexts remember the model
+    /// that encoded them by it, so a context never runs with other weights of the same
+    /// shape.
+    pub fingerprint: u64,
+}
+
+/// The fingerprint of a model file's bytes: a multiply-xor hash over 8-byte words (not
+/// cryptographic; it tells models apart, it does not resist forgery).
+pub fn fingerprint(bytes: &[u8]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325 ^ bytes.len() as u64;
+    let mut words = bytes.chunks_exact(8);
+    for w in &mut words {
+        let v = u64::from_le_bytes([w[0], w[1], w[2], w[3], w[4], w[5], w[6], w[7]]);
+        h = (h ^ v).wrapping_mul(0x0000_0100_0000_01b3).rotate_left(29);
+    }
+    for b in words.remainder() {
+        h = (h ^ *b as u64).wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    h
 }
 
 /// Scratch for one run of layers over `rows` tokens attending to `keys` key rows.
@@ -550,6 +569,7 @@ impl Model {
             layers,
             decoders,
             half_cache: false,
+            fingerprint: 0,
         }
     }
 

@@ -658,6 +658,33 @@ impl Trainer {
                 grad_norm: r[4],
             })
             .collect();
+        // The fields must tell one story: one Adam update and one history row a step,
+        // the rows numbered 1..=step, the parameters finite.
+        if t.adam.t != step {
+            return Err(TrainError::Checkpoint(format!(
+                "adam_t {} differs from step {step}",
+                t.adam.t
+            )));
+        }
+        if t.history.len() as u64 != step
+            || t.history
+                .iter()
+                .enumerate()
+                .any(|(i, h)| h.step != i as u64 + 1)
+        {
+            return Err(TrainError::Checkpoint(format!(
+                "the history holds {} rows, not steps 1..={step}",
+                t.history.len()
+            )));
+        }
+        if t.params
+            .iter()
+            .chain(&t.adam.m)
+            .chain(&t.adam.v)
+            .any(|v| !v.is_finite())
+        {
+            return Err(bad("params or Adam moments (not finite)"));
+        }
         Ok(t)
     }
 }

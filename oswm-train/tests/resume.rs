@@ -218,3 +218,55 @@ fn a_non_finite_loss_stops_training_without_applying_the_step() {
     assert_eq!((t.adam.m.clone(), t.step), (adam.m, step));
     assert_eq!(t.history.len(), 1);
 }
+
+/// A checkpoint whose fields disagree (Adam's step count, the history, the step) is
+/// refused, not resumed into a run that silently differs.
+#[test]
+fn a_checkpoint_whose_fields_disagree_is_refused() {
+    let cfg = TrainConfig::from_toml(CONFIG).unwrap();
+    let dir = std::env::temp_dir().join(format!("oswm-ckpt-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let t = run(cfg.clone(), &dir, false, Some(3)).unwrap();
+    let bytes = t.checkpoint_bytes();
+    oswm_train::train::Trainer::from_checkpoint(cfg.clone(), &bytes).unwrap();
+    let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+    let (_, md) = safetensors::SafeTensors::read_metadata(&bytes).unwrap();
+    let meta: Vec<(String, String)> = md.metadata().clone().unwrap().into_iter().collect();
+    let tensors: Vec<_> = ["params", "adam_m", "adam_v", "history"]
+        .iter()
+        .map(|n| {
+            let v = st.tensor(n).unwrap();
+            (
+                n.to_string(),
+                v.dtype(),
+                v.shape().to_vec(),
+                v.data().to_vec(),
+            )
+        })
+        .collect();
+    let with = |key: &str, value: &str| {
+        let m: Vec<(String, String)> = meta
+            .iter()
+            .map(|(k, v)| {
+                (
+                    k.clone(),
+                    if k == key {
+                        value.to_string()
+                    } else {
+                        v.clone()
+                    },
+                )
+            })
+            .collect();
+        oswm_train::export::safetensors_bytes(&tensors, &m)
+    };
+    assert!(oswm_train::train::Trainer::from_checkpoint(cfg.clone(), &with("zzz", "0")).is_ok());
+    for (key, value) in [("adam_t", "2"), ("step", "2")] {
+        let r = oswm_train::train::Trainer::from_checkpoint(cfg.clone(), &with(key, value));
+        assert!(
+            matches!(r, Err(oswm_train::error::TrainError::Checkpoint(_))),
+            "{key} = {value} accepted"
+        );
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}

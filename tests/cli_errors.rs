@@ -273,3 +273,17 @@ fn non_utf8_input_and_zero_discrete_actions_are_named() {
     );
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn ppo_sizes_beyond_the_machine_are_refused_before_allocating() {
+    for (flag, value) in [("--steps", "1000000000000"), ("--n-steps", "10000000000")] {
+        let o = Command::new(env!("CARGO_BIN_EXE_oswm"))
+            .args(["solve", "CartPole-v0", flag, value])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{flag}: {err}");
+        assert!(err.contains("exceeds its limit"), "{err}");
+        assert_eq!(err.trim().lines().count(), 1, "{err}");
+    }
+}

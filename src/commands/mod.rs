@@ -202,6 +202,17 @@ impl PpoArgs {
         if self.n_steps == 0 || self.eval_every == 0 {
             return Err("--n-steps and --eval-every must be positive".into());
         }
+        // Sizes bound what PPO allocates (rollout buffers of n_steps, curves of
+        // steps / eval_every points): refused here, before any allocation.
+        for (flag, v, max) in [
+            ("--steps", self.steps.unwrap_or(0), 100_000_000),
+            ("--n-steps", self.n_steps, 1_000_000),
+            ("--past-end", self.past_end.unwrap_or(0), 10_000),
+        ] {
+            if v > max {
+                return Err(format!("{flag} {v} exceeds its limit {max}"));
+            }
+        }
         Ok(solve::Protocol {
             steps: self.steps,
             n_steps: self.n_steps,

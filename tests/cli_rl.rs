@@ -167,3 +167,28 @@ fn reward_map_draws_every_environment() {
     assert_eq!(o.status.code(), Some(1));
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// `--finetune` reaches the experiments: the reward map's model is fine-tuned on its
+/// context first (a couple of steps of the fixture model here).
+#[test]
+fn reward_map_takes_the_finetune_flags() {
+    let dir = std::env::temp_dir().join(format!("oswm-rm-ft-{}", std::process::id()));
+    let o = oswm(&[
+        "experiment",
+        "reward-map",
+        "--model",
+        "fixtures/tiny.safetensors",
+        "--envs",
+        "GridWorld",
+        "--finetune",
+        "--finetune-steps",
+        "2",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(err.contains("GridWorld: fine-tuned 2 steps"), "{err}");
+    assert!(dir.join("reward_map_GridWorld.png").exists());
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -415,6 +415,8 @@ enum ExperimentCommand {
         /// Seed of the context.
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        #[command(flatten)]
+        finetune: FinetuneArgs,
     },
     /// Table 3: the proxy loss of each context strategy, beside a least-squares fit.
     ProxyLoss {
@@ -435,6 +437,8 @@ enum ExperimentCommand {
         /// Seed.
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        #[command(flatten)]
+        finetune: FinetuneArgs,
     },
     /// Table 1: OSWM-PPO, PPO on the real environment and random, mean ± std over seeds.
     Table1 {
@@ -552,13 +556,20 @@ pub fn run(cli: Cli) -> Result<(), String> {
             Ok(())
         }
         Command::Experiment {
-            command: ExperimentCommand::RewardMap { common, envs, seed },
+            command:
+                ExperimentCommand::RewardMap {
+                    common,
+                    envs,
+                    seed,
+                    finetune,
+                },
         } => {
+            let finetune = finetune.checked(seed)?;
             let envs = names(&envs);
             let (m, out) = common.open("reward-map")?;
             crate::out!(
                 "{}",
-                crate::experiments::reward_map::run(&m.model, &envs, seed, &out)?
+                crate::experiments::reward_map::run(&m, &envs, seed, finetune.as_ref(), &out)?
             )?;
             Ok(())
         }
@@ -571,8 +582,10 @@ pub fn run(cli: Cli) -> Result<(), String> {
                     expert_steps,
                     ensemble,
                     seed,
+                    finetune,
                 },
         } => {
+            let finetune = finetune.checked(seed)?;
             let envs = env_names(envs.as_deref());
             for e in &envs {
                 oswm_env::make(e).map_err(|err| format!("{e}: {err}"))?;
@@ -581,12 +594,13 @@ pub fn run(cli: Cli) -> Result<(), String> {
             crate::out!(
                 "{}",
                 crate::experiments::proxy_loss::run(
-                    &m.model,
+                    &m,
                     &envs,
                     &experts,
                     expert_steps,
                     ensemble,
                     seed,
+                    finetune.as_ref(),
                     &out
                 )?
             )?;

@@ -278,14 +278,16 @@ pub fn expert(env: &str, dir: &Path, steps: usize, seed: u64) -> Result<Policy, 
 
 /// Runs the experiment into `out/proxy_loss.md`; returns the table.
 pub fn run(
-    model: &Model,
+    file: &crate::finetune::ModelFile,
     envs: &[String],
     experts: &Path,
     expert_steps: usize,
     ensemble_size: usize,
     seed: u64,
+    finetune: Option<&oswm_train::finetune::FinetuneOptions>,
     out: &Path,
 ) -> Result<String, String> {
+    let model = &file.model;
     std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
     let head = STRATEGIES
         .iter()
@@ -331,7 +333,10 @@ pub fn run(
         for (k, (name, strategy)) in STRATEGIES.into_iter().enumerate() {
             let mut e = oswm_env::make(env).map_err(|e| e.to_string())?;
             let ctx = collect_context(e.as_mut(), strategy, Some(&exp), 1000, (50, 0), &mut rng)?;
-            let (o, l, e) = proxy_losses(model, &ctx, &tests, ensemble_size, seed)?;
+            let label = format!("{env} {name}: ");
+            let tuned = file.for_context(&ctx, finetune, &label)?;
+            let m = tuned.as_ref().unwrap_or(model);
+            let (o, l, e) = proxy_losses(m, &ctx, &tests, ensemble_size, seed)?;
             crate::errln!(
                 "{env} {name}: OSWM {o:.3e}, least squares {l:.3e}, MLP ensemble {e:.3e}"
             );
@@ -367,6 +372,18 @@ pub fn run(
             table,
             "| {env} | {expert_return:.1} | {} | {paper} |",
             cells.join(" | ")
+        );
+    }
+    if let Some(f) = finetune {
+        let _ = writeln!(
+            table,
+            "\nOSWM here is fine-tuned on each context first (at most {} steps or {} s, lr \
+             {:e}, pull {}, trainable: {}).",
+            f.steps,
+            f.seconds,
+            f.lr,
+            f.l2_to_start,
+            f.trainable.name()
         );
     }
     let md = out.join("proxy_loss.md");

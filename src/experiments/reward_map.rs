@@ -30,7 +30,13 @@ fn real_reward(env: &mut dyn Env, s: &[f64], a: &[f32]) -> Result<f64, String> {
 
 /// Writes the maps for `name` into `out`; returns a line of summary (mean absolute gap
 /// between the maps).
-pub fn run_env(model: &Model, name: &str, seed: u64, out: &Path) -> Result<String, String> {
+pub fn run_env(
+    file: &crate::finetune::ModelFile,
+    name: &str,
+    seed: u64,
+    finetune: Option<&oswm_train::finetune::FinetuneOptions>,
+    out: &Path,
+) -> Result<String, String> {
     let mut env = oswm_env::make(name).map_err(|e| e.to_string())?;
     let mut rng = Rng::new(seed, &[0x3A9]);
     let tr = collect_context(
@@ -41,6 +47,8 @@ pub fn run_env(model: &Model, name: &str, seed: u64, out: &Path) -> Result<Strin
         (50, reference_past_end(name)),
         &mut rng,
     )?;
+    let tuned = file.for_context(&tr, finetune, &format!("{name}: "))?;
+    let model = tuned.as_ref().unwrap_or(&file.model);
     let ctx = Context::encode(model, &tr).map_err(|e| e.to_string())?;
     let mut ws = Workspace::new();
     let (mut gap, mut n) = (0.0, 0usize);
@@ -164,7 +172,13 @@ fn caption(name: &str) -> &'static str {
 
 /// Runs the maps for `envs` into `out`, with `reward_map.md` describing them; returns
 /// the summary.
-pub fn run(model: &Model, envs: &[String], seed: u64, out: &Path) -> Result<String, String> {
+pub fn run(
+    file: &crate::finetune::ModelFile,
+    envs: &[String],
+    seed: u64,
+    finetune: Option<&oswm_train::finetune::FinetuneOptions>,
+    out: &Path,
+) -> Result<String, String> {
     std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
     let mut s = String::new();
     let mut md = format!(
@@ -176,12 +190,24 @@ pub fn run(model: &Model, envs: &[String], seed: u64, out: &Path) -> Result<Stri
         out.display()
     );
     for e in envs {
-        let line = run_env(model, e, seed, out)?;
+        let line = run_env(file, e, seed, finetune, out)?;
         let _ = writeln!(s, "{line}");
         let _ = write!(
             md,
             "\n## {e}\n\n![{e}](reward_map_{e}.png)\n\n{}\n\n{line}.\n",
             caption(e)
+        );
+    }
+    if let Some(f) = finetune {
+        let _ = writeln!(
+            md,
+            "\nThe model is fine-tuned on each context first (at most {} steps or {} s, lr {:e}, \
+             pull {}, trainable: {}).",
+            f.steps,
+            f.seconds,
+            f.lr,
+            f.l2_to_start,
+            f.trainable.name()
         );
     }
     let path = out.join("reward_map.md");

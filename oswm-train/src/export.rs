@@ -155,30 +155,8 @@ pub fn from_safetensors(bytes: &[u8]) -> Result<(Network, Vec<f32>), crate::erro
             .tensor(&spec.name)
             .map_err(|e| TrainError::Checkpoint(format!("{}: {e}", spec.name)))?;
         let out = &mut params[net.offsets[i]..net.offsets[i] + spec.numel()];
-        let data = view.data();
-        match view.dtype() {
-            Dtype::F32 => {
-                for (o, c) in out.iter_mut().zip(data.chunks_exact(4)) {
-                    *o = f32::from_le_bytes([c[0], c[1], c[2], c[3]]);
-                }
-            }
-            Dtype::F16 => {
-                for (o, c) in out.iter_mut().zip(data.chunks_exact(2)) {
-                    *o = half::f16::from_le_bytes([c[0], c[1]]).to_f32();
-                }
-            }
-            Dtype::BF16 => {
-                for (o, c) in out.iter_mut().zip(data.chunks_exact(2)) {
-                    *o = half::bf16::from_le_bytes([c[0], c[1]]).to_f32();
-                }
-            }
-            other => {
-                return Err(TrainError::Checkpoint(format!(
-                    "{}: dtype {other:?}",
-                    spec.name
-                )))
-            }
-        }
+        oswm_infer::format::decode_f32(&spec.name, view.dtype(), view.data(), out)
+            .map_err(TrainError::Model)?;
     }
     Ok((net, params))
 }

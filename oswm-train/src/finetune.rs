@@ -287,18 +287,21 @@ pub fn finetune(
     };
     let started = Instant::now();
     let mut params = start.to_vec();
-    let mut best = (holdout_loss(&params).unwrap_or(f64::INFINITY), 0u64);
+    let start_loss = holdout_loss(&params);
+    let mut best = (start_loss.unwrap_or(f64::INFINITY), 0u64);
     let mut best_params = params.clone();
     let first = FinetuneRow {
         step: 0,
         train_loss: f64::NAN,
-        holdout_loss: holdout_loss(&params),
+        holdout_loss: start_loss,
         seconds: started.elapsed().as_secs_f64(),
     };
     progress(&first);
     let mut history = vec![first];
     let mut adam = AdamState::new(net.n_params);
     let mut grad = Gradients::default();
+    // [n_params] the gradient of the trained tensors only.
+    let mut masked = vec![0.0f32; net.n_params];
     let mut step = 0u64;
     while step < opts.steps && started.elapsed().as_secs_f64() < opts.seconds {
         let mut rng = Rng::new(opts.seed, &[1, step]);
@@ -315,7 +318,7 @@ pub fn finetune(
         if !loss.is_finite() {
             return Err(TrainError::NonFiniteLoss { step });
         }
-        let mut masked = vec![0.0f32; net.n_params];
+        masked.iter_mut().for_each(|g| *g = 0.0);
         for &(lo, hi) in &trained {
             masked[lo..hi].copy_from_slice(&grad.total[lo..hi]);
         }

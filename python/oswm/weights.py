@@ -1,0 +1,99 @@
+"""oswm's weight format from Python: safetensors files with ``oswm.*`` metadata.
+
+The engine defines the format (tensor names and shapes per configuration, the metadata
+keys, the version); :func:`tensor_layout` and :func:`metadata` ask it, so a writer in
+Python (the PyTorch trainer's exporter) cannot drift from the loader. :func:`save`
+writes a file atomically; :func:`read` reads any safetensors file of f32/f16 tensors.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import struct
+import tempfile
+from typing import Dict, List, Tuple, Union
+
+import numpy as np
+
+from . import _native
+
+__all__ = ["config_metadata", "metadata", "tensor_layout", "save", "read"]
+
+_DTYPES = {"F32": np.dtype("<f4"), "F16": np.dtype("<f2")}
+
+
+def config_metadata(config: dict) -> Dict[str, str]:
+    """``oswm.*`` metadata entries of a configuration dict shaped like
+    :attr:`oswm.Model.config` (nested ``encoder``/``decoder`` dicts)."""
+    def text(v) -> str:
+        return str(v).lower() if isinstance(v, bool) else str(v)
+
+    meta = {"oswm.format_version": str(_native.FORMAT_VERSION)}
+    for key, value in config.items():
+        if isinstance(value, dict):
+            for k, v in value.items():
+                meta[f"oswm.{key}_{k}"] = text(v)
+        else:
+            meta[f"oswm.{key}"] = text(value)
+    return meta
+
+
+def metadata(config: dict) -> Dict[str, str]:
+    """The metadata a weight file of ``config`` carries, validated by the engine."""
+    return dict(_native.model_metadata(config_metadata(config)))
+
+
+def tensor_layout(config: dict) -> List[Tuple[str, Tuple[int, ...]]]:
+    """Every tensor of the format for ``config``, in order, with its PyTorch shape."""
+    return [(name, tuple(shape)) for name, shape in _native.tensor_layout(config_metadata(config))]
+
+
+def save(path: Union[str, os.PathLike], tensors: Dict[str, np.ndarray], meta: Dict[str, str]) -> None:
+    """Writes ``tensors`` (float32) and ``meta`` as a safetensors file: to a temporary file
+    beside ``path``, then renamed over it, so a failed write leaves ``path`` as it was."""
+    header: dict = {"__metadata__": dict(meta)}
+    blobs, offset = [], 0
+    for name, value in tensors.items():
+        arr = np.ascontiguousarray(value, dtype="<f4")
+        blob = arr.tobytes()
+        header[name] = {"dtype": "F32", "shape": list(arr.shape), "data_offsets": [offset, offset + len(blob)]}
+        blobs.append(blob)
+        offset += len(blob)
+    head = json.dumps(header, separators=(",", ":")).encode()
+    head += b" " * (-len(head) % 8)
+    path = os.fspath(path)
+    fd, tmp = tempfile.mkstemp(prefix=os.path.basename(path) + ".tmp", dir=os.path.dirname(path) or ".")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(struct.pack("<Q", len(head)))
+            f.write(head)
+            for blob in blobs:
+                f.write(blob)
+        os.replace(tmp, path)
+    except BaseException:
+        os.unlink(tmp)
+        raise
+
+
+def read(path: Union[str, os.PathLike]) -> Tuple[Dict[str, np.ndarray], Dict[str, str]]:
+    """The tensors (as float32 arrays) and metadata of a safetensors file."""
+    with open(path, "rb") as f:
+        data = f.read()
+    if len(data) < 8:
+        raise ValueError(f"{os.fspath(path)}: not a safetensors file (shorter than 8 bytes)")
+    (n,) = struct.unpack("<Q", data[:8])
+    if n > len(data) - 8:
+        raise ValueError(f"{os.fspath(path)}: header length {n} exceeds the file")
+    header = json.loads(data[8 : 8 + n])
+    meta = header.pop("__metadata__", {}) or {}
+    body = memoryview(data)[8 + n :]
+    tensors = {}
+    for name, spec in header.items():
+        dtype = _DTYPES.get(spec["dtype"])
+        if dtype is None:
+            raise ValueError(f"{os.fspath(path)}: tensor {name}: unsupported dtype {spec['dtype']}")
+        start, end = spec["data_offsets"]
+        arr = np.frombuffer(body[start:end], dtype=dtype).reshape(spec["shape"])
+        tensors[name] = arr.astype(np.float32)
+    return tensors, meta

@@ -363,6 +363,32 @@ impl TrainConfig {
         toml::to_string(self).expect("a TrainConfig always serialises")
     }
 
+    /// The prior batch that update `step` (0-based) trains on: the same for any trainer
+    /// of this configuration (the PyTorch one in `python/` draws it through here too).
+    pub fn training_batch(&self, target: Target, step: u64) -> Batch {
+        sample_batch(&self.prior, target, self.seed, &[step], self.batch_size)
+    }
+
+    /// The eval position of update `step`: where its sequences split into context and
+    /// queries ([`sample_eval_pos`] on the step's own random stream).
+    pub fn eval_pos(&self, step: u64) -> usize {
+        sample_eval_pos(
+            self.prior.seq_len,
+            &mut Rng::new(self.seed, &[POS_STREAM, step]),
+        )
+    }
+
+    /// The fixed held-out prior batch of the validation loss (at [`validation_eval_pos`]).
+    pub fn validation_batch(&self, target: Target) -> Batch {
+        sample_batch(
+            &self.prior,
+            target,
+            self.seed,
+            &[VAL_STREAM],
+            self.val_batch_size,
+        )
+    }
+
     /// The optimiser.
     pub fn adamw(&self) -> AdamW {
         AdamW {
@@ -495,13 +521,7 @@ impl Trainer {
         let net = Network::new(mc);
         let params = init_params(&net, Init::Reference, config.seed);
         let adam = AdamState::new(net.n_params);
-        let val_batch = sample_batch(
-            &config.prior,
-            mc.target,
-            config.seed,
-            &[VAL_STREAM],
-            config.val_batch_size,
-        );
+        let val_batch = config.validation_batch(mc.target);
         Ok(Trainer {
             config,
             net,
@@ -523,17 +543,8 @@ impl Trainer {
     /// error and leaves the parameters and the optimiser as they were.
     pub fn train_step(&mut self, grad: &mut Gradients) -> Result<HistoryRow, TrainError> {
         let c = &self.config;
-        let batch = sample_batch(
-            &c.prior,
-            self.net.config.target,
-            c.seed,
-            &[self.step],
-            c.batch_size,
-        );
-        let pos = sample_eval_pos(
-            c.prior.seq_len,
-            &mut Rng::new(c.seed, &[POS_STREAM, self.step]),
-        );
+        let batch = c.training_batch(self.net.config.target, self.step);
+        let pos = c.eval_pos(self.step);
         let loss = batch_loss(&self.net, &self.params, &batch, pos, Some(grad));
         if !loss.is_finite() {
             return Err(TrainError::NonFiniteLoss { step: self.step });
@@ -708,6 +719,33 @@ impl RunDir {
     pub fn model(&self) -> PathBuf {
         self.dir.join("model.safetensors")
     }
+    /// Removes the temporary files that a killed trainer's [`write_atomic`] left beside
+    /// the run's outputs (`.NAME.tmpPID`). One trainer owns a run directory at a time,
+    /// so none of them can belong to a live write.
+    fn remove_stale_temporaries(&self) {
+        let names = [
+            "checkpoint.safetensors",
+            "model.safetensors",
+            "loss.csv",
+            "loss.png",
+            "config.toml",
+        ];
+        let Ok(entries) = std::fs::read_dir(&self.dir) else {
+            return;
+        };
+        for entry in entries.flatten() {
+            let file = entry.file_name();
+            let file = file.to_string_lossy();
+            let stale = names.iter().any(|n| {
+                file.strip_prefix(&format!(".{n}.tmp"))
+                    .is_some_and(|pid| !pid.is_empty() && pid.bytes().all(|b| b.is_ascii_digit()))
+            });
+            if stale {
+                let _ = std::fs::remove_file(entry.path());
+            }
+        }
+    }
+
     /// Loss curve CSV path.
     pub fn loss_csv(&self) -> PathBuf {
         self.dir.join("loss.csv")
@@ -755,6 +793,7 @@ pub fn run(
         dir: out.to_path_buf(),
     };
     std::fs::create_dir_all(out).map_err(TrainError::io(out))?;
+    run.remove_stale_temporaries();
     let mut t = if resume && run.checkpoint().exists() {
         let bytes = std::fs::read(run.checkpoint()).map_err(TrainError::io(run.checkpoint()))?;
         let t = Trainer::from_checkpoint(config, &bytes)?;

@@ -18,7 +18,7 @@ import numpy as np
 
 from . import _native
 
-__all__ = ["config_metadata", "metadata", "tensor_layout", "save", "read"]
+__all__ = ["config_metadata", "metadata", "tensor_layout", "save", "read", "parse"]
 
 _DTYPES = {"F32": np.dtype("<f4"), "F16": np.dtype("<f2")}
 
@@ -80,11 +80,19 @@ def read(path: Union[str, os.PathLike]) -> Tuple[Dict[str, np.ndarray], Dict[str
     """The tensors (as float32 arrays) and metadata of a safetensors file."""
     with open(path, "rb") as f:
         data = f.read()
+    try:
+        return parse(data)
+    except ValueError as e:
+        raise ValueError(f"{os.fspath(path)}: {e}") from None
+
+
+def parse(data: bytes) -> Tuple[Dict[str, np.ndarray], Dict[str, str]]:
+    """The tensors (as float32 arrays) and metadata of a safetensors file's bytes."""
     if len(data) < 8:
-        raise ValueError(f"{os.fspath(path)}: not a safetensors file (shorter than 8 bytes)")
+        raise ValueError("not a safetensors file (shorter than 8 bytes)")
     (n,) = struct.unpack("<Q", data[:8])
     if n > len(data) - 8:
-        raise ValueError(f"{os.fspath(path)}: header length {n} exceeds the file")
+        raise ValueError(f"header length {n} exceeds the file")
     header = json.loads(data[8 : 8 + n])
     meta = header.pop("__metadata__", {}) or {}
     body = memoryview(data)[8 + n :]
@@ -92,7 +100,7 @@ def read(path: Union[str, os.PathLike]) -> Tuple[Dict[str, np.ndarray], Dict[str
     for name, spec in header.items():
         dtype = _DTYPES.get(spec["dtype"])
         if dtype is None:
-            raise ValueError(f"{os.fspath(path)}: tensor {name}: unsupported dtype {spec['dtype']}")
+            raise ValueError(f"tensor {name}: unsupported dtype {spec['dtype']}")
         start, end = spec["data_offsets"]
         arr = np.frombuffer(body[start:end], dtype=dtype).reshape(spec["shape"])
         tensors[name] = arr.astype(np.float32)

@@ -12,8 +12,10 @@ use oswm_infer::{
     ActionSpace, BranchConfig, Context, ContextEnsemble, EnsemblePrediction, EnsembleWorkspace,
     Model, Resample, Target, Transitions, Workspace,
 };
-use oswm_train::prior::{sample_batch, PriorConfig};
+use oswm_train::export::{to_safetensors, ExportDtype};
+use oswm_train::prior::{sample_batch, Batch, PriorConfig};
 use oswm_train::rng::Rng;
+use oswm_train::train::{validation_eval_pos, TrainConfig, Trainer};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::{PyByteArray, PyDict};
@@ -456,11 +458,82 @@ fn prior_sample<'py>(
         }
     }
     let b = py.detach(|| sample_batch(&cfg, target, seed, &[], batch));
+    batch_out(py, &b)
+}
+
+fn batch_out<'py>(py: Python<'py>, b: &Batch) -> PyResult<PriorBatch<'py>> {
     Ok((
         bytearray(py, &b.x)?,
         bytearray(py, &b.y)?,
         (b.size, b.seq_len, b.features),
     ))
+}
+
+/// What the Rust trainer draws for a training configuration, step by step: its batches,
+/// eval positions, learning rates, validation batch and initial weights. The PyTorch
+/// trainer (`oswm.torch_train`) trains on exactly these, so the two trainers differ only
+/// in their arithmetic.
+#[pyclass(name = "TrainPlan", module = "oswm._native", frozen)]
+struct PyTrainPlan {
+    config: TrainConfig,
+    target: Target,
+}
+
+#[pymethods]
+impl PyTrainPlan {
+    /// Parses and validates a training configuration (the TOML `oswm train` reads).
+    #[new]
+    fn new(toml_text: &str) -> PyResult<Self> {
+        let config = TrainConfig::from_toml(toml_text).map_err(value_error)?;
+        let target = config
+            .model
+            .to_config(&config.prior)
+            .map_err(value_error)?
+            .target;
+        Ok(PyTrainPlan { config, target })
+    }
+
+    /// The configuration with every default filled in, as JSON.
+    fn config_json(&self) -> PyResult<String> {
+        serde_json::to_string(&self.config).map_err(value_error)
+    }
+
+    /// The batch update `step` trains on.
+    fn training_batch<'py>(&self, py: Python<'py>, step: u64) -> PyResult<PriorBatch<'py>> {
+        let b = py.detach(|| self.config.training_batch(self.target, step));
+        batch_out(py, &b)
+    }
+
+    /// The eval position of update `step`.
+    fn eval_pos(&self, step: u64) -> usize {
+        self.config.eval_pos(step)
+    }
+
+    /// The learning rate of update `step`.
+    fn learning_rate(&self, step: u64) -> f64 {
+        self.config.learning_rate(step)
+    }
+
+    /// The fixed validation batch.
+    fn validation_batch<'py>(&self, py: Python<'py>) -> PyResult<PriorBatch<'py>> {
+        let b = py.detach(|| self.config.validation_batch(self.target));
+        batch_out(py, &b)
+    }
+
+    /// Where the validation batch splits into context and queries.
+    fn validation_eval_pos(&self) -> usize {
+        validation_eval_pos(self.config.prior.seq_len)
+    }
+
+    /// The initial weights of a fresh run, as a weight file's bytes.
+    fn initial_model(&self, py: Python<'_>) -> PyResult<Vec<u8>> {
+        let config = self.config.clone();
+        py.detach(|| {
+            let t = Trainer::new(config)?;
+            Ok(to_safetensors(&t.net, &t.params, ExportDtype::F32))
+        })
+        .map_err(|e: oswm_train::error::TrainError| value_error(e))
+    }
 }
 
 /// Reads a configuration from `oswm.*` metadata entries and validates it.
@@ -497,6 +570,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyTransitions>()?;
     m.add_class::<PyContext>()?;
     m.add_class::<PyContextEnsemble>()?;
+    m.add_class::<PyTrainPlan>()?;
     m.add_function(wrap_pyfunction!(prior_default_config, m)?)?;
     m.add_function(wrap_pyfunction!(prior_config_from_toml, m)?)?;
     m.add_function(wrap_pyfunction!(prior_sample, m)?)?;

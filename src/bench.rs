@@ -108,6 +108,10 @@ pub struct Report {
     pub params: usize,
     /// Seconds to encode the context.
     pub encode_s: f64,
+    /// Seconds to load that context from its snapshot (validation included).
+    pub snapshot_load_s: f64,
+    /// Bytes of the snapshot.
+    pub snapshot_bytes: usize,
     /// Seconds of a batch-1 cached step.
     pub step1_s: f64,
     /// Queries per second at batch 8.
@@ -132,6 +136,10 @@ pub fn measure(name: &str, model: &Model, naive_reps: usize) -> Report {
         ctx = Some(Context::encode(model, &tr).expect("valid context"))
     });
     let ctx = ctx.expect("encoded");
+    let snapshot = ctx.to_snapshot();
+    let snapshot_load_s = median_seconds(3, || {
+        Context::from_snapshot(model, &snapshot).expect("its own snapshot");
+    });
     let q = transitions(64, 2);
     let states: Vec<f32> = (0..64).flat_map(|i| q.state(i).to_vec()).collect();
     let actions: Vec<f32> = (0..64).flat_map(|i| q.action(i).to_vec()).collect();
@@ -167,6 +175,8 @@ pub fn measure(name: &str, model: &Model, naive_reps: usize) -> Report {
         name: name.to_string(),
         params: model.config.parameter_count(),
         encode_s,
+        snapshot_load_s,
+        snapshot_bytes: snapshot.len(),
         step1_s,
         qps8,
         qps64: 64.0 / t64,
@@ -182,6 +192,7 @@ pub fn format(r: &Report, peak: f64) -> String {
     format!(
         "{name}: {params} parameters, context {CONTEXT} transitions, 1 thread\n\
          \x20 context encoding        {enc:>10.2} ms\n\
+         \x20 snapshot load           {snap:>10.2} ms   ({snap_mb:.1} MB; encoding is {snap_x:.0}x slower)\n\
          \x20 cached step, batch 1    {s1:>10.1} us\n\
          \x20 cached, batch 8         {q8:>10.0} queries/s\n\
          \x20 cached, batch 64        {q64:>10.0} queries/s\n\
@@ -191,6 +202,9 @@ pub fn format(r: &Report, peak: f64) -> String {
         name = r.name,
         params = r.params,
         enc = r.encode_s * 1e3,
+        snap = r.snapshot_load_s * 1e3,
+        snap_mb = r.snapshot_bytes as f64 / 1e6,
+        snap_x = r.encode_s / r.snapshot_load_s,
         s1 = r.step1_s * 1e6,
         q8 = r.qps8,
         q64 = r.qps64,
@@ -203,6 +217,29 @@ pub fn format(r: &Report, peak: f64) -> String {
         pk = peak / 1e9,
         pct = 100.0 * r.flops64 / peak,
     )
+}
+
+/// Context encoding at each size of `sizes` (transitions): its time and the most heap
+/// bytes it held at once (needs [`crate::memory::PeakAlloc`] as the global allocator, as
+/// the `oswm` binary has), against the key/value cache it keeps.
+pub fn encode_lines(model: &Model, sizes: &[usize]) -> Result<String, String> {
+    let mut out = String::from(
+        "context encoding against context size (1 thread; peak = heap bytes held at once):\n",
+    );
+    for &n in sizes {
+        let tr = transitions(n, 11);
+        let start = Instant::now();
+        let (ctx, peak) = crate::memory::peak_bytes_of(|| Context::encode(model, &tr));
+        let seconds = start.elapsed().as_secs_f64();
+        let ctx = ctx.map_err(|e| format!("encoding {n} transitions: {e}"))?;
+        out.push_str(&format!(
+            "  {n:>7} transitions  {seconds:>9.3} s   peak {:>9.1} MB   key/value cache {:>9.1} MB   {:.0} bytes a transition\n",
+            peak as f64 / 1e6,
+            ctx.cache_bytes() as f64 / 1e6,
+            peak as f64 / n as f64,
+        ));
+    }
+    Ok(out)
 }
 
 /// The context ensemble's cost on one thread: for each member count, the encoding time,

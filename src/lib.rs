@@ -7,5 +7,6 @@ pub mod csv;
 pub mod experiments;
 pub mod expert;
 pub mod finetune;
+pub mod memory;
 pub mod output;
 pub mod world_model;

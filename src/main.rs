@@ -2,6 +2,10 @@
 
 use clap::Parser;
 
+// Counts heap bytes for `oswm bench`'s memory figures.
+#[global_allocator]
+static ALLOCATOR: oswm::memory::PeakAlloc = oswm::memory::PeakAlloc;
+
 fn main() {
     let cli = oswm::commands::Cli::parse();
     if let Err(e) = oswm::commands::run(cli) {

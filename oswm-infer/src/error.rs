@@ -61,6 +61,8 @@ pub enum Error {
     EnsembleSize(usize),
     /// A planner's settings or action space are out of range (the message says which).
     BadPlan(&'static str),
+    /// A context snapshot is malformed or does not fit the model (the message says how).
+    Snapshot(&'static str),
 }
 
 impl fmt::Display for Error {
@@ -123,6 +125,7 @@ impl fmt::Display for Error {
             Error::NotReset => write!(f, "simulator must be reset before stepping"),
             Error::NoEpisodeStarts => write!(f, "context holds no episode start"),
             Error::BadPlan(m) => write!(f, "planner: {m}"),
+            Error::Snapshot(m) => write!(f, "context snapshot: {m}"),
             Error::EnsembleSize(k) => {
                 write!(f, "a context ensemble needs 1 to 64 members, not {k}")
             }

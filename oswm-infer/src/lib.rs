@@ -28,6 +28,7 @@ pub mod normalisation;
 pub mod plan;
 pub mod query;
 pub mod simulator;
+pub mod snapshot;
 
 pub use config::{Activation, BranchConfig, ModelConfig, Target, FORMAT_VERSION};
 pub use context::{ActionSpace, Context, Transitions};

@@ -7,7 +7,7 @@ use oswm_train::network::Network;
 use oswm_train::params::{init_params, Init};
 use std::path::Path;
 
-pub fn run(model: &Path, no_paper: bool) -> Result<(), String> {
+pub fn run(model: &Path, no_paper: bool, encode_sizes: &[usize]) -> Result<(), String> {
     // One thread throughout: the engine is single-threaded and so is the peak probe.
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(1)
@@ -53,6 +53,9 @@ pub fn run(model: &Path, no_paper: bool) -> Result<(), String> {
             p.encode_s / r.encode_s
         )?;
         crate::out!("\n{}", crate::bench::ensemble_lines(&m, &[1, 4, 8])?)?;
+        if !encode_sizes.is_empty() {
+            crate::out!("\n{}", crate::bench::encode_lines(&m, encode_sizes)?)?;
+        }
         Ok(())
     })
 }

@@ -36,8 +36,15 @@ enum Command {
         #[arg(long)]
         model: PathBuf,
         /// Context CSV: s0..s{n-1}, a0..a{m-1}, ns0..ns{n-1}, r.
+        #[arg(
+            long,
+            required_unless_present = "snapshot",
+            conflicts_with = "snapshot"
+        )]
+        context: Option<PathBuf>,
+        /// An encoded context (`oswm encode`) instead of a context CSV.
         #[arg(long)]
-        context: PathBuf,
+        snapshot: Option<PathBuf>,
         /// Queries CSV: s0..s{n-1}, a0..a{m-1}.
         #[arg(long)]
         queries: PathBuf,
@@ -45,8 +52,24 @@ enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
         /// Number of discrete actions, if the single action column holds an index.
+        #[arg(long, conflicts_with = "snapshot")]
+        discrete: Option<usize>,
+    },
+    /// Encode a context CSV once and save it as a snapshot (the keys and values of every
+    /// layer), for `oswm predict --snapshot` and for devices that cannot encode.
+    Encode {
+        /// Model file.
+        #[arg(long)]
+        model: PathBuf,
+        /// Context CSV: s0..s{n-1}, a0..a{m-1}, ns0..ns{n-1}, r.
+        #[arg(long)]
+        context: PathBuf,
+        /// Number of discrete actions, if the single action column holds an index.
         #[arg(long)]
         discrete: Option<usize>,
+        /// Snapshot file to write.
+        #[arg(long)]
+        out: PathBuf,
     },
     /// Train a model on the synthetic prior.
     Train {
@@ -72,6 +95,10 @@ enum Command {
         /// Skip the paper-size model.
         #[arg(long)]
         no_paper: bool,
+        /// Context sizes (transitions) to time the encoding at, with its peak memory;
+        /// empty to skip.
+        #[arg(long, value_delimiter = ',', default_value = "1000,10000,100000")]
+        encode_sizes: Vec<usize>,
     },
     /// Train PPO inside OSWM from 1,000 real random transitions and report the real
     /// return of the best checkpoint (the paper's loop for one environment and seed).
@@ -478,10 +505,24 @@ pub fn run(cli: Cli) -> Result<(), String> {
         Command::Predict {
             model,
             context,
+            snapshot,
             queries,
             out,
             discrete,
-        } => predict::run(&model, &context, &queries, out.as_deref(), discrete),
+        } => {
+            let source = match (context, snapshot) {
+                (_, Some(p)) => predict::ContextSource::Snapshot(p),
+                (Some(p), None) => predict::ContextSource::Csv(p, discrete),
+                (None, None) => return Err("--context or --snapshot is required".into()),
+            };
+            predict::run(&model, &source, &queries, out.as_deref())
+        }
+        Command::Encode {
+            model,
+            context,
+            discrete,
+            out,
+        } => predict::encode(&model, &context, discrete, &out),
         Command::Train {
             config,
             out,
@@ -489,7 +530,19 @@ pub fn run(cli: Cli) -> Result<(), String> {
             max_steps,
         } => train::run(&config, &out, resume, max_steps),
         Command::Prior { command } => prior::run(command),
-        Command::Bench { model, no_paper } => bench::run(&model, no_paper),
+        Command::Bench {
+            model,
+            no_paper,
+            encode_sizes,
+        } => {
+            if let Some(n) = encode_sizes
+                .iter()
+                .find(|&&n| !(2..=1_000_000).contains(&n))
+            {
+                return Err(format!("--encode-sizes: {n} is outside 2..=1000000"));
+            }
+            bench::run(&model, no_paper, &encode_sizes)
+        }
         Command::Env {
             command: EnvCommand::Replay { env: name },
         } => env::replay(&name),

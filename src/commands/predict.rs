@@ -1,27 +1,61 @@
-//! `oswm predict`: a context CSV and a queries CSV in, predictions out.
+//! `oswm predict`: a context (CSV, or a snapshot) and a queries CSV in, predictions out;
+//! `oswm encode`: a context CSV in, its snapshot out.
 
 use crate::csv;
-use oswm_infer::{ActionSpace, Context, Transitions, Workspace};
-use std::path::Path;
+use oswm_infer::{ActionSpace, Context, Model, Transitions, Workspace};
+use std::path::{Path, PathBuf};
 
-pub fn run(
-    model: &Path,
-    context: &Path,
-    queries: &Path,
-    out: Option<&Path>,
-    discrete: Option<usize>,
-) -> Result<(), String> {
-    let model = super::load_model(model)?;
+/// Where `oswm predict` gets its context.
+#[derive(Debug, Clone)]
+pub enum ContextSource {
+    /// A context CSV, with the number of discrete actions if its action is an index.
+    Csv(PathBuf, Option<usize>),
+    /// A snapshot written by `oswm encode`.
+    Snapshot(PathBuf),
+}
+
+/// Encodes a context CSV, its errors named by file, line and column.
+fn encode_csv(model: &Model, context: &Path, discrete: Option<usize>) -> Result<Context, String> {
     let tr = read_context(context, discrete)?;
     let cname = context.display().to_string();
-    let n = tr.state_dims();
-    let m = tr.action_space().dims();
-    let ctx = Context::encode(&model, &tr).map_err(|e| match e {
+    Context::encode(model, &tr).map_err(|e| match e {
         // The header says how many dims; too few rows end where a row is missing.
         oswm_infer::Error::DimsOutOfRange { .. } => format!("{cname}:1:1: {e}"),
         oswm_infer::Error::ContextTooSmall(n) => format!("{cname}:{}:1: {e}", n + 2),
         _ => format!("{cname}: {e}"),
-    })?;
+    })
+}
+
+/// `oswm encode`: writes the snapshot of a context CSV encoded by `model`.
+pub fn encode(
+    model: &Path,
+    context: &Path,
+    discrete: Option<usize>,
+    out: &Path,
+) -> Result<(), String> {
+    let model = super::load_model(model)?;
+    let ctx = encode_csv(&model, context, discrete)?;
+    oswm_train::export::write_atomic(out, &ctx.to_snapshot())
+        .map_err(|e| format!("{}: {e}", out.display()))
+}
+
+pub fn run(
+    model: &Path,
+    source: &ContextSource,
+    queries: &Path,
+    out: Option<&Path>,
+) -> Result<(), String> {
+    let model = super::load_model(model)?;
+    let ctx = match source {
+        ContextSource::Csv(path, discrete) => encode_csv(&model, path, *discrete)?,
+        ContextSource::Snapshot(path) => {
+            let bytes = super::read(path)?;
+            Context::from_snapshot(&model, &bytes)
+                .map_err(|e| format!("{}: {e}", path.display()))?
+        }
+    };
+    let n = ctx.state_dims();
+    let m = ctx.action_space().dims();
 
     let qname = queries.display().to_string();
     let q = csv::read(queries)?;

@@ -1,0 +1,191 @@
+//! Context snapshots: a saved and loaded context predicts what the fresh encoding does,
+//! bit for bit; a snapshot of another model, or a damaged one, is a typed error, never a
+//! panic (a property test over mutated snapshots).
+
+use oswm::csv;
+use oswm_infer::snapshot::MAGIC;
+use oswm_infer::{predict_naive, ActionSpace, Context, Error, Model, Transitions, Workspace};
+use proptest::prelude::*;
+use std::path::Path;
+use std::process::Command;
+
+fn fixture(name: &str) -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("fixtures")
+        .join(name)
+}
+
+fn model(name: &str) -> Model {
+    Model::from_safetensors(&std::fs::read(fixture(name)).unwrap()).unwrap()
+}
+
+fn context(model: &Model, discrete: bool) -> Context {
+    let t = csv::read(&fixture("context.csv")).unwrap();
+    let space = if discrete {
+        ActionSpace::Discrete { n: 3 }
+    } else {
+        ActionSpace::Continuous { dims: 1 }
+    };
+    let mut tr = Transitions::new(3, space).unwrap();
+    for (i, r) in t.rows.iter().enumerate() {
+        let a = if discrete { [(i % 3) as f32] } else { [r[3]] };
+        tr.push(&r[0..3], &a, &r[4..7], r[7], i % 16 == 0).unwrap();
+    }
+    Context::encode(model, &tr).unwrap()
+}
+
+/// Next states and rewards of the fixture queries, cached path and naive oracle.
+fn predictions(model: &Model, ctx: &Context) -> (Vec<f32>, Vec<f32>) {
+    let q = csv::read(&fixture("queries.csv")).unwrap();
+    let s: Vec<f32> = q.rows.iter().flat_map(|r| r[..3].to_vec()).collect();
+    let a: Vec<f32> = match ctx.action_space() {
+        ActionSpace::Discrete { .. } => (0..q.rows.len()).map(|i| (i % 3) as f32).collect(),
+        _ => q.rows.iter().map(|r| r[3]).collect(),
+    };
+    let b = a.len();
+    let (mut ns, mut r) = (vec![0.0; 3 * b], vec![0.0; b]);
+    Workspace::new()
+        .predict(model, ctx, &s, &a, &mut ns, &mut r)
+        .unwrap();
+    let (mut ns2, mut r2) = (vec![0.0; 3 * b], vec![0.0; b]);
+    predict_naive(model, ctx, &s, &a, &mut ns2, &mut r2).unwrap();
+    ns.extend(ns2);
+    r.extend(r2);
+    (ns, r)
+}
+
+#[test]
+fn a_loaded_snapshot_predicts_the_fresh_encodings_bits() {
+    for (name, discrete) in [
+        ("tiny.safetensors", false),
+        ("tiny-f16.safetensors", false),
+        ("tiny-delta.safetensors", false),
+        ("tiny.safetensors", true),
+    ] {
+        let m = model(name);
+        let fresh = context(&m, discrete);
+        let bytes = fresh.to_snapshot();
+        assert_eq!(bytes[..8], MAGIC);
+        let loaded = Context::from_snapshot(&m, &bytes).unwrap();
+        assert_eq!(loaded.len(), fresh.len());
+        assert_eq!(loaded.action_space(), fresh.action_space());
+        assert_eq!(loaded.episode_start_count(), fresh.episode_start_count());
+        assert_eq!(loaded.cache_bytes(), fresh.cache_bytes());
+        let (a, b) = (predictions(&m, &fresh), predictions(&m, &loaded));
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&a.0), bits(&b.0), "{name}: next states differ");
+        assert_eq!(bits(&a.1), bits(&b.1), "{name}: rewards differ");
+        assert_eq!(
+            loaded.to_snapshot(),
+            bytes,
+            "{name}: the snapshot does not round-trip"
+        );
+    }
+}
+
+#[test]
+fn a_snapshot_of_another_model_is_refused() {
+    let bytes = context(&model("tiny.safetensors"), false).to_snapshot();
+    for other in ["tiny-delta.safetensors", "tiny-f16.safetensors"] {
+        let e = Context::from_snapshot(&model(other), &bytes).unwrap_err();
+        assert!(matches!(e, Error::ContextModelMismatch), "{other}: {e}");
+    }
+}
+
+#[test]
+fn every_truncation_is_an_error() {
+    let m = model("tiny-f16.safetensors");
+    let bytes = context(&m, false).to_snapshot();
+    for len in 0..bytes.len() {
+        let e = Context::from_snapshot(&m, &bytes[..len]);
+        assert!(
+            e.is_err(),
+            "a snapshot cut to {len} of {} bytes loaded",
+            bytes.len()
+        );
+    }
+    let mut bad = bytes.clone();
+    bad[0] = b'X';
+    assert!(matches!(
+        Context::from_snapshot(&m, &bad),
+        Err(Error::Snapshot(_))
+    ));
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 3000, ..ProptestConfig::default() })]
+
+    /// Up to 8 bytes overwritten anywhere: loading returns (an error or a context whose
+    /// predictions are finite or a typed error), never a panic.
+    #[test]
+    fn mutated_snapshots_never_panic(
+        edits in proptest::collection::vec((any::<prop::sample::Index>(), any::<u8>()), 1..8),
+        f16 in any::<bool>(),
+    ) {
+        let m = model(if f16 { "tiny-f16.safetensors" } else { "tiny.safetensors" });
+        let mut bytes = context(&m, false).to_snapshot();
+        for (at, v) in edits {
+            let i = at.index(bytes.len());
+            bytes[i] = v;
+        }
+        if let Ok(ctx) = Context::from_snapshot(&m, &bytes) {
+            let (s, a) = ([0.1f32, -0.2, 0.3], [0.5f32]);
+            let (mut ns, mut r) = ([0.0f32; 3], [0.0f32]);
+            if Workspace::new().predict(&m, &ctx, &s, &a, &mut ns, &mut r).is_ok() {
+                prop_assert!(ns.iter().chain(&r).all(|v| v.is_finite()));
+            }
+        }
+    }
+}
+
+#[test]
+fn the_cli_encodes_and_predicts_from_a_snapshot() {
+    let dir = std::env::temp_dir().join(format!("oswm-snapshot-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let snap = dir.join("c.snapshot");
+    let oswm = |args: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_oswm"))
+            .args(args)
+            .output()
+            .unwrap()
+    };
+    let (m, c, q) = (
+        fixture("tiny-f16.safetensors"),
+        fixture("context.csv"),
+        fixture("queries.csv"),
+    );
+    let (m, c, q, s) = (
+        m.to_str().unwrap(),
+        c.to_str().unwrap(),
+        q.to_str().unwrap(),
+        snap.to_str().unwrap(),
+    );
+    let o = oswm(&["encode", "--model", m, "--context", c, "--out", s]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let fresh = oswm(&["predict", "--model", m, "--context", c, "--queries", q]);
+    let loaded = oswm(&["predict", "--model", m, "--snapshot", s, "--queries", q]);
+    assert!(
+        loaded.status.success(),
+        "{}",
+        String::from_utf8_lossy(&loaded.stderr)
+    );
+    assert_eq!(fresh.stdout, loaded.stdout);
+    let other = fixture("tiny.safetensors");
+    let o = oswm(&[
+        "predict",
+        "--model",
+        other.to_str().unwrap(),
+        "--snapshot",
+        s,
+        "--queries",
+        q,
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("c.snapshot") && err.contains("different model"),
+        "{err}"
+    );
+    assert_eq!(err.lines().count(), 1);
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -10,6 +10,7 @@ static GLOBAL: PeakAlloc = PeakAlloc;
 
 #[test]
 fn encoding_eight_thousand_transitions_needs_memory_linear_in_their_count() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let bytes = std::fs::read(concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/fixtures/tiny.safetensors"
@@ -34,4 +35,102 @@ fn encoding_eight_thousand_transitions_needs_memory_linear_in_their_count() {
         peak as f64 / 1e6
     );
     assert!(ctx.cache_bytes() > 0);
+}
+
+/// Tests here read the process-wide counters: one at a time.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn random_model_bytes(half: bool) -> Vec<u8> {
+    use oswm_infer::config::{Activation, BranchConfig, ModelConfig, Target};
+    use oswm_train::export::{to_safetensors, ExportDtype};
+    use oswm_train::network::Network;
+    use oswm_train::params::{init_params, Init};
+    let branch = |width, depth, activation, bias| BranchConfig {
+        width,
+        depth,
+        activation,
+        bias,
+        residual: true,
+    };
+    let config = ModelConfig {
+        max_state_dims: 11,
+        max_action_dims: 3,
+        emsize: 96,
+        nhead: 4,
+        nlayers: 3,
+        nhid: 160,
+        layer_norm_eps: 1e-5,
+        encoder: branch(72, 2, Activation::Gelu, true),
+        decoder: branch(40, 2, Activation::Sigmoid, false),
+        target: Target::Delta,
+    };
+    let net = Network::new(config);
+    let p = init_params(&net, Init::NonZero, 5);
+    let dtype = if half {
+        ExportDtype::F16
+    } else {
+        ExportDtype::F32
+    };
+    to_safetensors(&net, &p, dtype)
+}
+
+#[test]
+fn the_memory_budget_is_what_the_allocator_measures() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let (n, b) = (700, 5);
+    for half in [false, true] {
+        let bytes = random_model_bytes(half);
+        let before = oswm::memory::live_bytes();
+        let model = Model::from_safetensors(&bytes).unwrap();
+        let weights = oswm::memory::live_bytes() - before;
+        let budget = oswm_infer::budget(&model.config, model.half_cache, n, b);
+        assert_eq!(model.half_cache, half);
+        // The few bytes of layer lists and names beside the tensors: under 0.5 %.
+        // Beside the tensors the model keeps a few small lists (about 3 KB here); the
+        // harness's own thread may allocate meanwhile, hence the absolute slack.
+        assert!(
+            weights >= budget.weights && weights - budget.weights <= 16 << 10,
+            "weights: the allocator measured {weights} bytes, the budget says {}",
+            budget.weights
+        );
+        let mut tr = Transitions::new(4, ActionSpace::Discrete { n: 2 }).unwrap();
+        for i in 0..n {
+            let s = [
+                (i as f32 * 0.3).sin(),
+                (i as f32 * 0.7).cos(),
+                0.1,
+                i as f32 / n as f32,
+            ];
+            let ns = [s[0] + 0.01, s[1] * 0.99, 0.1, s[3]];
+            tr.push(&s, &[(i % 2) as f32], &ns, 1.0, i % 40 == 0)
+                .unwrap();
+        }
+        let before = oswm::memory::live_bytes();
+        let (ctx, peak) = peak_bytes_of(|| Context::encode(&model, &tr).unwrap());
+        let kept = oswm::memory::live_bytes() - before;
+        assert_eq!(ctx.cache_bytes(), budget.cache, "the cache is exact");
+        // The context's rows and statistics are exact; its episode starts take at most
+        // the room the budget sets aside for them.
+        let room_for_starts = 4 * n * model.config.max_state_dims;
+        let bound = budget.cache + budget.context_rest;
+        assert!(
+            kept <= bound && bound - kept <= room_for_starts,
+            "the context kept {kept} bytes, the budget says {bound}"
+        );
+        // The peak adds the encoding's scratch; the harness's thread may allocate a
+        // little meanwhile.
+        let peak_bound = bound + budget.encode_scratch;
+        assert!(
+            peak.abs_diff(peak_bound) <= room_for_starts + (16 << 10),
+            "the encoding peaked at {peak} bytes, the budget says {peak_bound}"
+        );
+        let before = oswm::memory::live_bytes();
+        let ws = oswm_infer::Workspace::with_capacity(&model, &ctx, b);
+        assert_eq!(
+            oswm::memory::live_bytes() - before,
+            budget.workspace,
+            "half {half}"
+        );
+        drop(ws);
+    }
 }

@@ -12,6 +12,7 @@
 
 extern crate alloc;
 
+pub mod budget;
 pub mod config;
 pub mod context;
 #[allow(unsafe_code)]
@@ -30,6 +31,7 @@ pub mod query;
 pub mod simulator;
 pub mod snapshot;
 
+pub use budget::{budget, MemoryBudget};
 pub use config::{Activation, BranchConfig, ModelConfig, Target, FORMAT_VERSION};
 pub use context::{ActionSpace, Context, Transitions};
 pub use ensemble::{ContextEnsemble, EnsemblePrediction, EnsembleWorkspace, Resample};

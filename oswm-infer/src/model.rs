@@ -267,17 +267,38 @@ impl LayerScratch {
     /// Grows the buffers for `rows` tokens and `keys` keys (allocates only when growing);
     /// `full` also sizes the key and value projections of a full forward.
     pub fn reserve(&mut self, config: &ModelConfig, rows: usize, keys: usize, full: bool) {
-        let e = config.emsize;
-        grow(&mut self.q, rows * e);
-        grow(&mut self.attn, rows * e);
-        grow(&mut self.ffn, rows * config.nhid);
-        grow(&mut self.scores, rows.min(ATTENTION_ROW_TILE) * keys);
-        if full {
-            grow(&mut self.k, keys * e);
-            grow(&mut self.v, keys * e);
-            grow(&mut self.keys_t, head_keys_len(config, keys));
-            grow(&mut self.values_p, head_values_len(config, keys));
+        let lens = Self::lens(config, rows, keys, full);
+        let bufs = [
+            &mut self.q,
+            &mut self.attn,
+            &mut self.ffn,
+            &mut self.scores,
+            &mut self.k,
+            &mut self.v,
+            &mut self.keys_t,
+            &mut self.values_p,
+        ];
+        for (b, n) in bufs.into_iter().zip(lens) {
+            grow(b, n);
         }
+    }
+
+    /// The f32 elements [`LayerScratch::reserve`] gives each buffer, in field order
+    /// (`q`, `attn`, `ffn`, `scores`, then `k`, `v`, `keys_t`, `values_p`, 0 unless
+    /// `full`): the one formula that the memory budget ([`crate::budget`]) reads too.
+    pub fn lens(config: &ModelConfig, rows: usize, keys: usize, full: bool) -> [usize; 8] {
+        let e = config.emsize;
+        let full_only = |n: usize| if full { n } else { 0 };
+        [
+            rows * e,
+            rows * e,
+            rows * config.nhid,
+            rows.min(ATTENTION_ROW_TILE) * keys,
+            full_only(keys * e),
+            full_only(keys * e),
+            full_only(head_keys_len(config, keys)),
+            full_only(head_values_len(config, keys)),
+        ]
     }
 }
 

@@ -187,7 +187,7 @@ impl Context {
         }
         finite(&s.x_norm, "normalised x is not finite")?;
         finite(&s.y_norm, "normalised y is not finite")?;
-        if s.start_states.len() % ds != 0 {
+        if !s.start_states.len().is_multiple_of(ds) {
             return Err(bad("episode starts are not whole states"));
         }
         finite(&s.start_states, "an episode start is not finite")?;

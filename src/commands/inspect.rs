@@ -2,7 +2,19 @@
 
 use std::path::Path;
 
-pub fn run(path: &Path) -> Result<(), String> {
+/// Largest `--context` and `--batch` the budget is printed for (the engine's own limits
+/// are the machine's memory; these keep the arithmetic far from overflow).
+const MAX_BUDGET_SIZE: usize = 1 << 30;
+
+pub fn run(path: &Path, context: usize, batch: usize) -> Result<(), String> {
+    if !(2..=MAX_BUDGET_SIZE).contains(&context) {
+        return Err(format!(
+            "--context: {context} is outside 2..={MAX_BUDGET_SIZE}"
+        ));
+    }
+    if !(1..=MAX_BUDGET_SIZE).contains(&batch) {
+        return Err(format!("--batch: {batch} is outside 1..={MAX_BUDGET_SIZE}"));
+    }
     let model = super::load_model(path)?;
     let c = &model.config;
     crate::outln!("{}", path.display())?;
@@ -30,5 +42,19 @@ pub fn run(path: &Path) -> Result<(), String> {
         )?;
     }
     crate::outln!("  parameters          {}", c.parameter_count())?;
+    let b = oswm_infer::budget(c, model.half_cache, context, batch);
+    let mb = |v: usize| format!("{:>12} bytes  {:>9.3} MB", v, v as f64 / 1e6);
+    crate::outln!("memory budget: context of {context} transitions, query batch {batch}")?;
+    crate::outln!(
+        "  weights             {}  ({} in f16, the rest f32)",
+        mb(b.weights),
+        b.weights_f16
+    )?;
+    crate::outln!("  key/value cache     {}", mb(b.cache))?;
+    crate::outln!("  context rows, stats {}", mb(b.context_rest))?;
+    crate::outln!("  query workspace     {}", mb(b.workspace))?;
+    crate::outln!("  encode scratch      {}", mb(b.encode_scratch))?;
+    crate::outln!("  stepping in all     {}", mb(b.stepping()))?;
+    crate::outln!("  encoding peak       {}", mb(b.encoding_peak()))?;
     Ok(())
 }

@@ -29,6 +29,12 @@ enum Command {
     Inspect {
         /// A model file (safetensors).
         model: PathBuf,
+        /// Context transitions to print the memory budget for.
+        #[arg(long, default_value_t = 1000)]
+        context: usize,
+        /// Query batch size to print the memory budget for.
+        #[arg(long, default_value_t = 1)]
+        batch: usize,
     },
     /// Predict next states and rewards for queries, from a context of transitions.
     Predict {
@@ -501,7 +507,11 @@ enum EnvCommand {
 /// Runs a parsed command line.
 pub fn run(cli: Cli) -> Result<(), String> {
     match cli.command {
-        Command::Inspect { model } => inspect::run(&model),
+        Command::Inspect {
+            model,
+            context,
+            batch,
+        } => inspect::run(&model, context, batch),
         Command::Predict {
             model,
             context,

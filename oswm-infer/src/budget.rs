@@ -1,0 +1,117 @@
+//! The memory budget: the heap bytes a model, an encoded context, a query workspace and
+//! the encoding itself need, computed from the configuration alone, so a device can set
+//! aside its arena before it loads anything. Every figure follows the allocations the
+//! engine makes (`Packed::new`, `Context::encode`, `Workspace::with_capacity`, the
+//! scratch `reserve`s); `tests/memory.rs` checks them against a counting allocator.
+
+use crate::config::ModelConfig;
+use crate::matmul::packed_len;
+use crate::model::{head_keys_len, head_values_len, LayerScratch};
+
+/// Bytes, by what holds them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct MemoryBudget {
+    /// The loaded weights: packed matrices (their panel padding included) in the file's
+    /// dtype, f32 biases and LayerNorm vectors.
+    pub weights: usize,
+    /// Of `weights`, the bytes in f16 (0 for an f32 model).
+    pub weights_f16: usize,
+    /// The key/value cache of a context.
+    pub cache: usize,
+    /// The rest of an encoded context: its normalised rows and statistics, and room for
+    /// an episode start at every transition (the most there can be).
+    pub context_rest: usize,
+    /// A query workspace sized for the batch ([`crate::Workspace::with_capacity`]).
+    pub workspace: usize,
+    /// What encoding holds at its peak beyond the context it returns: one layer's
+    /// activations and projections, the embedding rows, the attention scores of one tile
+    /// of query rows, and for f16 models the f32 keys and values before rounding.
+    pub encode_scratch: usize,
+}
+
+impl MemoryBudget {
+    /// Stepping: the model, one context and one workspace.
+    pub fn stepping(&self) -> usize {
+        self.weights + self.cache + self.context_rest + self.workspace
+    }
+
+    /// The peak while encoding on the device: the model plus the encoding's peak.
+    pub fn encoding_peak(&self) -> usize {
+        self.weights + self.cache + self.context_rest + self.encode_scratch
+    }
+}
+
+/// Bytes of one linear `inp -> out` stored as the engine stores it.
+fn linear(inp: usize, out: usize, bias: bool, elem: usize) -> usize {
+    packed_len(inp, out) * elem + if bias { 4 * out } else { 0 }
+}
+
+/// f32 elements of a [`LayerScratch`] reserved for `rows` tokens and `keys` keys.
+fn layer_scratch(c: &ModelConfig, rows: usize, keys: usize, full: bool) -> usize {
+    LayerScratch::lens(c, rows, keys, full).iter().sum()
+}
+
+/// The budget of `config` (weights in f16 when `half`) for a context of `context`
+/// transitions and query batches of up to `batch`.
+pub fn budget(config: &ModelConfig, half: bool, context: usize, batch: usize) -> MemoryBudget {
+    let c = config;
+    let elem = if half { 2 } else { 4 };
+    let (e, f, q) = (c.emsize, c.features(), c.quarter());
+    let branch = |inp: usize, out: usize, b: &crate::config::BranchConfig| {
+        linear(inp, b.width, b.bias, elem)
+            + b.depth * linear(b.width, b.width, b.bias, elem)
+            + linear(b.width, out, b.bias, elem)
+    };
+    let packed_only = |inp: usize, out: usize| packed_len(inp, out) * elem;
+    let branch_packed = |inp: usize, out: usize, b: &crate::config::BranchConfig| {
+        packed_only(inp, b.width)
+            + b.depth * packed_only(b.width, b.width)
+            + packed_only(b.width, out)
+    };
+    let layer = 4 * linear(e, e, true, elem)
+        + linear(e, c.nhid, true, elem)
+        + linear(c.nhid, e, true, elem)
+        + 4 * 4 * e;
+    let layer_packed = 4 * packed_only(e, e) + packed_only(e, c.nhid) + packed_only(c.nhid, e);
+    let enc_in = c.encoder_inputs();
+    let dec_out = c.decoder_outputs();
+    let weights = enc_in
+        .iter()
+        .map(|&i| branch(i, q, &c.encoder))
+        .sum::<usize>()
+        + c.nlayers * layer
+        + dec_out
+            .iter()
+            .map(|&o| branch(e, o, &c.decoder))
+            .sum::<usize>();
+    let weights_f16 = if half {
+        enc_in
+            .iter()
+            .map(|&i| branch_packed(i, q, &c.encoder))
+            .sum::<usize>()
+            + c.nlayers * layer_packed
+            + dec_out
+                .iter()
+                .map(|&o| branch_packed(e, o, &c.decoder))
+                .sum::<usize>()
+    } else {
+        0
+    };
+
+    let n = context;
+    let kv_elems = c.nlayers * c.nhead * (head_keys_len(c, n) + head_values_len(c, n));
+    let width = c.encoder.width.max(c.decoder.width);
+    let workspace =
+        4 * (2 * batch * f + batch * e + 3 * batch * width + layer_scratch(c, batch, n, false));
+    // The statistics' f64 sums (mean and variance, x and y) are freed before the peak.
+    let encode_scratch = 4 * (n * e + 3 * n * width + layer_scratch(c, n, n, true))
+        + if half { 4 * kv_elems } else { 0 };
+    MemoryBudget {
+        weights,
+        weights_f16,
+        cache: kv_elems * elem,
+        context_rest: 4 * (2 * n * f + 4 * f + n * c.max_state_dims),
+        workspace,
+        encode_scratch,
+    }
+}

@@ -115,5 +115,11 @@ fn main() {
     }
     write_atomic(&dir.join("context.csv"), ctx.as_bytes()).unwrap();
     write_atomic(&dir.join("queries.csv"), queries.as_bytes()).unwrap();
+    // The context encoded by the engine, for the freestanding run (`freestanding/`).
+    let engine =
+        oswm_infer::Model::from_safetensors(&to_safetensors(&net, &params, ExportDtype::F32))
+            .unwrap();
+    let encoded = oswm_infer::Context::encode(&engine, &tr).unwrap();
+    write_atomic(&dir.join("tiny-context.snapshot"), &encoded.to_snapshot()).unwrap();
     println!("wrote {}", dir.display());
 }

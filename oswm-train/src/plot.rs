@@ -1,5 +1,6 @@
-//! Small raster plots written as PNG: line charts (loss curves, learning curves) and
-//! histograms. Self-contained: a 3x5 pixel font for the axis numbers, no system fonts.
+//! Small raster plots written as PNG: line charts (loss curves, learning curves),
+//! histograms and heat maps, each with a title, labelled axes and a legend. Self-contained:
+//! text is drawn from an 8x8 bitmap font (`font8x8`), no system fonts.
 
 use std::path::Path;
 
@@ -23,22 +24,31 @@ pub const PALETTE: [Rgb; 6] = [
     [90, 90, 90],
 ];
 
-const GLYPHS: &[(char, [u8; 5])] = &[
-    ('0', [7, 5, 5, 5, 7]),
-    ('1', [2, 6, 2, 2, 7]),
-    ('2', [7, 1, 7, 4, 7]),
-    ('3', [7, 1, 3, 1, 7]),
-    ('4', [5, 5, 7, 1, 1]),
-    ('5', [7, 4, 7, 1, 7]),
-    ('6', [7, 4, 7, 5, 7]),
-    ('7', [7, 1, 1, 2, 2]),
-    ('8', [7, 5, 7, 5, 7]),
-    ('9', [7, 5, 7, 1, 7]),
-    ('.', [0, 0, 0, 0, 2]),
-    ('-', [0, 0, 7, 0, 0]),
-    ('e', [0, 7, 7, 4, 7]),
-    ('+', [0, 2, 7, 2, 0]),
-];
+/// Rows of a character's 8x8 bitmap, bit 0 the leftmost pixel.
+fn glyph(ch: char) -> [u8; 8] {
+    let i = ch as usize;
+    if i < 128 {
+        font8x8::legacy::BASIC_LEGACY[i]
+    } else {
+        [0; 8]
+    }
+}
+
+/// Pixel width of `s` in the font at `scale`.
+fn text_width(s: &str, scale: i64) -> i64 {
+    s.chars().count() as i64 * 8 * scale
+}
+
+/// What a chart says about itself: its title and what its axes hold (with units).
+#[derive(Debug, Clone, Copy)]
+pub struct Labels<'a> {
+    /// Title, above the plot.
+    pub title: &'a str,
+    /// The x axis, below it.
+    pub x: &'a str,
+    /// The y axis, up its left side.
+    pub y: &'a str,
+}
 
 impl Canvas {
     /// A white canvas.
@@ -89,16 +99,41 @@ impl Canvas {
         }
     }
 
-    /// Text in the 3x5 font at scale 2, top-left at (x, y); unknown characters are blank.
-    pub fn text(&mut self, x: i64, y: i64, s: &str, c: Rgb) {
+    /// Text in the 8x8 font magnified `scale` times, top-left at (x, y); characters
+    /// outside ASCII are blank.
+    pub fn text(&mut self, x: i64, y: i64, s: &str, c: Rgb, scale: i64) {
         for (k, ch) in s.chars().enumerate() {
-            if let Some((_, rows)) = GLYPHS.iter().find(|(g, _)| *g == ch) {
-                for (r, bits) in rows.iter().enumerate() {
-                    for b in 0..3 {
-                        if bits & (4 >> b) != 0 {
-                            let (px, py) = (x + k as i64 * 8 + b * 2, y + r as i64 * 2);
-                            self.rect(px, py, px + 1, py + 1, c);
-                        }
+            let rows = glyph(ch);
+            for (r, bits) in rows.iter().enumerate() {
+                for b in 0..8 {
+                    if bits & (1 << b) != 0 {
+                        let (px, py) = (x + (k as i64 * 8 + b) * scale, y + r as i64 * scale);
+                        self.rect(px, py, px + scale - 1, py + scale - 1, c);
+                    }
+                }
+            }
+        }
+    }
+
+    /// A title centred on `mid` at the top: double size where it fits the canvas.
+    pub fn title(&mut self, mid: i64, s: &str) {
+        let scale = if text_width(s, 2) <= self.w as i64 - 16 {
+            2
+        } else {
+            1
+        };
+        let x = (mid - text_width(s, scale) / 2).max(8);
+        self.text(x, 10 + 4 * (2 - scale), s, [0, 0, 0], scale);
+    }
+
+    /// Text turned a quarter anticlockwise (reading upwards), its first character's
+    /// bottom-left at (x, y): for a y-axis label.
+    pub fn text_up(&mut self, x: i64, y: i64, s: &str, c: Rgb) {
+        for (k, ch) in s.chars().enumerate() {
+            for (r, bits) in glyph(ch).iter().enumerate() {
+                for b in 0..8 {
+                    if bits & (1 << b) != 0 {
+                        self.set(x + r as i64, y - (k as i64 * 8 + b), c);
                     }
                 }
             }
@@ -165,6 +200,70 @@ impl Frame {
         )
     }
 
+    /// A frame for a `w` x `h` canvas with room for the title, the axis labels and the
+    /// tick numbers.
+    fn new(w: usize, h: usize, (x0, x1): (f64, f64), (y0, y1): (f64, f64), log_y: bool) -> Self {
+        Frame {
+            x0,
+            x1,
+            y0,
+            y1,
+            log_y,
+            left: 96,
+            top: 44,
+            right: w as i64 - 24,
+            bottom: h as i64 - 52,
+        }
+    }
+
+    /// The title, the axis labels and a legend of `(name, colour)` in the top-right
+    /// corner of the plot area (none when no series has a name).
+    fn annotate(&self, c: &mut Canvas, labels: &Labels, legend: &[(&str, Rgb)]) {
+        let black = [0, 0, 0];
+        let mid = (self.left + self.right) / 2;
+        c.text(
+            mid - text_width(labels.title, 2) / 2,
+            10,
+            labels.title,
+            black,
+            2,
+        );
+        c.text(
+            mid - text_width(labels.x, 1) / 2,
+            self.bottom + 28,
+            labels.x,
+            black,
+            1,
+        );
+        let ymid = (self.top + self.bottom) / 2;
+        c.text_up(8, ymid + text_width(labels.y, 1) / 2, labels.y, black);
+        let named: Vec<&(&str, Rgb)> = legend.iter().filter(|(n, _)| !n.is_empty()).collect();
+        if named.is_empty() {
+            return;
+        }
+        let wide = named
+            .iter()
+            .map(|(n, _)| text_width(n, 1))
+            .max()
+            .unwrap_or(0);
+        let (x1, y0) = (self.right - 8, self.top + 8);
+        let x0 = x1 - wide - 36;
+        let y1 = y0 + 14 * named.len() as i64 + 6;
+        c.rect(x0, y0, x1, y1, [255, 255, 255]);
+        for (x, y) in [(x0, y0), (x1, y0), (x1, y1), (x0, y1)]
+            .windows(2)
+            .map(|w| (w[0], w[1]))
+        {
+            c.line(x, y, [120, 120, 120]);
+        }
+        c.line((x0, y1), (x0, y0), [120, 120, 120]);
+        for (k, (name, color)) in named.iter().enumerate() {
+            let y = y0 + 6 + 14 * k as i64;
+            c.rect(x0 + 6, y + 2, x0 + 24, y + 5, *color);
+            c.text(x0 + 30, y, name, black, 1);
+        }
+    }
+
     /// Draws the frame and the tick labels.
     pub fn draw(&self, c: &mut Canvas) {
         let grey = [160, 160, 160];
@@ -178,7 +277,14 @@ impl Frame {
             let fx = self.x0 + (self.x1 - self.x0) * i as f64 / 4.0;
             let (px, _) = self.at(fx, self.y0);
             c.line((px, self.bottom), (px, self.bottom + 4), [0, 0, 0]);
-            c.text(px - 12, self.bottom + 8, &label(fx), [0, 0, 0]);
+            let t = label(fx);
+            c.text(
+                px - text_width(&t, 1) / 2,
+                self.bottom + 8,
+                &t,
+                [0, 0, 0],
+                1,
+            );
             let (a, b) = (self.ty(self.y0), self.ty(self.y1));
             let t = a + (b - a) * i as f64 / 4.0;
             let fy = if self.log_y { 10f64.powf(t) } else { t };
@@ -187,13 +293,16 @@ impl Frame {
             if i > 0 {
                 c.line((self.left + 1, py), (self.right, py), grey);
             }
-            c.text(4, py - 5, &label(fy), [0, 0, 0]);
+            let t = label(fy);
+            c.text(self.left - 8 - text_width(&t, 1), py - 4, &t, [0, 0, 0], 1);
         }
     }
 }
 
 /// One series of a line chart.
 pub struct Series<'a> {
+    /// Its name in the legend (empty: not listed).
+    pub name: &'a str,
     /// Points in x order.
     pub points: &'a [(f64, f64)],
     /// Colour.
@@ -201,8 +310,13 @@ pub struct Series<'a> {
 }
 
 /// A line chart of several series; `log_y` for losses.
-pub fn line_chart(series: &[Series], log_y: bool, path: &Path) -> std::io::Result<()> {
-    let (w, h) = (800usize, 480usize);
+pub fn line_chart(
+    labels: &Labels,
+    series: &[Series],
+    log_y: bool,
+    path: &Path,
+) -> std::io::Result<()> {
+    let (w, h) = (860usize, 520usize);
     let mut c = Canvas::new(w, h);
     let pts = series
         .iter()
@@ -225,17 +339,7 @@ pub fn line_chart(series: &[Series], log_y: bool, path: &Path) -> std::io::Resul
     if x1 <= x0 {
         x1 = x0 + 1.0;
     }
-    let f = Frame {
-        x0,
-        x1,
-        y0,
-        y1,
-        log_y,
-        left: 90,
-        top: 20,
-        right: w as i64 - 20,
-        bottom: h as i64 - 40,
-    };
+    let f = Frame::new(w, h, (x0, x1), (y0, y1), log_y);
     f.draw(&mut c);
     for s in series {
         let good: Vec<&(f64, f64)> = s
@@ -251,11 +355,18 @@ pub fn line_chart(series: &[Series], log_y: bool, path: &Path) -> std::io::Resul
             c.rect(px - 2, py - 2, px + 2, py + 2, s.color);
         }
     }
+    let legend: Vec<(&str, Rgb)> = series.iter().map(|s| (s.name, s.color)).collect();
+    f.annotate(&mut c, labels, &legend);
     c.save(path)
 }
 
-/// A histogram of `values` in `bins` bins.
-pub fn histogram(values: &[f32], bins: usize, color: Rgb, path: &Path) -> std::io::Result<()> {
+/// A histogram of `values` in `bins` bins (the y axis counts values).
+pub fn histogram(
+    labels: &Labels,
+    values: &[f32],
+    (bins, color): (usize, Rgb),
+    path: &Path,
+) -> std::io::Result<()> {
     let finite: Vec<f64> = values
         .iter()
         .filter(|v| v.is_finite())
@@ -276,20 +387,10 @@ pub fn histogram(values: &[f32], bins: usize, color: Rgb, path: &Path) -> std::i
         let i = (((v - lo) / (hi - lo)) * bins as f64) as usize;
         counts[i.min(bins - 1)] += 1;
     }
-    let (w, h) = (640usize, 400usize);
+    let (w, h) = (700usize, 440usize);
     let mut c = Canvas::new(w, h);
     let top = *counts.iter().max().unwrap_or(&1) as f64;
-    let f = Frame {
-        x0: lo,
-        x1: hi,
-        y0: 0.0,
-        y1: top.max(1.0),
-        log_y: false,
-        left: 90,
-        top: 20,
-        right: w as i64 - 20,
-        bottom: h as i64 - 40,
-    };
+    let f = Frame::new(w, h, (lo, hi), (0.0, top.max(1.0)), false);
     for (i, n) in counts.iter().enumerate() {
         let a = lo + (hi - lo) * i as f64 / bins as f64;
         let b = lo + (hi - lo) * (i + 1) as f64 / bins as f64;
@@ -300,6 +401,7 @@ pub fn histogram(values: &[f32], bins: usize, color: Rgb, path: &Path) -> std::i
         }
     }
     f.draw(&mut c);
+    f.annotate(&mut c, labels, &[]);
     c.save(path)
 }
 
@@ -322,12 +424,19 @@ pub fn loss_png(history: &[crate::train::HistoryRow], path: &Path) -> std::io::R
         .filter_map(|h| h.val_loss.map(|v| (h.step as f64, v)))
         .collect();
     line_chart(
+        &Labels {
+            title: "Training on the prior",
+            x: "training step",
+            y: "MSE of normalised y at the queries (log)",
+        },
         &[
             Series {
+                name: "training batch (mean of 25 steps)",
                 points: &smooth,
                 color: PALETTE[0],
             },
             Series {
+                name: "validation batch (fixed, context 800)",
                 points: &val,
                 color: PALETTE[1],
             },
@@ -358,10 +467,19 @@ pub fn diverging(t: f64) -> Rgb {
     }
 }
 
-/// Heat maps side by side (one per grid, rows top to bottom), on one colour scale from
-/// the smallest to the largest finite value of all of them.
-pub fn heatmaps(grids: &[Vec<Vec<f64>>], path: &Path) -> std::io::Result<()> {
-    let finite = grids.iter().flatten().flatten().filter(|v| v.is_finite());
+/// Heat maps side by side (one per grid, rows top to bottom, each with its title), on
+/// one colour scale from the smallest to the largest finite value of all of them, shown
+/// by a labelled colour bar.
+pub fn heatmaps(
+    labels: &Labels,
+    grids: &[(&str, Vec<Vec<f64>>)],
+    path: &Path,
+) -> std::io::Result<()> {
+    let finite = grids
+        .iter()
+        .flat_map(|g| g.1.iter())
+        .flatten()
+        .filter(|v| v.is_finite());
     let (lo, hi) = finite.fold((f64::MAX, f64::MIN), |(a, b), v| (a.min(*v), b.max(*v)));
     let (lo, hi) = if hi > lo {
         (lo, hi)
@@ -369,18 +487,28 @@ pub fn heatmaps(grids: &[Vec<Vec<f64>>], path: &Path) -> std::io::Result<()> {
         (lo - 1.0, lo + 1.0)
     };
     let cell = 24i64;
-    let rows = grids.iter().map(|g| g.len()).max().unwrap_or(1) as i64;
+    let rows = grids.iter().map(|g| g.1.len()).max().unwrap_or(1) as i64;
     let cols = grids
         .iter()
-        .map(|g| g.first().map_or(0, |r| r.len()))
+        .map(|g| g.1.first().map_or(0, |r| r.len()))
         .max()
         .unwrap_or(1) as i64;
-    let gap = 20;
-    let w = (grids.len() as i64 * (cols * cell + gap) + gap) as usize;
-    let h = (rows * cell + 2 * gap + 30) as usize;
+    let gap = 24;
+    let top = 64;
+    let w = (grids.len() as i64 * (cols * cell + gap) + gap).max(420) as usize;
+    let h = (top + rows * cell + 96) as usize;
     let mut c = Canvas::new(w, h);
-    for (g, grid) in grids.iter().enumerate() {
+    let black = [0, 0, 0];
+    c.text(
+        w as i64 / 2 - text_width(labels.title, 2) / 2,
+        10,
+        labels.title,
+        black,
+        2,
+    );
+    for (g, (name, grid)) in grids.iter().enumerate() {
         let x0 = gap + g as i64 * (cols * cell + gap);
+        c.text(x0, top - 14, name, black, 1);
         for (r, row) in grid.iter().enumerate() {
             for (k, v) in row.iter().enumerate() {
                 let color = if v.is_finite() {
@@ -388,26 +516,105 @@ pub fn heatmaps(grids: &[Vec<Vec<f64>>], path: &Path) -> std::io::Result<()> {
                 } else {
                     [200, 200, 200]
                 };
-                let (px, py) = (x0 + k as i64 * cell, gap + r as i64 * cell);
+                let (px, py) = (x0 + k as i64 * cell, top + r as i64 * cell);
                 c.rect(px, py, px + cell - 2, py + cell - 2, color);
             }
         }
     }
-    c.text(gap, h as i64 - 24, &label(lo), [0, 0, 0]);
-    c.text(w as i64 / 2, h as i64 - 24, &label(hi), [0, 0, 0]);
-    c.rect(
-        gap + 70,
-        h as i64 - 22,
-        gap + 80,
-        h as i64 - 14,
-        diverging(0.0),
-    );
-    c.rect(
-        w as i64 / 2 + 70,
-        h as i64 - 22,
-        w as i64 / 2 + 80,
-        h as i64 - 14,
-        diverging(1.0),
+    let below = top + rows * cell + 10;
+    c.text(gap, below, labels.x, black, 1);
+    // The colour bar: the scale of every map, grey for cells without a value.
+    let (bx0, bx1, by) = (gap + 8 * 8, w as i64 - gap - 8 * 8, below + 30);
+    for x in bx0..=bx1 {
+        let t = (x - bx0) as f64 / (bx1 - bx0).max(1) as f64;
+        c.rect(x, by, x, by + 12, diverging(t));
+    }
+    let (tl, th) = (label(lo), label(hi));
+    c.text(bx0 - 8 - text_width(&tl, 1), by + 2, &tl, black, 1);
+    c.text(bx1 + 8, by + 2, &th, black, 1);
+    c.text(
+        w as i64 / 2 - text_width(labels.y, 1) / 2,
+        by + 20,
+        labels.y,
+        black,
+        1,
     );
     c.save(path)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn decode(path: &Path) -> (usize, Vec<u8>) {
+        let dec = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(path).unwrap()));
+        let mut r = dec.read_info().unwrap();
+        let mut buf = vec![0; r.output_buffer_size().unwrap()];
+        let info = r.next_frame(&mut buf).unwrap();
+        (info.width as usize, buf[..info.buffer_size()].to_vec())
+    }
+
+    /// Pixels of colour `c` in rows `y0..y1`, columns `x0..x1`.
+    fn count(
+        img: &(usize, Vec<u8>),
+        (x0, x1): (usize, usize),
+        (y0, y1): (usize, usize),
+        c: Rgb,
+    ) -> usize {
+        let (w, px) = img;
+        (y0..y1)
+            .flat_map(|y| (x0..x1).map(move |x| (x, y)))
+            .filter(|(x, y)| px[(y * w + x) * 3..(y * w + x) * 3 + 3] == c)
+            .count()
+    }
+
+    #[test]
+    fn a_line_chart_has_its_title_axis_labels_and_legend() {
+        let dir = std::env::temp_dir().join(format!("oswm-plot-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let pts: Vec<(f64, f64)> = (0..50)
+            .map(|i| (i as f64, 1.0 + (i as f64).sin()))
+            .collect();
+        let series = |name| {
+            [Series {
+                name,
+                points: &pts,
+                color: PALETTE[1],
+            }]
+        };
+        let labelled = Labels {
+            title: "Title",
+            x: "x axis (s)",
+            y: "y axis (m)",
+        };
+        let bare = Labels {
+            title: "",
+            x: "",
+            y: "",
+        };
+        let a = dir.join("a.png");
+        let b = dir.join("b.png");
+        line_chart(&labelled, &series("a series"), false, &a).unwrap();
+        line_chart(&bare, &series(""), false, &b).unwrap();
+        let (a, b) = (decode(&a), decode(&b));
+        let black = [0, 0, 0];
+        // Title band, x-label band, y-label band: text where labels were given.
+        for (xs, ys) in [
+            ((0, 860), (0, 40)),
+            ((0, 860), (490, 520)),
+            ((0, 24), (44, 468)),
+        ] {
+            assert!(count(&a, xs, ys, black) > 20, "no text in {xs:?} x {ys:?}");
+            assert_eq!(
+                count(&b, xs, ys, black),
+                0,
+                "text in {xs:?} x {ys:?} without labels"
+            );
+        }
+        // The legend's swatch and name sit in the top-right corner of the plot area.
+        let corner = ((560, 836), (44, 80));
+        assert!(count(&a, corner.0, corner.1, black) > 20);
+        assert!(count(&b, corner.0, corner.1, black) == 0);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }

@@ -118,13 +118,26 @@ pub fn run(cmd: PriorCommand) -> Result<(), String> {
                         "nn"
                     };
                     let path = out.join(format!("dataset{i}_state{dim}_{kind}.png"));
-                    plot::histogram(&values, 40, plot::PALETTE[dim % plot::PALETTE.len()], &path)
+                    let title = format!("Prior dataset {i}: state dim {dim} ({kind})");
+                    let labels = plot::Labels {
+                        title: &title,
+                        x: "raw value of the state dimension",
+                        y: "transitions",
+                    };
+                    let color = plot::PALETTE[dim % plot::PALETTE.len()];
+                    plot::histogram(&labels, &values, (40, color), &path)
                         .map_err(|e| format!("{}: {e}", path.display()))?;
                     written += 1;
                 }
                 let rewards: Vec<f32> = (0..cfg.seq_len).map(|t| d.y[t * f + f - 1]).collect();
                 let path = out.join(format!("dataset{i}_reward.png"));
-                plot::histogram(&rewards, 40, plot::PALETTE[5], &path)
+                let title = format!("Prior dataset {i}: rewards");
+                let labels = plot::Labels {
+                    title: &title,
+                    x: "raw reward",
+                    y: "transitions",
+                };
+                plot::histogram(&labels, &rewards, (40, plot::PALETTE[5]), &path)
                     .map_err(|e| format!("{}: {e}", path.display()))?;
                 written += 1;
             }

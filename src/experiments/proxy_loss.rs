@@ -11,7 +11,7 @@ use oswm_env::ActionRepeat;
 use oswm_infer::context::layout_y;
 use oswm_infer::{Context, FeatureStats, Model, ModelConfig, Target, Transitions, Workspace};
 use oswm_rl::ppo::{evaluate, Policy};
-use oswm_train::plot::{line_chart, Series, PALETTE};
+use oswm_train::plot::{line_chart, Labels, Series, PALETTE};
 use oswm_train::rng::Rng;
 use std::fmt::Write as _;
 use std::path::Path;
@@ -346,12 +346,24 @@ pub fn run(
             }
         }
         let png = out.join(format!("proxy_loss_{env}.png"));
+        let names = ["OSWM", "least squares", "MLP ensemble"];
         let series: Vec<Series> = curves
             .iter()
             .zip(PALETTE)
-            .map(|(points, color)| Series { points, color })
+            .zip(names)
+            .map(|((points, color), name)| Series {
+                name,
+                points,
+                color,
+            })
             .collect();
-        line_chart(&series, true, &png).map_err(|e| format!("{}: {e}", png.display()))?;
+        let title = format!("{env}: one-step error by context strategy");
+        let labels = Labels {
+            title: &title,
+            x: "strategy: 0 random, 1 repeat, 2 expert, 3 p-expert, 4 mixture",
+            y: "normalised MSE on the test set (log)",
+        };
+        line_chart(&labels, &series, true, &png).map_err(|e| format!("{}: {e}", png.display()))?;
         figures.push_str(&format!("\n![{env}](proxy_loss_{env}.png)\n"));
         let paper = PAPER
             .iter()

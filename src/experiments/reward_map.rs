@@ -5,7 +5,7 @@
 use crate::world_model::{collect_context, reference_past_end, Strategy};
 use oswm_env::Env;
 use oswm_infer::{Context, Model, Workspace};
-use oswm_train::plot::{heatmaps, line_chart, Series, PALETTE};
+use oswm_train::plot::{heatmaps, line_chart, Labels, Series, PALETTE};
 use oswm_train::rng::Rng;
 use std::fmt::Write as _;
 use std::path::Path;
@@ -68,11 +68,22 @@ pub fn run_env(
                         n += 1;
                     }
                 }
-                grids.push(real);
-                grids.push(pred);
+                grids.push((
+                    ["real, up", "real, right", "real, down", "real, left"][a],
+                    real,
+                ));
+                grids.push((
+                    ["OSWM, up", "OSWM, right", "OSWM, down", "OSWM, left"][a],
+                    pred,
+                ));
             }
             let p = out.join("reward_map_GridWorld.png");
-            heatmaps(&grids, &p).map_err(|e| format!("{}: {e}", p.display()))?;
+            let labels = Labels {
+                title: "GridWorld: reward by cell and action",
+                x: "each map: x from 0 (left) to 7, y from 7 (top) to 0; grey: no reward computed",
+                y: "reward of the step",
+            };
+            heatmaps(&labels, &grids, &p).map_err(|e| format!("{}: {e}", p.display()))?;
         }
         "CartPole-v0" => {
             // Mean reward over the context's states with the angle replaced, per angle bin.
@@ -104,12 +115,19 @@ pub fn run_env(
             }
             let p = out.join("reward_map_CartPole-v0.png");
             line_chart(
+                &Labels {
+                    title: "CartPole-v0: reward against pole angle",
+                    x: "pole angle (rad), the other state dims from the context",
+                    y: "mean reward of the step",
+                },
                 &[
                     Series {
+                        name: "real",
                         points: &real,
                         color: PALETTE[0],
                     },
                     Series {
+                        name: "OSWM",
                         points: &pred,
                         color: PALETTE[1],
                     },
@@ -135,7 +153,13 @@ pub fn run_env(
                 }
             }
             let p = out.join("reward_map_Pendulum-v1.png");
-            heatmaps(&[real, pred], &p).map_err(|e| format!("{}: {e}", p.display()))?;
+            let labels = Labels {
+                title: "Pendulum-v1: reward at zero torque",
+                x: "each map: angle -pi..pi (rad) left to right, velocity 8..-8 rad/s top to bottom",
+                y: "reward of the step",
+            };
+            heatmaps(&labels, &[("real", real), ("OSWM", pred)], &p)
+                .map_err(|e| format!("{}: {e}", p.display()))?;
         }
         other => {
             return Err(format!(

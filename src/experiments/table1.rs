@@ -9,7 +9,7 @@ use crate::commands::solve::{
 };
 use crate::world_model::{random_action, Strategy};
 use oswm_env::{ActionRepeat, Env};
-use oswm_train::plot::{line_chart, Series, PALETTE};
+use oswm_train::plot::{line_chart, Labels, Series, PALETTE};
 use oswm_train::rng::Rng;
 use std::fmt::Write as _;
 use std::path::Path;
@@ -99,18 +99,26 @@ fn curves_png(name: &str, runs: &[SolveResult], path: &Path) -> std::io::Result<
             .collect()
     };
     let (b, w) = (pts(best), pts(worst));
-    let _ = name;
+    let title = format!("{name}: PPO trained inside OSWM");
     line_chart(
+        &Labels {
+            title: &title,
+            x: "PPO steps inside OSWM",
+            y: "real return (10 evaluation episodes)",
+        },
         &[
             Series {
+                name: "mean over seeds",
                 points: &mean,
                 color: PALETTE[0],
             },
             Series {
+                name: "best seed",
                 points: &b,
                 color: PALETTE[3],
             },
             Series {
+                name: "worst seed",
                 points: &w,
                 color: PALETTE[2],
             },

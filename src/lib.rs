@@ -4,6 +4,7 @@ pub mod baselines;
 pub mod bench;
 pub mod commands;
 pub mod csv;
+pub mod ensemble_env;
 pub mod experiments;
 pub mod expert;
 pub mod finetune;

@@ -126,6 +126,10 @@ enum Command {
         /// Start OSWM episodes from the context's episode starts, not real resets.
         #[arg(long)]
         context_starts: bool,
+        /// The world model PPO trains in: `oswm` (the paper), or `mlp-ensemble` (five
+        /// MLPs fitted on the same context, delta targets: what a practitioner would fit).
+        #[arg(long, default_value = "oswm")]
+        world_model: String,
     },
     /// Model-predictive control on the real environment: a context of 1,000 random
     /// transitions, then a CEM or MPPI plan inside OSWM at every real step.
@@ -711,11 +715,21 @@ pub fn run(cli: Cli) -> Result<(), String> {
             finetune,
             uncertainty,
             context_starts,
+            world_model,
         } => {
             let protocol = ppo.checked()?;
             let finetune = finetune.checked(seed)?;
             let uncertainty = uncertainty.checked()?;
             let strategy = crate::world_model::Strategy::Random;
+            let world_model = match world_model.as_str() {
+                "oswm" => solve::WorldModel::Oswm,
+                "mlp-ensemble" => solve::WorldModel::MlpEnsemble,
+                other => {
+                    return Err(format!(
+                        "--world-model: unknown `{other}` (oswm or mlp-ensemble)"
+                    ))
+                }
+            };
             solve::run(
                 &model,
                 solve::SolveOptions {
@@ -727,6 +741,7 @@ pub fn run(cli: Cli) -> Result<(), String> {
                     finetune,
                     uncertainty,
                 },
+                world_model,
             )
         }
         Command::Plan {

@@ -8,7 +8,7 @@ use crate::world_model::{
     collect_context, reference_past_end, OswmEnv, Starts, Strategy, UncertaintyOptions,
 };
 use oswm_env::{ActionRepeat, Env};
-use oswm_infer::{Context, ContextEnsemble, Resample};
+use oswm_infer::{Context, ContextEnsemble, Resample, Target, Transitions};
 use oswm_rl::ppo::{evaluate, Policy, Ppo, PpoConfig};
 use oswm_train::finetune::FinetuneOptions;
 use oswm_train::rng::Rng;
@@ -154,25 +154,59 @@ pub fn train_and_test(
 }
 
 /// OSWM-PPO for one environment and seed.
-pub fn solve(
-    file: &ModelFile,
-    opts: &SolveOptions,
-    expert: Option<&Policy>,
-) -> Result<SolveResult, String> {
+/// The run's context: 1,000 transitions of the real environment with the run's strategy,
+/// episodes cut at 50 steps and run `past_end` steps past their end.
+fn context_of(opts: &SolveOptions, expert: Option<&Policy>) -> Result<Transitions, String> {
     let mut real = oswm_env::make(&opts.env).map_err(|e| e.to_string())?;
     let mut rng = Rng::new(opts.seed, &[0xC0_47E7]);
     let past_end = opts
         .protocol
         .past_end
         .unwrap_or(reference_past_end(&opts.env));
-    let tr = collect_context(
+    collect_context(
         real.as_mut(),
         opts.strategy,
         expert,
         1000,
         (50, past_end),
         &mut rng,
-    )?;
+    )
+}
+
+/// Members of the MLP ensemble world model (PETS and MBPO use 5 to 7).
+pub const ENSEMBLE_MEMBERS: usize = 5;
+
+/// PPO inside the MLP ensemble fitted on the run's context (the same context as
+/// [`solve`]'s for the same options): the world model a practitioner would fit instead.
+/// Returns the result and the seconds the fit took.
+pub fn solve_in_mlp_ensemble(opts: &SolveOptions) -> Result<(SolveResult, f64), String> {
+    let tr = context_of(opts, None)?;
+    let started = std::time::Instant::now();
+    let ensemble = crate::baselines::Ensemble::fit(&tr, ENSEMBLE_MEMBERS, opts.seed, Target::Delta);
+    let fit_s = started.elapsed().as_secs_f64();
+    crate::errln!(
+        "{} seed {}: {ENSEMBLE_MEMBERS}-MLP ensemble (delta targets) fitted on {} transitions in {fit_s:.1} s",
+        opts.env,
+        opts.seed,
+        tr.len()
+    );
+    let mut train_env = ActionRepeat {
+        inner: crate::ensemble_env::EnsembleEnv::new(ensemble, &opts.env)?,
+        k: action_repeat(&opts.env),
+    };
+    let label = format!("MLP-ensemble-PPO {} seed {}", opts.env, opts.seed);
+    Ok((
+        train_and_test(&mut train_env, &opts.env, opts, &label)?,
+        fit_s,
+    ))
+}
+
+pub fn solve(
+    file: &ModelFile,
+    opts: &SolveOptions,
+    expert: Option<&Policy>,
+) -> Result<SolveResult, String> {
+    let tr = context_of(opts, expert)?;
     let finetune = opts.finetune.map(|f| FinetuneOptions {
         seed: opts.seed,
         ..f
@@ -215,10 +249,29 @@ pub fn solve(
     )
 }
 
-pub fn run(model: &Path, opts: SolveOptions) -> Result<(), String> {
-    let m = ModelFile::load(model)?;
+/// Which world model PPO trains inside.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum WorldModel {
+    /// OSWM given the context (the paper).
+    Oswm,
+    /// The MLP ensemble fitted on the context.
+    MlpEnsemble,
+}
+
+pub fn run(model: &Path, opts: SolveOptions, world_model: WorldModel) -> Result<(), String> {
     oswm_env::make(&opts.env).map_err(|e| format!("{}: {e}", opts.env))?;
-    let r = solve(&m, &opts, None)?;
+    let r = match world_model {
+        WorldModel::Oswm => solve(&ModelFile::load(model)?, &opts, None)?,
+        WorldModel::MlpEnsemble => {
+            if opts.finetune.is_some() || opts.uncertainty.is_some() || opts.context_starts {
+                return Err(
+                    "--world-model mlp-ensemble takes no --finetune, uncertainty or --context-starts flags"
+                        .into(),
+                );
+            }
+            solve_in_mlp_ensemble(&opts)?.0
+        }
+    };
     crate::outln!(
         "{} seed {}: best checkpoint at step {} (evaluation {:.1}); real return over 100 test episodes: {:.1}",
         opts.env, opts.seed, r.best_step, r.best_eval, r.test_return

@@ -493,6 +493,10 @@ enum ExperimentCommand {
         finetune: FinetuneArgs,
         #[command(flatten)]
         uncertainty: UncertaintyArgs,
+        /// Also train PPO inside the MLP ensemble fitted on each run's context (the
+        /// MLP-ensemble-PPO column, with the fitting time; about 15 s more a run).
+        #[arg(long)]
+        mlp_ensemble: bool,
     },
 }
 
@@ -682,6 +686,7 @@ pub fn run(cli: Cli) -> Result<(), String> {
                     ppo,
                     finetune,
                     uncertainty,
+                    mlp_ensemble,
                 },
         } => {
             let protocol = ppo.checked()?;
@@ -703,6 +708,7 @@ pub fn run(cli: Cli) -> Result<(), String> {
                 protocol,
                 finetune,
                 uncertainty,
+                mlp_ensemble,
             };
             crate::out!("{}", crate::experiments::table1::run(&m, &opts, &out)?)?;
             Ok(())

@@ -5,7 +5,8 @@
 
 use super::mean_std;
 use crate::commands::solve::{
-    action_repeat, solve, train_and_test, Protocol, SolveOptions, SolveResult,
+    action_repeat, solve, solve_in_mlp_ensemble, train_and_test, Protocol, SolveOptions,
+    SolveResult, ENSEMBLE_MEMBERS,
 };
 use crate::world_model::{random_action, Strategy};
 use oswm_env::{ActionRepeat, Env};
@@ -57,6 +58,9 @@ pub fn random_return(name: &str, episodes: usize, seed: u64) -> Result<f64, Stri
 /// Options of the experiment.
 #[derive(Debug, Clone)]
 pub struct Table1Options {
+    /// Also PPO inside the MLP ensemble fitted on each context (the MLP-ensemble-PPO
+    /// column; "-" without it).
+    pub mlp_ensemble: bool,
     /// Environments.
     pub envs: Vec<String>,
     /// Seeds.
@@ -136,13 +140,14 @@ pub fn run(
 ) -> Result<String, String> {
     std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
     let mut table = String::from(
-        "| env | OSWM-PPO | PPO (real env) | random | paper OSWM-PPO | paper PPO | paper random |\n|---|---|---|---|---|---|---|\n",
+        "| env | OSWM-PPO | MLP-ensemble-PPO (fit) | PPO (real env) | random | paper OSWM-PPO | paper PPO | paper random |\n|---|---|---|---|---|---|---|---|\n",
     );
     for name in &opts.envs {
         oswm_env::make(name).map_err(|e| format!("{name}: {e}"))?;
         let mut oswm_runs = Vec::new();
         let mut real_runs = Vec::new();
         let mut randoms = Vec::new();
+        let (mut mlp_runs, mut fits) = (Vec::new(), Vec::new());
         for &seed in &opts.seeds {
             let so = SolveOptions {
                 env: name.clone(),
@@ -154,6 +159,15 @@ pub fn run(
                 uncertainty: opts.uncertainty,
             };
             oswm_runs.push(solve(model, &so, None)?);
+            if opts.mlp_ensemble {
+                let (mlp, fit_s) = solve_in_mlp_ensemble(&SolveOptions {
+                    finetune: None,
+                    uncertainty: None,
+                    ..so.clone()
+                })?;
+                mlp_runs.push(mlp.test_return);
+                fits.push(fit_s);
+            }
             let mut real = ActionRepeat {
                 inner: oswm_env::make(name).map_err(|e| e.to_string())?,
                 k: action_repeat(name),
@@ -188,8 +202,13 @@ pub fn run(
         };
         let _ = writeln!(
             table,
-            "| {name} | {} | {} | {} | {} | {} | {} |",
+            "| {name} | {} | {} | {} | {} | {} | {} | {} |",
             cell(&o),
+            if opts.mlp_ensemble {
+                format!("{} ({:.0} s)", cell(&mlp_runs), mean_std(&fits).0)
+            } else {
+                "-".to_string()
+            },
             cell(&p),
             cell(&randoms),
             pc(0),
@@ -224,6 +243,14 @@ pub fn run(
             "\nOSWM-PPO here trains with a context ensemble of {} bootstrap members: reward \
              minus {} x spread, episodes truncated where the spread exceeds {}.",
             u.members, u.penalty, u.max_spread
+        );
+    }
+    if opts.mlp_ensemble {
+        let _ = writeln!(
+            table,
+            "\nMLP-ensemble-PPO: PPO under the same protocol inside {ENSEMBLE_MEMBERS} MLPs (two \
+         hidden layers of 200, delta targets, inputs and targets standardised) fitted on the \
+         same 1,000 context transitions; in brackets the mean fitting time on this machine."
         );
     }
     let md = out.join("table1.md");

@@ -2,7 +2,7 @@
 //! target std), random-action transitions. `cargo run --release --example diagnose -- MODEL ENV`
 use oswm::world_model::{collect_context, reference_past_end, Strategy};
 use oswm_infer::{Context, Model, Workspace};
-use oswm_train::rng::Rng;
+use oswm_rng::Rng;
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();

@@ -6,10 +6,10 @@
 
 use oswm_infer::config::{Activation, BranchConfig, ModelConfig, Target};
 use oswm_infer::{ActionSpace, Transitions};
+use oswm_rng::Rng;
 use oswm_train::export::{to_safetensors, write_atomic, ExportDtype};
 use oswm_train::network::Network;
 use oswm_train::params::{init_params, Init};
-use oswm_train::rng::Rng;
 use std::path::PathBuf;
 
 /// The fixture model: paper slot counts, tiny widths.

@@ -4,7 +4,7 @@
 //! same run: the time to stream the bytes a batch-1 step reads, and the f32 matmul peak.
 
 use oswm_infer::{predict_naive, ActionSpace, Context, Model, Transitions, Workspace};
-use oswm_train::rng::Rng;
+use oswm_rng::Rng;
 use std::time::Instant;
 
 /// Context transitions of the benchmark (SPEC §6: 1,000).

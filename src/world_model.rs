@@ -8,7 +8,7 @@ use oswm_infer::{
     SimulatorOptions, Transitions,
 };
 use oswm_rl::ppo::Policy;
-use oswm_train::rng::Rng;
+use oswm_rng::Rng;
 
 /// How the context's actions are chosen (the paper's Table 3).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

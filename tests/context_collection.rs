@@ -5,7 +5,7 @@
 use oswm::world_model::{collect_context, reference_past_end, Strategy};
 use oswm_env::CartPole;
 use oswm_infer::Transitions;
-use oswm_train::rng::Rng;
+use oswm_rng::Rng;
 
 /// Lengths of the context's episodes and, for each, the index of its first transition
 /// that ends out of bounds.

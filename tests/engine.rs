@@ -5,10 +5,10 @@ use oswm_infer::{
     predict_naive, ActionSpace, Context, Error, Model, Simulator, SimulatorOptions, Transitions,
     Workspace,
 };
+use oswm_rng::Rng;
 use oswm_train::export::{to_safetensors, ExportDtype};
 use oswm_train::network::Network;
 use oswm_train::params::{init_params, Init};
-use oswm_train::rng::Rng;
 
 fn fixture_model() -> Model {
     Model::from_safetensors(

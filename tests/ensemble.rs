@@ -60,7 +60,7 @@ fn predict(model: &Model, ens: &ContextEnsemble, qs: &[f32], qa: &[f32]) -> Out 
 #[test]
 fn mean_and_std_are_the_members_mean_and_sample_std() {
     let (model, tr, qs, qa) = setup();
-    let mut rng = oswm_train::rng::Rng::new(3, &[]);
+    let mut rng = oswm_rng::Rng::new(3, &[]);
     let ens = ContextEnsemble::encode(&model, &tr, 4, Resample::Bootstrap, &mut rng).unwrap();
     assert_eq!(ens.members().len(), 4);
     let o = predict(&model, &ens, &qs, &qa);
@@ -99,7 +99,7 @@ fn mean_and_std_are_the_members_mean_and_sample_std() {
 #[test]
 fn one_member_over_the_whole_set_is_the_plain_context() {
     let (model, tr, qs, qa) = setup();
-    let mut rng = oswm_train::rng::Rng::new(1, &[]);
+    let mut rng = oswm_rng::Rng::new(1, &[]);
     let ens = ContextEnsemble::encode(&model, &tr, 1, Resample::DisjointSplit, &mut rng).unwrap();
     let o = predict(&model, &ens, &qs, &qa);
     let ctx = Context::encode(&model, &tr).unwrap();
@@ -117,7 +117,7 @@ fn one_member_over_the_whole_set_is_the_plain_context() {
 #[test]
 fn bad_sizes_are_typed_errors() {
     let (model, tr, qs, qa) = setup();
-    let mut rng = oswm_train::rng::Rng::new(1, &[]);
+    let mut rng = oswm_rng::Rng::new(1, &[]);
     for k in [0, 65] {
         assert!(matches!(
             ContextEnsemble::encode(&model, &tr, k, Resample::Bootstrap, &mut rng),

@@ -6,7 +6,7 @@ use oswm::ensemble_env::EnsembleEnv;
 use oswm::world_model::{collect_context, Strategy};
 use oswm_env::{Env, EnvError};
 use oswm_infer::Target;
-use oswm_train::rng::Rng;
+use oswm_rng::Rng;
 
 #[test]
 fn steps_are_the_ensembles_predictions_and_episodes_end_by_the_real_rules() {

@@ -89,7 +89,7 @@ fn check_no_alloc(file: &str) {
     )
     .unwrap();
     sim.reset(&[0.0, 0.0]).unwrap();
-    let mut rng = oswm_train::rng::Rng::new(2, &[]);
+    let mut rng = oswm_rng::Rng::new(2, &[]);
     let ens = ContextEnsemble::encode(&model, &tr, 3, Resample::Bootstrap, &mut rng).unwrap();
     let mut ews = EnsembleWorkspace::with_capacity(&model, &ens, 4);
     let (mut ens_ns, mut ens_std, mut ens_r, mut ens_rstd) =
@@ -106,7 +106,7 @@ fn check_no_alloc(file: &str) {
         high: vec![1.0],
     };
     let mut planner = oswm_infer::plan::Planner::new(&model, &ctx, boxed, plan_config).unwrap();
-    let mut plan_rng = oswm_train::rng::Rng::new(4, &[]);
+    let mut plan_rng = oswm_rng::Rng::new(4, &[]);
     let mut objective = oswm_infer::plan::PredictedReward;
     planner
         .plan(

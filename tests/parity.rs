@@ -4,10 +4,10 @@
 
 use oswm_infer::config::{Activation, BranchConfig, ModelConfig, Target};
 use oswm_infer::{predict_naive, ActionSpace, Context, Model, Transitions, Workspace};
+use oswm_rng::Rng;
 use oswm_train::export::{to_safetensors, ExportDtype};
 use oswm_train::network::Network;
 use oswm_train::params::{init_params, Init};
-use oswm_train::rng::Rng;
 
 fn small(target: Target) -> ModelConfig {
     ModelConfig {

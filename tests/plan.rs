@@ -61,7 +61,7 @@ fn cem_and_mppi_find_the_objectives_optimum_within_the_box() {
             high: vec![2.0],
         };
         let mut p = Planner::new(&m, &ctx, boxed, config(method)).unwrap();
-        let mut rng = oswm_train::rng::Rng::new(5, &[]);
+        let mut rng = oswm_rng::Rng::new(5, &[]);
         let s = [0.1, 0.2, 0.3];
         let a = p
             .plan(
@@ -98,7 +98,7 @@ fn the_categorical_planner_picks_the_best_action() {
     let ctx = context(&m, ActionSpace::Discrete { n: 4 });
     for method in [Method::Cem, Method::Mppi] {
         let mut p = Planner::new(&m, &ctx, PlanActions::Discrete(4), config(method)).unwrap();
-        let mut rng = oswm_train::rng::Rng::new(6, &[]);
+        let mut rng = oswm_rng::Rng::new(6, &[]);
         let a = p
             .plan(
                 &m,
@@ -123,7 +123,7 @@ fn planning_is_deterministic_and_terminated_rollouts_earn_nothing_more() {
     };
     let run = |seed: u64| {
         let mut p = Planner::new(&m, &ctx, boxed.clone(), config(Method::Cem)).unwrap();
-        let mut rng = oswm_train::rng::Rng::new(seed, &[]);
+        let mut rng = oswm_rng::Rng::new(seed, &[]);
         let mut out = Vec::new();
         for _ in 0..3 {
             let a = p
@@ -144,7 +144,7 @@ fn planning_is_deterministic_and_terminated_rollouts_earn_nothing_more() {
     // Every rollout terminates after its first step: only the first action counts, and
     // the planner still finds it.
     let mut p = Planner::new(&m, &ctx, boxed, config(Method::Cem)).unwrap();
-    let mut rng = oswm_train::rng::Rng::new(2, &[]);
+    let mut rng = oswm_rng::Rng::new(2, &[]);
     let mut ends = |_: &[f32], _: usize| true;
     let a = p
         .plan(

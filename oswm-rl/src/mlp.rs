@@ -1,6 +1,6 @@
 //! Small dense networks with tanh hidden layers, forward and backward by hand.
 
-use oswm_train::rng::Rng;
+use oswm_rng::Rng;
 
 /// A dense layer `y = W x + b`, `W` row-major `[out, inp]`.
 #[derive(Debug, Clone, PartialEq)]

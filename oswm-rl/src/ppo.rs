@@ -6,7 +6,7 @@
 
 use crate::mlp::{normal, Mlp, Trace};
 use oswm_env::{Env, EnvError, Space};
-use oswm_train::rng::Rng;
+use oswm_rng::Rng;
 
 /// Hyperparameters; [`Default`] is stable-baselines3's.
 #[derive(Debug, Clone, PartialEq)]

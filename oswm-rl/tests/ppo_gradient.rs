@@ -4,7 +4,7 @@
 
 use oswm_env::Space;
 use oswm_rl::ppo::{minibatch_loss, Policy, PpoConfig, Sample64};
-use oswm_train::rng::Rng;
+use oswm_rng::Rng;
 
 fn check(space: Space, obs_dim: usize) {
     let mut rng = Rng::new(5, &[]);

@@ -3,7 +3,7 @@
 
 use oswm_env::make;
 use oswm_rl::ppo::{evaluate, Ppo, PpoConfig};
-use oswm_train::rng::Rng;
+use oswm_rng::Rng;
 
 fn train(name: &str, steps: usize, config: PpoConfig) -> f64 {
     let mut env = make(name).unwrap();

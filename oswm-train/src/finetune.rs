@@ -14,10 +14,10 @@ use crate::error::TrainError;
 use crate::network::Network;
 use crate::optim::{clip_grad_norm, sample_eval_pos, AdamState, AdamW};
 use crate::prior::Batch;
-use crate::rng::Rng;
 use crate::train::{batch_loss, Gradients};
 use oswm_infer::context::{layout_x, layout_y};
 use oswm_infer::{FeatureStats, Transitions};
+use oswm_rng::Rng;
 use std::time::Instant;
 
 /// Which parameters fine-tuning may change; the others keep their pretrained values.

@@ -10,6 +10,5 @@ pub mod optim;
 pub mod params;
 pub mod plot;
 pub mod prior;
-pub mod rng;
 pub mod simd;
 pub mod train;

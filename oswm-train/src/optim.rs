@@ -1,7 +1,7 @@
 //! AdamW, the global gradient-norm clip, the learning-rate schedule and the eval-position
 //! sampler of SPEC §4.
 
-use crate::rng::Rng;
+use oswm_rng::Rng;
 
 /// AdamW hyperparameters. SPEC §4: lr 5e-5, betas (0.9, 0.999), eps 1e-8 and weight decay
 /// 0 (several libraries default to 0.01).

@@ -1,7 +1,7 @@
 //! Parameter initialisation (SPEC §3): PyTorch's defaults, then the reference's override.
 
 use crate::network::Network;
-use crate::rng::Rng;
+use oswm_rng::Rng;
 
 /// How to initialise a fresh model.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

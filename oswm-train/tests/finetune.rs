@@ -4,11 +4,11 @@
 
 use oswm_infer::config::{Activation, BranchConfig, ModelConfig, Target};
 use oswm_infer::{ActionSpace, Model, Transitions};
+use oswm_rng::Rng;
 use oswm_train::export::{from_safetensors, to_safetensors, to_safetensors_with, ExportDtype};
 use oswm_train::finetune::{finetune, FinetuneOptions, Trainable};
 use oswm_train::network::Network;
 use oswm_train::params::{init_params, Init};
-use oswm_train::rng::Rng;
 
 fn tiny() -> ModelConfig {
     let branch = |width, activation, bias| BranchConfig {

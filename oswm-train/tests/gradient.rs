@@ -7,9 +7,9 @@
 //! Jacobian term or LayerNorm's xhat term was measured at 8 % and 30 %) lies outside 3 %.
 
 use oswm_infer::config::{Activation, BranchConfig, ModelConfig};
+use oswm_rng::Rng;
 use oswm_train::network::Network;
 use oswm_train::params::{init_params, Init};
-use oswm_train::rng::Rng;
 
 fn tiny(act: Activation) -> ModelConfig {
     ModelConfig {

@@ -1,9 +1,9 @@
 //! Invariants of the synthetic prior (SPEC §5).
 
 use oswm_infer::Target;
+use oswm_rng::Rng;
 use oswm_train::prior::momentum::{Pair, PairKind};
 use oswm_train::prior::{sample_batch, sample_dataset, MomentumConfig, PriorConfig};
-use oswm_train::rng::Rng;
 
 #[test]
 fn batch_shapes_and_normalisation() {
@@ -159,7 +159,7 @@ fn nn_only_config_has_no_momentum_and_toml_round_trips() {
 fn delta_targets_hold_the_state_change_of_the_same_environments() {
     let cfg = PriorConfig::default();
     let f = cfg.max_state_dims + cfg.max_action_dims;
-    let mut rng = oswm_train::rng::Rng::new(5, &[1]);
+    let mut rng = oswm_rng::Rng::new(5, &[1]);
     let d = sample_dataset(&cfg, &mut rng);
     let y = oswm_train::prior::target_rows(&cfg, Target::Delta, &d);
     let mut changed = 0;

@@ -12,9 +12,9 @@ use oswm_infer::{
     ActionSpace, BranchConfig, Context, ContextEnsemble, EnsemblePrediction, EnsembleWorkspace,
     Model, Resample, Target, Transitions, Workspace,
 };
+use oswm_rng::Rng;
 use oswm_train::export::{to_safetensors, ExportDtype};
 use oswm_train::prior::{sample_batch, Batch, PriorConfig};
-use oswm_train::rng::Rng;
 use oswm_train::train::{validation_eval_pos, TrainConfig, Trainer};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;

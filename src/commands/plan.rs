@@ -8,8 +8,8 @@ use crate::world_model::{collect_context, reference_past_end, Strategy};
 use oswm_env::Space;
 use oswm_infer::plan::{Objective, PlanActions, PlanConfig, Planner, PredictedReward};
 use oswm_infer::Context;
+use oswm_rng::Rng;
 use oswm_train::finetune::FinetuneOptions;
-use oswm_train::rng::Rng;
 use std::time::Instant;
 
 /// One `oswm plan` run.

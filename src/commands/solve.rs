@@ -10,8 +10,8 @@ use crate::world_model::{
 use oswm_env::{ActionRepeat, Env};
 use oswm_infer::{Context, ContextEnsemble, Resample, Target, Transitions};
 use oswm_rl::ppo::{evaluate, Policy, Ppo, PpoConfig};
+use oswm_rng::Rng;
 use oswm_train::finetune::FinetuneOptions;
-use oswm_train::rng::Rng;
 use std::io::{IsTerminal, Write};
 use std::path::Path;
 

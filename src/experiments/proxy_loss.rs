@@ -11,8 +11,8 @@ use oswm_env::ActionRepeat;
 use oswm_infer::context::layout_y;
 use oswm_infer::{Context, FeatureStats, Model, ModelConfig, Target, Transitions, Workspace};
 use oswm_rl::ppo::{evaluate, Policy};
+use oswm_rng::Rng;
 use oswm_train::plot::{line_chart, Labels, Series, PALETTE};
-use oswm_train::rng::Rng;
 use std::fmt::Write as _;
 use std::path::Path;
 

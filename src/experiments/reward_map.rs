@@ -5,8 +5,8 @@
 use crate::world_model::{collect_context, reference_past_end, Strategy};
 use oswm_env::Env;
 use oswm_infer::{Context, Model, Workspace};
+use oswm_rng::Rng;
 use oswm_train::plot::{heatmaps, line_chart, Labels, Series, PALETTE};
-use oswm_train::rng::Rng;
 use std::fmt::Write as _;
 use std::path::Path;
 

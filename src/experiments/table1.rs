@@ -10,8 +10,8 @@ use crate::commands::solve::{
 };
 use crate::world_model::{random_action, Strategy};
 use oswm_env::{ActionRepeat, Env};
+use oswm_rng::Rng;
 use oswm_train::plot::{line_chart, Labels, Series, PALETTE};
-use oswm_train::rng::Rng;
 use std::fmt::Write as _;
 use std::path::Path;
 

@@ -13,7 +13,7 @@ use oswm_infer::{
     Context, ContextEnsemble, EnsemblePrediction, EnsembleWorkspace, Model, Resample, Transitions,
     Workspace,
 };
-use oswm_train::rng::Rng;
+use oswm_rng::Rng;
 use std::fmt::Write as _;
 use std::path::Path;
 

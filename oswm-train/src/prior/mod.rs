@@ -10,10 +10,10 @@ pub mod nn;
 
 pub use config::{MomentumConfig, PriorConfig};
 
-use crate::rng::Rng;
 use momentum::Pair;
 use nn::SmallNet;
 use oswm_infer::{FeatureStats, Target};
+use oswm_rng::Rng;
 use rayon::prelude::*;
 
 /// The action space of one synthetic environment.

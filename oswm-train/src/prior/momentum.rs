@@ -4,7 +4,7 @@
 //! `rad`).
 
 use super::config::MomentumConfig;
-use crate::rng::Rng;
+use oswm_rng::Rng;
 use std::f64::consts::TAU;
 
 /// How a pair's position is bounded and observed.

@@ -7,8 +7,8 @@
 //! (16 lanes: one AVX-512 register), and sin and tanh are branch-free polynomials
 //! ([`fast_sin`], [`fast_tanh`]), so a network evaluation vectorises.
 
-use crate::rng::Rng;
 use oswm_infer::kernels::exp;
+use oswm_rng::Rng;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Act {

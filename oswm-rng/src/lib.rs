@@ -1,6 +1,13 @@
-//! The trainer's random numbers: xoshiro256++ seeded through splitmix64, so that every
-//! stream (a dataset of a batch, an initialisation) is derived from a seed and a path of
-//! integers, and results do not depend on the thread count or on call order elsewhere.
+//! The random numbers of oswm (the prior, the trainer, PPO, the experiments):
+//! xoshiro256++ seeded through splitmix64, so that every stream (a dataset of a batch, an
+//! initialisation, a PPO run) is derived from a seed and a path of integers, and results
+//! do not depend on the thread count or on call order elsewhere. Its own crate, so that
+//! PPO and the engine's users need no trainer to draw them; `no_std` with `alloc`.
+#![no_std]
+
+extern crate alloc;
+
+use alloc::vec::Vec;
 
 /// xoshiro256++ generator.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -107,5 +114,40 @@ impl rand_core::RngCore for Rng {
     fn try_fill_bytes(&mut self, dest: &mut [u8]) -> Result<(), rand_core::Error> {
         self.fill_bytes(dest);
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Rng;
+    use alloc::vec::Vec;
+
+    #[test]
+    fn a_stream_is_a_function_of_its_seed_and_path() {
+        let draw = |seed, path: &[u64]| {
+            let mut r = Rng::new(seed, path);
+            [r.next_u64(), r.next_u64(), r.next_u64()]
+        };
+        assert_eq!(draw(7, &[1, 2]), draw(7, &[1, 2]));
+        for other in [
+            draw(8, &[1, 2]),
+            draw(7, &[2, 1]),
+            draw(7, &[1]),
+            draw(7, &[1, 2, 0]),
+        ] {
+            assert_ne!(draw(7, &[1, 2]), other);
+        }
+    }
+
+    #[test]
+    fn draws_stay_in_their_ranges() {
+        let mut r = Rng::new(1, &[]);
+        for n in [1usize, 2, 3, 1000] {
+            assert!((0..2000).all(|_| r.below(n) < n));
+        }
+        assert!((0..2000).all(|_| (0.0..1.0).contains(&r.uniform())));
+        let mut p = r.permutation(500);
+        p.sort_unstable();
+        assert_eq!(p, (0..500).collect::<Vec<_>>());
     }
 }

@@ -187,7 +187,41 @@ class _Queries:
         return arr[0] if arr.ndim > 1 else float(arr[0])
 
 
-class Context:
+class _Encoded:
+    """What a context and a context ensemble share: the model that encoded them, their
+    dims, and the episode starts of the transitions they were given."""
+
+    _native: object
+    _starts: np.ndarray
+
+    def _encode(self, model, transitions, discrete):
+        if not isinstance(model, Model):
+            raise TypeError(f"model: expected oswm.Model, got {type(model).__name__}")
+        tr, self._starts = _transitions(*transitions, discrete)
+        self.model, self.discrete = model, discrete
+        return tr
+
+    def __len__(self) -> int:
+        return len(self._native)
+
+    @property
+    def state_dims(self) -> int:
+        return self._native.state_dims
+
+    @property
+    def action_dims(self) -> int:
+        return self._native.action_dims
+
+    @property
+    def episode_starts(self) -> np.ndarray:
+        """``[k, d_s]``: the states that start episodes in the transitions given."""
+        return self._starts.copy()
+
+    def _queries(self, states, actions) -> "_Queries":
+        return _Queries(states, actions, self.state_dims, self.action_dims)
+
+
+class Context(_Encoded):
     """Real transitions of one environment, encoded once by ``model``.
 
     ``states``, ``next_states``: ``[n, d_s]``; ``actions``: ``[n, d_a]`` (``[n]`` for one
@@ -206,40 +240,20 @@ class Context:
         episode_starts=None,
         discrete: Optional[int] = None,
     ):
-        if not isinstance(model, Model):
-            raise TypeError(f"model: expected oswm.Model, got {type(model).__name__}")
-        tr, self._starts = _transitions(states, actions, next_states, rewards, episode_starts, discrete)
-        self.model = model
-        self.discrete = discrete
+        tr = self._encode(model, (states, actions, next_states, rewards, episode_starts), discrete)
         self._native = _native.Context(model._native, tr)
 
     def predict(self, states, actions):
         """Next states ``[b, d_s]`` and rewards ``[b]`` for ``b`` queries (a single query
         ``[d_s]`` gives ``[d_s]`` and a float)."""
-        q = _Queries(states, actions, self.state_dims, self.action_dims)
+        q = self._queries(states, actions)
         ns, r = self._native.predict(q.states.tobytes(), q.actions.tobytes(), q.b)
         return q.out(_floats(ns, (q.b, self.state_dims))), q.out(_floats(r, (q.b,)))
-
-    def __len__(self) -> int:
-        return len(self._native)
-
-    @property
-    def state_dims(self) -> int:
-        return self._native.state_dims
-
-    @property
-    def action_dims(self) -> int:
-        return self._native.action_dims
 
     @property
     def cache_bytes(self) -> int:
         """Bytes of the key/value cache: what each query reads besides the weights."""
         return self._native.cache_bytes
-
-    @property
-    def episode_starts(self) -> np.ndarray:
-        """``[k, d_s]``: the states that start the context's episodes."""
-        return self._starts.copy()
 
     def __repr__(self) -> str:
         return f"oswm.Context(transitions={len(self)}, state_dims={self.state_dims}, action_dims={self.action_dims})"
@@ -257,7 +271,7 @@ class EnsemblePrediction(NamedTuple):
     spread: np.ndarray
 
 
-class ContextEnsemble:
+class ContextEnsemble(_Encoded):
     """``members`` contexts over resamples of one set of transitions, for uncertainty.
 
     ``resample``: ``"bootstrap"`` (each member draws n rows with replacement) or
@@ -279,40 +293,20 @@ class ContextEnsemble:
         resample: str = "bootstrap",
         seed: int = 0,
     ):
-        if not isinstance(model, Model):
-            raise TypeError(f"model: expected oswm.Model, got {type(model).__name__}")
-        tr, self._starts = _transitions(states, actions, next_states, rewards, episode_starts, discrete)
+        tr = self._encode(model, (states, actions, next_states, rewards, episode_starts), discrete)
         if not 1 <= members <= 64:
             raise ValueError(f"members: expected 1..=64, got {members}")
         if seed < 0:
             raise ValueError(f"seed: expected a non-negative int, got {seed}")
-        self.model = model
-        self.discrete = discrete
         self._native = _native.ContextEnsemble(model._native, tr, members, resample, seed)
 
     def predict(self, states, actions) -> EnsemblePrediction:
         """Every member's prediction of ``b`` queries, reduced to mean, std and spread."""
-        q = _Queries(states, actions, self.state_dims, self.action_dims)
+        q = self._queries(states, actions)
         out = self._native.predict(q.states.tobytes(), q.actions.tobytes(), q.b)
         ds = self.state_dims
         shapes = [(q.b, ds), (q.b, ds), (q.b,), (q.b,), (q.b,)]
         return EnsemblePrediction(*(q.out(_floats(o, sh)) for o, sh in zip(out, shapes)))
-
-    def __len__(self) -> int:
-        return len(self._native)
-
-    @property
-    def state_dims(self) -> int:
-        return self._native.state_dims
-
-    @property
-    def action_dims(self) -> int:
-        return self._native.action_dims
-
-    @property
-    def episode_starts(self) -> np.ndarray:
-        """``[k, d_s]``: the states that start episodes in the whole set of transitions."""
-        return self._starts.copy()
 
     def __repr__(self) -> str:
         return f"oswm.ContextEnsemble(members={len(self)}, state_dims={self.state_dims}, action_dims={self.action_dims})"

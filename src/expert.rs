@@ -26,6 +26,7 @@ pub fn train(env: &str, steps: usize, seed: u64) -> Result<(Policy, f64), String
             n_steps: 2048,
             eval_every: 2048,
             past_end: Some(0),
+            context: 1000,
         },
         strategy: Strategy::Random,
         context_starts: false,

@@ -192,3 +192,49 @@ fn reward_map_takes_the_finetune_flags() {
     assert!(dir.join("reward_map_GridWorld.png").exists());
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn context_size_writes_a_table_and_a_plot_per_environment() {
+    let dir = std::env::temp_dir().join(format!("oswm-cs-{}", std::process::id()));
+    let o = oswm(&[
+        "experiment",
+        "context-size",
+        "--model",
+        "fixtures/tiny.safetensors",
+        "--envs",
+        "SimpleEnv",
+        "--sizes",
+        "20,80",
+        "--ensemble",
+        "0",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let md = std::fs::read_to_string(dir.join("context_size.md")).unwrap();
+    // One row per size, OSWM and least squares measured, the fine-tuning columns empty.
+    for n in ["20", "80"] {
+        let row = md
+            .lines()
+            .find(|l| l.starts_with(&format!("| SimpleEnv | {n} |")))
+            .unwrap_or_else(|| panic!("no row for {n}: {md}"));
+        let cells: Vec<&str> = row.split('|').map(str::trim).collect();
+        assert!(
+            cells[3].parse::<f64>().is_ok() && cells[5].parse::<f64>().is_ok(),
+            "{row}"
+        );
+        assert_eq!(cells[4], "-", "{row}");
+    }
+    assert!(md.contains("oswm experiment context-size --envs SimpleEnv --sizes 20,80"));
+    assert!(dir.join("context_size_SimpleEnv.png").exists());
+    let o = oswm(&[
+        "experiment",
+        "context-size",
+        "--sizes",
+        "5",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -231,6 +231,9 @@ struct PpoArgs {
     /// [default: the reference's, 4 for CartPole-v0 and 0 for the others].
     #[arg(long)]
     past_end: Option<usize>,
+    /// Context transitions collected from the real environment (the paper: 1,000).
+    #[arg(long, default_value_t = 1000)]
+    context: usize,
 }
 
 impl PpoArgs {
@@ -239,12 +242,16 @@ impl PpoArgs {
         if self.n_steps == 0 || self.eval_every == 0 {
             return Err("--n-steps and --eval-every must be positive".into());
         }
+        if self.context < 2 {
+            return Err("--context must be at least 2 transitions".into());
+        }
         // Sizes bound what PPO allocates (rollout buffers of n_steps, curves of
         // steps / eval_every points): refused here, before any allocation.
         for (flag, v, max) in [
             ("--steps", self.steps.unwrap_or(0), 100_000_000),
             ("--n-steps", self.n_steps, 1_000_000),
             ("--past-end", self.past_end.unwrap_or(0), 10_000),
+            ("--context", self.context, 100_000),
         ] {
             if v > max {
                 return Err(format!("{flag} {v} exceeds its limit {max}"));
@@ -255,6 +262,7 @@ impl PpoArgs {
             n_steps: self.n_steps,
             eval_every: self.eval_every,
             past_end: self.past_end,
+            context: self.context,
         })
     }
 }
@@ -442,6 +450,24 @@ enum ExperimentCommand {
         #[command(flatten)]
         settings: FinetuneSettings,
     },
+    /// One-step error against context size (the small-context regime): OSWM, least
+    /// squares and the MLP ensembles on the same random-action transitions, with plots.
+    ContextSize {
+        #[command(flatten)]
+        common: ExperimentArgs,
+        /// Comma-separated environments [default: all six].
+        #[arg(long)]
+        envs: Option<String>,
+        /// Comma-separated context sizes.
+        #[arg(long, default_value = "50,100,200,500,1000")]
+        sizes: String,
+        /// Seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// MLP ensemble members (0: no ensembles).
+        #[arg(long, default_value_t = 5)]
+        ensemble: usize,
+    },
     /// Reward maps of the real environment beside the model's (the paper's Fig. 4 and 8).
     RewardMap {
         #[command(flatten)]
@@ -513,6 +539,19 @@ enum EnvCommand {
 }
 
 /// Runs a parsed command line.
+/// `--sizes`: context sizes of 10 to 100,000 transitions.
+fn context_sizes(sizes: &str) -> Result<Vec<usize>, String> {
+    names(sizes)
+        .iter()
+        .map(|s| match s.parse::<usize>() {
+            Ok(n) if (10..=100_000).contains(&n) => Ok(n),
+            _ => Err(format!(
+                "--sizes: `{s}` is not a context size in 10..=100000"
+            )),
+        })
+        .collect()
+}
+
 pub fn run(cli: Cli) -> Result<(), String> {
     match cli.command {
         Command::Inspect {
@@ -602,15 +641,7 @@ pub fn run(cli: Cli) -> Result<(), String> {
                 },
         } => {
             let finetune = settings.checked(seed)?;
-            let sizes = names(&sizes)
-                .iter()
-                .map(|s| match s.parse::<usize>() {
-                    Ok(n) if n >= 10 => Ok(n),
-                    _ => Err(format!(
-                        "--sizes: `{s}` is not a context size of 10 or more"
-                    )),
-                })
-                .collect::<Result<Vec<_>, _>>()?;
+            let sizes = context_sizes(&sizes)?;
             let envs = env_names(envs.as_deref());
             for e in &envs {
                 oswm_env::make(e).map_err(|err| format!("{e}: {err}"))?;
@@ -620,7 +651,33 @@ pub fn run(cli: Cli) -> Result<(), String> {
                 envs,
                 sizes,
                 seed,
-                finetune,
+                finetune: Some(finetune),
+                ensemble,
+            };
+            crate::out!("{}", crate::experiments::finetune::run(&m, &opts, &out)?)?;
+            Ok(())
+        }
+        Command::Experiment {
+            command:
+                ExperimentCommand::ContextSize {
+                    common,
+                    envs,
+                    sizes,
+                    seed,
+                    ensemble,
+                },
+        } => {
+            let sizes = context_sizes(&sizes)?;
+            let envs = env_names(envs.as_deref());
+            for e in &envs {
+                oswm_env::make(e).map_err(|err| format!("{e}: {err}"))?;
+            }
+            let (m, out) = common.open("context-size")?;
+            let opts = crate::experiments::finetune::FinetuneExperiment {
+                envs,
+                sizes,
+                seed,
+                finetune: None,
                 ensemble,
             };
             crate::out!("{}", crate::experiments::finetune::run(&m, &opts, &out)?)?;

@@ -27,6 +27,8 @@ pub struct Protocol {
     /// Steps the real environment runs past each context episode's end before its reset
     /// (default: [`reference_past_end`]).
     pub past_end: Option<usize>,
+    /// Context transitions (the paper: 1,000).
+    pub context: usize,
 }
 
 /// Options of one run.
@@ -154,7 +156,7 @@ pub fn train_and_test(
 }
 
 /// OSWM-PPO for one environment and seed.
-/// The run's context: 1,000 transitions of the real environment with the run's strategy,
+/// The run's context: `protocol.context` transitions of the real environment with the run's strategy,
 /// episodes cut at 50 steps and run `past_end` steps past their end.
 fn context_of(opts: &SolveOptions, expert: Option<&Policy>) -> Result<Transitions, String> {
     let mut real = oswm_env::make(&opts.env).map_err(|e| e.to_string())?;
@@ -167,7 +169,7 @@ fn context_of(opts: &SolveOptions, expert: Option<&Policy>) -> Result<Transition
         real.as_mut(),
         opts.strategy,
         expert,
-        1000,
+        opts.protocol.context,
         (50, past_end),
         &mut rng,
     )

@@ -1,6 +1,7 @@
-//! `oswm experiment finetune`: one-step error against context size for plain OSWM,
-//! OSWM fine-tuned on its context, least squares and the 5-MLP ensemble (next-state and
-//! delta targets), all given the same random-action transitions. Errors are normalised
+//! `oswm experiment finetune` and `oswm experiment context-size`: one-step error against
+//! context size for plain OSWM, OSWM fine-tuned on its context (`finetune` only), least
+//! squares and the 5-MLP ensemble (next-state and delta targets), all given the same
+//! random-action transitions, as a table and one plot per environment. Errors are normalised
 //! MSE in the context's next-state space ([`super::proxy_loss::next_state_stats`]) on a
 //! test set of 500 further random-action transitions; each row also gives the fitting
 //! times, and the held-out loss of the fine-tuning before and after, where overfitting
@@ -29,8 +30,8 @@ pub struct FinetuneExperiment {
     pub sizes: Vec<usize>,
     /// Seed of contexts, test sets, fits and fine-tuning.
     pub seed: u64,
-    /// How to fine-tune.
-    pub finetune: FinetuneOptions,
+    /// How to fine-tune; None (`context-size`) leaves the fine-tuned column out.
+    pub finetune: Option<FinetuneOptions>,
     /// MLP ensemble members (0 skips the ensembles).
     pub ensemble: usize,
 }
@@ -57,26 +58,58 @@ fn cpu_name() -> String {
     format!("{name} ({:?} kernels)", oswm_infer::cpu::detected())
 }
 
-/// Runs the experiment into `out` (`finetune.md`); returns the table.
+/// The one-step errors of one environment against context size, as a plot.
+fn curves_png(name: &str, curves: &[(&str, Vec<(f64, f64)>)], path: &Path) -> Result<(), String> {
+    use oswm_train::plot::{line_chart, Labels, Series, PALETTE};
+    let series: Vec<Series> = curves
+        .iter()
+        .zip(PALETTE)
+        .filter(|((_, pts), _)| pts.iter().any(|p| p.1.is_finite()))
+        .map(|((n, pts), color)| Series {
+            name: n,
+            points: pts,
+            color,
+        })
+        .collect();
+    let title = format!("{name}: one-step error against context size");
+    let labels = Labels {
+        title: &title,
+        x: "context transitions (random actions)",
+        y: "normalised MSE, 500 test transitions (log)",
+    };
+    line_chart(&labels, &series, true, path).map_err(|e| format!("{}: {e}", path.display()))
+}
+
+/// Runs the experiment into `out` (`finetune.md`, or `context_size.md` without
+/// fine-tuning, and a PNG per environment); returns the table.
 pub fn run(file: &ModelFile, opts: &FinetuneExperiment, out: &Path) -> Result<String, String> {
     std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
-    let f = &opts.finetune;
+    let prefix = if opts.finetune.is_some() {
+        "finetune"
+    } else {
+        "context_size"
+    };
+    let how = match &opts.finetune {
+        Some(f) => format!(
+            "Fine-tuning: at most {} steps or {} s, lr {:e}, pull towards the pretrained \
+             weights {}, trainable: {}, {} splits a step, {:.0} % held out.",
+            f.steps,
+            f.seconds,
+            f.lr,
+            f.l2_to_start,
+            f.trainable.name(),
+            f.splits_per_step,
+            100.0 * f.holdout_fraction,
+        ),
+        None => "No fine-tuning (its columns are -).".to_string(),
+    };
     let mut table = format!(
         "One-step normalised MSE on 500 random-action test transitions; contexts of random \
-         actions, episodes cut at 50 steps; seed {}. Fine-tuning: at most {} steps or {} s, \
-         lr {:e}, pull towards the pretrained weights {}, trainable: {}, {} splits a step, \
-         {:.0} % held out. Times in seconds on {}.\n\n\
+         actions, episodes cut at 50 steps; seed {}. {how} Times in seconds on {}.\n\n\
          | env | context | OSWM | fine-tuned OSWM | least squares | MLP ensemble (next state) \
          | MLP ensemble (delta) | fine-tune s (steps) | held-out loss before -> after | \
          ensemble fit s |\n|---|---|---|---|---|---|---|---|---|---|\n",
         opts.seed,
-        f.steps,
-        f.seconds,
-        f.lr,
-        f.l2_to_start,
-        f.trainable.name(),
-        f.splits_per_step,
-        100.0 * f.holdout_fraction,
         cpu_name()
     );
     let rf = file.model.config.reward_feature();
@@ -85,6 +118,16 @@ pub fn run(file: &ModelFile, opts: &FinetuneExperiment, out: &Path) -> Result<St
         let mut rng = Rng::new(opts.seed, &[0x7E57]);
         let test = collect_context(env.as_mut(), Strategy::Random, None, 500, (50, 0), &mut rng)?;
         let tests = [test];
+        let mut curves: Vec<(&str, Vec<(f64, f64)>)> = [
+            "OSWM",
+            "fine-tuned OSWM",
+            "least squares",
+            "MLP ensemble (next state)",
+            "MLP ensemble (delta)",
+        ]
+        .iter()
+        .map(|n| (*n, Vec::new()))
+        .collect();
         for &n in &opts.sizes {
             let mut rng = Rng::new(opts.seed, &[0xC0_47E7, n as u64]);
             let tr = collect_context(env.as_mut(), Strategy::Random, None, n, (50, 0), &mut rng)?;
@@ -96,9 +139,14 @@ pub fn run(file: &ModelFile, opts: &FinetuneExperiment, out: &Path) -> Result<St
             };
             let plain = mse_of(&file.model)?;
             let label = format!("{name} n={n}: ");
-            let (bytes, report) = file.finetuned_bytes(&tr, f, &label)?;
-            let tuned = Model::from_safetensors(&bytes).map_err(|e| e.to_string())?;
-            let tuned_mse = mse_of(&tuned)?;
+            let (tuned_mse, report) = match &opts.finetune {
+                Some(f) => {
+                    let (bytes, report) = file.finetuned_bytes(&tr, f, &label)?;
+                    let tuned = Model::from_safetensors(&bytes).map_err(|e| e.to_string())?;
+                    (mse_of(&tuned)?, Some(report))
+                }
+                None => (f64::NAN, None),
+            };
             let w = least_squares(&tr);
             let mut p = least_squares_predictor(&w);
             let ls = one_step_mse(&ys, rf, &tests, &mut *p)?;
@@ -114,35 +162,53 @@ pub fn run(file: &ModelFile, opts: &FinetuneExperiment, out: &Path) -> Result<St
                     mlp[k] = one_step_mse(&ys, rf, &tests, &mut *p)?;
                 }
             }
-            let held = |step: u64| {
-                report
-                    .history
-                    .iter()
-                    .find(|r| r.step == step)
-                    .and_then(|r| r.holdout_loss)
-                    .map_or("-".to_string(), |v| format!("{v:.4}"))
+            for (curve, v) in curves
+                .iter_mut()
+                .zip([plain, tuned_mse, ls, mlp[0], mlp[1]])
+            {
+                curve.1.push((n as f64, v));
+            }
+            let tuning = match &report {
+                Some(report) => {
+                    let held = |step: u64| {
+                        report
+                            .history
+                            .iter()
+                            .find(|r| r.step == step)
+                            .and_then(|r| r.holdout_loss)
+                            .map_or("-".to_string(), |v| format!("{v:.4}"))
+                    };
+                    format!(
+                        "{:.1} ({}) | {} -> {} (step {})",
+                        report.seconds,
+                        report.steps,
+                        held(0),
+                        held(report.best_step),
+                        report.best_step
+                    )
+                }
+                None => "- | -".to_string(),
             };
             let row = format!(
-                "| {name} | {n} | {} | {} | {} | {} | {} | {:.1} ({}) | {} -> {} (step {}) | {:.1} |",
+                "| {name} | {n} | {} | {} | {} | {} | {} | {tuning} | {:.1} |",
                 fmt(plain),
                 fmt(tuned_mse),
                 fmt(ls),
                 fmt(mlp[0]),
                 fmt(mlp[1]),
-                report.seconds,
-                report.steps,
-                held(0),
-                held(report.best_step),
-                report.best_step,
                 fit_s
             );
             crate::errln!("{row}");
             let _ = writeln!(table, "{row}");
         }
+        let png = out.join(format!("{prefix}_{name}.png"));
+        curves_png(name, &curves, &png)?;
+        let _ = writeln!(table, "\n![{name}]({prefix}_{name}.png)\n");
     }
     let _ = writeln!(
         table,
-        "\nCommand: `oswm experiment finetune --envs {} --sizes {} --seed {}`.",
+        "\nCommand: `oswm experiment {} --envs {} --sizes {} --seed {}`.",
+        prefix.replace('_', "-"),
         opts.envs.join(","),
         opts.sizes
             .iter()
@@ -151,7 +217,7 @@ pub fn run(file: &ModelFile, opts: &FinetuneExperiment, out: &Path) -> Result<St
             .join(","),
         opts.seed
     );
-    let md = out.join("finetune.md");
+    let md = out.join(format!("{prefix}.md"));
     oswm_train::export::write_atomic(&md, table.as_bytes())
         .map_err(|e| format!("{}: {e}", md.display()))?;
     Ok(table)

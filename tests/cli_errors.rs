@@ -112,7 +112,7 @@ fn inspect_prints_config_and_parameter_count() {
 #[test]
 fn bench_prints_every_figure_and_ratio() {
     let o = Command::new(env!("CARGO_BIN_EXE_oswm"))
-        .args(["bench", "--no-paper", "--model"])
+        .args(["bench", "--no-paper", "--encode-sizes", "50,400", "--model"])
         .arg(fixture("tiny.safetensors"))
         .output()
         .unwrap();
@@ -127,9 +127,22 @@ fn bench_prints_every_figure_and_ratio() {
         "faster",
         "step / stream",
         "vector kernels vs portable",
+        "snapshot load",
+        "context encoding against context size",
+        "     50 transitions",
+        "    400 transitions",
     ] {
         assert!(s.contains(want), "missing `{want}` in\n{s}");
     }
+    // The encoding's peak heap grows linearly with the context: per transition about
+    // the same at both sizes (the counting allocator is installed in the binary).
+    let per: Vec<f64> = s
+        .lines()
+        .filter(|l| l.contains("bytes a transition"))
+        .map(|l| l.split_whitespace().rev().nth(3).unwrap().parse().unwrap())
+        .collect();
+    assert_eq!(per.len(), 2, "{s}");
+    assert!(per[0] > 0.0 && (per[1] / per[0] - 1.0).abs() < 0.5, "{per:?}");
 }
 
 #[test]

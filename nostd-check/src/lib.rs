@@ -93,3 +93,10 @@ pub extern "C" fn oswm_cartpole_step() -> f64 {
         Err(_) => f64::NAN,
     }
 }
+
+/// A uniform draw from oswm-rng's stream for a seed and a path (the prior's and PPO's
+/// random numbers, without std).
+#[no_mangle]
+pub extern "C" fn oswm_rng_uniform(seed: u64, path: u64) -> f64 {
+    oswm_rng::Rng::new(seed, &[path]).uniform()
+}

@@ -6,7 +6,7 @@
 //! for their own tokens, and allocate nothing after their first call.
 //!
 //! A context survives save and load as a snapshot ([`Context::to_snapshot`],
-//! [`Context::from_snapshot`]), so a device steps without encoding; [`budget`] gives the
+//! [`Context::from_snapshot`]), so a device steps without encoding; [`budget()`] gives the
 //! heap bytes of a model, a context and a workspace from the configuration alone.
 //!
 //! The weight format is defined in [`config`]; the architecture is SPEC §3 of the project.

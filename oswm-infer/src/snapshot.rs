@@ -1,7 +1,7 @@
 //! Context snapshots: an encoded [`Context`] saved and loaded, so a device steps a world
 //! model without paying the encoding (one forward over every context transition).
 //!
-//! Layout: the 8 magic bytes `OSWMCTX\0`, then one postcard-encoded [`Snapshot`] (serde,
+//! Layout: the 8 magic bytes `OSWMCTX\0`, then one postcard-encoded `Snapshot` (serde,
 //! both `default-features = false`). Version 1 holds the fingerprint of the model that
 //! encoded it, the dimensions and action space, the normalisation statistics, the
 //! normalised rows (the naive oracle re-reads them), the episode starts, and every

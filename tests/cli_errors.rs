@@ -142,7 +142,10 @@ fn bench_prints_every_figure_and_ratio() {
         .map(|l| l.split_whitespace().rev().nth(3).unwrap().parse().unwrap())
         .collect();
     assert_eq!(per.len(), 2, "{s}");
-    assert!(per[0] > 0.0 && (per[1] / per[0] - 1.0).abs() < 0.5, "{per:?}");
+    assert!(
+        per[0] > 0.0 && (per[1] / per[0] - 1.0).abs() < 0.5,
+        "{per:?}"
+    );
 }
 
 #[test]

@@ -285,7 +285,7 @@ impl LayerScratch {
 
     /// The f32 elements [`LayerScratch::reserve`] gives each buffer, in field order
     /// (`q`, `attn`, `ffn`, `scores`, then `k`, `v`, `keys_t`, `values_p`, 0 unless
-    /// `full`): the one formula that the memory budget ([`crate::budget`]) reads too.
+    /// `full`): the one formula that the memory budget ([`crate::budget()`]) reads too.
     pub fn lens(config: &ModelConfig, rows: usize, keys: usize, full: bool) -> [usize; 8] {
         let e = config.emsize;
         let full_only = |n: usize| if full { n } else { 0 };

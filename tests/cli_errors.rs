@@ -107,6 +107,31 @@ fn inspect_prints_config_and_parameter_count() {
         )),
         "{s}"
     );
+    assert!(s.contains("format version      2"), "{s}");
+    assert!(
+        s.contains("memory budget: context of 1000 transitions, query batch 1"),
+        "{s}"
+    );
+    let v1 = Command::new(env!("CARGO_BIN_EXE_oswm"))
+        .args(["inspect", "--context", "64", "--batch", "8"])
+        .arg(fixture("tiny-v1.safetensors"))
+        .output()
+        .unwrap();
+    let s = String::from_utf8_lossy(&v1.stdout);
+    assert!(
+        s.contains("format version      1 (this engine writes 2)"),
+        "{s}"
+    );
+    assert!(
+        s.contains("memory budget: context of 64 transitions, query batch 8"),
+        "{s}"
+    );
+    let bad = Command::new(env!("CARGO_BIN_EXE_oswm"))
+        .args(["inspect", "--context", "1"])
+        .arg(fixture("tiny.safetensors"))
+        .output()
+        .unwrap();
+    assert_eq!(bad.status.code(), Some(1));
 }
 
 #[test]

@@ -15,10 +15,20 @@ pub fn run(path: &Path, context: usize, batch: usize) -> Result<(), String> {
     if !(1..=MAX_BUDGET_SIZE).contains(&batch) {
         return Err(format!("--batch: {batch} is outside 1..={MAX_BUDGET_SIZE}"));
     }
-    let model = super::load_model(path)?;
+    let bytes = super::read(path)?;
+    let model = oswm_infer::Model::from_safetensors(&bytes)
+        .map_err(|e| format!("{}: {e}", path.display()))?;
+    // The file's own version (the loader has accepted it, so the header parses).
+    let version = safetensors::SafeTensors::read_metadata(&bytes)
+        .ok()
+        .and_then(|(_, m)| m.metadata().as_ref()?.get("oswm.format_version").cloned())
+        .unwrap_or_else(|| "?".into());
     let c = &model.config;
     crate::outln!("{}", path.display())?;
-    crate::outln!("  format version      {}", oswm_infer::FORMAT_VERSION)?;
+    crate::outln!(
+        "  format version      {version} (this engine writes {})",
+        oswm_infer::FORMAT_VERSION
+    )?;
     crate::outln!(
         "  state / action dims {} / {}",
         c.max_state_dims,

@@ -1,7 +1,6 @@
 """The README's Python examples run as written (blocks that need torch are left out:
 CI installs no torch)."""
 
-import os
 import re
 
 import pytest

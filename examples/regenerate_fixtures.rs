@@ -1,6 +1,6 @@
-//! Regenerates `fixtures/`: a tiny model with every tensor random and non-zero (f32 and an
-//! f16 copy), the same weights as a delta-target model, a context and queries from a small
-//! damped system, and the predictions that oswm-train's own forward computes for them.
+//! Regenerates `fixtures/`: a tiny model with every tensor random and non-zero (f32, with
+//! f16 and int8 copies), the same weights as a delta-target model, a context and queries
+//! from a small damped system, and the predictions that oswm-train's own forward computes for them.
 //!
 //! `cargo run --release --example regenerate_fixtures -- fixtures`
 
@@ -64,6 +64,11 @@ fn main() {
     write_atomic(
         &dir.join("tiny-f16.safetensors"),
         &to_safetensors(&net, &params, ExportDtype::F16),
+    )
+    .unwrap();
+    write_atomic(
+        &dir.join("tiny-int8.safetensors"),
+        &to_safetensors(&net, &params, ExportDtype::Int8),
     )
     .unwrap();
     write_atomic(

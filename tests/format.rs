@@ -277,7 +277,10 @@ fn the_target_key_is_read_and_checked() {
     ));
     set_meta(&mut p, "oswm.target", None);
     assert_eq!(load(&p).unwrap().config.target, Target::NextState);
+    // Version 3 (int8 weights allowed) reads float files too; 4 is unknown.
     set_meta(&mut p, "oswm.format_version", Some("3"));
+    assert_eq!(load(&p).unwrap().config.target, Target::NextState);
+    set_meta(&mut p, "oswm.format_version", Some("4"));
     assert!(matches!(load(&p), Err(Error::UnsupportedVersion(_))));
 }
 

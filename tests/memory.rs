@@ -40,9 +40,9 @@ fn encoding_eight_thousand_transitions_needs_memory_linear_in_their_count() {
 /// Tests here read the process-wide counters: one at a time.
 static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
-fn random_model_bytes(half: bool) -> Vec<u8> {
+fn random_model_bytes(dtype: oswm_train::export::ExportDtype) -> Vec<u8> {
     use oswm_infer::config::{Activation, BranchConfig, ModelConfig, Target};
-    use oswm_train::export::{to_safetensors, ExportDtype};
+    use oswm_train::export::to_safetensors;
     use oswm_train::network::Network;
     use oswm_train::params::{init_params, Init};
     let branch = |width, depth, activation, bias| BranchConfig {
@@ -66,11 +66,6 @@ fn random_model_bytes(half: bool) -> Vec<u8> {
     };
     let net = Network::new(config);
     let p = init_params(&net, Init::NonZero, 5);
-    let dtype = if half {
-        ExportDtype::F16
-    } else {
-        ExportDtype::F32
-    };
     to_safetensors(&net, &p, dtype)
 }
 
@@ -78,12 +73,14 @@ fn random_model_bytes(half: bool) -> Vec<u8> {
 fn the_memory_budget_is_what_the_allocator_measures() {
     let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let (n, b) = (700, 5);
-    for half in [false, true] {
-        let bytes = random_model_bytes(half);
+    use oswm_train::export::ExportDtype;
+    for dtype in [ExportDtype::F32, ExportDtype::F16, ExportDtype::Int8] {
+        let half = dtype != ExportDtype::F32;
+        let bytes = random_model_bytes(dtype);
         let before = oswm::memory::live_bytes();
         let model = Model::from_safetensors(&bytes).unwrap();
         let weights = oswm::memory::live_bytes() - before;
-        let budget = oswm_infer::budget(&model.config, model.half_cache, n, b);
+        let budget = oswm_infer::budget(&model.config, model.weight_dtype, n, b);
         assert_eq!(model.half_cache, half);
         // The few bytes of layer lists and names beside the tensors: under 0.5 %.
         // Beside the tensors the model keeps a few small lists (about 3 KB here); the

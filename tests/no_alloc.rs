@@ -49,8 +49,13 @@ static GLOBAL: Counting = Counting;
 fn queries_and_steps_allocate_nothing_after_the_first_call() {
     // The test's thread is watched; every other thread (the harness's) is not.
     WATCHED.with(|w| w.set(true));
-    // Next-state and delta-target models: both kinds take the same step path.
-    for file in ["tiny.safetensors", "tiny-delta.safetensors"] {
+    // Next-state and delta-target models take the same step path; the int8 copy takes
+    // the int8 kernels and the f16 cache.
+    for file in [
+        "tiny.safetensors",
+        "tiny-delta.safetensors",
+        "tiny-int8.safetensors",
+    ] {
         check_no_alloc(file);
     }
 }

@@ -60,6 +60,7 @@ fn a_loaded_snapshot_predicts_the_fresh_encodings_bits() {
         ("tiny.safetensors", false),
         ("tiny-f16.safetensors", false),
         ("tiny-delta.safetensors", false),
+        ("tiny-int8.safetensors", false),
         ("tiny.safetensors", true),
     ] {
         let m = model(name);

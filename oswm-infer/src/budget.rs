@@ -5,7 +5,7 @@
 //! scratch `reserve`s); `tests/memory.rs` checks them against a counting allocator.
 
 use crate::config::ModelConfig;
-use crate::matmul::packed_len;
+use crate::matmul::{packed_len, WeightDtype, PANEL};
 use crate::model::{head_keys_len, head_values_len, LayerScratch};
 
 /// Bytes, by what holds them.
@@ -14,8 +14,11 @@ pub struct MemoryBudget {
     /// The loaded weights: packed matrices (their panel padding included) in the file's
     /// dtype, f32 biases and LayerNorm vectors.
     pub weights: usize,
-    /// Of `weights`, the bytes in f16 (0 for an f32 model).
-    pub weights_f16: usize,
+    /// The storage type of the weight matrices.
+    pub weight_dtype: WeightDtype,
+    /// Of `weights`, the packed matrix elements in that type (the rest is f32: biases,
+    /// LayerNorms and, for int8, the per-column scales).
+    pub weights_packed: usize,
     /// The key/value cache of a context.
     pub cache: usize,
     /// The rest of an encoded context: its normalised rows and statistics, and room for
@@ -41,9 +44,14 @@ impl MemoryBudget {
     }
 }
 
-/// Bytes of one linear `inp -> out` stored as the engine stores it.
-fn linear(inp: usize, out: usize, bias: bool, elem: usize) -> usize {
-    packed_len(inp, out) * elem + if bias { 4 * out } else { 0 }
+/// Bytes of one linear `inp -> out` stored as the engine stores it in `dtype`.
+fn linear(inp: usize, out: usize, bias: bool, dtype: WeightDtype) -> usize {
+    let scales = if dtype == WeightDtype::Int8 {
+        4 * out.div_ceil(PANEL) * PANEL
+    } else {
+        0
+    };
+    packed_len(inp, out) * dtype.bytes() + scales + if bias { 4 * out } else { 0 }
 }
 
 /// f32 elements of a [`LayerScratch`] reserved for `rows` tokens and `keys` keys.
@@ -51,18 +59,26 @@ fn layer_scratch(c: &ModelConfig, rows: usize, keys: usize, full: bool) -> usize
     LayerScratch::lens(c, rows, keys, full).iter().sum()
 }
 
-/// The budget of `config` (weights in f16 when `half`) for a context of `context`
-/// transitions and query batches of up to `batch`.
-pub fn budget(config: &ModelConfig, half: bool, context: usize, batch: usize) -> MemoryBudget {
+/// The budget of `config` with weight matrices in `dtype` (the cache is f16 unless the
+/// weights are f32, as the loader sets it) for a context of `context` transitions and
+/// query batches of up to `batch`.
+pub fn budget(
+    config: &ModelConfig,
+    dtype: WeightDtype,
+    context: usize,
+    batch: usize,
+) -> MemoryBudget {
     let c = config;
-    let elem = if half { 2 } else { 4 };
+    let half = dtype != WeightDtype::F32;
+    let elem = dtype;
+    let cache_elem = if half { 2 } else { 4 };
     let (e, f, q) = (c.emsize, c.features(), c.quarter());
     let branch = |inp: usize, out: usize, b: &crate::config::BranchConfig| {
         linear(inp, b.width, b.bias, elem)
             + b.depth * linear(b.width, b.width, b.bias, elem)
             + linear(b.width, out, b.bias, elem)
     };
-    let packed_only = |inp: usize, out: usize| packed_len(inp, out) * elem;
+    let packed_only = |inp: usize, out: usize| packed_len(inp, out) * elem.bytes();
     let branch_packed = |inp: usize, out: usize, b: &crate::config::BranchConfig| {
         packed_only(inp, b.width)
             + b.depth * packed_only(b.width, b.width)
@@ -84,19 +100,15 @@ pub fn budget(config: &ModelConfig, half: bool, context: usize, batch: usize) ->
             .iter()
             .map(|&o| branch(e, o, &c.decoder))
             .sum::<usize>();
-    let weights_f16 = if half {
-        enc_in
+    let weights_packed = enc_in
+        .iter()
+        .map(|&i| branch_packed(i, q, &c.encoder))
+        .sum::<usize>()
+        + c.nlayers * layer_packed
+        + dec_out
             .iter()
-            .map(|&i| branch_packed(i, q, &c.encoder))
-            .sum::<usize>()
-            + c.nlayers * layer_packed
-            + dec_out
-                .iter()
-                .map(|&o| branch_packed(e, o, &c.decoder))
-                .sum::<usize>()
-    } else {
-        0
-    };
+            .map(|&o| branch_packed(e, o, &c.decoder))
+            .sum::<usize>();
 
     let n = context;
     let kv_elems = c.nlayers * c.nhead * (head_keys_len(c, n) + head_values_len(c, n));
@@ -108,8 +120,9 @@ pub fn budget(config: &ModelConfig, half: bool, context: usize, batch: usize) ->
         + if half { 4 * kv_elems } else { 0 };
     MemoryBudget {
         weights,
-        weights_f16,
-        cache: kv_elems * elem,
+        weight_dtype: dtype,
+        weights_packed,
+        cache: kv_elems * cache_elem,
         context_rest: 4 * (2 * n * f + 4 * f + n * c.max_state_dims),
         workspace,
         encode_scratch,

@@ -14,8 +14,13 @@ use alloc::vec::Vec;
 /// next-state models.
 pub const FORMAT_VERSION: u32 = 2;
 
+/// The version of files with int8 weight matrices (dtype I8, each with an F32 tensor of
+/// per-row scales named [`TensorSpec::scale_name`]). Files of float weights are still
+/// written as version 2, so that readers that predate int8 keep loading them.
+pub const INT8_FORMAT_VERSION: u32 = 3;
+
 /// Format versions this crate reads.
-const READABLE_VERSIONS: [&str; 2] = ["1", "2"];
+const READABLE_VERSIONS: [&str; 3] = ["1", "2", "3"];
 
 /// What the state slots of `y` hold, and so what the model predicts there (SPEC §10).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -160,6 +165,11 @@ impl TensorSpec {
     /// Number of elements.
     pub fn numel(&self) -> usize {
         self.rows * self.cols.max(1)
+    }
+
+    /// The name of the per-row scales of this matrix when it is stored as int8.
+    pub fn scale_name(&self) -> String {
+        format!("{}_scale", self.name)
     }
 
     /// The shape as safetensors stores it.

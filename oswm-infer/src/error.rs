@@ -26,10 +26,12 @@ pub enum Error {
         expected: [usize; 2],
         found: alloc::vec::Vec<usize>,
     },
-    /// A tensor has a dtype other than F32, F16 or BF16.
+    /// A tensor has a dtype other than F32, F16 or BF16 (or I8 where int8 is allowed).
     UnsupportedDtype { name: String, dtype: String },
     /// A tensor holds NaN or infinity.
     NonFiniteWeight(String),
+    /// An int8 matrix's scales include one that is zero, negative, NaN or infinite.
+    BadScale(String),
     /// The context has fewer than two transitions (no standard deviation exists).
     ContextTooSmall(usize),
     /// State or action dimension outside 1..=max.
@@ -90,10 +92,14 @@ impl fmt::Display for Error {
             Error::UnsupportedDtype { name, dtype } => {
                 write!(
                     f,
-                    "tensor `{name}` has dtype {dtype}; F32, F16 and BF16 are supported"
+                    "tensor `{name}` has dtype {dtype}; F32, F16 and BF16 are supported, and I8 for the weight matrices of a version-3 file"
                 )
             }
             Error::NonFiniteWeight(n) => write!(f, "tensor `{n}` holds NaN or infinity"),
+            Error::BadScale(n) => write!(
+                f,
+                "int8 scales `{n}` hold a value that is not finite and positive"
+            ),
             Error::ContextTooSmall(n) => {
                 write!(f, "context has {n} transitions; at least 2 are needed")
             }

@@ -3,12 +3,19 @@
 //! ([`ModelConfig::to_metadata`]). F32, F16 and BF16 tensors load; compute is f32. Weight
 //! matrices of an F16 file stay f16 in memory (converted to f32 inside the kernels).
 //!
+//! A version-3 file may hold its weight matrices as int8 (dtype I8, values in -127..=127,
+//! all matrices or none): each such `[rows, cols]` tensor comes with an F32 tensor of
+//! `rows` scales ([`TensorSpec::scale_name`]), finite and > 0, and the weight is
+//! `value * scale` of its row (its output channel). Vectors stay F32. An int8 model keeps
+//! its context cache in f16, so its step streams a quarter of the f32 weight bytes and
+//! half of the cache bytes.
+//!
 //! Every check runs before any arithmetic, and every failure is an [`Error`]: the loader
 //! never panics, whatever the bytes (see the property tests of `tests/format.rs`).
 
-use crate::config::ModelConfig;
+use crate::config::{ModelConfig, TensorSpec, INT8_FORMAT_VERSION};
 use crate::error::Error;
-use crate::matmul::Packed;
+use crate::matmul::{Packed, WeightDtype, INT8_MAX};
 use crate::model::{Model, Parameter};
 use alloc::collections::BTreeSet;
 use alloc::string::{String, ToString};
@@ -97,17 +104,98 @@ pub fn read_config(bytes: &[u8]) -> Result<ModelConfig, Error> {
     ModelConfig::from_metadata(|k| md.and_then(|m| m.get(k)).map(String::as_str))
 }
 
+/// The scales of an int8 matrix, checked: an F32 tensor of `spec.rows` values, each
+/// finite and > 0.
+fn int8_scales(st: &SafeTensors, spec: &TensorSpec) -> Result<Vec<f32>, Error> {
+    let name = spec.scale_name();
+    let view = st
+        .tensor(&name)
+        .map_err(|_| Error::MissingTensor(name.clone()))?;
+    if view.shape() != [spec.rows] {
+        return Err(Error::WrongShape {
+            name,
+            expected: [spec.rows, 0],
+            found: view.shape().to_vec(),
+        });
+    }
+    if view.dtype() != Dtype::F32 {
+        return Err(Error::UnsupportedDtype {
+            name,
+            dtype: alloc::format!("{:?} (int8 scales are F32)", view.dtype()),
+        });
+    }
+    let mut scales = alloc::vec![0.0f32; spec.rows];
+    decode_f32(&name, Dtype::F32, view.data(), &mut scales)?;
+    if scales.iter().any(|s| !(s.is_finite() && *s > 0.0)) {
+        return Err(Error::BadScale(name));
+    }
+    Ok(scales)
+}
+
+/// The values of an int8 tensor, checked to lie in -127..=127.
+fn int8_values(name: &str, bytes: &[u8]) -> Result<Vec<i8>, Error> {
+    let q: Vec<i8> = bytes.iter().map(|b| *b as i8).collect();
+    if q.iter().any(|v| *v < -INT8_MAX) {
+        return Err(Error::Format(alloc::format!(
+            "int8 tensor `{name}` holds -128 (the range is symmetric, -127..=127)"
+        )));
+    }
+    Ok(q)
+}
+
+/// Decodes any tensor of the format to f32, dequantising an int8 matrix with its scales
+/// (the trainer and the exporter read files through this).
+pub fn tensor_f32(st: &SafeTensors, spec: &TensorSpec, out: &mut [f32]) -> Result<(), Error> {
+    let view = st
+        .tensor(&spec.name)
+        .map_err(|_| Error::MissingTensor(spec.name.clone()))?;
+    if view.dtype() == Dtype::I8 {
+        let scales = int8_scales(st, spec)?;
+        let q = int8_values(&spec.name, view.data())?;
+        let cols = spec.cols.max(1);
+        for (at, (o, v)) in out.iter_mut().zip(&q).enumerate() {
+            *o = *v as f32 * scales[at / cols];
+        }
+        Ok(())
+    } else {
+        decode_f32(&spec.name, view.dtype(), view.data(), out)
+    }
+}
+
 impl Model {
     /// Loads and validates a model from the bytes of a safetensors file.
     pub fn from_safetensors(bytes: &[u8]) -> Result<Model, Error> {
         let config = read_config(bytes)?;
         let st = SafeTensors::deserialize(bytes).map_err(|e| Error::Format(e.to_string()))?;
+        let (_, meta) =
+            SafeTensors::read_metadata(bytes).map_err(|e| Error::Format(e.to_string()))?;
+        let version = meta
+            .metadata()
+            .as_ref()
+            .and_then(|m| m.get("oswm.format_version"))
+            .and_then(|v| v.parse::<u32>().ok());
         let layout = config.tensor_layout();
-        let known: BTreeSet<&str> = layout.iter().map(|t| t.name.as_str()).collect();
+        let int8 = layout
+            .iter()
+            .any(|spec| st.tensor(&spec.name).is_ok_and(|v| v.dtype() == Dtype::I8));
+        let mut known: BTreeSet<String> = layout.iter().map(|t| t.name.clone()).collect();
+        if int8 {
+            known.extend(
+                layout
+                    .iter()
+                    .filter(|t| t.cols > 0)
+                    .map(TensorSpec::scale_name),
+            );
+        }
         let mut names: Vec<&str> = st.names();
         names.sort_unstable();
-        if let Some(extra) = names.iter().find(|n| !known.contains(*n)) {
+        if let Some(extra) = names.iter().find(|n| !known.contains(**n)) {
             return Err(Error::UnexpectedTensor(extra.to_string()));
+        }
+        if int8 && version < Some(INT8_FORMAT_VERSION) {
+            return Err(Error::Format(alloc::format!(
+                "int8 tensors need format version {INT8_FORMAT_VERSION} or later"
+            )));
         }
         // Shapes and dtypes of every tensor are checked before anything is allocated.
         for spec in &layout {
@@ -121,10 +209,20 @@ impl Model {
                     found: view.shape().to_vec(),
                 });
             }
-            if !matches!(view.dtype(), Dtype::F32 | Dtype::F16 | Dtype::BF16) {
+            let is_matrix = spec.cols > 0;
+            let why = match view.dtype() {
+                Dtype::I8 if !is_matrix => " (only weight matrices may be int8)",
+                Dtype::I8 => "",
+                Dtype::F32 | Dtype::F16 | Dtype::BF16 if int8 && is_matrix => {
+                    " (an int8 file has every weight matrix in I8)"
+                }
+                Dtype::F32 | Dtype::F16 | Dtype::BF16 => "",
+                _ => " (F32, F16, BF16 or, for matrices, I8)",
+            };
+            if !why.is_empty() {
                 return Err(Error::UnsupportedDtype {
                     name: spec.name.clone(),
-                    dtype: alloc::format!("{:?}", view.dtype()),
+                    dtype: alloc::format!("{:?}{why}", view.dtype()),
                 });
             }
         }
@@ -135,32 +233,57 @@ impl Model {
             let view = st
                 .tensor(&spec.name)
                 .map_err(|_| Error::MissingTensor(spec.name.clone()))?;
-            values.clear();
-            values.resize(spec.numel(), 0.0);
-            decode_f32(&spec.name, view.dtype(), view.data(), &mut values)?;
-            if values.iter().any(|v| !v.is_finite()) {
-                return Err(Error::NonFiniteWeight(spec.name.clone()));
-            }
-            let f16 = view.dtype() == Dtype::F16;
-            model.half_cache |= f16 && spec.cols > 0;
-            // PyTorch's [out, in] becomes the kernels' packed [in, out].
-            let pack = |rows: usize, cols: usize, vals: &[f32]| {
-                let mut t = alloc::vec![0.0f32; rows * cols];
-                for r in 0..rows {
-                    for c in 0..cols {
-                        t[c * rows + r] = vals[r * cols + c];
-                    }
+            let dtype = match view.dtype() {
+                Dtype::I8 => WeightDtype::Int8,
+                Dtype::F16 if spec.cols > 0 => WeightDtype::F16,
+                _ => WeightDtype::F32,
+            };
+            // Int8 matrices keep their integers and scales; float tensors decode to f32.
+            let (q, scales) = if dtype == WeightDtype::Int8 {
+                (
+                    int8_values(&spec.name, view.data())?,
+                    int8_scales(&st, spec)?,
+                )
+            } else {
+                values.clear();
+                values.resize(spec.numel(), 0.0);
+                decode_f32(&spec.name, view.dtype(), view.data(), &mut values)?;
+                if values.iter().any(|v| !v.is_finite()) {
+                    return Err(Error::NonFiniteWeight(spec.name.clone()));
                 }
-                Packed::new(cols, rows, &t, f16)
+                (Vec::new(), Vec::new())
+            };
+            if dtype != WeightDtype::F32 {
+                model.weight_dtype = dtype;
+                model.half_cache = true;
+            }
+            // PyTorch's [out, in] becomes the kernels' packed [in, out]; `first` is the
+            // first of the `rows` output rows taken.
+            let pack = |first: usize, rows: usize| {
+                let cols = spec.cols;
+                let src = first * cols..(first + rows) * cols;
+                if dtype == WeightDtype::Int8 {
+                    let mut t = alloc::vec![0i8; rows * cols];
+                    for (at, v) in q[src].iter().enumerate() {
+                        t[(at % cols) * rows + at / cols] = *v;
+                    }
+                    Packed::from_int8(cols, rows, &t, &scales[first..first + rows])
+                } else {
+                    let mut t = alloc::vec![0.0f32; rows * cols];
+                    for (at, v) in values[src].iter().enumerate() {
+                        t[(at % cols) * rows + at / cols] = *v;
+                    }
+                    Packed::new(cols, rows, &t, dtype == WeightDtype::F16)
+                }
             };
             match model.parameter_mut(&spec.name) {
-                Some(Parameter::Matrix(m)) => *m = pack(spec.rows, spec.cols, &values),
+                Some(Parameter::Matrix(m)) => *m = pack(0, spec.rows),
                 Some(Parameter::Vector(v)) if v.len() == values.len() => v.copy_from_slice(&values),
                 Some(Parameter::InProjWeight(layer)) => {
                     let e = spec.cols;
-                    layer.q_proj.weight = pack(e, e, &values[..e * e]);
-                    layer.k_proj.weight = pack(e, e, &values[e * e..2 * e * e]);
-                    layer.v_proj.weight = pack(e, e, &values[2 * e * e..]);
+                    layer.q_proj.weight = pack(0, e);
+                    layer.k_proj.weight = pack(e, e);
+                    layer.v_proj.weight = pack(2 * e, e);
                 }
                 Some(Parameter::InProjBias(layer)) => {
                     let e = spec.rows / 3;

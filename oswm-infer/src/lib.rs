@@ -40,6 +40,7 @@ pub use config::{Activation, BranchConfig, ModelConfig, Target, FORMAT_VERSION};
 pub use context::{ActionSpace, Context, Transitions};
 pub use ensemble::{ContextEnsemble, EnsemblePrediction, EnsembleWorkspace, Resample};
 pub use error::Error;
+pub use matmul::WeightDtype;
 pub use model::Model;
 pub use normalisation::FeatureStats;
 pub use query::{predict_naive, Workspace};

@@ -6,8 +6,10 @@
 //!
 //! Three paths compute the same thing: portable Rust (the reference the others are tested
 //! against), AVX2+FMA, and AVX-512; [`matmul`] takes the best one [`cpu::detected`] allows.
-//! Weights may be f32 or f16 (converted in registers, so an f16 model streams half the
-//! bytes).
+//! Weights may be f32, f16 or int8 (converted in registers, so an f16 model streams half
+//! the bytes and an int8 one a quarter). Int8 weights are symmetric with one f32 scale per
+//! output column: `w[i][c] = q[i][c] * scale[c]`, so the kernels sum `x * q` and multiply
+//! each column's sum by its scale once, after the loop over the inner dimension.
 
 use crate::cpu::{self, Isa};
 use alloc::vec::Vec;
@@ -39,6 +41,65 @@ pub fn pack_into<T: Copy + Default>(
     }
 }
 
+/// The storage type of a model's weight matrices (biases and LayerNorms stay f32).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum WeightDtype {
+    /// 32-bit floats.
+    F32,
+    /// IEEE half precision.
+    F16,
+    /// Symmetric int8 with an f32 scale per output column.
+    Int8,
+}
+
+impl WeightDtype {
+    /// Bytes of one packed element (the int8 scales are counted by [`Packed::bytes`]).
+    pub fn bytes(self) -> usize {
+        match self {
+            WeightDtype::F32 => 4,
+            WeightDtype::F16 => 2,
+            WeightDtype::Int8 => 1,
+        }
+    }
+
+    /// `f32`, `f16` or `int8`.
+    pub fn name(self) -> &'static str {
+        match self {
+            WeightDtype::F32 => "f32",
+            WeightDtype::F16 => "f16",
+            WeightDtype::Int8 => "int8",
+        }
+    }
+}
+
+/// Largest magnitude of an int8 weight: the range is symmetric, so -128 is never used.
+pub const INT8_MAX: i8 = 127;
+
+/// The scale of one output channel holding `values`: its largest magnitude over 127, so
+/// that value maps to ±127. An all-zero channel (or one whose scale would underflow to
+/// zero) gets scale 1, whose quantised values are all 0; a scale is always finite and > 0.
+pub fn int8_scale(values: impl IntoIterator<Item = f32>) -> f32 {
+    let max = values.into_iter().fold(0.0f32, |m, v| m.max(v.abs()));
+    let s = max / INT8_MAX as f32;
+    if s > 0.0 && s.is_finite() {
+        s
+    } else {
+        1.0
+    }
+}
+
+/// `v / scale` rounded to the nearest integer (ties away from zero), clamped to ±127.
+pub fn quantize_int8(v: f32, scale: f32) -> i8 {
+    libm::roundf(v / scale).clamp(-(INT8_MAX as f32), INT8_MAX as f32) as i8
+}
+
+/// Scales padded to whole panels (zeros past `n`), as the kernels read them.
+fn padded_scales(n: usize, scales: &[f32]) -> Vec<f32> {
+    let mut s = alloc::vec![0.0f32; n.div_ceil(PANEL) * PANEL];
+    s[..n].copy_from_slice(&scales[..n]);
+    s
+}
+
 /// A packed `[k, n]` matrix.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Packed {
@@ -57,6 +118,13 @@ pub enum PackedData {
     F32(Vec<f32>),
     /// IEEE half-precision bit patterns.
     F16(Vec<u16>),
+    /// Int8 values and one scale per column (`n` padded to whole panels with zeros).
+    Int8 {
+        /// [`packed_len`] values in -127..=127.
+        values: Vec<i8>,
+        /// Scales, finite and > 0 for the `n` real columns.
+        scales: Vec<f32>,
+    },
 }
 
 impl Packed {
@@ -76,6 +144,41 @@ impl Packed {
         Packed { k, n, data }
     }
 
+    /// Packs row-major `[k, n]` int8 values with one scale per column (`scales.len() >=
+    /// n`); the caller has checked the values and scales.
+    pub fn from_int8(k: usize, n: usize, values: &[i8], scales: &[f32]) -> Self {
+        let mut d = alloc::vec![0i8; packed_len(k, n)];
+        pack_into(&mut d, k, n, |i, c| values[i * n + c]);
+        Packed {
+            k,
+            n,
+            data: PackedData::Int8 {
+                values: d,
+                scales: padded_scales(n, scales),
+            },
+        }
+    }
+
+    /// Quantises a row-major `[k, n]` f32 matrix to int8, one scale per column.
+    pub fn quantize(k: usize, n: usize, values: &[f32]) -> Self {
+        let scales: Vec<f32> = (0..n)
+            .map(|c| int8_scale((0..k).map(|i| values[i * n + c])))
+            .collect();
+        let q: Vec<i8> = (0..k * n)
+            .map(|at| quantize_int8(values[at], scales[at % n]))
+            .collect();
+        Self::from_int8(k, n, &q, &scales)
+    }
+
+    /// The storage type.
+    pub fn dtype(&self) -> WeightDtype {
+        match self.data {
+            PackedData::F32(_) => WeightDtype::F32,
+            PackedData::F16(_) => WeightDtype::F16,
+            PackedData::Int8 { .. } => WeightDtype::Int8,
+        }
+    }
+
     /// A borrowed view for [`matmul`].
     pub fn view(&self) -> Weights<'_> {
         match &self.data {
@@ -89,6 +192,12 @@ impl Packed {
                 k: self.k,
                 n: self.n,
             },
+            PackedData::Int8 { values, scales } => Weights::Int8 {
+                data: values,
+                scales,
+                k: self.k,
+                n: self.n,
+            },
         }
     }
 
@@ -97,6 +206,7 @@ impl Packed {
         match &self.data {
             PackedData::F32(d) => 4 * d.len(),
             PackedData::F16(d) => 2 * d.len(),
+            PackedData::Int8 { values, scales } => values.len() + 4 * scales.len(),
         }
     }
 }
@@ -122,6 +232,17 @@ pub enum Weights<'a> {
         /// Columns.
         n: usize,
     },
+    /// Int8 panels with a scale per column.
+    Int8 {
+        /// [`packed_len`]`(k, n)` values.
+        data: &'a [i8],
+        /// One scale per column, `n` padded to whole panels.
+        scales: &'a [f32],
+        /// Rows.
+        k: usize,
+        /// Columns.
+        n: usize,
+    },
 }
 
 impl Weights<'_> {
@@ -129,6 +250,15 @@ impl Weights<'_> {
         match self {
             Weights::F32 { data, k, n } => (data.len(), *k, *n),
             Weights::F16 { data, k, n } => (data.len(), *k, *n),
+            Weights::Int8 { data, k, n, .. } => (data.len(), *k, *n),
+        }
+    }
+
+    /// Scales of an int8 matrix (padded to whole panels); `None` for float weights.
+    fn scales(&self) -> Option<&[f32]> {
+        match self {
+            Weights::Int8 { scales, .. } => Some(scales),
+            _ => None,
         }
     }
 
@@ -138,6 +268,8 @@ impl Weights<'_> {
         match self {
             Weights::F32 { data, k, .. } => data[at(*k)],
             Weights::F16 { data, k, .. } => half::f16::from_bits(data[at(*k)]).to_f32(),
+            // The integer alone: the kernels apply the column's scale after the sum.
+            Weights::Int8 { data, k, .. } => data[at(*k)] as f32,
         }
     }
 }
@@ -198,6 +330,11 @@ pub fn matmul_with(
         "matmul: output too short"
     );
     assert!(bias.is_none_or(|b| b.len() >= n), "matmul: bias too short");
+    assert!(
+        w.scales()
+            .is_none_or(|s| s.len() >= n.div_ceil(PANEL) * PANEL),
+        "matmul: scales too short"
+    );
     if rows == 0 || n == 0 {
         return;
     }
@@ -256,6 +393,17 @@ fn portable(
                         }
                     }
                 }
+                Weights::Int8 { scales, .. } => {
+                    let mut sum = [0.0f32; PANEL];
+                    for (i, xi) in xr.iter().enumerate() {
+                        for (j, s) in sum.iter_mut().enumerate().take(cols.len()) {
+                            *s += xi * w.get(i, b * PANEL + j);
+                        }
+                    }
+                    for (j, v) in cols.iter_mut().enumerate() {
+                        *v += sum[j] * scales[b * PANEL + j];
+                    }
+                }
             }
         }
     }
@@ -266,11 +414,18 @@ mod x86 {
     use super::{Weights, PANEL};
     use core::arch::x86_64::*;
 
+    /// Element kinds, as the kernels' const parameter.
+    const F32: u8 = 0;
+    const F16: u8 = 1;
+    const I8: u8 = 2;
+
     /// What every tile of one product shares.
     struct Job {
         x: *const f32,
         x_stride: usize,
         w: *const u8,
+        /// Per-column scales of int8 weights (padded to whole panels), else null.
+        scales: *const f32,
         k: usize,
         n: usize,
         bias: *const f32,
@@ -290,9 +445,26 @@ mod x86 {
         }
     }
 
+    /// What a sum of 16 columns from `c` of row `r` adds to: the old output (when
+    /// accumulating) plus the bias, masked to the real columns.
+    #[inline(always)]
+    unsafe fn init512(j: &Job, mask: __mmask16, r: usize, c: usize) -> __m512 {
+        // SAFETY (whole body): `mask` keeps the loads inside the row and the bias.
+        unsafe {
+            let mut v = _mm512_setzero_ps();
+            if j.accumulate {
+                v = _mm512_maskz_loadu_ps(mask, j.y.add(r * j.y_stride + c));
+            }
+            if !j.bias.is_null() {
+                v = _mm512_add_ps(v, _mm512_maskz_loadu_ps(mask, j.bias.add(c)));
+            }
+            v
+        }
+    }
+
     /// `R` rows by `P` consecutive panels (2 registers each) from panel `b0`.
     #[inline(always)]
-    unsafe fn tile512<const R: usize, const P: usize, const HALF: bool>(
+    unsafe fn tile512<const R: usize, const P: usize, const KIND: u8>(
         j: &Job,
         r0: usize,
         b0: usize,
@@ -307,18 +479,12 @@ mod x86 {
                 mp[1] = mask16(j.n, (b0 + p) * PANEL + 16);
             }
             let mut acc = [[[_mm512_setzero_ps(); 2]; P]; R];
-            for (r, row) in acc.iter_mut().enumerate() {
-                for (p, pan) in row.iter_mut().enumerate() {
-                    for (h, a) in pan.iter_mut().enumerate() {
-                        let c = (b0 + p) * PANEL + 16 * h;
-                        let mut v = _mm512_setzero_ps();
-                        if j.accumulate {
-                            v = _mm512_maskz_loadu_ps(m[p][h], j.y.add((r0 + r) * j.y_stride + c));
+            if KIND != I8 {
+                for (r, row) in acc.iter_mut().enumerate() {
+                    for (p, pan) in row.iter_mut().enumerate() {
+                        for (h, a) in pan.iter_mut().enumerate() {
+                            *a = init512(j, m[p][h], r0 + r, (b0 + p) * PANEL + 16 * h);
                         }
-                        if !j.bias.is_null() {
-                            v = _mm512_add_ps(v, _mm512_maskz_loadu_ps(m[p][h], j.bias.add(c)));
-                        }
-                        *a = v;
                     }
                 }
             }
@@ -327,12 +493,14 @@ mod x86 {
                 for (p, pw) in wv.iter_mut().enumerate() {
                     let at = ((b0 + p) * j.k + i) * PANEL;
                     for (h, v) in pw.iter_mut().enumerate() {
-                        *v = if HALF {
-                            _mm512_cvtph_ps(_mm256_loadu_si256(
+                        *v = match KIND {
+                            F16 => _mm512_cvtph_ps(_mm256_loadu_si256(
                                 j.w.cast::<u16>().add(at + 16 * h).cast(),
-                            ))
-                        } else {
-                            _mm512_loadu_ps(j.w.cast::<f32>().add(at + 16 * h))
+                            )),
+                            I8 => _mm512_cvtepi32_ps(_mm512_cvtepi8_epi32(_mm_loadu_si128(
+                                j.w.cast::<i8>().add(at + 16 * h).cast(),
+                            ))),
+                            _ => _mm512_loadu_ps(j.w.cast::<f32>().add(at + 16 * h)),
                         };
                     }
                 }
@@ -349,7 +517,13 @@ mod x86 {
                 for (p, pan) in row.iter().enumerate() {
                     for (h, a) in pan.iter().enumerate() {
                         let c = (b0 + p) * PANEL + 16 * h;
-                        _mm512_mask_storeu_ps(j.y.add((r0 + r) * j.y_stride + c), m[p][h], *a);
+                        let out = if KIND == I8 {
+                            let start = init512(j, m[p][h], r0 + r, c);
+                            _mm512_fmadd_ps(*a, _mm512_loadu_ps(j.scales.add(c)), start)
+                        } else {
+                            *a
+                        };
+                        _mm512_mask_storeu_ps(j.y.add((r0 + r) * j.y_stride + c), m[p][h], out);
                     }
                 }
             }
@@ -357,7 +531,7 @@ mod x86 {
     }
 
     #[inline(always)]
-    unsafe fn run512<const HALF: bool>(j: &Job, rows: usize) {
+    unsafe fn run512<const KIND: u8>(j: &Job, rows: usize) {
         let panels = j.n.div_ceil(PANEL);
         // SAFETY (whole body): every tile stays inside rows and panels.
         unsafe {
@@ -366,11 +540,11 @@ mod x86 {
                 for r in 0..rows {
                     let mut b = 0;
                     while b + 2 <= panels {
-                        tile512::<1, 2, HALF>(j, r, b);
+                        tile512::<1, 2, KIND>(j, r, b);
                         b += 2;
                     }
                     if b < panels {
-                        tile512::<1, 1, HALF>(j, r, b);
+                        tile512::<1, 1, KIND>(j, r, b);
                     }
                 }
                 return;
@@ -380,21 +554,21 @@ mod x86 {
             for b in 0..panels {
                 let mut r0 = 0;
                 while r0 + 12 <= rows {
-                    tile512::<12, 1, HALF>(j, r0, b);
+                    tile512::<12, 1, KIND>(j, r0, b);
                     r0 += 12;
                 }
                 match rows - r0 {
-                    11 => tile512::<11, 1, HALF>(j, r0, b),
-                    10 => tile512::<10, 1, HALF>(j, r0, b),
-                    9 => tile512::<9, 1, HALF>(j, r0, b),
-                    8 => tile512::<8, 1, HALF>(j, r0, b),
-                    7 => tile512::<7, 1, HALF>(j, r0, b),
-                    6 => tile512::<6, 1, HALF>(j, r0, b),
-                    5 => tile512::<5, 1, HALF>(j, r0, b),
-                    4 => tile512::<4, 1, HALF>(j, r0, b),
-                    3 => tile512::<3, 1, HALF>(j, r0, b),
-                    2 => tile512::<2, 1, HALF>(j, r0, b),
-                    1 => tile512::<1, 1, HALF>(j, r0, b),
+                    11 => tile512::<11, 1, KIND>(j, r0, b),
+                    10 => tile512::<10, 1, KIND>(j, r0, b),
+                    9 => tile512::<9, 1, KIND>(j, r0, b),
+                    8 => tile512::<8, 1, KIND>(j, r0, b),
+                    7 => tile512::<7, 1, KIND>(j, r0, b),
+                    6 => tile512::<6, 1, KIND>(j, r0, b),
+                    5 => tile512::<5, 1, KIND>(j, r0, b),
+                    4 => tile512::<4, 1, KIND>(j, r0, b),
+                    3 => tile512::<3, 1, KIND>(j, r0, b),
+                    2 => tile512::<2, 1, KIND>(j, r0, b),
+                    1 => tile512::<1, 1, KIND>(j, r0, b),
                     _ => {}
                 }
             }
@@ -409,17 +583,20 @@ mod x86 {
         y: &mut [f32],
         y_stride: usize,
         accumulate: bool,
-    ) -> (Job, bool) {
-        let (wp, k, n, half): (*const u8, usize, usize, bool) = match *w {
-            Weights::F32 { data, k, n } => (data.as_ptr().cast(), k, n, false),
-            Weights::F16 { data, k, n } => (data.as_ptr().cast(), k, n, true),
+    ) -> (Job, u8) {
+        let (wp, k, n, kind): (*const u8, usize, usize, u8) = match *w {
+            Weights::F32 { data, k, n } => (data.as_ptr().cast(), k, n, F32),
+            Weights::F16 { data, k, n } => (data.as_ptr().cast(), k, n, F16),
+            Weights::Int8 { data, k, n, .. } => (data.as_ptr().cast(), k, n, I8),
         };
+        let scales = w.scales().map_or(core::ptr::null(), <[f32]>::as_ptr);
         let bias = bias.map_or(core::ptr::null(), <[f32]>::as_ptr);
         (
             Job {
                 x: x.as_ptr(),
                 x_stride,
                 w: wp,
+                scales,
                 k,
                 n,
                 bias,
@@ -427,7 +604,7 @@ mod x86 {
                 y_stride,
                 accumulate,
             },
-            half,
+            kind,
         )
     }
 
@@ -443,13 +620,13 @@ mod x86 {
         y_stride: usize,
         acc: bool,
     ) {
-        let (j, half) = job(x, x_stride, &w, bias, y, y_stride, acc);
-        // SAFETY: the caller checked the shapes and the CPU features.
+        let (j, kind) = job(x, x_stride, &w, bias, y, y_stride, acc);
+        // SAFETY: the caller checked the shapes (scales included) and the CPU features.
         unsafe {
-            if half {
-                run512::<true>(&j, rows)
-            } else {
-                run512::<false>(&j, rows)
+            match kind {
+                F16 => run512::<F16>(&j, rows),
+                I8 => run512::<I8>(&j, rows),
+                _ => run512::<F32>(&j, rows),
             }
         }
     }
@@ -457,16 +634,16 @@ mod x86 {
     /// AVX2 tile: `R` rows by one panel (4 registers of 8). The last panel's tail columns
     /// go through a bounce buffer, since AVX2 has no cheap masked load and store.
     #[inline(always)]
-    unsafe fn tile256<const R: usize, const HALF: bool>(j: &Job, r0: usize, b: usize) {
+    unsafe fn tile256<const R: usize, const KIND: u8>(j: &Job, r0: usize, b: usize) {
         // SAFETY (whole body): rows and the panel lie inside the slices; the columns past
         // n are read and written only in the local bounce buffers.
         unsafe {
             let c0 = b * PANEL;
             let valid = (j.n - c0).min(PANEL);
-            let mut acc = [[_mm256_setzero_ps(); 4]; R];
-            for (r, row) in acc.iter_mut().enumerate() {
-                let mut init = [0.0f32; PANEL];
-                for (c, v) in init.iter_mut().enumerate().take(valid) {
+            // What the sum adds to: the old output (when accumulating) plus the bias.
+            let mut init = [[0.0f32; PANEL]; R];
+            for (r, row) in init.iter_mut().enumerate() {
+                for (c, v) in row.iter_mut().enumerate().take(valid) {
                     if j.accumulate {
                         *v = *j.y.add((r0 + r) * j.y_stride + c0 + c);
                     }
@@ -474,18 +651,27 @@ mod x86 {
                         *v += *j.bias.add(c0 + c);
                     }
                 }
-                for (h, a) in row.iter_mut().enumerate() {
-                    *a = _mm256_loadu_ps(init.as_ptr().add(8 * h));
+            }
+            let mut acc = [[_mm256_setzero_ps(); 4]; R];
+            if KIND != I8 {
+                for (row, start) in acc.iter_mut().zip(&init) {
+                    for (h, a) in row.iter_mut().enumerate() {
+                        *a = _mm256_loadu_ps(start.as_ptr().add(8 * h));
+                    }
                 }
             }
             for i in 0..j.k {
                 let at = (b * j.k + i) * PANEL;
                 let mut wv = [_mm256_setzero_ps(); 4];
                 for (h, v) in wv.iter_mut().enumerate() {
-                    *v = if HALF {
-                        _mm256_cvtph_ps(_mm_loadu_si128(j.w.cast::<u16>().add(at + 8 * h).cast()))
-                    } else {
-                        _mm256_loadu_ps(j.w.cast::<f32>().add(at + 8 * h))
+                    *v = match KIND {
+                        F16 => _mm256_cvtph_ps(_mm_loadu_si128(
+                            j.w.cast::<u16>().add(at + 8 * h).cast(),
+                        )),
+                        I8 => _mm256_cvtepi32_ps(_mm256_cvtepi8_epi32(_mm_loadl_epi64(
+                            j.w.cast::<i8>().add(at + 8 * h).cast(),
+                        ))),
+                        _ => _mm256_loadu_ps(j.w.cast::<f32>().add(at + 8 * h)),
                     };
                 }
                 for (r, row) in acc.iter_mut().enumerate() {
@@ -498,7 +684,16 @@ mod x86 {
             for (r, row) in acc.iter().enumerate() {
                 let mut out = [0.0f32; PANEL];
                 for (h, a) in row.iter().enumerate() {
-                    _mm256_storeu_ps(out.as_mut_ptr().add(8 * h), *a);
+                    let v = if KIND == I8 {
+                        _mm256_fmadd_ps(
+                            *a,
+                            _mm256_loadu_ps(j.scales.add(c0 + 8 * h)),
+                            _mm256_loadu_ps(init[r].as_ptr().add(8 * h)),
+                        )
+                    } else {
+                        *a
+                    };
+                    _mm256_storeu_ps(out.as_mut_ptr().add(8 * h), v);
                 }
                 for (c, v) in out.iter().enumerate().take(valid) {
                     *j.y.add((r0 + r) * j.y_stride + c0 + c) = *v;
@@ -508,17 +703,17 @@ mod x86 {
     }
 
     #[inline(always)]
-    unsafe fn run256<const HALF: bool>(j: &Job, rows: usize) {
+    unsafe fn run256<const KIND: u8>(j: &Job, rows: usize) {
         // SAFETY (whole body): every tile stays inside rows and panels.
         unsafe {
             for b in 0..j.n.div_ceil(PANEL) {
                 let mut r0 = 0;
                 while r0 + 3 <= rows {
-                    tile256::<3, HALF>(j, r0, b);
+                    tile256::<3, KIND>(j, r0, b);
                     r0 += 3;
                 }
                 while r0 < rows {
-                    tile256::<1, HALF>(j, r0, b);
+                    tile256::<1, KIND>(j, r0, b);
                     r0 += 1;
                 }
             }
@@ -537,13 +732,13 @@ mod x86 {
         y_stride: usize,
         acc: bool,
     ) {
-        let (j, half) = job(x, x_stride, &w, bias, y, y_stride, acc);
-        // SAFETY: the caller checked the shapes and the CPU features.
+        let (j, kind) = job(x, x_stride, &w, bias, y, y_stride, acc);
+        // SAFETY: the caller checked the shapes (scales included) and the CPU features.
         unsafe {
-            if half {
-                run256::<true>(&j, rows)
-            } else {
-                run256::<false>(&j, rows)
+            match kind {
+                F16 => run256::<F16>(&j, rows),
+                I8 => run256::<I8>(&j, rows),
+                _ => run256::<F32>(&j, rows),
             }
         }
     }

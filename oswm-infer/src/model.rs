@@ -3,7 +3,7 @@
 
 use crate::config::{Activation, BranchConfig, ModelConfig};
 use crate::kernels;
-use crate::matmul::{matmul, pack_into, packed_len, Packed, Weights};
+use crate::matmul::{matmul, pack_into, packed_len, Packed, WeightDtype, Weights};
 use alloc::vec::Vec;
 
 /// A PyTorch `Linear` with its weight transposed to `[inp, out]` and packed for the
@@ -161,8 +161,10 @@ pub struct Model {
     pub layers: Vec<Layer>,
     /// `decoder.state`, `decoder.reward`.
     pub decoders: [Branch; 2],
-    /// Whether the context cache holds f16 (true for models loaded from f16 files, so an
-    /// f16 model's step streams half the cache bytes too).
+    /// The storage type of the weight matrices.
+    pub weight_dtype: WeightDtype,
+    /// Whether the context cache holds f16 (true for models loaded from f16 or int8 files,
+    /// so their step streams half the cache bytes too).
     pub half_cache: bool,
     /// A 64-bit hash of the file the model was loaded from: contexts remember the model
     /// that encoded them by it, so a context never runs with other weights of the same
@@ -589,6 +591,7 @@ impl Model {
             encoders,
             layers,
             decoders,
+            weight_dtype: WeightDtype::F32,
             half_cache: false,
             fingerprint: 0,
         }

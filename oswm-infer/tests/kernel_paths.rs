@@ -2,7 +2,7 @@
 //! portable one (and the portable one with a plain triple loop).
 
 use oswm_infer::cpu::{self, Isa};
-use oswm_infer::matmul::{matmul_with, Packed};
+use oswm_infer::matmul::{matmul_with, Packed, PackedData, PANEL};
 use proptest::prelude::*;
 
 #[derive(Clone, Copy)]
@@ -47,7 +47,7 @@ proptest! {
     fn all_paths_match_the_reference(
         rows in 1usize..14, k in 1usize..70, n in 1usize..100,
         xpad in 0usize..3, ypad in 0usize..3,
-        acc in any::<bool>(), with_bias in any::<bool>(), half in any::<bool>(), seed in any::<u64>(),
+        acc in any::<bool>(), with_bias in any::<bool>(), dtype in 0u8..3, seed in any::<u64>(),
     ) {
         let s = Shape { rows, k, n, x_stride: k + xpad, y_stride: n + ypad };
         let mut state = seed | 1;
@@ -57,10 +57,21 @@ proptest! {
         };
         let x: Vec<f32> = (0..rows * s.x_stride).map(|_| next()).collect();
         let mut w: Vec<f32> = (0..k * n).map(|_| next()).collect();
-        if half {
-            w = w.iter().map(|v| half::f16::from_f32(*v).to_f32()).collect();
-        }
-        let packed = Packed::new(k, n, &w, half);
+        let packed = match dtype {
+            0 => Packed::new(k, n, &w, false),
+            1 => {
+                w = w.iter().map(|v| half::f16::from_f32(*v).to_f32()).collect();
+                Packed::new(k, n, &w, true)
+            }
+            _ => {
+                // Any integers in the symmetric range and any positive scales: the
+                // reference multiplies them out in f64.
+                let q: Vec<i8> = w.iter().map(|v| (v * 127.0).round() as i8).collect();
+                let scales: Vec<f32> = (0..n).map(|_| 0.01 + next().abs() * 0.05).collect();
+                w = q.iter().enumerate().map(|(at, q)| (*q as f64 * scales[at % n] as f64) as f32).collect();
+                Packed::from_int8(k, n, &q, &scales)
+            }
+        };
         let bias: Vec<f32> = (0..n).map(|_| next()).collect();
         let y0: Vec<f32> = (0..rows * s.y_stride).map(|_| next()).collect();
         let b = with_bias.then_some(bias.as_slice());
@@ -72,6 +83,43 @@ proptest! {
                 prop_assert!((g - e).abs() <= 1e-5 * (1.0 + k as f32), "{isa:?} element {i}: {g} vs {e}");
             }
         }
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 200, ..ProptestConfig::default() })]
+
+    #[test]
+    fn int8_quantisation_is_within_half_a_step(
+        k in 1usize..40, n in 1usize..40, seed in any::<u64>(), zero_col in any::<bool>(),
+    ) {
+        let mut state = seed | 1;
+        let mut next = || {
+            state ^= state << 13; state ^= state >> 7; state ^= state << 17;
+            ((state >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
+        };
+        let mut w: Vec<f32> = (0..k * n).map(|_| next() * 3.0).collect();
+        if zero_col {
+            (0..k).for_each(|i| w[i * n] = 0.0);
+        }
+        let p = Packed::quantize(k, n, &w);
+        let PackedData::Int8 { values, scales } = &p.data else { panic!("not int8") };
+        for c in 0..n {
+            let max = (0..k).map(|i| w[i * n + c].abs()).fold(0.0f32, f32::max);
+            let s = scales[c];
+            prop_assert!(s > 0.0 && s.is_finite());
+            if max > 0.0 {
+                prop_assert!((s * 127.0 - max).abs() <= 1e-6 * max, "scale {s} for max {max}");
+            }
+            for i in 0..k {
+                // Panel layout: column c of row i.
+                let q = values[((c / PANEL) * k + i) * PANEL + c % PANEL];
+                prop_assert!((-127..=127).contains(&q));
+                let err = (w[i * n + c] - q as f32 * s).abs();
+                prop_assert!(err <= 0.5 * s * (1.0 + 1e-5), "{} vs {q} * {s}", w[i * n + c]);
+            }
+        }
+        prop_assert!(scales[n..].iter().all(|s| *s == 0.0), "padding scales are zero");
     }
 }
 

@@ -109,9 +109,15 @@ class Model:
         return self._native.fingerprint
 
     @property
+    def weight_dtype(self) -> str:
+        """``"float32"``, ``"float16"`` or ``"int8"`` (``oswm quantize``): how the weight
+        matrices are stored; compute is f32 either way."""
+        return self._native.weight_dtype
+
+    @property
     def cache_dtype(self) -> str:
-        """``"float16"`` for a model loaded from f16 weights: its contexts keep their keys
-        and values in f16 too, halving the bytes each step streams."""
+        """``"float16"`` for a model loaded from f16 or int8 weights: its contexts keep
+        their keys and values in f16, halving the bytes each step streams."""
         return self._native.cache_dtype
 
     @property

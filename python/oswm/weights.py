@@ -20,7 +20,7 @@ from . import _native
 
 __all__ = ["config_metadata", "metadata", "tensor_layout", "save", "read", "parse"]
 
-_DTYPES = {"F32": np.dtype("<f4"), "F16": np.dtype("<f2")}
+_DTYPES = {"F32": np.dtype("<f4"), "F16": np.dtype("<f2"), "I8": np.dtype("i1")}
 
 
 def config_metadata(config: dict) -> Dict[str, str]:
@@ -97,6 +97,7 @@ def parse(data: bytes) -> Tuple[Dict[str, np.ndarray], Dict[str, str]]:
     meta = header.pop("__metadata__", {}) or {}
     body = memoryview(data)[8 + n :]
     tensors = {}
+    int8 = []
     for name, spec in header.items():
         dtype = _DTYPES.get(spec["dtype"])
         if dtype is None:
@@ -104,4 +105,12 @@ def parse(data: bytes) -> Tuple[Dict[str, np.ndarray], Dict[str, str]]:
         start, end = spec["data_offsets"]
         arr = np.frombuffer(body[start:end], dtype=dtype).reshape(spec["shape"])
         tensors[name] = arr.astype(np.float32)
+        if spec["dtype"] == "I8":
+            int8.append(name)
+    # Int8 matrices (format version 3) come back dequantised: value * the row's scale.
+    for name in int8:
+        scales = tensors.pop(f"{name}_scale", None)
+        if scales is None or scales.shape != (tensors[name].shape[0],):
+            raise ValueError(f"int8 tensor {name}: scales {name}_scale missing or misshapen")
+        tensors[name] = tensors[name] * scales[:, None]
     return tensors, meta

@@ -114,7 +114,17 @@ impl PyModel {
         self.model.fingerprint
     }
 
-    /// `"float16"` for models loaded from f16 files (their context cache is f16 too).
+    /// `"float32"`, `"float16"` or `"int8"`: how the weight matrices are stored.
+    #[getter]
+    fn weight_dtype(&self) -> &'static str {
+        match self.model.weight_dtype {
+            oswm_infer::WeightDtype::F32 => "float32",
+            oswm_infer::WeightDtype::F16 => "float16",
+            oswm_infer::WeightDtype::Int8 => "int8",
+        }
+    }
+
+    /// `"float16"` for models loaded from f16 or int8 files (their context cache is f16).
     #[getter]
     fn cache_dtype(&self) -> &'static str {
         if self.model.half_cache {

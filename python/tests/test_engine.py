@@ -12,7 +12,7 @@ import oswm
 from conftest import DEFAULT_MODEL, FIXTURES, load_csv
 
 
-@pytest.mark.parametrize("name", ["tiny", "tiny-delta", "tiny-f16"])
+@pytest.mark.parametrize("name", ["tiny", "tiny-delta", "tiny-f16", "tiny-int8"])
 def test_predictions_equal_the_cli(cli, name, fixture_context, fixture_queries):
     model_path = FIXTURES / f"{name}.safetensors"
     out = cli(
@@ -68,6 +68,9 @@ def test_model_from_bytes_and_config():
     assert oswm.Model.load(FIXTURES / "tiny-delta.safetensors").fingerprint == m.fingerprint
     assert oswm.Model.load(FIXTURES / "tiny.safetensors").fingerprint != m.fingerprint
     assert oswm.Model.load(FIXTURES / "tiny-f16.safetensors").cache_dtype == "float16"
+    int8 = oswm.Model.load(FIXTURES / "tiny-int8.safetensors")
+    assert (int8.weight_dtype, int8.cache_dtype) == ("int8", "float16")
+    assert oswm.Model.load(FIXTURES / "tiny.safetensors").weight_dtype == "float32"
 
 
 def test_a_one_member_split_ensemble_is_the_context(fixture_context, fixture_queries):

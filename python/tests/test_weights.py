@@ -44,3 +44,23 @@ def test_bad_configs_are_refused():
         oswm.weights.tensor_layout({**config, "emsize": 18})
     with pytest.raises(ValueError, match="oswm.target"):
         oswm.weights.metadata({**config, "target": "velocity"})
+
+
+def test_int8_weights_read_dequantised(tmp_path, fixture_context, fixture_queries):
+    # The dequantised int8 tensors, saved as f32, are the int8 model's function: both
+    # predict alike to float rounding (the int8 model's cache is f16, so not bit for bit).
+    src = FIXTURES / "tiny-int8.safetensors"
+    tensors, meta = oswm.weights.read(src)
+    layout = oswm.weights.tensor_layout(oswm.Model.load(src).config)
+    assert {n for n, _ in layout} == set(tensors), "scales are folded into their matrices"
+    f32, _ = oswm.weights.read(FIXTURES / "tiny.safetensors")
+    name = "transformer.layers.0.linear1.weight"
+    step = np.abs(f32[name]).max(axis=1, keepdims=True) / 127
+    assert np.all(np.abs(tensors[name] - f32[name]) <= 0.5 * step * (1 + 1e-5))
+    out = tmp_path / "dequantised.safetensors"
+    config = oswm.Model.load(src).config
+    oswm.weights.save(out, tensors, oswm.weights.metadata(config))
+    a = oswm.Context(oswm.Model.load(src), *fixture_context).predict(*fixture_queries)
+    b = oswm.Context(oswm.Model.load(out), *fixture_context).predict(*fixture_queries)
+    np.testing.assert_allclose(a[0], b[0], rtol=0, atol=1e-2)
+    np.testing.assert_allclose(a[1], b[1], rtol=0, atol=1e-2)

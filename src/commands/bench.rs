@@ -37,6 +37,18 @@ pub fn run(model: &Path, no_paper: bool, encode_sizes: &[usize]) -> Result<(), S
                 r16.step1_s / r32.step1_s,
                 r16.step_bytes as f64 / r32.step_bytes as f64
             )?;
+            drop(f16_model);
+            let int8_model =
+                Model::from_safetensors(&to_safetensors(&net, &p, ExportDtype::Int8))
+                    .map_err(|e| e.to_string())?;
+            let r8 = measure("paper size, int8 weights (random)", &int8_model, 3);
+            crate::out!("{}", format(&r8, peak))?;
+            crate::outln!(
+                "  int8 / f32: batch-1 step {:.2}, bytes read {:.2}; the int8 cached step is {:.0}x faster than the naive f32 step\n",
+                r8.step1_s / r32.step1_s,
+                r8.step_bytes as f64 / r32.step_bytes as f64,
+                r32.naive_s / r8.step1_s
+            )?;
         }
         let m = super::load_model(model)?;
         let r = measure(&model.display().to_string(), &m, 5);

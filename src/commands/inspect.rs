@@ -52,15 +52,20 @@ pub fn run(path: &Path, context: usize, batch: usize) -> Result<(), String> {
         )?;
     }
     crate::outln!("  parameters          {}", c.parameter_count())?;
-    let b = oswm_infer::budget(c, model.half_cache, context, batch);
+    let b = oswm_infer::budget(c, model.weight_dtype, context, batch);
     let mb = |v: usize| format!("{:>12} bytes  {:>9.3} MB", v, v as f64 / 1e6);
     crate::outln!("memory budget: context of {context} transitions, query batch {batch}")?;
     crate::outln!(
-        "  weights             {}  ({} in f16, the rest f32)",
+        "  weights             {}  ({} bytes of {} matrices, the rest f32)",
         mb(b.weights),
-        b.weights_f16
+        b.weights_packed,
+        b.weight_dtype.name()
     )?;
-    crate::outln!("  key/value cache     {}", mb(b.cache))?;
+    crate::outln!(
+        "  key/value cache     {}  ({})",
+        mb(b.cache),
+        if model.half_cache { "f16" } else { "f32" }
+    )?;
     crate::outln!("  context rows, stats {}", mb(b.context_rest))?;
     crate::outln!("  query workspace     {}", mb(b.workspace))?;
     crate::outln!("  encode scratch      {}", mb(b.encode_scratch))?;

@@ -6,6 +6,7 @@ mod inspect;
 pub mod plan;
 pub mod predict;
 mod prior;
+mod quantize;
 pub mod solve;
 mod train;
 
@@ -74,6 +75,16 @@ enum Command {
         #[arg(long)]
         discrete: Option<usize>,
         /// Snapshot file to write.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Write an int8 copy of a model: symmetric weights with one scale per output
+    /// channel (a quarter of the f32 weight bytes), biases and LayerNorms in f32.
+    Quantize {
+        /// Model file to quantise (f32, f16, bf16 or int8).
+        #[arg(long = "in")]
+        input: PathBuf,
+        /// The int8 model file to write.
         #[arg(long)]
         out: PathBuf,
     },
@@ -500,6 +511,10 @@ enum ExperimentCommand {
         /// Seed.
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        /// Also measure an int8 copy of the model (`oswm quantize`) on the same contexts
+        /// and test sets, beside the model as loaded.
+        #[arg(long, conflicts_with = "finetune")]
+        int8: bool,
         #[command(flatten)]
         finetune: FinetuneArgs,
     },
@@ -580,6 +595,7 @@ pub fn run(cli: Cli) -> Result<(), String> {
             discrete,
             out,
         } => predict::encode(&model, &context, discrete, &out),
+        Command::Quantize { input, out } => quantize::run(&input, &out),
         Command::Train {
             config,
             out,
@@ -710,6 +726,7 @@ pub fn run(cli: Cli) -> Result<(), String> {
                     expert_steps,
                     ensemble,
                     seed,
+                    int8,
                     finetune,
                 },
         } => {
@@ -728,6 +745,7 @@ pub fn run(cli: Cli) -> Result<(), String> {
                     expert_steps,
                     ensemble,
                     seed,
+                    int8,
                     finetune.as_ref(),
                     &out
                 )?

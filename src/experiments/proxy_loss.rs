@@ -276,7 +276,9 @@ pub fn expert(env: &str, dir: &Path, steps: usize, seed: u64) -> Result<Policy, 
     Ok(p)
 }
 
-/// Runs the experiment into `out/proxy_loss.md`; returns the table.
+/// Runs the experiment into `out/proxy_loss.md`; returns the table. With `int8`, an int8
+/// copy of the model is measured on the same contexts and test sets beside it.
+#[allow(clippy::too_many_arguments)]
 pub fn run(
     file: &crate::finetune::ModelFile,
     envs: &[String],
@@ -284,10 +286,19 @@ pub fn run(
     expert_steps: usize,
     ensemble_size: usize,
     seed: u64,
+    int8: bool,
     finetune: Option<&oswm_train::finetune::FinetuneOptions>,
     out: &Path,
 ) -> Result<String, String> {
+    use oswm_train::export::{to_safetensors, ExportDtype};
     let model = &file.model;
+    let int8_model = if int8 {
+        let bytes = to_safetensors(&file.net, &file.params, ExportDtype::Int8);
+        Some(Model::from_safetensors(&bytes).map_err(|e| format!("int8 copy: {e}"))?)
+    } else {
+        None
+    };
+    let mut growth: Vec<(String, f64)> = Vec::new();
     std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
     let head = STRATEGIES
         .iter()
@@ -296,7 +307,7 @@ pub fn run(
         .join(" | ");
     let mut table = format!(
         "# Proxy loss of each context strategy (the paper's Table 3)\n\n\
-         `oswm experiment proxy-loss --envs {} --ensemble {ensemble_size} --seed {seed} --out {}`. \
+         `oswm experiment proxy-loss --envs {} --ensemble {ensemble_size} --seed {seed}{flag} --out {}`. \
          Contexts: 1,000 transitions, episodes cut at 50 steps and reset at their end (no \
          steps past it: the test set holds none). Test set: 1,500 real transitions, 500 each with 0, 50 and 100 % random actions \
          from the expert's trajectories. Each cell: the MSE over the next-state dimensions \
@@ -304,6 +315,7 @@ pub fn run(
          on [s, a, 1] / {ensemble}, all fitted on the same 1,000-transition context. The \
          expert is PPO on the real environment; its return is the mean over 100 real \
          episodes.\n\n\
+         {int8_note}\
          | env | expert return | {head} | paper (raw MSE) |\n|---|---|---|---|---|---|---|---|\n",
         envs.join(","),
         out.display(),
@@ -311,7 +323,14 @@ pub fn run(
             "no MLP ensemble (skipped, NaN)".to_string()
         } else {
             format!("an ensemble of {ensemble_size} MLPs (two hidden layers of 200)")
-        }
+        },
+        flag = if int8 { " --int8" } else { "" },
+        int8_note = if int8 {
+            "With `--int8`, each cell starts with OSWM / its int8 copy (`oswm quantize`), \
+             then the rest as above.\n\n"
+        } else {
+            ""
+        },
     );
     let mut figures = String::from(
         "\nFigures, one per environment: the MSE (log scale) of each strategy, from left to \
@@ -340,7 +359,20 @@ pub fn run(
             crate::errln!(
                 "{env} {name}: OSWM {o:.3e}, least squares {l:.3e}, MLP ensemble {e:.3e}"
             );
-            cells.push(format!("{o:.2e} / {l:.2e} / {e:.2e}"));
+            if let Some(m8) = &int8_model {
+                let ctx8 = Context::encode(m8, &ctx).map_err(|e| e.to_string())?;
+                let ys = next_state_stats(&m8.config, &ctx);
+                let mut p = oswm_predictor(m8, &ctx8);
+                let o8 = one_step_mse(&ys, m8.config.reward_feature(), &tests, &mut *p)?;
+                crate::errln!(
+                    "{env} {name}: int8 {o8:.3e} ({:+.2} %)",
+                    100.0 * (o8 / o - 1.0)
+                );
+                growth.push((format!("{env} {name}"), o8 / o));
+                cells.push(format!("{o:.2e} / {o8:.2e} / {l:.2e} / {e:.2e}"));
+            } else {
+                cells.push(format!("{o:.2e} / {l:.2e} / {e:.2e}"));
+            }
             for (curve, v) in curves.iter_mut().zip([o, l, e]) {
                 curve.push((k as f64, v));
             }
@@ -384,6 +416,14 @@ pub fn run(
             table,
             "| {env} | {expert_return:.1} | {} | {paper} |",
             cells.join(" | ")
+        );
+    }
+    if let Some((worst, r)) = growth.iter().max_by(|a, b| a.1.total_cmp(&b.1)) {
+        let mean = growth.iter().map(|g| g.1).sum::<f64>() / growth.len() as f64;
+        let _ = writeln!(
+            table,
+            "\nint8 / f32 one-step error over the {} cells: mean {mean:.4}, worst {r:.4} ({worst}).",
+            growth.len()
         );
     }
     if let Some(f) = finetune {

@@ -1,0 +1,315 @@
+//! Int8 weights (format version 3): the fixture's int8 copy against the f32 model, the
+//! loader against malformed int8 files, and `oswm quantize`.
+
+use oswm_infer::{
+    predict_naive, ActionSpace, Context, Error, Model, Transitions, WeightDtype, Workspace,
+};
+use oswm_train::export::{from_safetensors, safetensors_bytes, to_safetensors, ExportDtype};
+use proptest::prelude::*;
+use safetensors::Dtype;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn fixture(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("fixtures")
+        .join(name)
+}
+
+fn load_fixture(name: &str) -> Model {
+    Model::from_safetensors(&std::fs::read(fixture(name)).unwrap()).unwrap()
+}
+
+/// The fixture context: CSV rows `s0 s1 s2 a ns0 ns1 ns2 r`.
+fn context() -> Transitions {
+    let text = std::fs::read_to_string(fixture("context.csv")).unwrap();
+    let mut tr = Transitions::new(3, ActionSpace::Continuous { dims: 1 }).unwrap();
+    for line in text.lines().skip(1) {
+        let v: Vec<f32> = line.split(',').map(|x| x.parse().unwrap()).collect();
+        tr.push(&v[0..3], &v[3..4], &v[4..7], v[7], false).unwrap();
+    }
+    tr
+}
+
+/// Next states and rewards of the fixture queries, on the cached or the naive path.
+fn predict(model: &Model, naive: bool) -> Vec<f32> {
+    let ctx = Context::encode(model, &context()).unwrap();
+    let text = std::fs::read_to_string(fixture("queries.csv")).unwrap();
+    let rows: Vec<Vec<f32>> = text
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(|x| x.parse().unwrap()).collect())
+        .collect();
+    let qs: Vec<f32> = rows.iter().flat_map(|r| r[0..3].to_vec()).collect();
+    let qa: Vec<f32> = rows.iter().map(|r| r[3]).collect();
+    let (mut ns, mut r) = (vec![0.0; qs.len()], vec![0.0; qa.len()]);
+    if naive {
+        predict_naive(model, &ctx, &qs, &qa, &mut ns, &mut r).unwrap();
+    } else {
+        Workspace::new()
+            .predict(model, &ctx, &qs, &qa, &mut ns, &mut r)
+            .unwrap();
+    }
+    ns.extend(r);
+    ns
+}
+
+fn max_err(a: &[f32], b: &[f32]) -> f32 {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f32::max)
+}
+
+#[test]
+fn the_int8_fixture_loads_as_int8_with_an_f16_cache() {
+    let m = load_fixture("tiny-int8.safetensors");
+    assert_eq!(m.weight_dtype, WeightDtype::Int8);
+    assert!(m.half_cache);
+    let f32_model = load_fixture("tiny.safetensors");
+    let (b8, b32) = (m.query_parameter_bytes(), f32_model.query_parameter_bytes());
+    // A quarter of the matrix bytes, plus the f32 vectors and the scales.
+    assert!(4 * b8 < 2 * b32, "int8 {b8} bytes vs f32 {b32}");
+}
+
+#[test]
+fn int8_weights_compute_what_their_dequantised_f32_copy_computes() {
+    // The dequantised weights (value * scale) exported as f32 are the same function; with
+    // the int8 model's cache in f32 too, only the order of the multiplications differs.
+    let bytes = std::fs::read(fixture("tiny-int8.safetensors")).unwrap();
+    let mut int8 = Model::from_safetensors(&bytes).unwrap();
+    int8.half_cache = false;
+    let (net, params) = from_safetensors(&bytes).unwrap();
+    let dequantised =
+        Model::from_safetensors(&to_safetensors(&net, &params, ExportDtype::F32)).unwrap();
+    let err = max_err(&predict(&int8, false), &predict(&dequantised, false));
+    assert!(err <= 2e-5, "max abs error {err}");
+}
+
+#[test]
+fn int8_cached_equals_naive_and_stays_near_f32() {
+    let m = load_fixture("tiny-int8.safetensors");
+    let (cached, naive) = (predict(&m, false), predict(&m, true));
+    let err = max_err(&cached, &naive);
+    assert!(err <= 1e-5, "cached vs naive: {err}");
+    let f32_pred = predict(&load_fixture("tiny.safetensors"), false);
+    let err = max_err(&cached, &f32_pred);
+    assert!(err <= 3e-2, "int8 vs f32: max abs error {err}");
+    assert!(
+        err > 0.0,
+        "an int8 copy equal to f32 means it was not rounded"
+    );
+}
+
+#[test]
+fn quantising_an_int8_file_again_keeps_every_tensor() {
+    let bytes = std::fs::read(fixture("tiny-int8.safetensors")).unwrap();
+    let (net, params) = from_safetensors(&bytes).unwrap();
+    assert_eq!(to_safetensors(&net, &params, ExportDtype::Int8), bytes);
+}
+
+/// The int8 fixture's tensors and metadata, to rebuild altered files from.
+type Parts = (
+    Vec<(String, Dtype, Vec<usize>, Vec<u8>)>,
+    Vec<(String, String)>,
+);
+
+fn parts() -> Parts {
+    let bytes = std::fs::read(fixture("tiny-int8.safetensors")).unwrap();
+    let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+    let (_, md) = safetensors::SafeTensors::read_metadata(&bytes).unwrap();
+    let meta = md.metadata().clone().unwrap().into_iter().collect();
+    let mut names: Vec<(String, usize)> = md
+        .offset_keys()
+        .into_iter()
+        .enumerate()
+        .map(|(i, n)| (n, i))
+        .collect();
+    names.sort_by_key(|(_, i)| *i);
+    let tensors = names
+        .into_iter()
+        .map(|(n, _)| {
+            let v = st.tensor(&n).unwrap();
+            (n, v.dtype(), v.shape().to_vec(), v.data().to_vec())
+        })
+        .collect();
+    (tensors, meta)
+}
+
+fn load(p: &Parts) -> Result<Model, Error> {
+    Model::from_safetensors(&safetensors_bytes(&p.0, &p.1))
+}
+
+fn find(p: &mut Parts, name: &str) -> usize {
+    p.0.iter().position(|t| t.0 == name).unwrap()
+}
+
+const MATRIX: &str = "transformer.layers.0.linear1.weight";
+const SCALES: &str = "transformer.layers.0.linear1.weight_scale";
+
+#[test]
+fn the_rebuilt_int8_fixture_loads() {
+    load(&parts()).unwrap();
+}
+
+#[test]
+fn bad_scales_are_refused() {
+    for bad in [0.0f32, -1.0, f32::NAN, f32::INFINITY] {
+        let mut p = parts();
+        let i = find(&mut p, SCALES);
+        p.0[i].3[4..8].copy_from_slice(&bad.to_le_bytes());
+        assert_eq!(
+            load(&p).unwrap_err(),
+            Error::BadScale(SCALES.into()),
+            "{bad}"
+        );
+    }
+    let mut p = parts();
+    let i = find(&mut p, SCALES);
+    p.0.remove(i);
+    assert_eq!(load(&p).unwrap_err(), Error::MissingTensor(SCALES.into()));
+    let mut p = parts();
+    let i = find(&mut p, SCALES);
+    p.0[i].2 = vec![1, p.0[i].2[0]];
+    assert!(matches!(load(&p).unwrap_err(), Error::WrongShape { name, .. } if name == SCALES));
+    let mut p = parts();
+    let i = find(&mut p, SCALES);
+    p.0[i].1 = Dtype::F16;
+    let half = p.0[i].3.len() / 2;
+    p.0[i].3.truncate(half);
+    assert!(
+        matches!(load(&p).unwrap_err(), Error::UnsupportedDtype { name, .. } if name == SCALES)
+    );
+}
+
+#[test]
+fn int8_values_dtypes_and_versions_are_checked() {
+    // -128 lies outside the symmetric range.
+    let mut p = parts();
+    let i = find(&mut p, MATRIX);
+    p.0[i].3[3] = 0x80;
+    assert!(matches!(load(&p).unwrap_err(), Error::Format(m) if m.contains("-128")));
+    // Int8 needs format version 3.
+    let mut p = parts();
+    for (k, v) in &mut p.1 {
+        if k == "oswm.format_version" {
+            *v = "2".into();
+        }
+    }
+    assert!(matches!(load(&p).unwrap_err(), Error::Format(m) if m.contains("version 3")));
+    // A vector may not be int8.
+    let mut p = parts();
+    let i = find(&mut p, "transformer.layers.0.linear1.bias");
+    p.0[i].1 = Dtype::I8;
+    let n = p.0[i].3.len() / 4;
+    p.0[i].3.truncate(n);
+    assert!(
+        matches!(load(&p).unwrap_err(), Error::UnsupportedDtype { dtype, .. } if dtype.contains("only weight matrices"))
+    );
+    // All matrices or none: one f32 matrix (its scales dropped) in an int8 file.
+    let mut p = parts();
+    let i = find(&mut p, MATRIX);
+    p.0[i].1 = Dtype::F32;
+    p.0[i].3 = p.0[i]
+        .3
+        .iter()
+        .flat_map(|q| (*q as i8 as f32).to_le_bytes())
+        .collect();
+    let s = find(&mut p, SCALES);
+    p.0.remove(s);
+    assert!(
+        matches!(load(&p).unwrap_err(), Error::UnsupportedDtype { dtype, .. } if dtype.contains("every weight matrix"))
+    );
+    // Scales beside an f32 file are not part of it.
+    let mut p32 = {
+        let bytes = std::fs::read(fixture("tiny.safetensors")).unwrap();
+        let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+        let (_, md) = safetensors::SafeTensors::read_metadata(&bytes).unwrap();
+        let meta: Vec<(String, String)> = md.metadata().clone().unwrap().into_iter().collect();
+        let tensors: Vec<_> = st
+            .names()
+            .into_iter()
+            .map(|n| {
+                let v = st.tensor(n).unwrap();
+                (
+                    n.to_string(),
+                    v.dtype(),
+                    v.shape().to_vec(),
+                    v.data().to_vec(),
+                )
+            })
+            .collect();
+        (tensors, meta)
+    };
+    let scales = parts().0.into_iter().find(|t| t.0 == SCALES).unwrap();
+    p32.0.push(scales);
+    assert_eq!(
+        load(&p32).unwrap_err(),
+        Error::UnexpectedTensor(SCALES.into())
+    );
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 1000, ..ProptestConfig::default() })]
+
+    #[test]
+    fn mutated_int8_files_never_panic(at in any::<prop::sample::Index>(), byte in any::<u8>(), cut in any::<bool>()) {
+        let mut b = std::fs::read(fixture("tiny-int8.safetensors")).unwrap();
+        let i = at.index(b.len());
+        if cut {
+            b.truncate(i);
+        } else {
+            b[i] = byte;
+        }
+        let _ = Model::from_safetensors(&b);
+    }
+}
+
+fn oswm() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_oswm"))
+}
+
+#[test]
+fn the_cli_quantises_and_refuses_what_is_not_a_model() {
+    let dir = std::env::temp_dir().join(format!("oswm-int8-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let out = dir.join("m8.safetensors");
+    let st = oswm()
+        .args(["quantize", "--in"])
+        .arg(fixture("tiny.safetensors"))
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(
+        st.status.success(),
+        "{}",
+        String::from_utf8_lossy(&st.stderr)
+    );
+    let written = Model::from_safetensors(&std::fs::read(&out).unwrap()).unwrap();
+    assert_eq!(written.weight_dtype, WeightDtype::Int8);
+    // The same tensors as the fixture; the metadata adds where they came from.
+    let fx = load_fixture("tiny-int8.safetensors");
+    assert_eq!(predict(&written, false), predict(&fx, false));
+    let bad = dir.join("bad.safetensors");
+    std::fs::write(&bad, b"not a model").unwrap();
+    let keep = dir.join("keep.safetensors");
+    std::fs::write(&keep, b"old").unwrap();
+    let st = oswm()
+        .args(["quantize", "--in"])
+        .arg(&bad)
+        .arg("--out")
+        .arg(&keep)
+        .output()
+        .unwrap();
+    assert_eq!(st.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&st.stderr);
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert!(err.contains("bad.safetensors"), "{err}");
+    assert_eq!(
+        std::fs::read(&keep).unwrap(),
+        b"old",
+        "a failed run clobbered --out"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}

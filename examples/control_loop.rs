@@ -9,7 +9,9 @@
 //! `cargo run --release --example control_loop -- [MODEL]` (default: the fixture model,
 //! whose random weights make a poor controller; pass a trained model to see it work).
 
-use oswm_infer::plan::{Method, PlanActions, PlanConfig, Planner, PredictedReward};
+use oswm_infer::plan::{
+    ContextDynamics, Method, PlanActions, PlanConfig, Planner, PredictedReward,
+};
 use oswm_infer::{ActionSpace, Context, Model, NeverTerminates, Transitions};
 
 fn real_step(s: f32, a: f32) -> (f32, f32) {
@@ -87,7 +89,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         low: vec![-10.0],
         high: vec![10.0],
     };
-    let mut planner = Planner::new(&model, &ctx, actions, config)?;
+    // OSWM as the planner's dynamics: the cached context and a workspace for the
+    // population, so planning allocates nothing.
+    let mut dynamics = ContextDynamics::new(&model, &ctx, config.population)?;
+    let mut planner = Planner::new(&dynamics, actions, config)?;
     let mut plan_rng = PlanRng(Lcg(11));
     for episode in 0..3 {
         let mut s = rng.uniform(-5.0, 5.0);
@@ -95,8 +100,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let mut ret = 0.0;
         for _ in 0..20 {
             let a = planner.plan(
-                &model,
-                &ctx,
+                &mut dynamics,
                 &[s],
                 &mut NeverTerminates,
                 &mut PredictedReward,

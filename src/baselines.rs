@@ -61,6 +61,8 @@ impl Net {
 /// An ensemble whose prediction is the members' mean.
 pub struct Ensemble {
     target: Target,
+    state_dims: usize,
+    action_space: oswm_infer::ActionSpace,
     nets: Vec<Net>,
     x_mean: Vec<f32>,
     x_std: Vec<f32>,
@@ -126,6 +128,8 @@ impl Ensemble {
             .collect();
         Ensemble {
             target,
+            state_dims: tr.state_dims(),
+            action_space: tr.action_space(),
             nets,
             x_mean,
             x_std,
@@ -136,28 +140,75 @@ impl Ensemble {
 
     /// Predicts `[s', r]` for one `(s, a)`.
     pub fn predict(&self, s: &[f32], a: &[f32]) -> Vec<f32> {
-        let x: Vec<f32> = s
-            .iter()
-            .chain(a)
-            .zip(self.x_mean.iter().zip(&self.x_std))
-            .map(|(v, (m, sd))| (v - m) / sd)
-            .collect();
-        let mut out = vec![0.0; self.y_mean.len()];
+        let mut out = vec![0.0; s.len() + 1];
+        let (next, reward) = out.split_at_mut(s.len());
+        self.predict_rows(s, a, next, reward);
+        out
+    }
+
+    /// Predicts next states `[B, d_s]` and rewards `[B]` for `B` rows of states and
+    /// actions at once: one batched forward per member.
+    pub fn predict_rows(
+        &self,
+        states: &[f32],
+        actions: &[f32],
+        next: &mut [f32],
+        rewards: &mut [f32],
+    ) {
+        let rows = rewards.len();
+        let (ds, nin) = (self.state_dims, self.x_mean.len());
+        let da = nin - ds;
+        // [B, d_s + d_a] standardised inputs.
+        let mut x = Vec::with_capacity(rows * nin);
+        for r in 0..rows {
+            let raw = states[r * ds..(r + 1) * ds]
+                .iter()
+                .chain(&actions[r * da..(r + 1) * da]);
+            x.extend(
+                raw.zip(self.x_mean.iter().zip(&self.x_std))
+                    .map(|(v, (m, sd))| (v - m) / sd),
+            );
+        }
+        // [B, d_s + 1] the members' mean, standardised.
+        let nout = self.y_mean.len();
+        let mut out = vec![0.0f32; rows * nout];
         for net in &self.nets {
-            let acts = net.forward(&x, 1);
+            let acts = net.forward(&x, rows);
             out.iter_mut()
                 .zip(&acts[2])
                 .for_each(|(o, v)| *o += v / self.nets.len() as f32);
         }
-        let mut raw: Vec<f32> = out
-            .iter()
-            .zip(self.y_mean.iter().zip(&self.y_std))
-            .map(|(v, (m, sd))| v * sd + m)
-            .collect();
-        for (v, st) in raw.iter_mut().zip(s) {
-            *v = self.target.decode(*st, *v);
+        for r in 0..rows {
+            let y = &out[r * nout..(r + 1) * nout];
+            for j in 0..ds {
+                let v = y[j] * self.y_std[j] + self.y_mean[j];
+                next[r * ds + j] = self.target.decode(states[r * ds + j], v);
+            }
+            rewards[r] = y[ds] * self.y_std[ds] + self.y_mean[ds];
         }
-        raw
+    }
+}
+
+/// The ensemble as the planner's world model (allocates per call: a host-side baseline,
+/// not a device path).
+impl oswm_infer::plan::Dynamics for Ensemble {
+    fn state_dims(&self) -> usize {
+        self.state_dims
+    }
+
+    fn action_space(&self) -> oswm_infer::ActionSpace {
+        self.action_space
+    }
+
+    fn step_batch(
+        &mut self,
+        states: &[f32],
+        actions: &[f32],
+        next: &mut [f32],
+        rewards: &mut [f32],
+    ) -> Result<(), oswm_infer::Error> {
+        self.predict_rows(states, actions, next, rewards);
+        Ok(())
     }
 }
 

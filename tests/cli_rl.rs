@@ -52,11 +52,21 @@ fn table1_writes_a_table_with_the_paper_beside_it() {
         "0,1",
         "--steps",
         "200",
+        "--mpc-episodes",
+        "1",
         "--out",
         dir.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let md = std::fs::read_to_string(dir.join("table1.md")).unwrap();
+    // The OSWM-MPC column is filled (the MLP-ensemble one needs --mlp-ensemble).
+    let row = md.lines().find(|l| l.starts_with("| GridWorld |")).unwrap();
+    let cells: Vec<&str> = row.split('|').map(str::trim).collect();
+    assert!(cells[4].ends_with("ms/step)") && cells[5] == "-", "{row}");
+    assert!(
+        md.contains("OSWM-MPC / MLP-ensemble-MPC: `oswm plan`"),
+        "{md}"
+    );
     assert!(
         md.contains("| GridWorld |") && md.contains("5.2 ± 0.0 | 5.2 ± 0.0 | -14.2 ± 0.3"),
         "{md}"

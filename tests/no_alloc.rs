@@ -110,13 +110,13 @@ fn check_no_alloc(file: &str) {
         low: vec![-1.0],
         high: vec![1.0],
     };
-    let mut planner = oswm_infer::plan::Planner::new(&model, &ctx, boxed, plan_config).unwrap();
+    let mut dynamics = oswm_infer::plan::ContextDynamics::new(&model, &ctx, 8).unwrap();
+    let mut planner = oswm_infer::plan::Planner::new(&dynamics, boxed, plan_config).unwrap();
     let mut plan_rng = oswm_rng::Rng::new(4, &[]);
     let mut objective = oswm_infer::plan::PredictedReward;
     planner
         .plan(
-            &model,
-            &ctx,
+            &mut dynamics,
             &[0.1, 0.2],
             &mut NeverTerminates,
             &mut objective,
@@ -146,8 +146,7 @@ fn check_no_alloc(file: &str) {
             .unwrap();
         let a = planner
             .plan(
-                &model,
-                &ctx,
+                &mut dynamics,
                 &[0.1, 0.2],
                 &mut NeverTerminates,
                 &mut objective,

@@ -4,7 +4,9 @@
 //! once set up.
 
 use oswm::csv;
-use oswm_infer::plan::{Method, Objective, PlanActions, PlanConfig, Planner};
+use oswm_infer::plan::{
+    ContextDynamics, Dynamics, Method, Objective, PlanActions, PlanConfig, Planner,
+};
 use oswm_infer::{ActionSpace, Context, Error, Model, NeverTerminates, Transitions};
 use std::path::Path;
 
@@ -60,13 +62,17 @@ fn cem_and_mppi_find_the_objectives_optimum_within_the_box() {
             low: vec![-2.0],
             high: vec![2.0],
         };
-        let mut p = Planner::new(&m, &ctx, boxed, config(method)).unwrap();
+        let mut p = Planner::new(
+            &ContextDynamics::new(&m, &ctx, 64).unwrap(),
+            boxed,
+            config(method),
+        )
+        .unwrap();
         let mut rng = oswm_rng::Rng::new(5, &[]);
         let s = [0.1, 0.2, 0.3];
         let a = p
             .plan(
-                &m,
-                &ctx,
+                &mut ContextDynamics::new(&m, &ctx, 64).unwrap(),
                 &s,
                 &mut NeverTerminates,
                 &mut Target(0.7),
@@ -80,8 +86,7 @@ fn cem_and_mppi_find_the_objectives_optimum_within_the_box() {
         p.reset();
         let a = p
             .plan(
-                &m,
-                &ctx,
+                &mut ContextDynamics::new(&m, &ctx, 64).unwrap(),
                 &s,
                 &mut NeverTerminates,
                 &mut Target(5.0),
@@ -97,12 +102,16 @@ fn the_categorical_planner_picks_the_best_action() {
     let m = model();
     let ctx = context(&m, ActionSpace::Discrete { n: 4 });
     for method in [Method::Cem, Method::Mppi] {
-        let mut p = Planner::new(&m, &ctx, PlanActions::Discrete(4), config(method)).unwrap();
+        let mut p = Planner::new(
+            &ContextDynamics::new(&m, &ctx, 64).unwrap(),
+            PlanActions::Discrete(4),
+            config(method),
+        )
+        .unwrap();
         let mut rng = oswm_rng::Rng::new(6, &[]);
         let a = p
             .plan(
-                &m,
-                &ctx,
+                &mut ContextDynamics::new(&m, &ctx, 64).unwrap(),
                 &[0.0, 0.0, 0.0],
                 &mut NeverTerminates,
                 &mut Target(2.0),
@@ -122,14 +131,18 @@ fn planning_is_deterministic_and_terminated_rollouts_earn_nothing_more() {
         high: vec![1.0],
     };
     let run = |seed: u64| {
-        let mut p = Planner::new(&m, &ctx, boxed.clone(), config(Method::Cem)).unwrap();
+        let mut p = Planner::new(
+            &ContextDynamics::new(&m, &ctx, 64).unwrap(),
+            boxed.clone(),
+            config(Method::Cem),
+        )
+        .unwrap();
         let mut rng = oswm_rng::Rng::new(seed, &[]);
         let mut out = Vec::new();
         for _ in 0..3 {
             let a = p
                 .plan(
-                    &m,
-                    &ctx,
+                    &mut ContextDynamics::new(&m, &ctx, 64).unwrap(),
                     &[0.1, 0.0, 0.0],
                     &mut NeverTerminates,
                     &mut Target(0.3),
@@ -143,13 +156,17 @@ fn planning_is_deterministic_and_terminated_rollouts_earn_nothing_more() {
     assert_eq!(run(1), run(1));
     // Every rollout terminates after its first step: only the first action counts, and
     // the planner still finds it.
-    let mut p = Planner::new(&m, &ctx, boxed, config(Method::Cem)).unwrap();
+    let mut p = Planner::new(
+        &ContextDynamics::new(&m, &ctx, 64).unwrap(),
+        boxed,
+        config(Method::Cem),
+    )
+    .unwrap();
     let mut rng = oswm_rng::Rng::new(2, &[]);
     let mut ends = |_: &[f32], _: usize| true;
     let a = p
         .plan(
-            &m,
-            &ctx,
+            &mut ContextDynamics::new(&m, &ctx, 64).unwrap(),
             &[0.1, 0.0, 0.0],
             &mut ends,
             &mut Target(-0.4),
@@ -192,7 +209,7 @@ fn bad_settings_and_mismatched_action_spaces_are_refused() {
         },
     ] {
         assert!(matches!(
-            Planner::new(&m, &ctx, boxed(), bad),
+            Planner::new(&ContextDynamics::new(&m, &ctx, 64).unwrap(), boxed(), bad),
             Err(Error::BadPlan(_))
         ));
     }
@@ -207,6 +224,140 @@ fn bad_settings_and_mismatched_action_spaces_are_refused() {
             high: vec![1.0, 1.0],
         },
     ] {
-        assert!(Planner::new(&m, &ctx, actions, base).is_err());
+        assert!(Planner::new(&ContextDynamics::new(&m, &ctx, 64).unwrap(), actions, base).is_err());
     }
+}
+
+/// A known system, no model: `s' = s + a` in one dimension, reward `-(s')^2`.
+struct Integrator;
+
+impl Dynamics for Integrator {
+    fn state_dims(&self) -> usize {
+        1
+    }
+    fn action_space(&self) -> ActionSpace {
+        ActionSpace::Continuous { dims: 1 }
+    }
+    fn step_batch(
+        &mut self,
+        states: &[f32],
+        actions: &[f32],
+        next: &mut [f32],
+        rewards: &mut [f32],
+    ) -> Result<(), Error> {
+        for i in 0..states.len() {
+            next[i] = states[i] + actions[i];
+            rewards[i] = -next[i] * next[i];
+        }
+        Ok(())
+    }
+}
+
+#[test]
+fn the_planner_drives_a_known_system_to_its_optimum_and_refuses_other_dynamics() {
+    let boxed = PlanActions::Box {
+        low: vec![-0.5],
+        high: vec![0.5],
+    };
+    let mut p = Planner::new(&Integrator, boxed, config(Method::Cem)).unwrap();
+    let mut rng = oswm_rng::Rng::new(3, &[]);
+    let mut s = 1.7f32;
+    for _ in 0..8 {
+        let a = p
+            .plan(
+                &mut Integrator,
+                &[s],
+                &mut NeverTerminates,
+                &mut oswm_infer::plan::PredictedReward,
+                &mut rng,
+            )
+            .unwrap()[0];
+        s += a;
+    }
+    // From 1.7 with steps of at most 0.5: at 0 after four steps, kept there.
+    assert!(s.abs() < 0.05, "ended at {s}");
+    let m = model();
+    let ctx = context(&m, ActionSpace::Continuous { dims: 1 });
+    let err = p
+        .plan(
+            &mut ContextDynamics::new(&m, &ctx, 64).unwrap(),
+            &[s],
+            &mut NeverTerminates,
+            &mut oswm_infer::plan::PredictedReward,
+            &mut rng,
+        )
+        .unwrap_err();
+    assert!(matches!(err, Error::BadPlan(_)), "{err}");
+}
+
+/// Pendulum-v1 itself as the dynamics: the observation `(cos θ, sin θ, θ')` is its whole
+/// state, so each rollout step sets the simulator to it and steps once.
+struct TruePendulum(Box<dyn oswm_env::Env>);
+
+impl Dynamics for TruePendulum {
+    fn state_dims(&self) -> usize {
+        3
+    }
+    fn action_space(&self) -> ActionSpace {
+        ActionSpace::Continuous { dims: 1 }
+    }
+    fn step_batch(
+        &mut self,
+        states: &[f32],
+        actions: &[f32],
+        next: &mut [f32],
+        rewards: &mut [f32],
+    ) -> Result<(), Error> {
+        for i in 0..rewards.len() {
+            let s = &states[3 * i..3 * i + 3];
+            let theta = (s[1] as f64).atan2(s[0] as f64);
+            self.0.set_state(&[theta, s[2] as f64], 0).unwrap();
+            let step = self.0.step(&actions[i..i + 1]).unwrap();
+            next[3 * i..3 * i + 3].copy_from_slice(&step.observation);
+            rewards[i] = step.reward as f32;
+        }
+        Ok(())
+    }
+}
+
+#[test]
+fn cem_swings_the_pendulum_up_in_its_true_dynamics() {
+    // The planner, not the model: with exact dynamics and reward, MPC swings Pendulum-v1
+    // up from rest at 2 rad off upright and holds it (random actions average about -1200,
+    // PPO about -150). From rest hanging down (3 rad) this horizon of 1.5 s is too short.
+    let mut dynamics = TruePendulum(oswm_env::make("Pendulum-v1").unwrap());
+    let config = PlanConfig {
+        horizon: 30,
+        population: 200,
+        iterations: 5,
+        ..PlanConfig::default()
+    };
+    let boxed = PlanActions::Box {
+        low: vec![-2.0],
+        high: vec![2.0],
+    };
+    let mut planner = Planner::new(&dynamics, boxed, config).unwrap();
+    let mut real = oswm_env::make("Pendulum-v1").unwrap();
+    real.set_state(&[2.0, 0.0], 0).unwrap();
+    let mut obs = real.observation();
+    let (mut ret, mut rng) = (0.0, oswm_rng::Rng::new(7, &[]));
+    loop {
+        let a = planner
+            .plan(
+                &mut dynamics,
+                &obs,
+                &mut NeverTerminates,
+                &mut oswm_infer::plan::PredictedReward,
+                &mut rng,
+            )
+            .unwrap()
+            .to_vec();
+        let step = real.step(&a).unwrap();
+        ret += step.reward;
+        obs = step.observation;
+        if step.truncated {
+            break;
+        }
+    }
+    assert!(ret > -400.0, "return {ret}");
 }

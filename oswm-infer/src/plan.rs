@@ -11,6 +11,10 @@
 //! control engineer usually knows the cost); the known termination function ends
 //! rollouts (a terminated rollout earns nothing after it). Setup allocates; planning
 //! allocates nothing.
+//!
+//! The planner rolls out in any [`Dynamics`]: OSWM with an encoded context
+//! ([`ContextDynamics`]) or a model the caller fits on the same transitions, so OSWM and
+//! its alternatives are compared in one loop.
 
 use crate::context::{ActionSpace, Context};
 use crate::error::Error;
@@ -84,6 +88,64 @@ impl Objective for PredictedReward {
     }
 }
 
+/// A world model to plan in: one batched step of `B` rows.
+pub trait Dynamics {
+    /// State features.
+    fn state_dims(&self) -> usize;
+    /// The action space it was built for.
+    fn action_space(&self) -> ActionSpace;
+    /// Next states `[B, d_s]` and rewards `[B]` of `states` `[B, d_s]` under `actions`
+    /// `[B, d_a]` (a discrete action is its index).
+    fn step_batch(
+        &mut self,
+        states: &[f32],
+        actions: &[f32],
+        next: &mut [f32],
+        rewards: &mut [f32],
+    ) -> Result<(), Error>;
+}
+
+/// OSWM as [`Dynamics`]: the model, an encoded context and a query workspace.
+pub struct ContextDynamics<'a> {
+    model: &'a Model,
+    ctx: &'a Context,
+    workspace: Workspace,
+}
+
+impl<'a> ContextDynamics<'a> {
+    /// `ctx` (encoded by `model`) with a workspace for batches of up to `batch` rows (the
+    /// planner's population), so stepping allocates nothing.
+    pub fn new(model: &'a Model, ctx: &'a Context, batch: usize) -> Result<Self, Error> {
+        ctx.check_model(model)?;
+        Ok(ContextDynamics {
+            model,
+            ctx,
+            workspace: Workspace::with_capacity(model, ctx, batch),
+        })
+    }
+}
+
+impl Dynamics for ContextDynamics<'_> {
+    fn state_dims(&self) -> usize {
+        self.ctx.state_dims()
+    }
+
+    fn action_space(&self) -> ActionSpace {
+        self.ctx.action_space()
+    }
+
+    fn step_batch(
+        &mut self,
+        states: &[f32],
+        actions: &[f32],
+        next: &mut [f32],
+        rewards: &mut [f32],
+    ) -> Result<(), Error> {
+        self.workspace
+            .predict(self.model, self.ctx, states, actions, next, rewards)
+    }
+}
+
 /// The action space a plan is made in.
 #[derive(Debug, Clone, PartialEq)]
 pub enum PlanActions {
@@ -125,7 +187,6 @@ pub struct Planner {
     config: PlanConfig,
     actions: PlanActions,
     state_dims: usize,
-    workspace: Workspace,
     /// `[H, d_a]` mean (continuous) or `[H, n]` probabilities (discrete).
     mean: Vec<f32>,
     /// `[H, d_a]` standard deviations (continuous).
@@ -149,16 +210,15 @@ pub struct Planner {
 }
 
 impl Planner {
-    /// A planner for `ctx`'s environment (its action space must match `actions`).
+    /// A planner for the environment of `dynamics` (its action space must match
+    /// `actions`).
     pub fn new(
-        model: &Model,
-        ctx: &Context,
+        dynamics: &impl Dynamics,
         actions: PlanActions,
         config: PlanConfig,
     ) -> Result<Self, Error> {
-        ctx.check_model(model)?;
         let da = actions.dims();
-        let ok = match (&actions, ctx.action_space()) {
+        let ok = match (&actions, dynamics.action_space()) {
             (PlanActions::Box { low, high }, ActionSpace::Continuous { dims }) => {
                 dims == low.len()
                     && dims == high.len()
@@ -196,7 +256,7 @@ impl Planner {
                 "elite_fraction in (0, 1], temperature and init_std positive, discount in [0, 1]",
             ));
         }
-        let (h, p, ds) = (c.horizon, c.population, ctx.state_dims());
+        let (h, p, ds) = (c.horizon, c.population, dynamics.state_dims());
         let width = match &actions {
             PlanActions::Box { .. } => da,
             PlanActions::Discrete(n) => *n,
@@ -205,7 +265,6 @@ impl Planner {
             config,
             actions,
             state_dims: ds,
-            workspace: Workspace::with_capacity(model, ctx, p),
             mean: alloc::vec![0.0; h * width],
             std: alloc::vec![0.0; h * da],
             samples: alloc::vec![0.0; p * h * da],
@@ -304,8 +363,7 @@ impl Planner {
     /// Rolls every sampled sequence out from `state`; fills `returns`.
     fn evaluate<T: crate::Termination, O: Objective>(
         &mut self,
-        model: &Model,
-        ctx: &Context,
+        dynamics: &mut impl Dynamics,
         state: &[f32],
         termination: &mut T,
         objective: &mut O,
@@ -323,9 +381,7 @@ impl Planner {
                 let src = &self.samples[(i * h + t) * da..(i * h + t + 1) * da];
                 self.step_actions[i * da..(i + 1) * da].copy_from_slice(src);
             }
-            self.workspace.predict(
-                model,
-                ctx,
+            dynamics.step_batch(
                 &self.states,
                 &self.step_actions,
                 &mut self.next,
@@ -414,18 +470,22 @@ impl Planner {
         }
     }
 
-    /// Plans from `state` and returns the first action (raw units; a discrete action is
-    /// its index).
+    /// Plans from `state` in `dynamics` (the one the planner was built for) and returns
+    /// the first action (raw units; a discrete action is its index).
     pub fn plan<T: crate::Termination, O: Objective>(
         &mut self,
-        model: &Model,
-        ctx: &Context,
+        dynamics: &mut impl Dynamics,
         state: &[f32],
         termination: &mut T,
         objective: &mut O,
         rng: &mut impl RngCore,
     ) -> Result<&[f32], Error> {
         crate::context::check_state("state", 0, self.state_dims, state)?;
+        if dynamics.state_dims() != self.state_dims {
+            return Err(Error::BadPlan(
+                "the dynamics are not the ones the planner was built for",
+            ));
+        }
         if self.config.warm_start {
             self.shift();
         } else {
@@ -433,7 +493,7 @@ impl Planner {
         }
         for _ in 0..self.config.iterations {
             self.sample(rng);
-            self.evaluate(model, ctx, state, termination, objective)?;
+            self.evaluate(dynamics, state, termination, objective)?;
             self.refit();
         }
         match &self.actions {

@@ -172,6 +172,10 @@ enum Command {
         /// Seed.
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        /// The world model planned in: `oswm` (given the context), or `mlp-ensemble`
+        /// (five MLPs fitted on the same context, delta targets).
+        #[arg(long, default_value = "oswm")]
+        world_model: String,
         #[command(flatten)]
         finetune: FinetuneArgs,
     },
@@ -538,6 +542,11 @@ enum ExperimentCommand {
         /// MLP-ensemble-PPO column, with the fitting time; about 15 s more a run).
         #[arg(long)]
         mlp_ensemble: bool,
+        /// Also plan on the real environment (`oswm plan` with its defaults, the
+        /// model's reward): the OSWM-MPC column, and MLP-ensemble-MPC with
+        /// `--mlp-ensemble`; this many test episodes per seed (0: no MPC columns).
+        #[arg(long, default_value_t = 0)]
+        mpc_episodes: usize,
     },
 }
 
@@ -762,6 +771,7 @@ pub fn run(cli: Cli) -> Result<(), String> {
                     finetune,
                     uncertainty,
                     mlp_ensemble,
+                    mpc_episodes,
                 },
         } => {
             let protocol = ppo.checked()?;
@@ -784,6 +794,10 @@ pub fn run(cli: Cli) -> Result<(), String> {
                 finetune,
                 uncertainty,
                 mlp_ensemble,
+                mpc: (mpc_episodes > 0).then_some(crate::experiments::table1::MpcOptions {
+                    config: oswm_infer::plan::PlanConfig::default(),
+                    episodes: mpc_episodes,
+                }),
             };
             crate::out!("{}", crate::experiments::table1::run(&m, &opts, &out)?)?;
             Ok(())
@@ -802,15 +816,7 @@ pub fn run(cli: Cli) -> Result<(), String> {
             let finetune = finetune.checked(seed)?;
             let uncertainty = uncertainty.checked()?;
             let strategy = crate::world_model::Strategy::Random;
-            let world_model = match world_model.as_str() {
-                "oswm" => solve::WorldModel::Oswm,
-                "mlp-ensemble" => solve::WorldModel::MlpEnsemble,
-                other => {
-                    return Err(format!(
-                        "--world-model: unknown `{other}` (oswm or mlp-ensemble)"
-                    ))
-                }
-            };
+            let world_model = world_model_named(&world_model)?;
             solve::run(
                 &model,
                 solve::SolveOptions {
@@ -835,8 +841,10 @@ pub fn run(cli: Cli) -> Result<(), String> {
             episodes,
             objective,
             seed,
+            world_model,
             finetune,
         } => {
+            let world_model = world_model_named(&world_model)?;
             let objective = match objective.as_str() {
                 "model" => plan::PlanObjective::Model,
                 "known" => plan::PlanObjective::Known,
@@ -867,12 +875,14 @@ pub fn run(cli: Cli) -> Result<(), String> {
                 seed,
                 finetune: finetune.checked(seed)?,
                 objective,
+                world_model,
             };
             let file = ModelFile::load(&model)?;
             let r = plan::plan(&file, &run)?;
             let (m, sd) = crate::experiments::mean_std(&r.returns);
             crate::outln!(
-                "{env} seed {seed}: {planner} H={horizon} P={population} I={iterations}, {:?} objective: real return {m:.1} ± {sd:.1} over {episodes} episodes, {:.1} ms per control step",
+                "{env} seed {seed}: {planner} H={horizon} P={population} I={iterations} in {}, {:?} objective: real return {m:.1} ± {sd:.1} over {episodes} episodes, {:.1} ms per control step",
+                world_model.name(),
                 run.objective,
                 r.ms_per_step
             )?;
@@ -916,6 +926,17 @@ fn names(list: &str) -> Vec<String> {
         .map(|s| s.trim().to_string())
         .filter(|s| !s.is_empty())
         .collect()
+}
+
+/// `--world-model`: `oswm` or `mlp-ensemble`.
+fn world_model_named(name: &str) -> Result<solve::WorldModel, String> {
+    match name {
+        "oswm" => Ok(solve::WorldModel::Oswm),
+        "mlp-ensemble" => Ok(solve::WorldModel::MlpEnsemble),
+        other => Err(format!(
+            "--world-model: unknown `{other}` (oswm or mlp-ensemble)"
+        )),
+    }
 }
 
 /// Reads a file, naming it in the error.

@@ -1,13 +1,16 @@
-//! `oswm plan ENV`: model-predictive control on the real environment with OSWM as the
-//! model. A context of 1,000 random transitions as in the paper (optionally fine-tuned
-//! on), then at every real step a CEM or MPPI plan in the model, of which the first
-//! action is taken.
+//! `oswm plan ENV`: model-predictive control on the real environment. A context of 1,000
+//! random transitions as in the paper, then at every real step a CEM or MPPI plan in the
+//! world model, of which the first action is taken. The world model is OSWM given the
+//! context (optionally fine-tuned on it) or the MLP ensemble fitted on the same context.
 
+use crate::commands::solve::{WorldModel, ENSEMBLE_MEMBERS};
 use crate::finetune::ModelFile;
 use crate::world_model::{collect_context, reference_past_end, Strategy};
 use oswm_env::Space;
-use oswm_infer::plan::{Objective, PlanActions, PlanConfig, Planner, PredictedReward};
-use oswm_infer::Context;
+use oswm_infer::plan::{
+    ContextDynamics, Dynamics, Objective, PlanActions, PlanConfig, Planner, PredictedReward,
+};
+use oswm_infer::{Context, Target};
 use oswm_rng::Rng;
 use oswm_train::finetune::FinetuneOptions;
 use std::time::Instant;
@@ -27,6 +30,8 @@ pub struct PlanRun {
     pub finetune: Option<FinetuneOptions>,
     /// Plan for the model's predicted reward, or for a cost a control engineer knows.
     pub objective: PlanObjective,
+    /// The world model planned in.
+    pub world_model: WorldModel,
 }
 
 /// What the planner maximises.
@@ -85,6 +90,8 @@ pub struct PlanResult {
     pub returns: Vec<f64>,
     /// Mean wall time of one control step (one plan), in milliseconds.
     pub ms_per_step: f64,
+    /// Seconds the MLP ensemble took to fit (0 for OSWM, which needs no fit).
+    pub fit_s: f64,
 }
 
 /// Runs MPC on the real environment.
@@ -100,18 +107,48 @@ pub fn plan(file: &ModelFile, run: &PlanRun) -> Result<PlanResult, String> {
         &mut rng,
     )?;
     let label = format!("{} seed {}: ", run.env, run.seed);
-    let finetune = run.finetune.map(|f| FinetuneOptions {
-        seed: run.seed,
-        ..f
-    });
-    let tuned = file.for_context(&tr, finetune.as_ref(), &label)?;
-    let model = tuned.as_ref().unwrap_or(&file.model);
-    let ctx = Context::encode(model, &tr).map_err(|e| e.to_string())?;
+    match run.world_model {
+        WorldModel::Oswm => {
+            let finetune = run.finetune.map(|f| FinetuneOptions {
+                seed: run.seed,
+                ..f
+            });
+            let tuned = file.for_context(&tr, finetune.as_ref(), &label)?;
+            let model = tuned.as_ref().unwrap_or(&file.model);
+            let ctx = Context::encode(model, &tr).map_err(|e| e.to_string())?;
+            let mut dynamics = ContextDynamics::new(model, &ctx, run.config.population)
+                .map_err(|e| e.to_string())?;
+            control(&mut dynamics, real.as_mut(), run, &label, 0.0)
+        }
+        WorldModel::MlpEnsemble => {
+            if run.finetune.is_some() {
+                return Err("--world-model mlp-ensemble takes no --finetune flags".into());
+            }
+            let started = Instant::now();
+            let mut ensemble =
+                crate::baselines::Ensemble::fit(&tr, ENSEMBLE_MEMBERS, run.seed, Target::Delta);
+            let fit_s = started.elapsed().as_secs_f64();
+            crate::errln!(
+                "{label}{ENSEMBLE_MEMBERS}-MLP ensemble (delta targets) fitted in {fit_s:.1} s"
+            );
+            control(&mut ensemble, real.as_mut(), run, &label, fit_s)
+        }
+    }
+}
+
+/// The control loop: every real step plans in `dynamics` and takes the first action.
+fn control(
+    dynamics: &mut impl Dynamics,
+    real: &mut dyn oswm_env::Env,
+    run: &PlanRun,
+    label: &str,
+    fit_s: f64,
+) -> Result<PlanResult, String> {
     let actions = match real.action_space() {
         Space::Discrete(n) => PlanActions::Discrete(n),
         Space::Box { low, high } => PlanActions::Box { low, high },
     };
-    let mut planner = Planner::new(model, &ctx, actions, run.config).map_err(|e| e.to_string())?;
+    let mut planner = Planner::new(dynamics, actions, run.config).map_err(|e| e.to_string())?;
     let judge = oswm_env::make(&run.env).map_err(|e| e.to_string())?;
     let mut term = |s: &[f32], _: usize| judge.terminates(s);
     let mut known = match run.objective {
@@ -133,10 +170,9 @@ pub fn plan(file: &ModelFile, run: &PlanRun) -> Result<PlanResult, String> {
         loop {
             let t = Instant::now();
             let planned = match known.as_mut() {
-                Some(k) => planner.plan(model, &ctx, &obs, &mut term, k, &mut plan_rng),
+                Some(k) => planner.plan(dynamics, &obs, &mut term, k, &mut plan_rng),
                 None => planner.plan(
-                    model,
-                    &ctx,
+                    dynamics,
                     &obs,
                     &mut term,
                     &mut PredictedReward,
@@ -159,5 +195,6 @@ pub fn plan(file: &ModelFile, run: &PlanRun) -> Result<PlanResult, String> {
     Ok(PlanResult {
         returns,
         ms_per_step: 1e3 * seconds / steps.max(1) as f64,
+        fit_s,
     })
 }

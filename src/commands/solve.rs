@@ -260,6 +260,16 @@ pub enum WorldModel {
     MlpEnsemble,
 }
 
+impl WorldModel {
+    /// `OSWM` or `the MLP ensemble`, for output lines.
+    pub fn name(self) -> &'static str {
+        match self {
+            WorldModel::Oswm => "OSWM",
+            WorldModel::MlpEnsemble => "the MLP ensemble",
+        }
+    }
+}
+
 pub fn run(model: &Path, opts: SolveOptions, world_model: WorldModel) -> Result<(), String> {
     oswm_env::make(&opts.env).map_err(|e| format!("{}: {e}", opts.env))?;
     let r = match world_model {

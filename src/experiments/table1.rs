@@ -4,9 +4,10 @@
 //! seeds; learning curves (mean, best and worst seed) like the paper's Fig. 2.
 
 use super::mean_std;
+use crate::commands::plan::{plan, PlanObjective, PlanRun};
 use crate::commands::solve::{
     action_repeat, solve, solve_in_mlp_ensemble, train_and_test, Protocol, SolveOptions,
-    SolveResult, ENSEMBLE_MEMBERS,
+    SolveResult, WorldModel, ENSEMBLE_MEMBERS,
 };
 use crate::world_model::{random_action, Strategy};
 use oswm_env::{ActionRepeat, Env};
@@ -73,6 +74,19 @@ pub struct Table1Options {
     /// Penalise or end imagined steps where a context ensemble disagrees (the markdown
     /// says so).
     pub uncertainty: Option<crate::world_model::UncertaintyOptions>,
+    /// Also model-predictive control on the real environment (the OSWM-MPC column, and
+    /// MLP-ensemble-MPC with `mlp_ensemble`); "-" without it.
+    pub mpc: Option<MpcOptions>,
+}
+
+/// The MPC columns' planner and test episodes.
+#[derive(Debug, Clone, Copy)]
+pub struct MpcOptions {
+    /// The planner (`oswm plan`'s defaults unless set).
+    pub config: oswm_infer::plan::PlanConfig,
+    /// Real test episodes per seed (MPC plans at every real step, so fewer than PPO's
+    /// 100).
+    pub episodes: usize,
 }
 
 fn curves_png(name: &str, runs: &[SolveResult], path: &Path) -> std::io::Result<()> {
@@ -140,7 +154,7 @@ pub fn run(
 ) -> Result<String, String> {
     std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
     let mut table = String::from(
-        "| env | OSWM-PPO | MLP-ensemble-PPO (fit) | PPO (real env) | random | paper OSWM-PPO | paper PPO | paper random |\n|---|---|---|---|---|---|---|---|\n",
+        "| env | OSWM-PPO | MLP-ensemble-PPO (fit) | OSWM-MPC | MLP-ensemble-MPC | PPO (real env) | random | paper OSWM-PPO | paper PPO | paper random |\n|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for name in &opts.envs {
         oswm_env::make(name).map_err(|e| format!("{name}: {e}"))?;
@@ -148,6 +162,8 @@ pub fn run(
         let mut real_runs = Vec::new();
         let mut randoms = Vec::new();
         let (mut mlp_runs, mut fits) = (Vec::new(), Vec::new());
+        // Per seed: the mean real return over the MPC test episodes, and ms per step.
+        let (mut mpc_oswm, mut mpc_mlp) = (Vec::new(), Vec::new());
         for &seed in &opts.seeds {
             let so = SolveOptions {
                 env: name.clone(),
@@ -179,6 +195,23 @@ pub fn run(
                 &format!("PPO {name} seed {seed}"),
             )?);
             randoms.push(random_return(name, 100, seed)?);
+            if let Some(mpc) = &opts.mpc {
+                let run = |world_model: WorldModel, finetune| PlanRun {
+                    env: name.clone(),
+                    config: mpc.config,
+                    episodes: mpc.episodes,
+                    seed,
+                    finetune,
+                    objective: PlanObjective::Model,
+                    world_model,
+                };
+                let r = plan(model, &run(WorldModel::Oswm, opts.finetune))?;
+                mpc_oswm.push((mean_std(&r.returns).0, r.ms_per_step));
+                if opts.mlp_ensemble {
+                    let r = plan(model, &run(WorldModel::MlpEnsemble, None))?;
+                    mpc_mlp.push((mean_std(&r.returns).0, r.ms_per_step));
+                }
+            }
             crate::errln!(
                 "{name} seed {seed}: OSWM-PPO {:.2} (best at step {}), PPO {:.2} (best at step {}), random {:.2}",
                 oswm_runs[oswm_runs.len() - 1].test_return,
@@ -200,15 +233,25 @@ pub fn run(
                 format!("{:.1} ± {:.1}", v[i].0, v[i].1)
             })
         };
+        let mpc_cell = |runs: &[(f64, f64)]| {
+            if runs.is_empty() {
+                return "-".to_string();
+            }
+            let returns: Vec<f64> = runs.iter().map(|r| r.0).collect();
+            let ms: Vec<f64> = runs.iter().map(|r| r.1).collect();
+            format!("{} ({:.0} ms/step)", cell(&returns), mean_std(&ms).0)
+        };
         let _ = writeln!(
             table,
-            "| {name} | {} | {} | {} | {} | {} | {} | {} |",
+            "| {name} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
             cell(&o),
             if opts.mlp_ensemble {
                 format!("{} ({:.0} s)", cell(&mlp_runs), mean_std(&fits).0)
             } else {
                 "-".to_string()
             },
+            mpc_cell(&mpc_oswm),
+            mpc_cell(&mpc_mlp),
             cell(&p),
             cell(&randoms),
             pc(0),
@@ -251,6 +294,17 @@ pub fn run(
             "\nMLP-ensemble-PPO: PPO under the same protocol inside {ENSEMBLE_MEMBERS} MLPs (two \
          hidden layers of 200, delta targets, inputs and targets standardised) fitted on the \
          same 1,000 context transitions; in brackets the mean fitting time on this machine."
+        );
+    }
+    if let Some(mpc) = &opts.mpc {
+        let c = &mpc.config;
+        let _ = writeln!(
+            table,
+            "\nOSWM-MPC / MLP-ensemble-MPC: `oswm plan` in that world model ({:?}, horizon {}, \
+             population {}, {} iterations, the model's predicted reward as the objective) \
+             from its own context of 1,000 random transitions; mean ± std over seeds of the \
+             mean real return over {} episodes per seed, and the milliseconds per control step.",
+            c.method, c.horizon, c.population, c.iterations, mpc.episodes
         );
     }
     let md = out.join("table1.md");

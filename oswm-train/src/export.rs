@@ -14,15 +14,19 @@ pub enum ExportDtype {
     F16,
     /// bfloat16.
     Bf16,
+    /// Symmetric int8 weight matrices with an f32 scale per output row (format version
+    /// 3); biases and LayerNorms stay f32.
+    Int8,
 }
 
 impl ExportDtype {
-    /// Parses `f32`, `f16` or `bf16`.
+    /// Parses `f32`, `f16`, `bf16` or `int8`.
     pub fn parse(s: &str) -> Option<Self> {
         match s {
             "f32" => Some(Self::F32),
             "f16" => Some(Self::F16),
             "bf16" => Some(Self::Bf16),
+            "int8" => Some(Self::Int8),
             _ => None,
         }
     }
@@ -72,6 +76,7 @@ pub fn safetensors_bytes(
             Dtype::F32 => "F32",
             Dtype::F16 => "F16",
             Dtype::BF16 => "BF16",
+            Dtype::I8 => "I8",
             other => panic!("unsupported dtype {other:?}"),
         };
         let shape: Vec<String> = shape.iter().map(|d| d.to_string()).collect();
@@ -109,36 +114,69 @@ pub fn to_safetensors_with(
     dtype: ExportDtype,
     extra: &[(String, String)],
 ) -> Vec<u8> {
-    let tensors: Vec<(String, Dtype, Vec<usize>, Vec<u8>)> = net
-        .layout
-        .iter()
-        .enumerate()
-        .map(|(i, spec)| {
-            let data = net.tensor(params, i);
-            let (dt, bytes): (Dtype, Vec<u8>) = match dtype {
-                ExportDtype::F32 => (
-                    Dtype::F32,
-                    data.iter().flat_map(|v| v.to_le_bytes()).collect(),
-                ),
-                ExportDtype::F16 => (
-                    Dtype::F16,
-                    data.iter()
-                        .flat_map(|v| half::f16::from_f32(*v).to_bits().to_le_bytes())
-                        .collect(),
-                ),
-                ExportDtype::Bf16 => (
-                    Dtype::BF16,
-                    data.iter()
-                        .flat_map(|v| half::bf16::from_f32(*v).to_bits().to_le_bytes())
-                        .collect(),
-                ),
-            };
-            (spec.name.clone(), dt, spec.shape(), bytes)
-        })
-        .collect();
+    let mut tensors: Vec<(String, Dtype, Vec<usize>, Vec<u8>)> = Vec::new();
+    for (i, spec) in net.layout.iter().enumerate() {
+        let data = net.tensor(params, i);
+        if dtype == ExportDtype::Int8 && spec.cols > 0 {
+            tensors.extend(int8_matrix(spec, data));
+            continue;
+        }
+        let (dt, bytes): (Dtype, Vec<u8>) = match dtype {
+            // Int8 keeps vectors (biases, LayerNorms) in f32.
+            ExportDtype::F32 | ExportDtype::Int8 => (
+                Dtype::F32,
+                data.iter().flat_map(|v| v.to_le_bytes()).collect(),
+            ),
+            ExportDtype::F16 => (
+                Dtype::F16,
+                data.iter()
+                    .flat_map(|v| half::f16::from_f32(*v).to_bits().to_le_bytes())
+                    .collect(),
+            ),
+            ExportDtype::Bf16 => (
+                Dtype::BF16,
+                data.iter()
+                    .flat_map(|v| half::bf16::from_f32(*v).to_bits().to_le_bytes())
+                    .collect(),
+            ),
+        };
+        tensors.push((spec.name.clone(), dt, spec.shape(), bytes));
+    }
     let mut meta = net.config.to_metadata();
+    if dtype == ExportDtype::Int8 {
+        for (k, v) in &mut meta {
+            if k == "oswm.format_version" {
+                *v = oswm_infer::config::INT8_FORMAT_VERSION.to_string();
+            }
+        }
+    }
     meta.extend(extra.iter().cloned());
     safetensors_bytes(&tensors, &meta)
+}
+
+/// A `[rows, cols]` matrix as int8 with one scale per row (its output channel): the I8
+/// tensor and its F32 scales, named as the format says.
+fn int8_matrix(
+    spec: &oswm_infer::config::TensorSpec,
+    data: &[f32],
+) -> [(String, Dtype, Vec<usize>, Vec<u8>); 2] {
+    use oswm_infer::matmul::{int8_scale, quantize_int8};
+    let rows: Vec<&[f32]> = data.chunks(spec.cols).collect();
+    let scales: Vec<f32> = rows.iter().map(|r| int8_scale(r.iter().copied())).collect();
+    let q: Vec<u8> = rows
+        .iter()
+        .zip(&scales)
+        .flat_map(|(r, s)| r.iter().map(move |v| quantize_int8(*v, *s) as u8))
+        .collect();
+    [
+        (spec.name.clone(), Dtype::I8, spec.shape(), q),
+        (
+            spec.scale_name(),
+            Dtype::F32,
+            vec![spec.rows],
+            scales.iter().flat_map(|v| v.to_le_bytes()).collect(),
+        ),
+    ]
 }
 
 /// The network and its parameters (as f32) from a model file in the engine's format,
@@ -151,12 +189,8 @@ pub fn from_safetensors(bytes: &[u8]) -> Result<(Network, Vec<f32>), crate::erro
         .map_err(|e| TrainError::Checkpoint(e.to_string()))?;
     let mut params = vec![0.0f32; net.n_params];
     for (i, spec) in net.layout.iter().enumerate() {
-        let view = st
-            .tensor(&spec.name)
-            .map_err(|e| TrainError::Checkpoint(format!("{}: {e}", spec.name)))?;
         let out = &mut params[net.offsets[i]..net.offsets[i] + spec.numel()];
-        oswm_infer::format::decode_f32(&spec.name, view.dtype(), view.data(), out)
-            .map_err(TrainError::Model)?;
+        oswm_infer::format::tensor_f32(&st, spec, out).map_err(TrainError::Model)?;
     }
     Ok((net, params))
 }

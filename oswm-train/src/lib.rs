@@ -10,5 +10,6 @@ pub mod optim;
 pub mod params;
 pub mod plot;
 pub mod prior;
+pub mod reference;
 pub mod simd;
 pub mod train;

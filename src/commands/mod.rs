@@ -1,6 +1,7 @@
 //! One module per subcommand; every error is a one-line message.
 
 mod bench;
+mod convert;
 pub mod env;
 mod inspect;
 pub mod plan;
@@ -77,6 +78,21 @@ enum Command {
         /// Snapshot file to write.
         #[arg(long)]
         out: PathBuf,
+    },
+    /// Convert a checkpoint of the reference implementation (automl/oswm): its state
+    /// dict saved as safetensors (`tools/reference_to_safetensors.py`), renamed onto this
+    /// format, the configuration read off the shapes.
+    Convert {
+        /// The reference's state dict as safetensors.
+        #[arg(long)]
+        from_reference: PathBuf,
+        /// The model file to write.
+        #[arg(long)]
+        out: PathBuf,
+        /// Attention heads (the state dict does not record them; the reference trained
+        /// with 4).
+        #[arg(long, default_value_t = 4)]
+        nhead: usize,
     },
     /// Write an int8 copy of a model: symmetric weights with one scale per output
     /// channel (a quarter of the f32 weight bytes), biases and LayerNorms in f32.
@@ -605,6 +621,11 @@ pub fn run(cli: Cli) -> Result<(), String> {
             out,
         } => predict::encode(&model, &context, discrete, &out),
         Command::Quantize { input, out } => quantize::run(&input, &out),
+        Command::Convert {
+            from_reference,
+            out,
+            nhead,
+        } => convert::from_reference(&from_reference, &out, nhead),
         Command::Train {
             config,
             out,

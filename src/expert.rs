@@ -16,7 +16,7 @@ use std::path::Path;
 pub fn train(env: &str, steps: usize, seed: u64) -> Result<(Policy, f64), String> {
     let mut real = ActionRepeat {
         inner: oswm_env::make(env).map_err(|e| e.to_string())?,
-        k: crate::commands::solve::action_repeat(env),
+        k: crate::protocol::action_repeat(env),
     };
     let opts = SolveOptions {
         env: env.to_string(),

@@ -10,4 +10,5 @@ pub mod expert;
 pub mod finetune;
 pub mod memory;
 pub mod output;
+pub mod protocol;
 pub mod world_model;

@@ -64,18 +64,6 @@ pub fn engine_action_space(space: &Space) -> ActionSpace {
     }
 }
 
-/// How many steps the reference's context collection keeps stepping the real environment
-/// after an episode ends (terminated, truncated or cut) before it resets: 4 for
-/// CartPole-v0 (its `steps_after_done`), whose context then holds states beyond the
-/// termination thresholds with gymnasium's reward of 0 there; 0 for the others.
-pub fn reference_past_end(env: &str) -> usize {
-    if env == "CartPole-v0" {
-        4
-    } else {
-        0
-    }
-}
-
 /// Rolls `env` for `n` transitions, episodes cut at `cut` steps and run `past_end` steps
 /// past their end before the reset, with actions from
 /// `choose(transition index, observation, whether it starts an episode, rng)`.
@@ -134,7 +122,7 @@ pub fn collect_with_random_fraction(
 }
 
 /// Collects `n` transitions from `env` with `strategy`; `ends = (cut, past_end)`: episodes
-/// cut at `cut` steps and run `past_end` steps past their end (see [`reference_past_end`]).
+/// cut at `cut` steps and run `past_end` steps past their end (see [`crate::protocol::past_end`]).
 pub fn collect_context(
     env: &mut dyn Env,
     strategy: Strategy,

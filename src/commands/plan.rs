@@ -5,7 +5,7 @@
 
 use crate::commands::solve::{WorldModel, ENSEMBLE_MEMBERS};
 use crate::finetune::ModelFile;
-use crate::world_model::{collect_context, reference_past_end, Strategy};
+use crate::world_model::{collect_context, Strategy};
 use oswm_env::Space;
 use oswm_infer::plan::{
     ContextDynamics, Dynamics, Objective, PlanActions, PlanConfig, Planner, PredictedReward,
@@ -103,7 +103,7 @@ pub fn plan(file: &ModelFile, run: &PlanRun) -> Result<PlanResult, String> {
         Strategy::Random,
         None,
         1000,
-        (50, reference_past_end(&run.env)),
+        (50, crate::protocol::past_end(&run.env)),
         &mut rng,
     )?;
     let label = format!("{} seed {}: ", run.env, run.seed);

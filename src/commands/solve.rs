@@ -4,9 +4,7 @@
 //! test the best checkpoint on 100 real episodes.
 
 use crate::finetune::ModelFile;
-use crate::world_model::{
-    collect_context, reference_past_end, OswmEnv, Starts, Strategy, UncertaintyOptions,
-};
+use crate::world_model::{collect_context, OswmEnv, Starts, Strategy, UncertaintyOptions};
 use oswm_env::{ActionRepeat, Env};
 use oswm_infer::{Context, ContextEnsemble, Resample, Target, Transitions};
 use oswm_rl::ppo::{evaluate, Policy, Ppo, PpoConfig};
@@ -25,7 +23,7 @@ pub struct Protocol {
     /// Steps between evaluations on the real environment.
     pub eval_every: usize,
     /// Steps the real environment runs past each context episode's end before its reset
-    /// (default: [`reference_past_end`]).
+    /// (default: [`crate::protocol::past_end`]).
     pub past_end: Option<usize>,
     /// Context transitions (the paper: 1,000).
     pub context: usize,
@@ -65,23 +63,7 @@ pub struct SolveResult {
     pub best_policy: Option<Policy>,
 }
 
-/// Action repeat the paper uses for an environment.
-pub fn action_repeat(env: &str) -> usize {
-    if env == "MountainCar-v0" {
-        5
-    } else {
-        1
-    }
-}
-
-/// Default PPO steps the paper uses for an environment.
-pub fn default_steps(env: &str) -> usize {
-    if env == "MountainCar-v0" {
-        200_000
-    } else {
-        50_000
-    }
-}
+pub use crate::protocol::action_repeat;
 
 /// Trains PPO with `policy_env` as the training environment, evaluating on the real one.
 pub fn train_and_test(
@@ -95,7 +77,10 @@ pub fn train_and_test(
         inner: oswm_env::make(name).map_err(|e| e.to_string())?,
         k,
     };
-    let steps = opts.protocol.steps.unwrap_or(default_steps(name));
+    let steps = opts
+        .protocol
+        .steps
+        .unwrap_or(crate::protocol::ppo_steps(name));
     let eval_every = opts.protocol.eval_every;
     let cfg = PpoConfig {
         n_steps: opts.protocol.n_steps,
@@ -164,7 +149,7 @@ fn context_of(opts: &SolveOptions, expert: Option<&Policy>) -> Result<Transition
     let past_end = opts
         .protocol
         .past_end
-        .unwrap_or(reference_past_end(&opts.env));
+        .unwrap_or(crate::protocol::past_end(&opts.env));
     collect_context(
         real.as_mut(),
         opts.strategy,

@@ -25,19 +25,6 @@ pub const STRATEGIES: [(&str, Strategy); 5] = [
     ("mixture", Strategy::Mixture),
 ];
 
-/// The paper's Table 3 (its MSE is in raw units, so comparable only in ranking).
-pub const PAPER: [(&str, [f64; 5]); 6] = [
-    ("GridWorld", [0.468, 0.413, f64::NAN, 0.218, 0.203]),
-    ("CartPole-v0", [0.0048, 0.0054, 0.0138, 0.00079, 0.00186]),
-    (
-        "MountainCar-v0",
-        [0.00065, 0.00025, 5e-05, 1.19e-05, 8.5e-06],
-    ),
-    ("SimpleEnv", [0.38, 0.701, 9.614, 0.103, 0.139]),
-    ("Pendulum-v1", [0.025, 0.03173, 0.0779, 0.0578, 0.018]),
-    ("Reacher-v4", [0.312, 0.552, 1.456, 0.347, 0.322]),
-];
-
 /// A test set: `n` of `pool` transitions at each random fraction.
 pub fn test_set(
     env: &str,
@@ -341,7 +328,7 @@ pub fn run(
         let exp = expert(env, experts, expert_steps, seed)?;
         let mut real = ActionRepeat {
             inner: oswm_env::make(env).map_err(|e| e.to_string())?,
-            k: crate::commands::solve::action_repeat(env),
+            k: crate::protocol::action_repeat(env),
         };
         let expert_return = evaluate(&exp, &mut real, 100, &mut Rng::new(seed, &[0xE7A1]))
             .map_err(|e| e.to_string())?;
@@ -397,10 +384,9 @@ pub fn run(
         };
         line_chart(&labels, &series, true, &png).map_err(|e| format!("{}: {e}", png.display()))?;
         figures.push_str(&format!("\n![{env}](proxy_loss_{env}.png)\n"));
-        let paper = PAPER
-            .iter()
-            .find(|(n, _)| n == env)
-            .map_or("-".into(), |(_, v)| {
+        let paper = crate::protocol::of(env)
+            .map(|p| p.paper_table3)
+            .map_or("-".into(), |v| {
                 v.iter()
                     .map(|x| {
                         if x.is_nan() {

@@ -2,7 +2,7 @@
 //! GridWorld per cell and action, CartPole binned by pole angle, Pendulum over angle and
 //! angular velocity. The model's context is 1,000 random transitions.
 
-use crate::world_model::{collect_context, reference_past_end, Strategy};
+use crate::world_model::{collect_context, Strategy};
 use oswm_env::Env;
 use oswm_infer::{Context, Model, Workspace};
 use oswm_rng::Rng;
@@ -44,7 +44,7 @@ pub fn run_env(
         Strategy::Random,
         None,
         1000,
-        (50, reference_past_end(name)),
+        (50, crate::protocol::past_end(name)),
         &mut rng,
     )?;
     let tuned = file.for_context(&tr, finetune, &format!("{name}: "))?;

@@ -16,22 +16,6 @@ use oswm_train::plot::{line_chart, Labels, Series, PALETTE};
 use std::fmt::Write as _;
 use std::path::Path;
 
-/// The paper's Table 1 (SPEC §8): OSWM-PPO, PPO, random; mean and std.
-pub const PAPER: [(&str, [(f64, f64); 3]); 6] = [
-    ("GridWorld", [(5.2, 0.0), (5.2, 0.0), (-14.2, 0.3)]),
-    ("CartPole-v0", [(196.5, 4.2), (200.0, 0.0), (21.3, 3.9)]),
-    ("SimpleEnv", [(-4.7, 5.2), (-0.8, 0.1), (-256.2, 16.6)]),
-    (
-        "MountainCar-v0",
-        [(-200.0, 0.0), (-110.5, 2.1), (-200.0, 0.0)],
-    ),
-    (
-        "Pendulum-v1",
-        [(-1185.4, 31.2), (-268.9, 22.2), (-1230.3, 8.6)],
-    ),
-    ("Reacher-v4", [(-10.2, 0.9), (-4.6, 0.3), (-42.8, 0.3)]),
-];
-
 /// Mean real return of uniformly random actions over `episodes` episodes.
 pub fn random_return(name: &str, episodes: usize, seed: u64) -> Result<f64, String> {
     let mut env = ActionRepeat {
@@ -227,7 +211,7 @@ pub fn run(
         };
         let o: Vec<f64> = oswm_runs.iter().map(|r| r.test_return).collect();
         let p: Vec<f64> = real_runs.iter().map(|r| r.test_return).collect();
-        let paper = PAPER.iter().find(|(n, _)| n == name).map(|(_, v)| *v);
+        let paper = crate::protocol::of(name).map(|p| p.paper_table1);
         let pc = |i: usize| {
             paper.map_or("-".to_string(), |v| {
                 format!("{:.1} ± {:.1}", v[i].0, v[i].1)

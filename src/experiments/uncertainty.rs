@@ -8,7 +8,7 @@
 //! most and least uncertain tenth.
 
 use super::proxy_loss::{expert, next_state_stats, test_set};
-use crate::world_model::{collect_context, reference_past_end, Strategy};
+use crate::world_model::{collect_context, Strategy};
 use oswm_infer::{
     Context, ContextEnsemble, EnsemblePrediction, EnsembleWorkspace, Model, Resample, Transitions,
     Workspace,
@@ -117,7 +117,7 @@ pub fn run(
             Strategy::Random,
             None,
             1000,
-            (50, reference_past_end(name)),
+            (50, crate::protocol::past_end(name)),
             &mut rng,
         )?;
         let tests = test_set(name, &pol, 500, 5000, &mut Rng::new(seed, &[0x7E57]))?;

@@ -1,0 +1,115 @@
+//! The paper's per-environment protocol in one table: every command and experiment reads
+//! its settings and the paper's numbers from here.
+
+/// One environment's row.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EnvProtocol {
+    /// The environment's name, as `oswm_env::make` takes it.
+    pub name: &'static str,
+    /// Real steps per agent action (the paper repeats MountainCar-v0's actions 5 times).
+    pub action_repeat: usize,
+    /// PPO steps, inside the world model or on the real environment, unless overridden.
+    pub ppo_steps: usize,
+    /// Steps the reference's context collection keeps stepping after an episode ends
+    /// (terminated, truncated or cut) before it resets: CartPole-v0's `steps_after_done`
+    /// of 4, whose context then holds states beyond the termination thresholds with
+    /// gymnasium's reward of 0 there; 0 elsewhere.
+    pub past_end: usize,
+    /// The paper's Table 1 (SPEC §8): OSWM-PPO, PPO, random as (mean, std).
+    pub paper_table1: [(f64, f64); 3],
+    /// The paper's Table 3 (raw MSE, so comparable only in ranking): random, repeat,
+    /// expert, p-expert, mixture context strategies; NaN where the paper has none.
+    pub paper_table3: [f64; 5],
+}
+
+/// The six environments of the paper, in its order.
+pub const PROTOCOLS: [EnvProtocol; 6] = [
+    EnvProtocol {
+        name: "GridWorld",
+        action_repeat: 1,
+        ppo_steps: 50_000,
+        past_end: 0,
+        paper_table1: [(5.2, 0.0), (5.2, 0.0), (-14.2, 0.3)],
+        paper_table3: [0.468, 0.413, f64::NAN, 0.218, 0.203],
+    },
+    EnvProtocol {
+        name: "CartPole-v0",
+        action_repeat: 1,
+        ppo_steps: 50_000,
+        past_end: 4,
+        paper_table1: [(196.5, 4.2), (200.0, 0.0), (21.3, 3.9)],
+        paper_table3: [0.0048, 0.0054, 0.0138, 0.00079, 0.00186],
+    },
+    EnvProtocol {
+        name: "SimpleEnv",
+        action_repeat: 1,
+        ppo_steps: 50_000,
+        past_end: 0,
+        paper_table1: [(-4.7, 5.2), (-0.8, 0.1), (-256.2, 16.6)],
+        paper_table3: [0.38, 0.701, 9.614, 0.103, 0.139],
+    },
+    EnvProtocol {
+        name: "MountainCar-v0",
+        action_repeat: 5,
+        ppo_steps: 200_000,
+        past_end: 0,
+        paper_table1: [(-200.0, 0.0), (-110.5, 2.1), (-200.0, 0.0)],
+        paper_table3: [0.00065, 0.00025, 5e-05, 1.19e-05, 8.5e-06],
+    },
+    EnvProtocol {
+        name: "Pendulum-v1",
+        action_repeat: 1,
+        ppo_steps: 50_000,
+        past_end: 0,
+        paper_table1: [(-1185.4, 31.2), (-268.9, 22.2), (-1230.3, 8.6)],
+        paper_table3: [0.025, 0.03173, 0.0779, 0.0578, 0.018],
+    },
+    EnvProtocol {
+        name: "Reacher-v4",
+        action_repeat: 1,
+        ppo_steps: 50_000,
+        past_end: 0,
+        paper_table1: [(-10.2, 0.9), (-4.6, 0.3), (-42.8, 0.3)],
+        paper_table3: [0.312, 0.552, 1.456, 0.347, 0.322],
+    },
+];
+
+/// The row of `env`, if it is one of the paper's.
+pub fn of(env: &str) -> Option<&'static EnvProtocol> {
+    PROTOCOLS.iter().find(|p| p.name == env)
+}
+
+/// Real steps per agent action for `env` (1 for an environment outside the table).
+pub fn action_repeat(env: &str) -> usize {
+    of(env).map_or(1, |p| p.action_repeat)
+}
+
+/// Default PPO steps for `env` (50,000 outside the table).
+pub fn ppo_steps(env: &str) -> usize {
+    of(env).map_or(50_000, |p| p.ppo_steps)
+}
+
+/// Steps past an episode's end in context collection for `env` (0 outside the table).
+pub fn past_end(env: &str) -> usize {
+    of(env).map_or(0, |p| p.past_end)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_row_is_an_environment_and_the_names_are_unique() {
+        for (i, p) in PROTOCOLS.iter().enumerate() {
+            assert!(oswm_env::make(p.name).is_ok(), "{}", p.name);
+            assert!(
+                PROTOCOLS[..i].iter().all(|q| q.name != p.name),
+                "{}",
+                p.name
+            );
+        }
+        assert_eq!(action_repeat("MountainCar-v0"), 5);
+        assert_eq!(past_end("CartPole-v0"), 4);
+        assert_eq!(ppo_steps("Nope"), 50_000);
+    }
+}

@@ -1,0 +1,164 @@
+//! A run directory: its files, the loss history as CSV, saving everything atomically,
+//! and the training loop with its progress line.
+
+use super::*;
+
+/// Files of a run directory.
+pub struct RunDir {
+    /// The directory.
+    pub dir: PathBuf,
+}
+
+impl RunDir {
+    /// Checkpoint path.
+    pub fn checkpoint(&self) -> PathBuf {
+        self.dir.join("checkpoint.safetensors")
+    }
+    /// Exported model path.
+    pub fn model(&self) -> PathBuf {
+        self.dir.join("model.safetensors")
+    }
+    /// Removes the temporary files that a killed trainer's [`write_atomic`] left beside
+    /// the run's outputs (`.NAME.tmpPID`). One trainer owns a run directory at a time,
+    /// so none of them can belong to a live write.
+    fn remove_stale_temporaries(&self) {
+        let names = [
+            "checkpoint.safetensors",
+            "model.safetensors",
+            "loss.csv",
+            "loss.png",
+            "config.toml",
+        ];
+        let Ok(entries) = std::fs::read_dir(&self.dir) else {
+            return;
+        };
+        for entry in entries.flatten() {
+            let file = entry.file_name();
+            let file = file.to_string_lossy();
+            let stale = names.iter().any(|n| {
+                file.strip_prefix(&format!(".{n}.tmp"))
+                    .is_some_and(|pid| !pid.is_empty() && pid.bytes().all(|b| b.is_ascii_digit()))
+            });
+            if stale {
+                let _ = std::fs::remove_file(entry.path());
+            }
+        }
+    }
+
+    /// Loss curve CSV path.
+    pub fn loss_csv(&self) -> PathBuf {
+        self.dir.join("loss.csv")
+    }
+    /// Copy of the configuration.
+    pub fn config(&self) -> PathBuf {
+        self.dir.join("config.toml")
+    }
+}
+
+/// The loss history as CSV.
+pub fn history_csv(history: &[HistoryRow]) -> String {
+    let mut s = String::from("step,train_loss,val_loss,lr,grad_norm\n");
+    for h in history {
+        let val = h.val_loss.map(|v| format!("{v:.6e}")).unwrap_or_default();
+        s.push_str(&format!(
+            "{},{:.6e},{},{:.6e},{:.4e}\n",
+            h.step, h.train_loss, val, h.lr, h.grad_norm
+        ));
+    }
+    s
+}
+
+fn fmt_duration(s: f64) -> String {
+    let s = s.max(0.0) as u64;
+    format!("{}h{:02}m{:02}s", s / 3600, (s / 60) % 60, s % 60)
+}
+
+/// Writes the checkpoint, the CSV and the exported model, each atomically.
+pub fn save(t: &Trainer, run: &RunDir, dtype: ExportDtype) -> std::io::Result<()> {
+    write_atomic(&run.checkpoint(), &t.checkpoint_bytes())?;
+    write_atomic(&run.loss_csv(), history_csv(&t.history).as_bytes())?;
+    crate::plot::loss_png(&t.history, &run.dir.join("loss.png"))?;
+    export(&t.net, &t.params, dtype, &run.model())
+}
+
+/// Runs (or resumes) training into `out`, printing progress to stderr.
+pub fn run(
+    config: TrainConfig,
+    out: &Path,
+    resume: bool,
+    max_steps_now: Option<u64>,
+) -> Result<Trainer, TrainError> {
+    let run = RunDir {
+        dir: out.to_path_buf(),
+    };
+    std::fs::create_dir_all(out).map_err(TrainError::io(out))?;
+    run.remove_stale_temporaries();
+    let mut t = if resume && run.checkpoint().exists() {
+        let bytes = std::fs::read(run.checkpoint()).map_err(TrainError::io(run.checkpoint()))?;
+        let t = Trainer::from_checkpoint(config, &bytes)?;
+        // A kill after the checkpoint but before the export or the curves leaves those
+        // at an older step: the checkpoint is the truth, so write them again from it.
+        save(&t, &run, ExportDtype::F32).map_err(TrainError::io(out))?;
+        t
+    } else {
+        if !resume && run.checkpoint().exists() {
+            return Err(TrainError::RunExists(out.to_path_buf()));
+        }
+        Trainer::new(config)?
+    };
+    write_atomic(&run.config(), t.config.to_toml().as_bytes())
+        .map_err(TrainError::io(run.config()))?;
+    let tty = std::io::stderr().is_terminal();
+    let total = t.config.steps;
+    let start_step = t.step;
+    let stop_at = max_steps_now.map_or(total, |m| (start_step + m).min(total));
+    note(&format!(
+        "training {} parameters, batch {} x {}, steps {}..{} of {}\n",
+        t.net.n_params, t.config.batch_size, t.config.prior.seq_len, start_step, stop_at, total
+    ));
+    let started = Instant::now();
+    retain_freed_memory();
+    let mut grad = Gradients::default();
+    let mut last_val = t.history.iter().rev().find_map(|h| h.val_loss);
+    while t.step < stop_at {
+        let row = t.train_step(&mut grad)?;
+        if let Some(v) = row.val_loss {
+            last_val = Some(v);
+        }
+        let done = (t.step - start_step) as f64;
+        let rate = done / started.elapsed().as_secs_f64();
+        let eta = (total - t.step) as f64 / rate;
+        let val = last_val.map_or("-".to_string(), |v| format!("{v:.4}"));
+        let width = 30usize;
+        let filled = (width as u64 * t.step / total) as usize;
+        let bar: String = "#".repeat(filled) + &".".repeat(width - filled);
+        let line = format!(
+            "[{bar}] {}/{} loss {:.4} val {val} lr {:.2e} {:.3} steps/s ETA {}",
+            t.step,
+            total,
+            row.train_loss,
+            row.lr,
+            rate,
+            fmt_duration(eta)
+        );
+        if tty {
+            note(&format!("\r{line}"));
+        } else if row.val_loss.is_some() || t.step % 10 == 0 {
+            note(&format!("{line}\n"));
+        }
+        if t.step % t.config.checkpoint_every == 0 || t.step == stop_at {
+            save(&t, &run, ExportDtype::F32).map_err(TrainError::io(out))?;
+        }
+    }
+    if tty {
+        note("\n");
+    }
+    Ok(t)
+}
+
+/// Progress on stderr, best effort: a closed or full stderr must not stop (or panic) a
+/// training run, and there is nowhere else to report it.
+fn note(text: &str) {
+    use std::io::Write;
+    let _ = std::io::stderr().write_all(text.as_bytes());
+}

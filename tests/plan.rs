@@ -359,5 +359,8 @@ fn cem_swings_the_pendulum_up_in_its_true_dynamics() {
             break;
         }
     }
+    println!(
+        "Pendulum-v1 in its true dynamics, CEM H=30 P=200 I=5 from rest at 2 rad: return {ret:.1}"
+    );
     assert!(ret > -400.0, "return {ret}");
 }

@@ -323,8 +323,8 @@ impl Dynamics for TruePendulum {
 #[test]
 fn cem_swings_the_pendulum_up_in_its_true_dynamics() {
     // The planner, not the model: with exact dynamics and reward, MPC swings Pendulum-v1
-    // up from rest at 2 rad off upright and holds it (random actions average about -1200,
-    // PPO about -150). From rest hanging down (3 rad) this horizon of 1.5 s is too short.
+    // up from rest at 2 rad off upright and holds it (random actions average about -1230,
+    // the paper's PPO -269). From rest hanging down (3 rad) this horizon of 1.5 s is too short.
     let mut dynamics = TruePendulum(oswm_env::make("Pendulum-v1").unwrap());
     let config = PlanConfig {
         horizon: 30,

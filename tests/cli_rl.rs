@@ -67,14 +67,36 @@ fn table1_writes_a_table_with_the_paper_beside_it() {
         md.contains("OSWM-MPC / MLP-ensemble-MPC: `oswm plan`"),
         "{md}"
     );
+    // The last three columns are the paper's (constants); the others are measured here.
     assert!(
-        md.contains("| GridWorld |") && md.contains("5.2 ± 0.0 | 5.2 ± 0.0 | -14.2 ± 0.3"),
-        "{md}"
+        row.ends_with("| 5.2 ± 0.0 | 5.2 ± 0.0 | -14.2 ± 0.3 |"),
+        "{row}"
     );
+    let reacher = md
+        .lines()
+        .find(|l| l.starts_with("| Reacher-v4 |"))
+        .unwrap();
     assert!(
-        md.contains("| Reacher-v4 |") && md.contains("-10.2 ± 0.9 | -4.6 ± 0.3 | -42.8 ± 0.3"),
-        "{md}"
+        reacher.ends_with("| -10.2 ± 0.9 | -4.6 ± 0.3 | -42.8 ± 0.3 |"),
+        "{reacher}"
     );
+    // Random actions, measured over 100 episodes per seed: near the paper's figure but not
+    // a copy of it (a std of exactly 0.3 over two seeds would be).
+    for (line, paper) in [(row, -14.2), (reacher, -42.8)] {
+        let cells: Vec<&str> = line.split('|').map(str::trim).collect();
+        let (mean, std) = cells[7].split_once(" ± ").unwrap();
+        let (mean, std): (f64, f64) = (mean.parse().unwrap(), std.parse().unwrap());
+        assert!((mean - paper).abs() < 3.0 && std.is_finite(), "{line}");
+        assert_ne!(
+            cells[7], cells[10],
+            "the random column is the paper's: {line}"
+        );
+        // The OSWM-PPO and PPO columns are measured returns in the environment's range.
+        for c in [cells[2], cells[6]] {
+            let m: f64 = c.split_once(" ± ").unwrap().0.parse().unwrap();
+            assert!(m.is_finite() && m <= 10.0, "{line}");
+        }
+    }
     assert!(dir.join("table1_GridWorld.png").exists());
     assert!(dir.join("table1_Reacher-v4.png").exists());
     std::fs::remove_dir_all(&dir).unwrap();

@@ -230,13 +230,25 @@ fn simulator_resets_steps_terminates_truncates_and_rounds() {
     assert!(!sim.step(&[0.0]).unwrap().terminated);
     let s = sim.step(&[1.0]).unwrap();
     assert!(s.terminated && !s.truncated);
-    assert!(
-        sim.step(&[2.0]).is_err(),
-        "discrete action out of range or episode over"
+    assert_eq!(
+        sim.step(&[0.0]).unwrap_err(),
+        Error::NotReset,
+        "the episode is over"
     );
     drop(sim);
     assert_eq!(calls.len(), 2);
     assert_eq!(calls[1].1, 2);
+    // An action index outside 0..2 is refused as such in a running episode.
+    let mut sim = Simulator::new(&model, &ctx, |_: &[f32], _: usize| false, opts).unwrap();
+    sim.reset(&[0.2, 0.4]).unwrap();
+    assert!(matches!(
+        sim.step(&[2.0]).unwrap_err(),
+        Error::BadDiscreteAction { value, n: 2, .. } if value == 2.0
+    ));
+    assert!(
+        sim.step(&[1.0]).is_ok(),
+        "a refused action leaves the episode running"
+    );
 }
 
 #[test]

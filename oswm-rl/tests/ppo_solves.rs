@@ -34,12 +34,23 @@ fn ppo_solves_gridworld() {
 }
 
 #[test]
-fn policy_evaluation_is_deterministic() {
+fn policy_evaluation_takes_the_mean_action() {
+    // Evaluation must not sample: with the same seed, a policy whose action distribution
+    // is e^3 = 20 times wider returns exactly the same (a sampling evaluation would not).
     let env = make("Pendulum-v1").unwrap();
     let ppo = Ppo::new(env.as_ref(), PpoConfig::default());
-    let mut a = make("Pendulum-v1").unwrap();
-    let mut b = make("Pendulum-v1").unwrap();
-    let ra = evaluate(&ppo.policy, a.as_mut(), 2, &mut Rng::new(1, &[])).unwrap();
-    let rb = evaluate(&ppo.policy, b.as_mut(), 2, &mut Rng::new(1, &[])).unwrap();
-    assert_eq!(ra, rb);
+    let mut wide = ppo.policy.clone();
+    wide.log_std.iter_mut().for_each(|v| *v = 3.0);
+    let run = |p: &oswm_rl::ppo::Policy| {
+        let mut e = make("Pendulum-v1").unwrap();
+        evaluate(p, e.as_mut(), 2, &mut Rng::new(1, &[])).unwrap()
+    };
+    assert_eq!(run(&ppo.policy), run(&wide));
+    // The wide policy does sample differently, so the check above could fail.
+    let obs = [1.0f32, 0.0, 0.0];
+    let mut rng = Rng::new(2, &[]);
+    let a = ppo.policy.sample(&obs, &mut rng).env_action;
+    let mut rng = Rng::new(2, &[]);
+    let b = wide.sample(&obs, &mut rng).env_action;
+    assert_ne!(a, b);
 }

@@ -7,7 +7,7 @@
 //! simulator does for OSWM.
 
 use crate::baselines::Ensemble;
-use oswm_env::{Env, EnvError, Space, Step};
+use oswm_env::{Env, EnvError, Observation, Space, Step};
 
 /// An MLP ensemble as an environment.
 pub struct EnsembleEnv {
@@ -75,7 +75,8 @@ impl Env for EnsembleEnv {
         self.state = next;
         self.steps = self.steps.saturating_add(1);
         Ok(Step {
-            observation: self.state.clone(),
+            observation: Observation::new(&self.state)
+                .ok_or_else(crate::world_model::too_many_dims)?,
             reward: reward as f64,
             terminated: self.real.terminates(&self.state),
             truncated: self.steps >= self.real.max_episode_steps(),

@@ -2,13 +2,21 @@
 //! strategies (SPEC §6, §8), encoded once; then steps of the engine's simulator behind the
 //! `oswm_env::Env` trait, with the real environment's known termination function.
 
-use oswm_env::{Env, EnvError, Space, Step};
+use oswm_env::{Env, EnvError, Observation, Space, Step};
 use oswm_infer::{
     ActionSpace, Context, ContextEnsemble, EnsemblePrediction, EnsembleWorkspace, Model, Simulator,
     SimulatorOptions, Transitions,
 };
 use oswm_rl::ppo::Policy;
 use oswm_rng::Rng;
+
+/// The error of a state too wide for an inline [`Observation`].
+pub fn too_many_dims() -> EnvError {
+    EnvError::Simulator(format!(
+        "a state of more than {} dimensions",
+        oswm_env::MAX_OBSERVATION
+    ))
+}
 
 /// How the context's actions are chosen (the paper's Table 3).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -94,7 +102,7 @@ fn rollout(
             obs = env.reset(rng);
             (t, past) = (0, None);
         } else {
-            obs = step.observation;
+            obs = step.observation.to_vec();
         }
     }
     Ok(tr)
@@ -292,6 +300,7 @@ impl Env for OswmEnv<'_> {
             },
         }
     }
+    /// Allocates nothing after the first call (`tests/no_alloc.rs`).
     fn step(&mut self, action: &[f32]) -> Result<Step, EnvError> {
         let simulator = |e: oswm_infer::Error| EnvError::Simulator(e.to_string());
         if let Some(u) = self.uncertain.as_mut() {
@@ -299,7 +308,7 @@ impl Env for OswmEnv<'_> {
         }
         let s = self.sim.step(action).map_err(simulator)?;
         let mut step = Step {
-            observation: self.sim.state().to_vec(),
+            observation: Observation::new(self.sim.state()).ok_or_else(too_many_dims)?,
             reward: s.reward as f64,
             terminated: s.terminated,
             truncated: s.truncated,

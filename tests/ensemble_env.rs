@@ -29,7 +29,7 @@ fn steps_are_the_ensembles_predictions_and_episodes_end_by_the_real_rules() {
     assert_eq!(s.len(), 4);
     let want = twin.predict(&s, &[1.0]);
     let step = env.step(&[1.0]).unwrap();
-    assert_eq!(step.observation, want[..4].to_vec());
+    assert_eq!(&step.observation[..], &want[..4]);
     assert_eq!(step.reward, want[4] as f64);
     assert!(matches!(env.step(&[0.0, 1.0]), Err(EnvError::BadAction)));
     // The real step limit truncates: one step before it, the next step is the last.

@@ -6,22 +6,26 @@ use oswm_infer::{
     NeverTerminates, Resample, Simulator, SimulatorOptions, Transitions, Workspace,
 };
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
 
 struct Counting;
 
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
 thread_local! {
-    /// Whether this thread's allocations count: only the test's own thread is watched
+    /// Whether this thread's allocations count: only a test's own thread is watched
     /// (the test harness allocates on its threads now and then, which is not the step path).
     static WATCHED: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+    /// This thread's watched allocations, so tests running side by side count apart.
+    static COUNT: std::cell::Cell<usize> = const { std::cell::Cell::new(0) };
 }
 
 fn count() {
     if WATCHED.with(|w| w.get()) {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        COUNT.with(|c| c.set(c.get() + 1));
     }
+}
+
+/// Allocations counted on this thread so far.
+fn allocations() -> usize {
+    COUNT.with(|c| c.get())
 }
 
 // SAFETY: forwards every call to the system allocator unchanged; only counts.
@@ -124,7 +128,7 @@ fn check_no_alloc(file: &str) {
         )
         .unwrap();
 
-    let before = ALLOCATIONS.load(Ordering::SeqCst);
+    let before = allocations();
     for k in 0..100 {
         let b = 1 + k % 4;
         ws.predict(
@@ -157,7 +161,7 @@ fn check_no_alloc(file: &str) {
         let step = sim.step(&[0.3]).unwrap();
         assert!(step.reward.is_finite() && !step.terminated);
     }
-    let after = ALLOCATIONS.load(Ordering::SeqCst);
+    let after = allocations();
     assert_eq!(
         after - before,
         0,
@@ -165,4 +169,62 @@ fn check_no_alloc(file: &str) {
         after - before
     );
     assert!(before > 0, "the counter counts");
+}
+
+#[test]
+fn oswm_env_step_allocates_nothing_after_the_first_call() {
+    use oswm::world_model::{collect_context, OswmEnv, Starts, Strategy, UncertaintyOptions};
+    use oswm_env::Env;
+    // Set up unwatched: the context, the model, the ensemble and the environments.
+    let bytes = std::fs::read(format!(
+        "{}/fixtures/tiny.safetensors",
+        env!("CARGO_MANIFEST_DIR")
+    ))
+    .unwrap();
+    let model = Model::from_safetensors(&bytes).unwrap();
+    let mut rng = oswm_rng::Rng::new(3, &[]);
+    let mut real = oswm_env::make("Pendulum-v1").unwrap();
+    let tr = collect_context(
+        real.as_mut(),
+        Strategy::Random,
+        None,
+        120,
+        (50, 0),
+        &mut rng,
+    )
+    .unwrap();
+    let ctx = Context::encode(&model, &tr).unwrap();
+    let ens = ContextEnsemble::encode(&model, &tr, 3, Resample::Bootstrap, &mut rng).unwrap();
+    let options = UncertaintyOptions {
+        members: 3,
+        penalty: 0.5,
+        max_spread: 1e9,
+    };
+    for uncertain in [false, true] {
+        let mut env = OswmEnv::new(&model, &ctx, "Pendulum-v1", Starts::RealResets).unwrap();
+        if uncertain {
+            env = env.with_uncertainty(&ens, options);
+        }
+        env.reset(&mut rng);
+        env.step(&[0.5]).unwrap();
+        WATCHED.with(|w| w.set(true));
+        let before = allocations();
+        for k in 0..150 {
+            let s = env.step(&[(k % 5) as f32 * 0.4 - 0.8]).unwrap();
+            assert!(s.reward.is_finite() && s.observation.len() == 3 && !s.truncated);
+        }
+        let after = allocations();
+        WATCHED.with(|w| w.set(false));
+        assert_eq!(
+            after - before,
+            0,
+            "uncertainty {uncertain}: OswmEnv::step allocated"
+        );
+    }
+    // The counter counts on this thread.
+    WATCHED.with(|w| w.set(true));
+    let before = allocations();
+    std::hint::black_box(vec![1u8; 8]);
+    assert!(allocations() > before);
+    WATCHED.with(|w| w.set(false));
 }

@@ -354,7 +354,7 @@ fn cem_swings_the_pendulum_up_in_its_true_dynamics() {
             .to_vec();
         let step = real.step(&a).unwrap();
         ret += step.reward;
-        obs = step.observation;
+        obs = step.observation.to_vec();
         if step.truncated {
             break;
         }

@@ -105,7 +105,7 @@ impl Env for CartPole {
             }
         };
         Ok(Step {
-            observation: self.observation(),
+            observation: crate::inline(&self.observation()),
             reward,
             terminated,
             truncated: !terminated && self.steps >= 200,

@@ -77,7 +77,7 @@ impl Env for GridWorld {
             false
         };
         Ok(Step {
-            observation: self.observation(),
+            observation: crate::inline(&self.observation()),
             reward,
             terminated,
             truncated: !terminated && self.steps >= 25,

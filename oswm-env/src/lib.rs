@@ -55,11 +55,54 @@ impl Space {
     }
 }
 
+/// Most values an [`Observation`] holds (Reacher-v4 has 10; the engine's models at most
+/// 11 state dimensions by default).
+pub const MAX_OBSERVATION: usize = 32;
+
+/// An observation held inline, so that stepping needs no heap: a world model stepped
+/// inside a control loop or by PPO allocates nothing per step. Reads as a `[f32]`.
+#[derive(Clone, Copy, PartialEq)]
+pub struct Observation {
+    values: [f32; MAX_OBSERVATION],
+    len: usize,
+}
+
+impl Observation {
+    /// The observation `values`, or `None` past [`MAX_OBSERVATION`] values.
+    pub fn new(values: &[f32]) -> Option<Self> {
+        let mut o = Observation {
+            values: [0.0; MAX_OBSERVATION],
+            len: values.len(),
+        };
+        o.values.get_mut(..values.len())?.copy_from_slice(values);
+        Some(o)
+    }
+}
+
+impl core::ops::Deref for Observation {
+    type Target = [f32];
+    fn deref(&self) -> &[f32] {
+        &self.values[..self.len]
+    }
+}
+
+impl fmt::Debug for Observation {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_list().entries(self.iter()).finish()
+    }
+}
+
+/// The observation of one of this crate's environments (at most 10 values, so it always
+/// fits).
+pub(crate) fn inline(values: &[f32]) -> Observation {
+    Observation::new(values).expect("the environments here observe at most 10 values")
+}
+
 /// What a step returns.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Step {
     /// The new observation.
-    pub observation: Vec<f32>,
+    pub observation: Observation,
     /// The reward (f64, as gymnasium returns it).
     pub reward: f64,
     /// The episode ended in a terminal state.

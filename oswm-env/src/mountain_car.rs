@@ -62,7 +62,7 @@ impl Env for MountainCar {
         self.steps = self.steps.saturating_add(1);
         let terminated = Self::at_goal(position, velocity);
         Ok(Step {
-            observation: self.observation(),
+            observation: crate::inline(&self.observation()),
             reward: -1.0,
             terminated,
             truncated: !terminated && self.steps >= 200,

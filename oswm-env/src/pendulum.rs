@@ -68,7 +68,7 @@ impl Env for Pendulum {
         self.state = Some([newth, newthdot]);
         self.steps = self.steps.saturating_add(1);
         Ok(Step {
-            observation: self.observation(),
+            observation: crate::inline(&self.observation()),
             reward: -costs,
             terminated: false,
             truncated: self.steps >= 200,

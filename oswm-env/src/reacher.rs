@@ -369,7 +369,7 @@ impl Env for Reacher {
         }
         self.steps = self.steps.saturating_add(1);
         Ok(Step {
-            observation: self.observation(),
+            observation: crate::inline(&self.observation()),
             reward: reward_dist + reward_ctrl as f64,
             terminated: false,
             truncated: self.steps >= MAX_STEPS,

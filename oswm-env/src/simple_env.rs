@@ -44,7 +44,7 @@ impl Env for SimpleEnv {
         self.state = Some(next);
         self.steps = self.steps.saturating_add(1);
         Ok(Step {
-            observation: self.observation(),
+            observation: crate::inline(&self.observation()),
             reward: -next.abs(),
             terminated: false,
             truncated: self.steps >= 20,

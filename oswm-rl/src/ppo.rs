@@ -252,7 +252,7 @@ pub fn evaluate(
             if s.terminated || s.truncated {
                 break;
             }
-            obs = s.observation;
+            obs = s.observation.to_vec();
         }
     }
     Ok(total / episodes.max(1) as f64)
@@ -441,7 +441,7 @@ impl Ppo {
                 obs = env.reset(&mut self.rng);
                 self.episode_start = true;
             } else {
-                obs = step.observation;
+                obs = step.observation.to_vec();
                 self.episode_start = false;
             }
         }

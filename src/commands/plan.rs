@@ -187,7 +187,7 @@ fn control(
             if s.terminated || s.truncated {
                 break;
             }
-            obs = s.observation;
+            obs = s.observation.to_vec();
         }
         crate::errln!("{label}episode {ep}: return {ret:.1}");
         returns.push(ret);

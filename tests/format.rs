@@ -10,32 +10,12 @@ fn fixture_bytes() -> Vec<u8> {
     std::fs::read(Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/tiny.safetensors")).unwrap()
 }
 
-/// The fixture's tensors and metadata, to rebuild altered files from.
-type Parts = (
-    Vec<(String, Dtype, Vec<usize>, Vec<u8>)>,
-    Vec<(String, String)>,
-);
+mod support;
+use support::Parts;
 
+/// The fixture's tensors and metadata, to rebuild altered files from.
 fn parts() -> Parts {
-    let bytes = fixture_bytes();
-    let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
-    let (_, md) = safetensors::SafeTensors::read_metadata(&bytes).unwrap();
-    let meta = md.metadata().clone().unwrap().into_iter().collect();
-    let mut names: Vec<(String, usize)> = md
-        .offset_keys()
-        .into_iter()
-        .enumerate()
-        .map(|(i, n)| (n, i))
-        .collect();
-    names.sort_by_key(|(_, i)| *i);
-    let tensors = names
-        .into_iter()
-        .map(|(n, _)| {
-            let v = st.tensor(&n).unwrap();
-            (n, v.dtype(), v.shape().to_vec(), v.data().to_vec())
-        })
-        .collect();
-    (tensors, meta)
+    support::parts_of("fixtures/tiny.safetensors")
 }
 
 fn load(p: &Parts) -> Result<Model, Error> {

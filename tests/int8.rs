@@ -108,32 +108,12 @@ fn quantising_an_int8_file_again_keeps_every_tensor() {
     assert_eq!(to_safetensors(&net, &params, ExportDtype::Int8), bytes);
 }
 
-/// The int8 fixture's tensors and metadata, to rebuild altered files from.
-type Parts = (
-    Vec<(String, Dtype, Vec<usize>, Vec<u8>)>,
-    Vec<(String, String)>,
-);
+mod support;
+use support::{parts_of, Parts};
 
+/// The int8 fixture's tensors and metadata, to rebuild altered files from.
 fn parts() -> Parts {
-    let bytes = std::fs::read(fixture("tiny-int8.safetensors")).unwrap();
-    let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
-    let (_, md) = safetensors::SafeTensors::read_metadata(&bytes).unwrap();
-    let meta = md.metadata().clone().unwrap().into_iter().collect();
-    let mut names: Vec<(String, usize)> = md
-        .offset_keys()
-        .into_iter()
-        .enumerate()
-        .map(|(i, n)| (n, i))
-        .collect();
-    names.sort_by_key(|(_, i)| *i);
-    let tensors = names
-        .into_iter()
-        .map(|(n, _)| {
-            let v = st.tensor(&n).unwrap();
-            (n, v.dtype(), v.shape().to_vec(), v.data().to_vec())
-        })
-        .collect();
-    (tensors, meta)
+    parts_of("fixtures/tiny-int8.safetensors")
 }
 
 fn load(p: &Parts) -> Result<Model, Error> {
@@ -221,26 +201,7 @@ fn int8_values_dtypes_and_versions_are_checked() {
         matches!(load(&p).unwrap_err(), Error::UnsupportedDtype { dtype, .. } if dtype.contains("every weight matrix"))
     );
     // Scales beside an f32 file are not part of it.
-    let mut p32 = {
-        let bytes = std::fs::read(fixture("tiny.safetensors")).unwrap();
-        let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
-        let (_, md) = safetensors::SafeTensors::read_metadata(&bytes).unwrap();
-        let meta: Vec<(String, String)> = md.metadata().clone().unwrap().into_iter().collect();
-        let tensors: Vec<_> = st
-            .names()
-            .into_iter()
-            .map(|n| {
-                let v = st.tensor(n).unwrap();
-                (
-                    n.to_string(),
-                    v.dtype(),
-                    v.shape().to_vec(),
-                    v.data().to_vec(),
-                )
-            })
-            .collect();
-        (tensors, meta)
-    };
+    let mut p32 = parts_of("fixtures/tiny.safetensors");
     let scales = parts().0.into_iter().find(|t| t.0 == SCALES).unwrap();
     p32.0.push(scales);
     assert_eq!(

@@ -155,10 +155,35 @@ pub struct ModelConfig {
 pub struct TensorSpec {
     /// PyTorch-style parameter name.
     pub name: String,
+    /// What the tensor is in the model, so that initialisation and the loaders dispatch on
+    /// it rather than on its name.
+    pub role: TensorRole,
     /// Rows (out features, or the vector length).
     pub rows: usize,
     /// Columns (in features), or 0 for a 1-D tensor.
     pub cols: usize,
+}
+
+/// The part a tensor plays (SPEC §3), which decides its initialisation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TensorRole {
+    /// A Linear layer's weight (encoder and decoder branches, `linear1`).
+    Weight,
+    /// A Linear layer's bias.
+    Bias,
+    /// The attention's packed q, k, v projection weight `[3E, E]`.
+    InProjWeight,
+    /// Its bias `[3E]`.
+    InProjBias,
+    /// A weight the reference zeroes at initialisation: the attention out-projection's and
+    /// `linear2`'s.
+    ZeroInitWeight,
+    /// Their biases.
+    ZeroInitBias,
+    /// A LayerNorm's weight (initialised to 1).
+    NormWeight,
+    /// A LayerNorm's bias (initialised to 0).
+    NormBias,
 }
 
 impl TensorSpec {
@@ -315,25 +340,27 @@ impl ModelConfig {
         let e = self.emsize;
         for l in 0..self.nlayers {
             let p = format!("transformer.layers.{l}");
-            let mut t = |n: &str, rows: usize, cols: usize| {
+            let mut t = |n: &str, role: TensorRole, rows: usize, cols: usize| {
                 out.push(TensorSpec {
                     name: format!("{p}.{n}"),
+                    role,
                     rows,
                     cols,
                 })
             };
-            t("self_attn.in_proj_weight", 3 * e, e);
-            t("self_attn.in_proj_bias", 3 * e, 0);
-            t("self_attn.out_proj.weight", e, e);
-            t("self_attn.out_proj.bias", e, 0);
-            t("linear1.weight", self.nhid, e);
-            t("linear1.bias", self.nhid, 0);
-            t("linear2.weight", e, self.nhid);
-            t("linear2.bias", e, 0);
-            t("norm1.weight", e, 0);
-            t("norm1.bias", e, 0);
-            t("norm2.weight", e, 0);
-            t("norm2.bias", e, 0);
+            use TensorRole as R;
+            t("self_attn.in_proj_weight", R::InProjWeight, 3 * e, e);
+            t("self_attn.in_proj_bias", R::InProjBias, 3 * e, 0);
+            t("self_attn.out_proj.weight", R::ZeroInitWeight, e, e);
+            t("self_attn.out_proj.bias", R::ZeroInitBias, e, 0);
+            t("linear1.weight", R::Weight, self.nhid, e);
+            t("linear1.bias", R::Bias, self.nhid, 0);
+            t("linear2.weight", R::ZeroInitWeight, e, self.nhid);
+            t("linear2.bias", R::ZeroInitBias, e, 0);
+            t("norm1.weight", R::NormWeight, e, 0);
+            t("norm1.bias", R::NormBias, e, 0);
+            t("norm2.weight", R::NormWeight, e, 0);
+            t("norm2.bias", R::NormBias, e, 0);
         }
         for (name, o) in DECODER_BRANCHES.iter().zip(self.decoder_outputs()) {
             push_branch(&mut out, name, e, o, &self.decoder);
@@ -465,12 +492,14 @@ fn push_branch(out: &mut Vec<TensorSpec>, prefix: &str, inp: usize, outw: usize,
     let mut lin = |n: String, rows: usize, cols: usize| {
         out.push(TensorSpec {
             name: format!("{n}.weight"),
+            role: TensorRole::Weight,
             rows,
             cols,
         });
         if b.bias {
             out.push(TensorSpec {
                 name: format!("{n}.bias"),
+                role: TensorRole::Bias,
                 rows,
                 cols: 0,
             });

@@ -1,6 +1,7 @@
 //! Parameter initialisation (SPEC §3): PyTorch's defaults, then the reference's override.
 
 use crate::network::Network;
+use oswm_infer::config::TensorRole as R;
 use oswm_rng::Rng;
 
 /// How to initialise a fresh model.
@@ -23,7 +24,6 @@ pub fn init_params(net: &Network, init: Init, seed: u64) -> Vec<f32> {
         let mut rng = Rng::new(seed, &[i as u64]);
         let off = net.offsets[i];
         let dst = &mut p[off..off + spec.numel()];
-        let name = spec.name.as_str();
         let fan_in = if spec.cols > 0 {
             spec.cols
         } else {
@@ -31,38 +31,26 @@ pub fn init_params(net: &Network, init: Init, seed: u64) -> Vec<f32> {
             net.layout[i - 1].cols.max(1)
         };
         let bound = 1.0 / (fan_in as f64).sqrt();
-        let is_norm = name.contains(".norm");
-        match (init, is_norm) {
-            (Init::Reference, true) => {
-                let one = if name.ends_with("weight") { 1.0 } else { 0.0 };
-                dst.iter_mut().for_each(|v| *v = one);
+        match (init, spec.role) {
+            (Init::Reference, R::NormWeight) => dst.fill(1.0),
+            (
+                Init::Reference,
+                R::NormBias | R::InProjBias | R::ZeroInitWeight | R::ZeroInitBias,
+            ) => dst.fill(0.0),
+            (Init::Reference, R::InProjWeight) => {
+                // Xavier-uniform over the packed [3E, E] matrix.
+                let b = (6.0 / (e + 3 * e) as f64).sqrt();
+                dst.iter_mut().for_each(|v| *v = rng.range(-b, b) as f32);
             }
-            (Init::NonZero, true) => {
-                let (lo, hi) = if name.ends_with("weight") {
-                    (0.5, 1.5)
-                } else {
-                    (-0.5, 0.5)
-                };
-                dst.iter_mut().for_each(|v| *v = rng.range_f32(lo, hi));
+            (Init::NonZero, R::NormWeight) => {
+                dst.iter_mut().for_each(|v| *v = rng.range_f32(0.5, 1.5));
             }
-            (Init::Reference, false) => {
-                if name.ends_with("in_proj_weight") {
-                    let b = (6.0 / (e + 3 * e) as f64).sqrt();
-                    dst.iter_mut().for_each(|v| *v = rng.range(-b, b) as f32);
-                } else if name.ends_with("in_proj_bias")
-                    || name.contains("self_attn.out_proj.")
-                    || name.contains(".linear2.")
-                {
-                    dst.iter_mut().for_each(|v| *v = 0.0);
-                } else {
-                    dst.iter_mut()
-                        .for_each(|v| *v = rng.range(-bound, bound) as f32);
-                }
+            (Init::NonZero, R::NormBias) => {
+                dst.iter_mut().for_each(|v| *v = rng.range_f32(-0.5, 0.5));
             }
-            (Init::NonZero, false) => {
-                dst.iter_mut()
-                    .for_each(|v| *v = rng.range(-bound, bound) as f32);
-            }
+            _ => dst
+                .iter_mut()
+                .for_each(|v| *v = rng.range(-bound, bound) as f32),
         }
     }
     p

@@ -9,7 +9,6 @@
 use crate::matmul::{m, matmul, mt};
 use oswm_infer::config::{Activation, BranchConfig, ModelConfig, TensorSpec};
 use oswm_infer::kernels::sigmoid;
-use std::collections::HashMap;
 
 /// Offsets of one Linear in the parameter vector.
 #[derive(Debug, Clone)]
@@ -320,65 +319,91 @@ fn ln_bwd(
     }
 }
 
+/// A cursor over the tensor layout: each `take` is the next tensor's offset, which must
+/// play the expected role (the layout's order is an invariant of `tensor_layout`).
+struct LayoutWalk<'a> {
+    layout: &'a [oswm_infer::config::TensorSpec],
+    offsets: &'a [usize],
+    next: usize,
+}
+
+impl LayoutWalk<'_> {
+    fn take(&mut self, role: oswm_infer::config::TensorRole) -> usize {
+        let t = &self.layout[self.next];
+        assert_eq!(t.role, role, "tensor layout out of order at `{}`", t.name);
+        self.next += 1;
+        self.offsets[self.next - 1]
+    }
+
+    fn lin(
+        &mut self,
+        inp: usize,
+        out: usize,
+        bias: bool,
+        (w, b): (
+            oswm_infer::config::TensorRole,
+            oswm_infer::config::TensorRole,
+        ),
+    ) -> Lin {
+        let w = self.take(w);
+        Lin {
+            w,
+            b: bias.then(|| self.take(b)),
+            inp,
+            out,
+        }
+    }
+
+    fn branch(&mut self, inp: usize, out: usize, b: &BranchConfig) -> BranchIx {
+        use oswm_infer::config::TensorRole as R;
+        BranchIx {
+            input: self.lin(inp, b.width, b.bias, (R::Weight, R::Bias)),
+            hidden: (0..b.depth)
+                .map(|_| self.lin(b.width, b.width, b.bias, (R::Weight, R::Bias)))
+                .collect(),
+            output: self.lin(b.width, out, b.bias, (R::Weight, R::Bias)),
+            act: b.activation,
+            residual: b.residual,
+        }
+    }
+}
+
 impl Network {
-    /// The structure of a model of `config`.
+    /// The structure of a model of `config`: the offsets of its tensors, found by walking
+    /// [`ModelConfig::tensor_layout`] in its order (the one place that names and orders
+    /// the tensors), each checked by its role.
     pub fn new(config: ModelConfig) -> Self {
+        use oswm_infer::config::TensorRole as R;
         let layout = config.tensor_layout();
         let mut offsets = Vec::with_capacity(layout.len());
-        let mut index = HashMap::new();
         let mut at = 0;
         for t in &layout {
             offsets.push(at);
-            index.insert(t.name.clone(), at);
             at += t.numel();
         }
-        let lin = |name: &str, inp: usize, out: usize| Lin {
-            w: index[&format!("{name}.weight")],
-            b: index.get(&format!("{name}.bias")).copied(),
-            inp,
-            out,
-        };
-        let branch = |name: &str, inp: usize, out: usize, b: &BranchConfig| BranchIx {
-            input: lin(&format!("{name}.input"), inp, b.width),
-            hidden: (0..b.depth)
-                .map(|i| lin(&format!("{name}.hidden.{i}"), b.width, b.width))
-                .collect(),
-            output: lin(&format!("{name}.output"), b.width, out),
-            act: b.activation,
-            residual: b.residual,
+        let mut walk = LayoutWalk {
+            layout: &layout,
+            offsets: &offsets,
+            next: 0,
         };
         let ei = config.encoder_inputs();
         let q = config.quarter();
-        let enames = oswm_infer::config::ENCODER_BRANCHES;
-        let encoders = [0, 1, 2, 3].map(|i| branch(enames[i], ei[i], q, &config.encoder));
-        let dnames = oswm_infer::config::DECODER_BRANCHES;
-        let dout = config.decoder_outputs();
-        let decoders = [0, 1].map(|i| branch(dnames[i], config.emsize, dout[i], &config.decoder));
+        let encoders = [0, 1, 2, 3].map(|i| walk.branch(ei[i], q, &config.encoder));
         let e = config.emsize;
+        let zeroed = (R::ZeroInitWeight, R::ZeroInitBias);
         let layers = (0..config.nlayers)
-            .map(|l| {
-                let p = format!("transformer.layers.{l}");
-                LayerIx {
-                    in_proj: Lin {
-                        w: index[&format!("{p}.self_attn.in_proj_weight")],
-                        b: Some(index[&format!("{p}.self_attn.in_proj_bias")]),
-                        inp: e,
-                        out: 3 * e,
-                    },
-                    out_proj: lin(&format!("{p}.self_attn.out_proj"), e, e),
-                    linear1: lin(&format!("{p}.linear1"), e, config.nhid),
-                    linear2: lin(&format!("{p}.linear2"), config.nhid, e),
-                    norm1: (
-                        index[&format!("{p}.norm1.weight")],
-                        index[&format!("{p}.norm1.bias")],
-                    ),
-                    norm2: (
-                        index[&format!("{p}.norm2.weight")],
-                        index[&format!("{p}.norm2.bias")],
-                    ),
-                }
+            .map(|_| LayerIx {
+                in_proj: walk.lin(e, 3 * e, true, (R::InProjWeight, R::InProjBias)),
+                out_proj: walk.lin(e, e, true, zeroed),
+                linear1: walk.lin(e, config.nhid, true, (R::Weight, R::Bias)),
+                linear2: walk.lin(config.nhid, e, true, zeroed),
+                norm1: (walk.take(R::NormWeight), walk.take(R::NormBias)),
+                norm2: (walk.take(R::NormWeight), walk.take(R::NormBias)),
             })
             .collect();
+        let dout = config.decoder_outputs();
+        let decoders = [0, 1].map(|i| walk.branch(e, dout[i], &config.decoder));
+        assert_eq!(walk.next, layout.len(), "tensors left over in the layout");
         Network {
             config,
             layout,

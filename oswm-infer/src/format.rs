@@ -97,11 +97,18 @@ fn check_unique_keys(header: &[u8]) -> Result<(), Error> {
 
 /// Reads only the configuration from a model file's metadata.
 pub fn read_config(bytes: &[u8]) -> Result<ModelConfig, Error> {
+    read_header(bytes).map(|(config, _)| config)
+}
+
+/// The configuration and the format version from one parse of the header.
+fn read_header(bytes: &[u8]) -> Result<(ModelConfig, Option<u32>), Error> {
     let (n, meta) = SafeTensors::read_metadata(bytes).map_err(|e| Error::Format(e.to_string()))?;
     // read_metadata checked that the 8-byte length prefix and its n header bytes exist.
     check_unique_keys(&bytes[8..8 + n])?;
     let md = meta.metadata().as_ref();
-    ModelConfig::from_metadata(|k| md.and_then(|m| m.get(k)).map(String::as_str))
+    let get = |k: &str| md.and_then(|m| m.get(k)).map(String::as_str);
+    let version = get("oswm.format_version").and_then(|v| v.parse::<u32>().ok());
+    Ok((ModelConfig::from_metadata(get)?, version))
 }
 
 /// The scales of an int8 matrix, checked: an F32 tensor of `spec.rows` values, each
@@ -165,15 +172,8 @@ pub fn tensor_f32(st: &SafeTensors, spec: &TensorSpec, out: &mut [f32]) -> Resul
 impl Model {
     /// Loads and validates a model from the bytes of a safetensors file.
     pub fn from_safetensors(bytes: &[u8]) -> Result<Model, Error> {
-        let config = read_config(bytes)?;
+        let (config, version) = read_header(bytes)?;
         let st = SafeTensors::deserialize(bytes).map_err(|e| Error::Format(e.to_string()))?;
-        let (_, meta) =
-            SafeTensors::read_metadata(bytes).map_err(|e| Error::Format(e.to_string()))?;
-        let version = meta
-            .metadata()
-            .as_ref()
-            .and_then(|m| m.get("oswm.format_version"))
-            .and_then(|v| v.parse::<u32>().ok());
         let layout = config.tensor_layout();
         let int8 = layout
             .iter()
@@ -229,7 +229,7 @@ impl Model {
         let mut model = Model::zeros(config);
         model.fingerprint = crate::model::fingerprint(bytes);
         let mut values = Vec::new();
-        for spec in &layout {
+        for (index, spec) in layout.iter().enumerate() {
             let view = st
                 .tensor(&spec.name)
                 .map_err(|_| Error::MissingTensor(spec.name.clone()))?;
@@ -276,8 +276,10 @@ impl Model {
                     Packed::new(cols, rows, &t, dtype == WeightDtype::F16)
                 }
             };
-            match model.parameter_mut(&spec.name) {
-                Some(Parameter::Matrix(m)) => *m = pack(0, spec.rows),
+            match model.parameter_at(index) {
+                Some(Parameter::Matrix(m)) if (m.k, m.n) == (spec.cols, spec.rows) => {
+                    *m = pack(0, spec.rows)
+                }
                 Some(Parameter::Vector(v)) if v.len() == values.len() => v.copy_from_slice(&values),
                 Some(Parameter::InProjWeight(layer)) => {
                     let e = spec.cols;

@@ -597,55 +597,58 @@ impl Model {
         }
     }
 
-    /// The parameter named `name` in the format, if the model has it.
-    pub(crate) fn parameter_mut(&mut self, name: &str) -> Option<Parameter<'_>> {
-        fn in_branch<'a>(b: &'a mut Branch, rest: &str) -> Option<Parameter<'a>> {
-            let (module, field) = rest.rsplit_once('.')?;
-            let lin = match module {
-                "input" => &mut b.input,
-                "output" => &mut b.output,
-                m => {
-                    let i: usize = m.strip_prefix("hidden.")?.parse().ok()?;
-                    b.hidden.get_mut(i)?
-                }
+    /// Where tensor `index` of [`ModelConfig::tensor_layout`] goes, by its position in
+    /// that order (branches, then layers of 12 tensors, then the decoders), so that no
+    /// name is parsed back; `None` past the end.
+    pub(crate) fn parameter_at(&mut self, index: usize) -> Option<Parameter<'_>> {
+        /// Tensor `j` of a branch: its Linears in order, each weight then (with biases)
+        /// bias.
+        fn in_branch(b: &mut Branch, j: usize, bias: bool) -> Option<Parameter<'_>> {
+            let per = 1 + bias as usize;
+            let (k, is_bias) = (j / per, j % per == 1);
+            let depth = b.hidden.len();
+            let lin = match k {
+                0 => &mut b.input,
+                k if k <= depth => &mut b.hidden[k - 1],
+                k if k == depth + 1 => &mut b.output,
+                _ => return None,
             };
-            linear_field(lin, field)
-        }
-        fn linear_field<'a>(lin: &'a mut Linear, field: &str) -> Option<Parameter<'a>> {
-            match field {
-                "weight" => Some(Parameter::Matrix(&mut lin.weight)),
-                "bias" => lin.bias.as_mut().map(Parameter::Vector),
-                _ => None,
+            if is_bias {
+                lin.bias.as_mut().map(Parameter::Vector)
+            } else {
+                Some(Parameter::Matrix(&mut lin.weight))
             }
         }
-        for (i, p) in crate::config::ENCODER_BRANCHES.iter().enumerate() {
-            if let Some(rest) = name.strip_prefix(p).and_then(|r| r.strip_prefix('.')) {
-                return in_branch(&mut self.encoders[i], rest);
-            }
+        let c = self.config;
+        let per_branch = |b: &BranchConfig| (b.depth + 2) * (1 + b.bias as usize);
+        let (enc, dec) = (per_branch(&c.encoder), per_branch(&c.decoder));
+        let mut i = index;
+        if i < 4 * enc {
+            return in_branch(&mut self.encoders[i / enc], i % enc, c.encoder.bias);
         }
-        for (i, p) in crate::config::DECODER_BRANCHES.iter().enumerate() {
-            if let Some(rest) = name.strip_prefix(p).and_then(|r| r.strip_prefix('.')) {
-                return in_branch(&mut self.decoders[i], rest);
-            }
+        i -= 4 * enc;
+        if i < 12 * c.nlayers {
+            let layer = &mut self.layers[i / 12];
+            return Some(match i % 12 {
+                0 => Parameter::InProjWeight(layer),
+                1 => Parameter::InProjBias(layer),
+                2 => Parameter::Matrix(&mut layer.out_proj.weight),
+                3 => Parameter::Vector(layer.out_proj.bias.as_mut()?),
+                4 => Parameter::Matrix(&mut layer.linear1.weight),
+                5 => Parameter::Vector(layer.linear1.bias.as_mut()?),
+                6 => Parameter::Matrix(&mut layer.linear2.weight),
+                7 => Parameter::Vector(layer.linear2.bias.as_mut()?),
+                8 => Parameter::Vector(&mut layer.norm1.0),
+                9 => Parameter::Vector(&mut layer.norm1.1),
+                10 => Parameter::Vector(&mut layer.norm2.0),
+                _ => Parameter::Vector(&mut layer.norm2.1),
+            });
         }
-        let rest = name.strip_prefix("transformer.layers.")?;
-        let (idx, field) = rest.split_once('.')?;
-        let layer = self.layers.get_mut(idx.parse::<usize>().ok()?)?;
-        match field {
-            "self_attn.in_proj_weight" => Some(Parameter::InProjWeight(layer)),
-            "self_attn.in_proj_bias" => Some(Parameter::InProjBias(layer)),
-            "self_attn.out_proj.weight" => linear_field(&mut layer.out_proj, "weight"),
-            "self_attn.out_proj.bias" => linear_field(&mut layer.out_proj, "bias"),
-            "linear1.weight" => linear_field(&mut layer.linear1, "weight"),
-            "linear1.bias" => linear_field(&mut layer.linear1, "bias"),
-            "linear2.weight" => linear_field(&mut layer.linear2, "weight"),
-            "linear2.bias" => linear_field(&mut layer.linear2, "bias"),
-            "norm1.weight" => Some(Parameter::Vector(&mut layer.norm1.0)),
-            "norm1.bias" => Some(Parameter::Vector(&mut layer.norm1.1)),
-            "norm2.weight" => Some(Parameter::Vector(&mut layer.norm2.0)),
-            "norm2.bias" => Some(Parameter::Vector(&mut layer.norm2.1)),
-            _ => None,
+        i -= 12 * c.nlayers;
+        if i < 2 * dec {
+            return in_branch(&mut self.decoders[i / dec], i % dec, c.decoder.bias);
         }
+        None
     }
 }
 

@@ -119,7 +119,7 @@ fn inspect_prints_config_and_parameter_count() {
         .unwrap();
     let s = String::from_utf8_lossy(&v1.stdout);
     assert!(
-        s.contains("format version      1 (this engine writes 2)"),
+        s.contains("format version      1 (this engine writes 2, and 3 for int8 weights)"),
         "{s}"
     );
     assert!(

@@ -26,8 +26,9 @@ pub fn run(path: &Path, context: usize, batch: usize) -> Result<(), String> {
     let c = &model.config;
     crate::outln!("{}", path.display())?;
     crate::outln!(
-        "  format version      {version} (this engine writes {})",
-        oswm_infer::FORMAT_VERSION
+        "  format version      {version} (this engine writes {}, and {} for int8 weights)",
+        oswm_infer::FORMAT_VERSION,
+        oswm_infer::config::INT8_FORMAT_VERSION
     )?;
     crate::outln!(
         "  state / action dims {} / {}",

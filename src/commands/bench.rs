@@ -28,27 +28,19 @@ pub fn run(model: &Path, no_paper: bool, encode_sizes: &[usize]) -> Result<(), S
             let r32 = measure("paper size, f32 weights (random)", &f32_model, 3);
             crate::out!("{}", format(&r32, peak))?;
             drop(f32_model);
-            let f16_model = Model::from_safetensors(&to_safetensors(&net, &p, ExportDtype::F16))
-                .map_err(|e| e.to_string())?;
-            let r16 = measure("paper size, f16 weights (random)", &f16_model, 3);
-            crate::out!("{}", format(&r16, peak))?;
-            crate::outln!(
-                "  f16 / f32: batch-1 step {:.2}, bytes read {:.2}\n",
-                r16.step1_s / r32.step1_s,
-                r16.step_bytes as f64 / r32.step_bytes as f64
-            )?;
-            drop(f16_model);
-            let int8_model =
-                Model::from_safetensors(&to_safetensors(&net, &p, ExportDtype::Int8))
+            // Each smaller dtype beside f32, one model in memory at a time.
+            for (dtype, name) in [(ExportDtype::F16, "f16"), (ExportDtype::Int8, "int8")] {
+                let m = Model::from_safetensors(&to_safetensors(&net, &p, dtype))
                     .map_err(|e| e.to_string())?;
-            let r8 = measure("paper size, int8 weights (random)", &int8_model, 3);
-            crate::out!("{}", format(&r8, peak))?;
-            crate::outln!(
-                "  int8 / f32: batch-1 step {:.2}, bytes read {:.2}; the int8 cached step is {:.0}x faster than the naive f32 step\n",
-                r8.step1_s / r32.step1_s,
-                r8.step_bytes as f64 / r32.step_bytes as f64,
-                r32.naive_s / r8.step1_s
-            )?;
+                let r = measure(&format!("paper size, {name} weights (random)"), &m, 3);
+                crate::out!("{}", format(&r, peak))?;
+                crate::outln!(
+                    "  {name} / f32: batch-1 step {:.2}, bytes read {:.2}; the {name} cached step is {:.0}x faster than the naive f32 step\n",
+                    r.step1_s / r32.step1_s,
+                    r.step_bytes as f64 / r32.step_bytes as f64,
+                    r32.naive_s / r.step1_s
+                )?;
+            }
         }
         let m = super::load_model(model)?;
         let r = measure(&model.display().to_string(), &m, 5);

@@ -20,13 +20,12 @@ fn load_fixture(name: &str) -> Model {
     Model::from_safetensors(&std::fs::read(fixture(name)).unwrap()).unwrap()
 }
 
-/// The fixture context: CSV rows `s0 s1 s2 a ns0 ns1 ns2 r`.
+/// The fixture context (rows `s0 s1 s2 a ns0 ns1 ns2 r`).
 fn context() -> Transitions {
-    let text = std::fs::read_to_string(fixture("context.csv")).unwrap();
+    let t = oswm::csv::read(&fixture("context.csv")).unwrap();
     let mut tr = Transitions::new(3, ActionSpace::Continuous { dims: 1 }).unwrap();
-    for line in text.lines().skip(1) {
-        let v: Vec<f32> = line.split(',').map(|x| x.parse().unwrap()).collect();
-        tr.push(&v[0..3], &v[3..4], &v[4..7], v[7], false).unwrap();
+    for r in &t.rows {
+        tr.push(&r[0..3], &r[3..4], &r[4..7], r[7], false).unwrap();
     }
     tr
 }
@@ -34,12 +33,7 @@ fn context() -> Transitions {
 /// Next states and rewards of the fixture queries, on the cached or the naive path.
 fn predict(model: &Model, naive: bool) -> Vec<f32> {
     let ctx = Context::encode(model, &context()).unwrap();
-    let text = std::fs::read_to_string(fixture("queries.csv")).unwrap();
-    let rows: Vec<Vec<f32>> = text
-        .lines()
-        .skip(1)
-        .map(|l| l.split(',').map(|x| x.parse().unwrap()).collect())
-        .collect();
+    let rows = oswm::csv::read(&fixture("queries.csv")).unwrap().rows;
     let qs: Vec<f32> = rows.iter().flat_map(|r| r[0..3].to_vec()).collect();
     let qa: Vec<f32> = rows.iter().map(|r| r[3]).collect();
     let (mut ns, mut r) = (vec![0.0; qs.len()], vec![0.0; qa.len()]);

@@ -70,23 +70,22 @@ pub fn budget(
 ) -> MemoryBudget {
     let c = config;
     let half = dtype != WeightDtype::F32;
-    let elem = dtype;
     let cache_elem = if half { 2 } else { 4 };
     let (e, f, q) = (c.emsize, c.features(), c.quarter());
     let branch = |inp: usize, out: usize, b: &crate::config::BranchConfig| {
-        linear(inp, b.width, b.bias, elem)
-            + b.depth * linear(b.width, b.width, b.bias, elem)
-            + linear(b.width, out, b.bias, elem)
+        linear(inp, b.width, b.bias, dtype)
+            + b.depth * linear(b.width, b.width, b.bias, dtype)
+            + linear(b.width, out, b.bias, dtype)
     };
-    let packed_only = |inp: usize, out: usize| packed_len(inp, out) * elem.bytes();
+    let packed_only = |inp: usize, out: usize| packed_len(inp, out) * dtype.bytes();
     let branch_packed = |inp: usize, out: usize, b: &crate::config::BranchConfig| {
         packed_only(inp, b.width)
             + b.depth * packed_only(b.width, b.width)
             + packed_only(b.width, out)
     };
-    let layer = 4 * linear(e, e, true, elem)
-        + linear(e, c.nhid, true, elem)
-        + linear(c.nhid, e, true, elem)
+    let layer = 4 * linear(e, e, true, dtype)
+        + linear(e, c.nhid, true, dtype)
+        + linear(c.nhid, e, true, dtype)
         + 4 * 4 * e;
     let layer_packed = 4 * packed_only(e, e) + packed_only(e, c.nhid) + packed_only(c.nhid, e);
     let enc_in = c.encoder_inputs();

@@ -178,18 +178,23 @@ impl Model {
         let int8 = layout
             .iter()
             .any(|spec| st.tensor(&spec.name).is_ok_and(|v| v.dtype() == Dtype::I8));
-        let mut known: BTreeSet<String> = layout.iter().map(|t| t.name.clone()).collect();
-        if int8 {
-            known.extend(
-                layout
-                    .iter()
-                    .filter(|t| t.cols > 0)
-                    .map(TensorSpec::scale_name),
-            );
-        }
+        let scale_names: Vec<String> = if int8 {
+            layout
+                .iter()
+                .filter(|t| t.cols > 0)
+                .map(TensorSpec::scale_name)
+                .collect()
+        } else {
+            Vec::new()
+        };
+        let known: BTreeSet<&str> = layout
+            .iter()
+            .map(|t| t.name.as_str())
+            .chain(scale_names.iter().map(String::as_str))
+            .collect();
         let mut names: Vec<&str> = st.names();
         names.sort_unstable();
-        if let Some(extra) = names.iter().find(|n| !known.contains(**n)) {
+        if let Some(extra) = names.iter().find(|n| !known.contains(*n)) {
             return Err(Error::UnexpectedTensor(extra.to_string()));
         }
         if int8 && version < Some(INT8_FORMAT_VERSION) {

@@ -94,15 +94,44 @@ seq_len = 31
     .unwrap();
     let run = dir.join("run");
     let (c, r) = (cfg.to_str().unwrap(), run.to_str().unwrap());
+    let o = oswm(&[
+        "train",
+        "--config",
+        c,
+        "--out",
+        r,
+        "--max-steps",
+        "1",
+        "--matmul",
+        "fp8",
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
     assert!(
-        oswm(&["train", "--config", c, "--out", r, "--max-steps", "2"])
-            .status
-            .success()
+        err.contains("--matmul: unknown precision `fp8`") && err.lines().count() == 1,
+        "{err}"
     );
+    assert!(!run.exists(), "a refused run writes nothing");
+    let o = oswm(&[
+        "train",
+        "--config",
+        c,
+        "--out",
+        r,
+        "--max-steps",
+        "2",
+        "--matmul",
+        "f32",
+    ]);
+    assert!(o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("matmul f32 (gemm)"));
     let o = oswm(&["train", "--config", c, "--out", r]);
     assert_eq!(o.status.code(), Some(1), "refuses to overwrite a run");
+    // The second piece runs on whatever path `auto` picks here: a run may change it.
     let o = oswm(&["train", "--config", c, "--out", r, "--resume"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let auto = oswm_train::train::Precision::Auto.path().unwrap();
+    assert!(String::from_utf8_lossy(&o.stderr).contains(&format!("matmul {}", auto.describe())));
     assert!(String::from_utf8_lossy(&o.stdout).contains("step 4 of 4"));
     for f in [
         "checkpoint.safetensors",

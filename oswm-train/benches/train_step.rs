@@ -1,11 +1,15 @@
 //! Seconds per training step (prior batch, forward, backward, clip, AdamW) at eval
-//! position 800 of 1001, batch 8, for the paper's model and the shipped default.
-//! PyTorch 2.15 on the project's 2-core machine took 4.6 s (paper, fused attention) and
-//! 1.07 s (the default's sizes) per step (the brief); those are the printed baselines,
-//! since PyTorch is not installed here.
+//! position 800 of 1001, batch 8, for the paper's model and the shipped default, with f32
+//! products and with the fastest bf16 path this CPU has, in one run.
+//! PyTorch 2.15 on the project's 2-core AMX machine took 4.6 s f32 (fused attention) and
+//! 1.66 s with bf16 autocast at the paper's size, 1.07 s and 0.77 s at the default's
+//! (the brief); those are the printed baselines, since PyTorch is not installed here, and
+//! they hold only for that machine.
 //!
-//! `cargo bench -p oswm-train --bench train_step`
+//! `cargo bench -p oswm-train --bench train_step [-- WORD...]`: with words, only the
+//! lines whose configuration (`paper`, `default`) or path (`f32`, `bf16`) is among them.
 
+use oswm_train::matmul::MatmulPath;
 use oswm_train::network::Network;
 use oswm_train::optim::{clip_grad_norm, AdamState};
 use oswm_train::params::{init_params, Init};
@@ -13,48 +17,140 @@ use oswm_train::prior::sample_batch;
 use oswm_train::train::{batch_loss, retain_freed_memory, Gradients, TrainConfig};
 use std::time::Instant;
 
+fn cpu_name() -> String {
+    std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split(':').nth(1))
+                .map(|v| v.trim().to_string())
+        })
+        .unwrap_or_else(|| "unknown CPU".into())
+}
+
 fn main() {
     retain_freed_memory();
+    let threads = rayon::current_num_threads();
+    println!(
+        "{} ({threads} threads); bf16 path: {}",
+        cpu_name(),
+        MatmulPath::fastest_bf16().map_or("none", |p| p.describe())
+    );
+    let words: Vec<String> = std::env::args()
+        .skip(1)
+        .filter(|a| !a.starts_with("--"))
+        .collect();
+    let wanted = |w: &str| words.is_empty() || words.iter().any(|x| x == w);
+    if wanted("matmul") {
+        matmul_rates();
+        if words.iter().all(|w| w == "matmul") && !words.is_empty() {
+            return;
+        }
+    }
     let root = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs");
     for (name, file, pytorch) in [
-        ("paper", "paper.toml", 4.6),
-        ("default", "default.toml", 1.07),
+        ("paper", "paper.toml", [4.6, 1.66]),
+        ("default", "default.toml", [1.07, 0.77]),
     ] {
         let cfg =
             TrainConfig::from_toml(&std::fs::read_to_string(format!("{root}/{file}")).unwrap())
                 .unwrap();
-        let net = Network::new(cfg.model.to_config(&cfg.prior).unwrap());
-        let mut params = init_params(&net, Init::Reference, 0);
-        let mut adam = AdamState::new(net.n_params);
-        let mut grad = Gradients::default();
-        let pos = 800.min(cfg.prior.seq_len - 2);
-        let reps = if name == "paper" { 3 } else { 5 };
-        let mut times = Vec::new();
-        for step in 0..=reps {
-            let t = Instant::now();
-            let batch = sample_batch(
-                &cfg.prior,
-                net.config.target,
-                0,
-                &[step as u64],
-                cfg.batch_size,
-            );
-            batch_loss(&net, &params, &batch, pos, Some(&mut grad));
-            clip_grad_norm(&mut grad.total, cfg.clip_norm);
-            cfg.adamw()
-                .update(&mut params, &grad.total, &mut adam, cfg.lr);
-            if step > 0 {
-                times.push(t.elapsed().as_secs_f64());
+        let mut f32_time = None;
+        let paths = [Some(MatmulPath::F32), MatmulPath::fastest_bf16()];
+        for (path, pytorch) in paths.into_iter().zip(pytorch) {
+            let Some(path) = path else { continue };
+            let kind = if path.is_bf16() { "bf16" } else { "f32" };
+            if !wanted(name) && words.iter().any(|w| w == "paper" || w == "default")
+                || !wanted(kind) && words.iter().any(|w| w == "f32" || w == "bf16")
+            {
+                continue;
             }
+            let mut net = Network::new(cfg.model.to_config(&cfg.prior).unwrap());
+            net.matmul = path;
+            let median = step_seconds(&net, &cfg, if name == "paper" { 3 } else { 5 });
+            let vs_f32 = f32_time.map_or(String::new(), |t: f64| {
+                format!(", {:.2}x our f32", t / median)
+            });
+            f32_time.get_or_insert(median);
+            println!(
+                "train step {name:<8} {:<18} {} params, batch {} x {}: {median:.2} s (PyTorch {pytorch} s: {:.2}x its speed{vs_f32})",
+                path.describe(),
+                net.n_params,
+                cfg.batch_size,
+                cfg.prior.seq_len,
+                pytorch / median
+            );
         }
-        times.sort_by(f64::total_cmp);
-        let median = times[times.len() / 2];
-        println!(
-            "train step {name:<8} {} params, batch {} x {}, eval pos {pos}: {median:.2} s (PyTorch {pytorch} s: {:.2}x its speed)",
-            net.n_params,
-            cfg.batch_size,
-            cfg.prior.seq_len,
-            pytorch / median
-        );
     }
+}
+
+/// GFLOP/s of one thread's products on the default model's shapes, on every path here.
+fn matmul_rates() {
+    use oswm_train::matmul::View;
+    // (what, m, n, k, A transposed, B transposed)
+    let shapes = [
+        ("in-projection  1001x768x256", 1001, 768, 256, false, true),
+        ("weight grad     768x256x1001", 768, 256, 1001, true, false),
+        ("scores          128x800x64", 128, 800, 64, false, true),
+        ("probs x V       128x64x800", 128, 64, 800, false, false),
+    ];
+    let data: Vec<f32> = (0..1024 * 1024)
+        .map(|i| ((i * 7919) % 1000) as f32 / 500.0 - 1.0)
+        .collect();
+    for (what, m, n, k, at, bt) in shapes {
+        let mut line = format!("matmul {what}:");
+        let mut c = vec![0.0f32; m * n];
+        for path in MatmulPath::ALL
+            .into_iter()
+            .filter(|p| p.available() && *p != MatmulPath::Bf16Portable)
+        {
+            let a = View {
+                data: &data,
+                ld: if at { m } else { k },
+                t: at,
+            };
+            let b = View {
+                data: &data,
+                ld: if bt { k } else { n },
+                t: bt,
+            };
+            let reps = 20;
+            let t = Instant::now();
+            for _ in 0..reps {
+                path.matmul(&mut c, n, a, b, m, n, k, false);
+            }
+            let gflops = 2.0 * (m * n * k * reps) as f64 / t.elapsed().as_secs_f64() / 1e9;
+            line.push_str(&format!(" {} {gflops:.0} GFLOP/s;", path.describe()));
+        }
+        println!("{line}");
+    }
+}
+
+/// Median seconds of `reps` steps after one warm-up step, at eval position 800.
+fn step_seconds(net: &Network, cfg: &TrainConfig, reps: usize) -> f64 {
+    let mut params = init_params(net, Init::Reference, 0);
+    let mut adam = AdamState::new(net.n_params);
+    let mut grad = Gradients::default();
+    let pos = 800.min(cfg.prior.seq_len - 2);
+    let mut times = Vec::new();
+    for step in 0..=reps {
+        let t = Instant::now();
+        let batch = sample_batch(
+            &cfg.prior,
+            net.config.target,
+            0,
+            &[step as u64],
+            cfg.batch_size,
+        );
+        batch_loss(net, &params, &batch, pos, Some(&mut grad));
+        clip_grad_norm(&mut grad.total, cfg.clip_norm);
+        cfg.adamw()
+            .update(&mut params, &grad.total, &mut adam, cfg.lr);
+        if step > 0 {
+            times.push(t.elapsed().as_secs_f64());
+        }
+    }
+    times.sort_by(f64::total_cmp);
+    times[times.len() / 2]
 }

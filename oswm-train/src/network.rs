@@ -5,14 +5,42 @@
 //! (`enc_x(x) + enc_y(y)`), tokens `P..T` the queries (`enc_x(x)`). Every token attends to
 //! the context tokens only, so the attention of a layer is `softmax(Q K_ctx^T / sqrt d) V_ctx`.
 //! The loss is the MSE over all output features of the query tokens.
+//!
+//! Attention is computed a tile of [`Network::query_tile`] query rows at a time (flash-attention
+//! style, the key dimension left whole since the context is at most a few thousand
+//! tokens): the forward pass keeps only each row's log-sum-exp, and the backward pass
+//! recomputes the tile's scores from Q and K, so no `[t, P]` probability matrix outlives
+//! its tile.
+//!
+//! Every matrix product runs on [`Network::matmul`]'s path: f32, or bf16 inputs with f32
+//! accumulation (parameters, gradients and optimiser state stay f32 either way).
 
-use crate::matmul::{m, matmul, mt};
+use crate::matmul::{m, mt, MatmulPath, Rhs};
 use oswm_infer::config::{Activation, BranchConfig, ModelConfig, TensorSpec};
 use oswm_infer::kernels::sigmoid;
+use rayon::prelude::*;
+
+/// Query rows per attention tile by default: the tile's scores are `[QUERY_TILE, P]` f32
+/// (400 KB at P = 800).
+pub const QUERY_TILE: usize = 128;
+
+/// The parameters ready for the products of one step: each Linear's weight prepared as
+/// the right-hand operand of its forward product (`W^T`) and of its input gradient (`W`),
+/// once for all the sequences of a batch ([`Network::prepare`]).
+pub struct Prepared<'a> {
+    p: &'a [f32],
+    mm: MatmulPath,
+    /// By [`Lin::id`]: `W^T` `[inp, out]`.
+    fwd: Vec<Rhs<'a>>,
+    /// By [`Lin::id`]: `W` `[out, inp]`.
+    bwd: Vec<Rhs<'a>>,
+}
 
 /// Offsets of one Linear in the parameter vector.
 #[derive(Debug, Clone)]
 struct Lin {
+    /// Its place among the network's Linears, in layout order.
+    id: usize,
     w: usize,
     b: Option<usize>,
     inp: usize,
@@ -49,9 +77,16 @@ pub struct Network {
     pub offsets: Vec<usize>,
     /// Total parameters.
     pub n_params: usize,
+    /// The path every matrix product takes ([`MatmulPath::F32`] unless set).
+    pub matmul: MatmulPath,
+    /// Query rows per attention tile ([`QUERY_TILE`] unless set; tests set it small so
+    /// that a short sequence spans several tiles).
+    pub query_tile: usize,
     encoders: [BranchIx; 4],
     layers: Vec<LayerIx>,
     decoders: [BranchIx; 2],
+    /// Every Linear, by [`Lin::id`].
+    linears: Vec<Lin>,
 }
 
 /// What the forward pass keeps of one branch for the backward pass.
@@ -66,7 +101,8 @@ struct BranchCache {
 struct LayerCache {
     h_in: Vec<f32>,
     qkv: Vec<f32>,
-    probs: Vec<f32>,
+    /// `[nhead, t]`: log-sum-exp of each query row's scaled scores.
+    lse: Vec<f32>,
     attn: Vec<f32>,
     h1: Vec<f32>,
     xhat1: Vec<f32>,
@@ -118,17 +154,9 @@ fn act_bwd(act: Activation, pre: &[f32], d: &mut [f32]) {
     }
 }
 
-fn lin_fwd(p: &[f32], l: &Lin, x: &[f32], ldx: usize, rows: usize, y: &mut [f32], ldy: usize) {
-    matmul(
-        y,
-        ldy,
-        m(x, ldx),
-        mt(&p[l.w..l.w + l.out * l.inp], l.inp),
-        rows,
-        l.out,
-        l.inp,
-        false,
-    );
+fn lin_fwd(w: &Prepared, l: &Lin, x: &[f32], ldx: usize, rows: usize, y: &mut [f32], ldy: usize) {
+    let p = w.p;
+    w.mm.matmul_rhs(y, ldy, m(x, ldx), &w.fwd[l.id], rows, false);
     if let Some(b) = l.b {
         let bias = &p[b..b + l.out];
         for r in 0..rows {
@@ -142,7 +170,7 @@ fn lin_fwd(p: &[f32], l: &Lin, x: &[f32], ldx: usize, rows: usize, y: &mut [f32]
 /// Accumulates the weight and bias gradients of a Linear and, if asked, writes (or adds
 /// into) the input gradient.
 fn lin_bwd(
-    p: &[f32],
+    w: &Prepared,
     g: &mut [f32],
     l: &Lin,
     x: &[f32],
@@ -152,7 +180,7 @@ fn lin_bwd(
     ldy: usize,
     dx: Option<(&mut [f32], usize, bool)>,
 ) {
-    matmul(
+    w.mm.matmul(
         &mut g[l.w..l.w + l.out * l.inp],
         l.inp,
         mt(dy, ldy),
@@ -171,21 +199,12 @@ fn lin_bwd(
         }
     }
     if let Some((dx, lddx, acc)) = dx {
-        matmul(
-            dx,
-            lddx,
-            m(dy, ldy),
-            m(&p[l.w..l.w + l.out * l.inp], l.inp),
-            rows,
-            l.inp,
-            l.out,
-            acc,
-        );
+        w.mm.matmul_rhs(dx, lddx, m(dy, ldy), &w.bwd[l.id], rows, acc);
     }
 }
 
 fn branch_fwd(
-    p: &[f32],
+    p: &Prepared,
     br: &BranchIx,
     x: &[f32],
     ldx: usize,
@@ -216,7 +235,7 @@ fn branch_fwd(
 }
 
 fn branch_bwd(
-    p: &[f32],
+    p: &Prepared,
     g: &mut [f32],
     br: &BranchIx,
     c: &BranchCache,
@@ -325,6 +344,8 @@ struct LayoutWalk<'a> {
     layout: &'a [oswm_infer::config::TensorSpec],
     offsets: &'a [usize],
     next: usize,
+    /// Every Linear taken so far, in order (each one's `id` is its index here).
+    linears: Vec<Lin>,
 }
 
 impl LayoutWalk<'_> {
@@ -346,12 +367,15 @@ impl LayoutWalk<'_> {
         ),
     ) -> Lin {
         let w = self.take(w);
-        Lin {
+        let lin = Lin {
+            id: self.linears.len(),
             w,
             b: bias.then(|| self.take(b)),
             inp,
             out,
-        }
+        };
+        self.linears.push(lin.clone());
+        lin
     }
 
     fn branch(&mut self, inp: usize, out: usize, b: &BranchConfig) -> BranchIx {
@@ -385,6 +409,7 @@ impl Network {
             layout: &layout,
             offsets: &offsets,
             next: 0,
+            linears: Vec::new(),
         };
         let ei = config.encoder_inputs();
         let q = config.quarter();
@@ -404,15 +429,43 @@ impl Network {
         let dout = config.decoder_outputs();
         let decoders = [0, 1].map(|i| walk.branch(e, dout[i], &config.decoder));
         assert_eq!(walk.next, layout.len(), "tensors left over in the layout");
+        let linears = walk.linears;
         Network {
+            linears,
             config,
             layout,
             offsets,
             n_params: at,
+            matmul: MatmulPath::F32,
+            query_tile: QUERY_TILE,
             encoders,
             layers,
             decoders,
         }
+    }
+
+    /// `p` ready for the products of [`Network::forward`] and [`Network::backward`] on
+    /// [`Network::matmul`]'s path: for bf16, every weight packed twice (about 4 bytes a
+    /// parameter), in parallel; for f32, borrowed.
+    pub fn prepare<'a>(&self, p: &'a [f32]) -> Prepared<'a> {
+        assert_eq!(
+            p.len(),
+            self.n_params,
+            "parameter vector of another network"
+        );
+        let mm = self.matmul;
+        let weight = |l: &Lin| &p[l.w..l.w + l.out * l.inp];
+        let (fwd, bwd) = self
+            .linears
+            .par_iter()
+            .map(|l| {
+                (
+                    mm.rhs(mt(weight(l), l.inp), l.inp, l.out),
+                    mm.rhs(m(weight(l), l.inp), l.out, l.inp),
+                )
+            })
+            .unzip();
+        Prepared { p, mm, fwd, bwd }
     }
 
     /// The slice of tensor `i` of [`Network::layout`] inside a parameter-shaped vector.
@@ -425,7 +478,7 @@ impl Network {
     /// (`[t - pos, features]`) and the cache for [`Network::backward`].
     pub fn forward(
         &self,
-        p: &[f32],
+        p: &Prepared,
         x: &[f32],
         y: &[f32],
         t: usize,
@@ -478,35 +531,47 @@ impl Network {
         )
     }
 
-    fn layer_fwd(&self, p: &[f32], l: &LayerIx, h: &mut [f32], t: usize, pos: usize) -> LayerCache {
+    fn layer_fwd(
+        &self,
+        w: &Prepared,
+        l: &LayerIx,
+        h: &mut [f32],
+        t: usize,
+        pos: usize,
+    ) -> LayerCache {
         let c = &self.config;
         let (e, nh, d) = (c.emsize, c.nhead, c.head_dim());
         let scale = 1.0 / (d as f32).sqrt();
+        let p = w.p;
         let h_in = h.to_vec();
-        let mut qkv = vec![0.0; t * 3 * e];
-        lin_fwd(p, &l.in_proj, h, e, t, &mut qkv, 3 * e);
-        let mut probs = vec![0.0; nh * t * pos];
-        let mut attn = vec![0.0; t * e];
+        let mut qkv = vec![0.0; t * 3 * e]; // [t, 3e]: Q | K | V, heads side by side
+        lin_fwd(w, &l.in_proj, h, e, t, &mut qkv, 3 * e);
+        let mut lse = vec![0.0; nh * t]; // [nh, t]
+        let mut attn = vec![0.0; t * e]; // [t, e]
+        let mut s = vec![0.0; self.query_tile.min(t) * pos]; // [tile, pos]
         for hd in 0..nh {
-            let s = &mut probs[hd * t * pos..(hd + 1) * t * pos];
-            let qv = m(&qkv[hd * d..], 3 * e);
-            let kt = mt(&qkv[e + hd * d..], 3 * e);
-            matmul(s, pos, qv, kt, t, pos, d, false);
-            s.iter_mut().for_each(|v| *v *= scale);
-            crate::simd::softmax_rows(s, pos);
-            matmul(
-                &mut attn[hd * d..],
-                e,
-                m(s, pos),
-                m(&qkv[2 * e + hd * d..], 3 * e),
-                t,
-                d,
-                pos,
-                false,
-            );
+            // Each tile multiplies the same keys and values: prepared once per head.
+            let keys_t = w.mm.rhs(mt(&qkv[e + hd * d..], 3 * e), d, pos); // K^T [d, pos]
+            let values = w.mm.rhs(m(&qkv[2 * e + hd * d..], 3 * e), pos, d); // V [pos, d]
+            for r0 in (0..t).step_by(self.query_tile) {
+                let rows = self.query_tile.min(t - r0);
+                let s = &mut s[..rows * pos];
+                let q = &qkv[r0 * 3 * e + hd * d..];
+                w.mm.matmul_rhs(s, pos, m(q, 3 * e), &keys_t, rows, false);
+                let lse = &mut lse[hd * t + r0..hd * t + r0 + rows];
+                crate::simd::softmax_rows(s, pos, scale, lse);
+                w.mm.matmul_rhs(
+                    &mut attn[r0 * e + hd * d..],
+                    e,
+                    m(s, pos),
+                    &values,
+                    rows,
+                    false,
+                );
+            }
         }
         let mut tmp = vec![0.0; t * e];
-        lin_fwd(p, &l.out_proj, &attn, e, t, &mut tmp, e);
+        lin_fwd(w, &l.out_proj, &attn, e, t, &mut tmp, e);
         h.iter_mut().zip(&tmp).for_each(|(a, b)| *a += b);
         let mut xhat1 = vec![0.0; t * e];
         let mut rstd1 = vec![0.0; t];
@@ -514,10 +579,10 @@ impl Network {
         let h1 = h.to_vec();
         let nf = c.nhid;
         let mut fpre = vec![0.0; t * nf];
-        lin_fwd(p, &l.linear1, h, e, t, &mut fpre, nf);
+        lin_fwd(w, &l.linear1, h, e, t, &mut fpre, nf);
         let mut g = vec![0.0; t * nf];
         crate::simd::gelu_into(&fpre, &mut g);
-        lin_fwd(p, &l.linear2, &g, nf, t, &mut tmp, e);
+        lin_fwd(w, &l.linear2, &g, nf, t, &mut tmp, e);
         h.iter_mut().zip(&tmp).for_each(|(a, b)| *a += b);
         let mut xhat2 = vec![0.0; t * e];
         let mut rstd2 = vec![0.0; t];
@@ -525,7 +590,7 @@ impl Network {
         LayerCache {
             h_in,
             qkv,
-            probs,
+            lse,
             attn,
             h1,
             xhat1,
@@ -541,7 +606,7 @@ impl Network {
     /// `sum(dout * out)`, where `dout` is the gradient of the loss w.r.t. the predictions.
     pub fn backward(
         &self,
-        p: &[f32],
+        p: &Prepared,
         grad: &mut [f32],
         x: &[f32],
         y: &[f32],
@@ -635,7 +700,7 @@ impl Network {
 
     fn layer_bwd(
         &self,
-        p: &[f32],
+        w: &Prepared,
         g: &mut [f32],
         l: &LayerIx,
         lc: &LayerCache,
@@ -646,11 +711,12 @@ impl Network {
         let c = &self.config;
         let (e, nh, d, nf) = (c.emsize, c.nhead, c.head_dim(), c.nhid);
         let scale = 1.0 / (d as f32).sqrt();
+        let p = w.p;
         // dh: gradient w.r.t. the layer output; becomes the gradient w.r.t. z2 = h1 + ffn.
         ln_bwd(p, g, l.norm2, dh, e, &lc.xhat2, &lc.rstd2);
         let mut dg = vec![0.0; t * nf];
         lin_bwd(
-            p,
+            w,
             g,
             &l.linear2,
             &lc.g,
@@ -662,12 +728,12 @@ impl Network {
         );
         act_bwd(Activation::Gelu, &lc.f, &mut dg);
         // d h1 = d z2 (residual) + linear1's input gradient.
-        lin_bwd(p, g, &l.linear1, &lc.h1, e, t, &dg, nf, Some((dh, e, true)));
+        lin_bwd(w, g, &l.linear1, &lc.h1, e, t, &dg, nf, Some((dh, e, true)));
         ln_bwd(p, g, l.norm1, dh, e, &lc.xhat1, &lc.rstd1);
         // dh is now d z1 = d h_in (residual) = d proj.
         let mut dattn = vec![0.0; t * e];
         lin_bwd(
-            p,
+            w,
             g,
             &l.out_proj,
             &lc.attn,
@@ -677,59 +743,63 @@ impl Network {
             e,
             Some((&mut dattn, e, false)),
         );
-        let mut dqkv = vec![0.0; t * 3 * e];
-        let mut ds = vec![0.0; t * pos];
+        let mut dqkv = vec![0.0; t * 3 * e]; // [t, 3e]
+        let tile = self.query_tile.min(t);
+        let mut prob = vec![0.0; tile * pos]; // [tile, pos]
+        let mut ds = vec![0.0; tile * pos]; // [tile, pos]
         for hd in 0..nh {
-            let a = &lc.probs[hd * t * pos..(hd + 1) * t * pos];
-            let v = &lc.qkv[2 * e + hd * d..];
-            // dA = dO V^T
-            matmul(
-                &mut ds,
-                pos,
-                m(&dattn[hd * d..], e),
-                mt(v, 3 * e),
-                t,
-                pos,
-                d,
-                false,
-            );
-            // dV = A^T dO (context rows only)
-            matmul(
-                &mut dqkv[2 * e + hd * d..],
-                3 * e,
-                mt(a, pos),
-                m(&dattn[hd * d..], e),
-                pos,
-                d,
-                t,
-                false,
-            );
-            // dS = A * (dA - rowsum(dA * A)), times the score scale.
-            crate::simd::softmax_backward(&mut ds, a, pos, scale);
-            // dQ = dS K ; dK = dS^T Q
-            matmul(
-                &mut dqkv[hd * d..],
-                3 * e,
-                m(&ds, pos),
-                m(&lc.qkv[e + hd * d..], 3 * e),
-                t,
-                d,
-                pos,
-                false,
-            );
-            matmul(
-                &mut dqkv[e + hd * d..],
-                3 * e,
-                mt(&ds, pos),
-                m(&lc.qkv[hd * d..], 3 * e),
-                pos,
-                d,
-                t,
-                false,
-            );
+            let (qh, kh, vh) = (hd * d, e + hd * d, 2 * e + hd * d);
+            let keys_t = w.mm.rhs(mt(&lc.qkv[kh..], 3 * e), d, pos); // K^T [d, pos]
+            let values_t = w.mm.rhs(mt(&lc.qkv[vh..], 3 * e), d, pos); // V^T [d, pos]
+            let keys = w.mm.rhs(m(&lc.qkv[kh..], 3 * e), pos, d); // K [pos, d]
+            for r0 in (0..t).step_by(self.query_tile) {
+                let rows = self.query_tile.min(t - r0);
+                let (prob, ds) = (&mut prob[..rows * pos], &mut ds[..rows * pos]);
+                let q = &lc.qkv[r0 * 3 * e + qh..];
+                let dout = &dattn[r0 * e + hd * d..];
+                let first = r0 == 0;
+                // The tile's probabilities again: exp(Q K^T * scale - lse).
+                w.mm.matmul_rhs(prob, pos, m(q, 3 * e), &keys_t, rows, false);
+                let lse = &lc.lse[hd * t + r0..hd * t + r0 + rows];
+                crate::simd::softmax_recompute(prob, pos, scale, lse);
+                // dA = dO V^T
+                w.mm.matmul_rhs(ds, pos, m(dout, e), &values_t, rows, false);
+                // dV += A^T dO (context rows only)
+                w.mm.matmul(
+                    &mut dqkv[vh..],
+                    3 * e,
+                    mt(prob, pos),
+                    m(dout, e),
+                    pos,
+                    d,
+                    rows,
+                    !first,
+                );
+                // dS = A * (dA - rowsum(dA * A)), times the score scale.
+                crate::simd::softmax_backward(ds, prob, pos, scale);
+                // dQ = dS K ; dK += dS^T Q
+                w.mm.matmul_rhs(
+                    &mut dqkv[r0 * 3 * e + qh..],
+                    3 * e,
+                    m(ds, pos),
+                    &keys,
+                    rows,
+                    false,
+                );
+                w.mm.matmul(
+                    &mut dqkv[kh..],
+                    3 * e,
+                    mt(ds, pos),
+                    m(q, 3 * e),
+                    pos,
+                    d,
+                    rows,
+                    !first,
+                );
+            }
         }
         lin_bwd(
-            p,
+            w,
             g,
             &l.in_proj,
             &lc.h_in,
@@ -748,7 +818,7 @@ impl Network {
     /// A batch's MSE uses `scale = 1 / (batch * queries * features)`.
     pub fn sequence_loss(
         &self,
-        p: &[f32],
+        p: &Prepared,
         grad: Option<&mut [f32]>,
         x: &[f32],
         y: &[f32],
@@ -822,7 +892,7 @@ impl Network {
         let ys = oswm_infer::FeatureStats::from_rows(&y[..n * f], n, f);
         xs.normalise_rows(&mut x);
         ys.normalise_rows(&mut y[..n * f]);
-        let (out, _) = self.forward(p, &x, &y, t, n);
+        let (out, _) = self.forward(&self.prepare(p), &x, &y, t, n);
         let rf = cfg.reward_feature();
         let mut ns = vec![0.0; nq * ds];
         let mut r = vec![0.0; nq];

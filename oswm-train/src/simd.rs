@@ -38,17 +38,22 @@ macro_rules! multiversion {
 use oswm_infer::kernels::{erf, exp, gelu};
 
 multiversion! {
-    /// Softmax of every row of `cols` values.
-    pub fn softmax_rows(s: &mut [f32], cols: usize) {
-        for row in s.chunks_exact_mut(cols) {
+    /// Softmax of every row of `cols` scores times `scale`, in place; `lse[r]` receives
+    /// row `r`'s log-sum-exp (of the scaled scores), from which
+    /// [`softmax_recompute`] rebuilds the probabilities in the backward pass.
+    pub fn softmax_rows(s: &mut [f32], cols: usize, scale: f32, lse: &mut [f32]) {
+        for (row, lse) in s.chunks_exact_mut(cols).zip(lse.iter_mut()) {
             let mut mx = [f32::NEG_INFINITY; 16];
-            let mut it = row.chunks_exact(16);
+            let mut it = row.chunks_exact_mut(16);
             for c in &mut it {
                 for k in 0..16 {
+                    c[k] *= scale;
                     mx[k] = mx[k].max(c[k]);
                 }
             }
-            let m = it.remainder().iter().chain(mx.iter()).copied().fold(f32::NEG_INFINITY, f32::max);
+            let rest = it.into_remainder();
+            rest.iter_mut().for_each(|x| *x *= scale);
+            let m = rest.iter().chain(mx.iter()).copied().fold(f32::NEG_INFINITY, f32::max);
             let mut acc = [0.0f32; 16];
             let mut it = row.chunks_exact_mut(16);
             for c in &mut it {
@@ -64,6 +69,17 @@ multiversion! {
             }
             let inv = 1.0 / total;
             row.iter_mut().for_each(|x| *x *= inv);
+            *lse = m + total.ln();
+        }
+    }
+}
+
+multiversion! {
+    /// The probabilities [`softmax_rows`] made, again from the raw scores:
+    /// `s = exp(s * scale - lse[row])`.
+    pub fn softmax_recompute(s: &mut [f32], cols: usize, scale: f32, lse: &[f32]) {
+        for (row, &l) in s.chunks_exact_mut(cols).zip(lse) {
+            row.iter_mut().for_each(|x| *x = exp(*x * scale - l));
         }
     }
 }

@@ -1,7 +1,8 @@
 //! The shipped configuration files parse and say what they claim.
 
+use oswm_train::matmul::MatmulPath;
 use oswm_train::prior::PriorConfig;
-use oswm_train::train::{ModelSpec, TrainConfig};
+use oswm_train::train::{ModelSpec, Precision, TrainConfig};
 
 fn read(name: &str) -> String {
     std::fs::read_to_string(format!("{}/../configs/{name}", env!("CARGO_MANIFEST_DIR"))).unwrap()
@@ -31,4 +32,31 @@ fn training_configs_parse_and_paper_has_the_spec_sizes() {
     assert_eq!(paper.prior, PriorConfig::default());
     let default = TrainConfig::from_toml(&read("default.toml")).unwrap();
     assert!(default.steps >= 5000);
+}
+
+#[test]
+fn matmul_precision_is_a_key_that_a_run_may_change() {
+    let base = read("default-delta.toml");
+    let auto = TrainConfig::from_toml(&base).unwrap();
+    assert_eq!(auto.matmul, Precision::Auto);
+    assert!(
+        !auto.to_toml().contains("matmul"),
+        "auto is not written out"
+    );
+    let f32 = TrainConfig::from_toml(&format!("matmul = \"f32\"\n{base}")).unwrap();
+    assert_eq!(f32.matmul, Precision::F32);
+    assert_eq!(f32.matmul.path().unwrap(), MatmulPath::F32);
+    assert!(f32.continues(&auto, 100) && auto.continues(&f32, 100));
+    let err = TrainConfig::from_toml(&format!("matmul = \"fp8\"\n{base}")).unwrap_err();
+    assert!(err.to_string().contains("fp8"), "{err}");
+    match MatmulPath::fastest_bf16() {
+        Some(p) => assert_eq!(Precision::Bf16.path().unwrap(), p),
+        None => assert!(Precision::Bf16
+            .path()
+            .unwrap_err()
+            .to_string()
+            .contains("neither AMX-BF16 nor AVX512-BF16")),
+    }
+    let bf16 = TrainConfig::from_toml(&read("bf16-check.toml")).unwrap();
+    assert_eq!(bf16.model, auto.model, "the check trains the default shape");
 }

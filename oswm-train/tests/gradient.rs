@@ -8,6 +8,7 @@
 
 use oswm_infer::config::{Activation, BranchConfig, ModelConfig};
 use oswm_rng::Rng;
+use oswm_train::matmul::MatmulPath;
 use oswm_train::network::Network;
 use oswm_train::params::{init_params, Init};
 
@@ -39,7 +40,11 @@ fn tiny(act: Activation) -> ModelConfig {
 }
 
 fn check(config: ModelConfig) {
-    let net = Network::new(config);
+    check_network(Network::new(config));
+}
+
+fn check_network(net: Network) {
+    let config = net.config;
     let p = init_params(&net, Init::NonZero, 7);
     let (t, pos) = (9, 5);
     let f = config.features();
@@ -48,7 +53,7 @@ fn check(config: ModelConfig) {
     let y: Vec<f32> = (0..t * f).map(|_| rng.range_f32(-1.5, 1.5)).collect();
     let scale = 1.0;
     let mut g = vec![0.0; net.n_params];
-    net.sequence_loss(&p, Some(&mut g), &x, &y, t, pos, scale);
+    net.sequence_loss(&net.prepare(&p), Some(&mut g), &x, &y, t, pos, scale);
     let h = 1e-2f32;
     for (i, spec) in net.layout.iter().enumerate() {
         let off = net.offsets[i];
@@ -56,9 +61,9 @@ fn check(config: ModelConfig) {
         for j in off..off + spec.numel() {
             let mut pp = p.clone();
             pp[j] = p[j] + h;
-            let lp = net.sequence_loss(&pp, None, &x, &y, t, pos, scale);
+            let lp = net.sequence_loss(&net.prepare(&pp), None, &x, &y, t, pos, scale);
             pp[j] = p[j] - h;
-            let lm = net.sequence_loss(&pp, None, &x, &y, t, pos, scale);
+            let lm = net.sequence_loss(&net.prepare(&pp), None, &x, &y, t, pos, scale);
             let fd = (lp - lm) / (2.0 * h as f64);
             num += (fd - g[j] as f64).powi(2);
             den += (g[j] as f64).powi(2);
@@ -81,4 +86,82 @@ fn every_tensor_matches_finite_differences_sigmoid_decoder() {
 #[test]
 fn every_tensor_matches_finite_differences_tanh_decoder() {
     check(tiny(Activation::Tanh));
+}
+
+#[test]
+fn attention_in_several_query_tiles_matches_finite_differences() {
+    // Tiles of 4 rows over 9 tokens with 5 context tokens: a tile of context rows, one
+    // that straddles the eval position, and a partial tile of one query row.
+    let mut net = Network::new(tiny(Activation::Sigmoid));
+    net.query_tile = 4;
+    check_network(net);
+}
+
+fn loss_and_gradient(net: &Network, t: usize, pos: usize) -> (f64, Vec<f32>) {
+    let p = init_params(net, Init::NonZero, 11);
+    let f = net.config.features();
+    let mut rng = Rng::new(5, &[]);
+    let x: Vec<f32> = (0..t * f).map(|_| rng.range_f32(-1.5, 1.5)).collect();
+    let y: Vec<f32> = (0..t * f).map(|_| rng.range_f32(-1.5, 1.5)).collect();
+    let mut g = vec![0.0; net.n_params];
+    let loss = net.sequence_loss(&net.prepare(&p), Some(&mut g), &x, &y, t, pos, 1.0);
+    (loss, g)
+}
+
+#[test]
+fn tiled_attention_equals_one_tile() {
+    let whole = Network::new(tiny(Activation::Tanh));
+    let (l1, g1) = loss_and_gradient(&whole, 40, 27);
+    for tile in [1, 3, 16] {
+        let mut tiled = whole.clone();
+        tiled.query_tile = tile;
+        let (l2, g2) = loss_and_gradient(&tiled, 40, 27);
+        assert!(
+            (l1 - l2).abs() <= 1e-6 * l1.abs(),
+            "tile {tile}: loss {l1} vs {l2}"
+        );
+        for (j, (a, b)) in g1.iter().zip(&g2).enumerate() {
+            assert!(
+                (a - b).abs() <= 1e-5 * (1.0 + a.abs()),
+                "tile {tile}: grad[{j}] {a} vs {b}"
+            );
+        }
+    }
+}
+
+#[test]
+fn bf16_gradients_follow_the_f32_ones() {
+    // bf16 inputs carry a relative error of 2^-9 each; through two layers and the
+    // decoders the gradient of each tensor stays within a few percent of the f32 one.
+    let f32_net = Network::new(tiny(Activation::Sigmoid));
+    let (l32, g32) = loss_and_gradient(&f32_net, 40, 27);
+    for path in MatmulPath::ALL
+        .into_iter()
+        .filter(|p| p.is_bf16() && p.available())
+    {
+        let mut net = f32_net.clone();
+        net.matmul = path;
+        net.query_tile = 16;
+        let (l, g) = loss_and_gradient(&net, 40, 27);
+        assert!(
+            (l - l32).abs() <= 1e-2 * l32,
+            "{path:?}: loss {l} vs f32 {l32}"
+        );
+        for (i, spec) in net.layout.iter().enumerate() {
+            let r = net.offsets[i]..net.offsets[i] + spec.numel();
+            let num: f64 = g[r.clone()]
+                .iter()
+                .zip(&g32[r.clone()])
+                .map(|(a, b)| ((a - b) as f64).powi(2))
+                .sum();
+            let den: f64 = g32[r].iter().map(|b| (*b as f64).powi(2)).sum();
+            assert!(
+                num.sqrt() <= 5e-2 * den.sqrt() + 1e-6,
+                "{path:?} {}: |bf16 - f32| = {:.3e}, |f32| = {:.3e}",
+                spec.name,
+                num.sqrt(),
+                den.sqrt()
+            );
+        }
+    }
 }

@@ -118,6 +118,11 @@ enum Command {
         /// Stop after this many steps in this invocation (the run stays resumable).
         #[arg(long)]
         max_steps: Option<u64>,
+        /// Matrix-product precision for this invocation, overriding the config's
+        /// `matmul`: auto (bf16 on AMX where the CPU has it, else f32), f32, or bf16 (AMX,
+        /// else AVX512-BF16).
+        #[arg(long)]
+        matmul: Option<String>,
     },
     /// Benchmark world-model stepping on one thread: the paper's size with random
     /// weights (f32 and f16) and a model file, against this machine's limits.
@@ -631,7 +636,8 @@ pub fn run(cli: Cli) -> Result<(), String> {
             out,
             resume,
             max_steps,
-        } => train::run(&config, &out, resume, max_steps),
+            matmul,
+        } => train::run(&config, &out, resume, max_steps, matmul.as_deref()),
         Command::Prior { command } => prior::run(command),
         Command::Bench {
             model,

@@ -1,12 +1,23 @@
 //! `oswm train`.
 
-use oswm_train::train::TrainConfig;
+use oswm_train::train::{Precision, TrainConfig};
 use std::path::Path;
 
-pub fn run(config: &Path, out: &Path, resume: bool, max_steps: Option<u64>) -> Result<(), String> {
+pub fn run(
+    config: &Path,
+    out: &Path,
+    resume: bool,
+    max_steps: Option<u64>,
+    matmul: Option<&str>,
+) -> Result<(), String> {
     let text = String::from_utf8(super::read(config)?)
         .map_err(|_| format!("{}: not UTF-8", config.display()))?;
-    let cfg = TrainConfig::from_toml(&text).map_err(|e| format!("{}: {e}", config.display()))?;
+    let mut cfg =
+        TrainConfig::from_toml(&text).map_err(|e| format!("{}: {e}", config.display()))?;
+    if let Some(name) = matmul {
+        cfg.matmul = Precision::from_name(name)
+            .ok_or_else(|| format!("--matmul: unknown precision `{name}` (auto, f32 or bf16)"))?;
+    }
     let t = oswm_train::train::run(cfg, out, resume, max_steps).map_err(|e| e.to_string())?;
     let val = t.history.iter().rev().find_map(|h| h.val_loss);
     crate::outln!(

@@ -162,11 +162,63 @@ pub struct TrainConfig {
     pub val_batch_size: usize,
     /// Steps between checkpoints.
     pub checkpoint_every: u64,
+    /// The precision of the matrix products: `auto` (bf16 inputs with f32 accumulation
+    /// where the CPU has AMX-BF16, else f32), `f32`, or `bf16` (AMX-BF16, else
+    /// AVX512-BF16, refused on a CPU with neither). `auto` passes over AVX512-BF16 alone
+    /// because `vdpbf16ps` issues once a cycle where f32 FMAs issue twice: on the Xeon it
+    /// was measured on, it multiplies at 0.6x the f32 path (`train_step` bench, `matmul`). Parameters, gradients, Adam state and the validation loss are
+    /// f32 whatever it says, and a run may change it between pieces.
+    #[serde(default, skip_serializing_if = "Precision::is_auto")]
+    pub matmul: Precision,
     /// The model.
     pub model: ModelSpec,
     /// The prior.
     #[serde(default)]
     pub prior: PriorConfig,
+}
+
+/// What [`TrainConfig::matmul`] asks for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Precision {
+    /// bf16 on AMX where the CPU has it, f32 elsewhere.
+    #[default]
+    Auto,
+    /// f32 everywhere.
+    F32,
+    /// bf16, or an error.
+    Bf16,
+}
+
+impl Precision {
+    fn is_auto(&self) -> bool {
+        *self == Precision::Auto
+    }
+
+    /// Parses `auto`, `f32` or `bf16`.
+    pub fn from_name(name: &str) -> Option<Self> {
+        match name {
+            "auto" => Some(Precision::Auto),
+            "f32" => Some(Precision::F32),
+            "bf16" => Some(Precision::Bf16),
+            _ => None,
+        }
+    }
+
+    /// The path this machine runs for it.
+    pub fn path(self) -> Result<MatmulPath, TrainError> {
+        match self {
+            Precision::F32 => Ok(MatmulPath::F32),
+            Precision::Auto if MatmulPath::AmxBf16.available() => Ok(MatmulPath::AmxBf16),
+            Precision::Auto => Ok(MatmulPath::F32),
+            Precision::Bf16 => MatmulPath::fastest_bf16().ok_or_else(|| {
+                TrainError::Config(
+                    "matmul = \"bf16\": this CPU has neither AMX-BF16 nor AVX512-BF16 (use auto or f32)"
+                        .into(),
+                )
+            }),
+        }
+    }
 }
 
 /// The shape of the learning rate over a run; see [`TrainConfig::schedule`].
@@ -339,6 +391,7 @@ impl TrainConfig {
         let mut same = stored.clone();
         same.steps = self.steps;
         same.restarts.clone_from(&self.restarts);
+        same.matmul = self.matmul;
         same == *self
             && taken <= self.steps
             && (0..taken).all(|s| stored.learning_rate(s) == self.learning_rate(s))

@@ -9,6 +9,7 @@
 
 use crate::error::TrainError;
 use crate::export::{export, write_atomic, ExportDtype};
+use crate::matmul::MatmulPath;
 use crate::network::Network;
 use crate::optim::{clip_grad_norm, learning_rate, sample_eval_pos, AdamState, AdamW};
 use crate::params::{init_params, Init};
@@ -90,6 +91,7 @@ pub fn batch_loss(
 ) -> f64 {
     let t = batch.seq_len;
     let scale = 1.0 / (batch.size * (t - pos) * batch.features) as f32;
+    let p = &net.prepare(p);
     match grad {
         None => (0..batch.size)
             .into_par_iter()
@@ -145,7 +147,8 @@ impl Trainer {
     /// A fresh run.
     pub fn new(config: TrainConfig) -> Result<Self, TrainError> {
         let mc = config.model.to_config(&config.prior)?;
-        let net = Network::new(mc);
+        let mut net = Network::new(mc);
+        net.matmul = config.matmul.path()?;
         let params = init_params(&net, Init::Reference, config.seed);
         let adam = AdamState::new(net.n_params);
         let val_batch = config.validation_batch(mc.target);
@@ -160,10 +163,13 @@ impl Trainer {
         })
     }
 
-    /// Validation loss on the fixed held-out prior batch.
+    /// Validation loss on the fixed held-out prior batch, with f32 products whatever the
+    /// training path, so that pieces of a run on different machines plot one curve.
     pub fn validation_loss(&self) -> f64 {
         let pos = validation_eval_pos(self.config.prior.seq_len);
-        batch_loss(&self.net, &self.params, &self.val_batch, pos, None)
+        let mut net = self.net.clone();
+        net.matmul = MatmulPath::F32;
+        batch_loss(&net, &self.params, &self.val_batch, pos, None)
     }
 
     /// One optimiser step; returns its history row. A non-finite loss or gradient is an

@@ -113,8 +113,14 @@ pub fn run(
     let start_step = t.step;
     let stop_at = max_steps_now.map_or(total, |m| (start_step + m).min(total));
     note(&format!(
-        "training {} parameters, batch {} x {}, steps {}..{} of {}\n",
-        t.net.n_params, t.config.batch_size, t.config.prior.seq_len, start_step, stop_at, total
+        "training {} parameters, batch {} x {}, steps {}..{} of {}, matmul {}\n",
+        t.net.n_params,
+        t.config.batch_size,
+        t.config.prior.seq_len,
+        start_step,
+        stop_at,
+        total,
+        t.net.matmul.describe()
     ));
     let started = Instant::now();
     retain_freed_memory();

@@ -176,7 +176,9 @@ pub(super) mod amx {
             assert!(op.kp.is_multiple_of(K_STEP) && op.a.len() >= BLOCK * op.kp);
             assert!(op.b0.len() >= op.kp * PANEL && op.b1.len() >= op.kp * PANEL);
             assert!(ldc >= BLOCK && c.len() >= (BLOCK - 1) * ldc + BLOCK);
-            assert!(op.k_begin.is_multiple_of(K_STEP) && op.k_begin <= op.k_end && op.k_end <= op.kp);
+            assert!(
+                op.k_begin.is_multiple_of(K_STEP) && op.k_begin <= op.k_end && op.k_end <= op.kp
+            );
             let a0 = op.a.as_ptr();
             let row_bytes = op.kp * 2;
             let o = c.as_mut_ptr();

@@ -134,12 +134,16 @@ pub fn batch_loss(
 
 /// Keeps freed memory in the process (glibc): without this, every step's activation
 /// buffers are fresh mappings that the kernel zeroes, a third of a paper-size step.
+/// One arena for all threads, because the worker threads' own arenas are heaps of at
+/// most 64 MB that glibc unmaps when they empty, whatever the thresholds say: with them a
+/// paper-size bf16 step spent a tenth of its time in page faults.
 pub fn retain_freed_memory() {
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
     // SAFETY: mallopt only changes allocator thresholds; any value is valid to pass.
     unsafe {
         libc::mallopt(libc::M_MMAP_THRESHOLD, 1 << 30);
         libc::mallopt(libc::M_TRIM_THRESHOLD, i32::MAX);
+        libc::mallopt(libc::M_ARENA_MAX, 1);
     }
 }
 

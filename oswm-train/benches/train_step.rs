@@ -68,13 +68,13 @@ fn main() {
             }
             let mut net = Network::new(cfg.model.to_config(&cfg.prior).unwrap());
             net.matmul = path;
-            let median = step_seconds(&net, &cfg, if name == "paper" { 3 } else { 5 });
+            let (median, min) = step_seconds(&net, &cfg, if name == "paper" { 5 } else { 9 });
             let vs_f32 = f32_time.map_or(String::new(), |t: f64| {
                 format!(", {:.2}x our f32", t / median)
             });
             f32_time.get_or_insert(median);
             println!(
-                "train step {name:<8} {:<18} {} params, batch {} x {}: {median:.2} s (PyTorch {pytorch} s: {:.2}x its speed{vs_f32})",
+                "train step {name:<8} {:<18} {} params, batch {} x {}: median {median:.2} s, min {min:.2} s (PyTorch {pytorch} s: {:.2}x its speed{vs_f32})",
                 path.describe(),
                 net.n_params,
                 cfg.batch_size,
@@ -127,8 +127,9 @@ fn matmul_rates() {
     }
 }
 
-/// Median seconds of `reps` steps after one warm-up step, at eval position 800.
-fn step_seconds(net: &Network, cfg: &TrainConfig, reps: usize) -> f64 {
+/// Median and minimum seconds of `reps` steps after one warm-up step, at eval position
+/// 800 (the minimum is the figure least disturbed by other work on a shared machine).
+fn step_seconds(net: &Network, cfg: &TrainConfig, reps: usize) -> (f64, f64) {
     let mut params = init_params(net, Init::Reference, 0);
     let mut adam = AdamState::new(net.n_params);
     let mut grad = Gradients::default();
@@ -152,5 +153,5 @@ fn step_seconds(net: &Network, cfg: &TrainConfig, reps: usize) -> f64 {
         }
     }
     times.sort_by(f64::total_cmp);
-    times[times.len() / 2]
+    (times[times.len() / 2], times[0])
 }

@@ -15,7 +15,7 @@
 //! Every matrix product runs on [`Network::matmul`]'s path: f32, or bf16 inputs with f32
 //! accumulation (parameters, gradients and optimiser state stay f32 either way).
 
-use crate::matmul::{m, mt, MatmulPath, Rhs};
+use crate::matmul::{m, mt, MatmulPath, Rhs, View};
 use oswm_infer::config::{Activation, BranchConfig, ModelConfig, TensorSpec};
 use oswm_infer::kernels::sigmoid;
 use rayon::prelude::*;
@@ -92,34 +92,102 @@ pub struct Network {
 /// What the forward pass keeps of one branch for the backward pass.
 #[derive(Debug, Clone, Default)]
 struct BranchCache {
+    /// `[rows, width]`: the input Linear's output (the residual of every hidden block).
     r: Vec<f32>,
+    /// Per hidden block, `[rows, width]`: its Linear's output before the activation.
     pre: Vec<Vec<f32>>,
+    /// The input of each hidden block and of the output Linear, `[rows, width]` each.
     hs: Vec<Vec<f32>>,
 }
 
 #[derive(Debug, Clone, Default)]
 struct LayerCache {
+    /// `[t, e]`: the layer's input.
     h_in: Vec<f32>,
+    /// `[t, 3e]`: Q | K | V, heads side by side.
     qkv: Vec<f32>,
     /// `[nhead, t]`: log-sum-exp of each query row's scaled scores.
     lse: Vec<f32>,
+    /// `[t, e]`: attention output, heads side by side.
     attn: Vec<f32>,
+    /// `[t, e]`: after the first LayerNorm.
     h1: Vec<f32>,
+    /// `[t, e]` and `[t]`: the first LayerNorm's normalised input and 1 / std.
     xhat1: Vec<f32>,
     rstd1: Vec<f32>,
+    /// `[t, nhid]`: feed-forward pre-activation and GELU output.
     f: Vec<f32>,
     g: Vec<f32>,
+    /// `[t, e]` and `[t]`: the second LayerNorm's.
     xhat2: Vec<f32>,
     rstd2: Vec<f32>,
 }
 
-/// Everything the backward pass of one sequence needs.
+/// One sequence's buffers, forward and backward: allocated by a worker thread's first
+/// sequence, grown when a longer one comes, then reused (llm.c style), so that a step
+/// allocates no activations. Shapes in units of the sequence's `t` tokens, `pos` context
+/// tokens and the model's sizes; each buffer is resized to its shape before use, and
+/// zeroed only where it is accumulated into or written in part.
 #[derive(Debug, Clone, Default)]
-pub struct SequenceCache {
+pub struct Workspace {
     enc: [BranchCache; 4],
     layers: Vec<LayerCache>,
     dec: [BranchCache; 2],
-    h_final: Vec<f32>,
+    /// `[t, e]`: the residual stream; after the forward pass, the decoders' input.
+    h: Vec<f32>,
+    /// `[t - pos, f]`: the predictions.
+    out: Vec<f32>,
+    /// `[t - pos, f]`: the loss gradient of the predictions.
+    dout: Vec<f32>,
+    /// `[tile, pos]`: one query tile's scores, then probabilities.
+    scores: Vec<f32>,
+    /// `[tile, pos]`: their gradient.
+    dscores: Vec<f32>,
+    /// `[t, e]`: a sublayer's output before its residual add.
+    tmp: Vec<f32>,
+    /// `[t, e]`: the gradient of the residual stream.
+    dh: Vec<f32>,
+    /// `[t, nhid]`: the gradient of the GELU output.
+    dg: Vec<f32>,
+    /// `[t, e]`: the gradient of the attention output.
+    dattn: Vec<f32>,
+    /// `[t, 3e]`: the gradient of Q | K | V.
+    dqkv: Vec<f32>,
+    branch: BranchScratch,
+}
+
+/// A branch's backward scratch, `[rows, width]` each.
+#[derive(Debug, Clone, Default)]
+struct BranchScratch {
+    dh: Vec<f32>,
+    dr: Vec<f32>,
+    dpre: Vec<f32>,
+}
+
+/// `buf` as `n` values, keeping what it holds (the caller overwrites all `n`): it grows
+/// only when a longer sequence than any before comes.
+fn sized(buf: &mut Vec<f32>, n: usize) -> &mut [f32] {
+    buf.resize(n, 0.0);
+    buf
+}
+
+/// `buf` as `n` zeros, for buffers accumulated into or written in part.
+fn zeroed(buf: &mut Vec<f32>, n: usize) -> &mut [f32] {
+    buf.clear();
+    buf.resize(n, 0.0);
+    buf
+}
+
+/// A sequence's token counts: `t` tokens, the first `pos` of them the context.
+#[derive(Debug, Clone, Copy)]
+struct Tokens {
+    t: usize,
+    pos: usize,
+}
+
+thread_local! {
+    /// The workspace of this thread's sequences ([`Network::sequence_loss`]).
+    static WORKSPACE: std::cell::RefCell<Workspace> = std::cell::RefCell::default();
 }
 
 fn act_fwd(act: Activation, v: &mut [f32]) {
@@ -154,11 +222,10 @@ fn act_bwd(act: Activation, pre: &[f32], d: &mut [f32]) {
     }
 }
 
-fn lin_fwd(w: &Prepared, l: &Lin, x: &[f32], ldx: usize, rows: usize, y: &mut [f32], ldy: usize) {
-    let p = w.p;
-    w.mm.matmul_rhs(y, ldy, m(x, ldx), &w.fwd[l.id], rows, false);
+fn lin_fwd(w: &Prepared, l: &Lin, x: View, rows: usize, y: &mut [f32], ldy: usize) {
+    w.mm.matmul_rhs(y, ldy, x, &w.fwd[l.id], rows, false);
     if let Some(b) = l.b {
-        let bias = &p[b..b + l.out];
+        let bias = &w.p[b..b + l.out];
         for r in 0..rows {
             for (v, bb) in y[r * ldy..r * ldy + l.out].iter_mut().zip(bias) {
                 *v += bb;
@@ -167,120 +234,99 @@ fn lin_fwd(w: &Prepared, l: &Lin, x: &[f32], ldx: usize, rows: usize, y: &mut [f
     }
 }
 
-/// Accumulates the weight and bias gradients of a Linear and, if asked, writes (or adds
-/// into) the input gradient.
+/// Accumulates the weight and bias gradients of a Linear (input `x`, output gradient
+/// `dy`) and, if asked, writes (or adds into) the input gradient.
 fn lin_bwd(
     w: &Prepared,
     g: &mut [f32],
     l: &Lin,
-    x: &[f32],
-    ldx: usize,
+    x: View,
     rows: usize,
-    dy: &[f32],
-    ldy: usize,
+    dy: View,
     dx: Option<(&mut [f32], usize, bool)>,
 ) {
-    w.mm.matmul(
-        &mut g[l.w..l.w + l.out * l.inp],
-        l.inp,
-        mt(dy, ldy),
-        m(x, ldx),
-        l.out,
-        l.inp,
-        rows,
-        true,
-    );
+    let dy_t = View { t: true, ..dy };
+    let gw = &mut g[l.w..l.w + l.out * l.inp];
+    w.mm.matmul(gw, l.inp, dy_t, x, l.out, l.inp, rows, true);
     if let Some(b) = l.b {
         let gb = &mut g[b..b + l.out];
         for r in 0..rows {
-            for (v, d) in gb.iter_mut().zip(&dy[r * ldy..r * ldy + l.out]) {
+            for (v, d) in gb.iter_mut().zip(&dy.data[r * dy.ld..r * dy.ld + l.out]) {
                 *v += d;
             }
         }
     }
     if let Some((dx, lddx, acc)) = dx {
-        w.mm.matmul_rhs(dx, lddx, m(dy, ldy), &w.bwd[l.id], rows, acc);
+        w.mm.matmul_rhs(dx, lddx, dy, &w.bwd[l.id], rows, acc);
     }
 }
 
 fn branch_fwd(
     p: &Prepared,
     br: &BranchIx,
-    x: &[f32],
-    ldx: usize,
+    x: View,
     rows: usize,
-    y: &mut [f32],
-    ldy: usize,
-) -> BranchCache {
+    (y, ldy): (&mut [f32], usize),
+    c: &mut BranchCache,
+) {
     let w = br.input.out;
-    let mut r = vec![0.0; rows * w];
-    lin_fwd(p, &br.input, x, ldx, rows, &mut r, w);
-    let mut h = r.clone();
-    act_fwd(br.act, &mut h);
-    let mut hs = vec![h];
-    let mut pres = Vec::with_capacity(br.hidden.len());
-    for lin in &br.hidden {
-        let mut pre = vec![0.0; rows * w];
-        lin_fwd(p, lin, hs.last().unwrap(), w, rows, &mut pre, w);
-        let mut h = pre.clone();
-        act_fwd(br.act, &mut h);
+    let BranchCache { r, pre, hs } = c;
+    pre.resize_with(br.hidden.len(), Vec::new);
+    hs.resize_with(br.hidden.len() + 1, Vec::new);
+    let r = sized(r, rows * w);
+    lin_fwd(p, &br.input, x, rows, r, w);
+    let h0 = sized(&mut hs[0], rows * w);
+    h0.copy_from_slice(r);
+    act_fwd(br.act, h0);
+    for (i, lin) in br.hidden.iter().enumerate() {
+        let (done, next) = hs.split_at_mut(i + 1);
+        let pre = sized(&mut pre[i], rows * w);
+        lin_fwd(p, lin, m(&done[i], w), rows, pre, w);
+        let h = sized(&mut next[0], rows * w);
+        h.copy_from_slice(pre);
+        act_fwd(br.act, h);
         if br.residual {
-            h.iter_mut().zip(&r).for_each(|(a, b)| *a += b);
+            h.iter_mut().zip(r.iter()).for_each(|(a, b)| *a += b);
         }
-        pres.push(pre);
-        hs.push(h);
     }
-    lin_fwd(p, &br.output, hs.last().unwrap(), w, rows, y, ldy);
-    BranchCache { r, pre: pres, hs }
+    lin_fwd(p, &br.output, m(&hs[br.hidden.len()], w), rows, y, ldy);
 }
 
 fn branch_bwd(
     p: &Prepared,
     g: &mut [f32],
-    br: &BranchIx,
-    c: &BranchCache,
-    x: &[f32],
-    ldx: usize,
+    (br, c): (&BranchIx, &BranchCache),
+    x: View,
     rows: usize,
-    dy: &[f32],
-    ldy: usize,
+    dy: View,
     dx: Option<(&mut [f32], usize, bool)>,
+    s: &mut BranchScratch,
 ) {
     let w = br.input.out;
-    let mut dh = vec![0.0; rows * w];
-    lin_bwd(
-        p,
-        g,
-        &br.output,
-        c.hs.last().unwrap(),
-        w,
-        rows,
-        dy,
-        ldy,
-        Some((&mut dh, w, false)),
-    );
-    let mut dr = vec![0.0; rows * w];
+    let dh = sized(&mut s.dh, rows * w);
+    let last = &c.hs[br.hidden.len()];
+    lin_bwd(p, g, &br.output, m(last, w), rows, dy, Some((dh, w, false)));
+    let dr = zeroed(&mut s.dr, rows * w);
     for (i, lin) in br.hidden.iter().enumerate().rev() {
         if br.residual {
-            dr.iter_mut().zip(&dh).for_each(|(a, b)| *a += b);
+            dr.iter_mut().zip(dh.iter()).for_each(|(a, b)| *a += b);
         }
-        let mut dpre = dh.clone();
-        act_bwd(br.act, &c.pre[i], &mut dpre);
+        let dpre = sized(&mut s.dpre, rows * w);
+        dpre.copy_from_slice(dh);
+        act_bwd(br.act, &c.pre[i], dpre);
         lin_bwd(
             p,
             g,
             lin,
-            &c.hs[i],
-            w,
+            m(&c.hs[i], w),
             rows,
-            &dpre,
-            w,
-            Some((&mut dh, w, false)),
+            m(dpre, w),
+            Some((dh, w, false)),
         );
     }
-    act_bwd(br.act, &c.r, &mut dh);
-    dr.iter_mut().zip(&dh).for_each(|(a, b)| *a += b);
-    lin_bwd(p, g, &br.input, x, ldx, rows, &dr, w, dx);
+    act_bwd(br.act, &c.r, dh);
+    dr.iter_mut().zip(dh.iter()).for_each(|(a, b)| *a += b);
+    lin_bwd(p, g, &br.input, x, rows, m(dr, w), dx);
 }
 
 /// LayerNorm forward in place over rows of `e`; keeps `xhat` and `rstd`.
@@ -473,89 +519,89 @@ impl Network {
         &params[self.offsets[i]..self.offsets[i] + self.layout[i].numel()]
     }
 
-    /// Forward pass of one sequence: `x`, `y` are `[t, features]`, normalised; tokens
-    /// `0..pos` are the context. Returns the predictions of the query tokens
-    /// (`[t - pos, features]`) and the cache for [`Network::backward`].
-    pub fn forward(
+    /// Forward pass of one sequence into `ws`: `x`, `y` are `[t, features]`, normalised;
+    /// tokens `0..pos` are the context. Returns the predictions of the query tokens
+    /// (`[t - pos, features]`); `ws` keeps what the backward pass needs.
+    pub fn forward<'w>(
         &self,
         p: &Prepared,
-        x: &[f32],
-        y: &[f32],
+        (x, y): (&[f32], &[f32]),
         t: usize,
         pos: usize,
-    ) -> (Vec<f32>, SequenceCache) {
+        ws: &'w mut Workspace,
+    ) -> &'w [f32] {
         let c = &self.config;
-        let (f, e, q, ms) = (c.features(), c.emsize, c.quarter(), c.max_state_dims);
-        let mut h = vec![0.0; t * e];
-        let enc = [
-            branch_fwd(p, &self.encoders[0], x, f, t, &mut h, e),
-            branch_fwd(p, &self.encoders[1], &x[ms..], f, t, &mut h[q..], e),
-            branch_fwd(p, &self.encoders[2], y, f, pos, &mut h[2 * q..], e),
-            branch_fwd(
-                p,
-                &self.encoders[3],
-                &y[c.reward_feature()..],
-                f,
-                pos,
-                &mut h[3 * q..],
-                e,
-            ),
-        ];
-        let mut layers = Vec::with_capacity(self.layers.len());
-        for l in &self.layers {
-            layers.push(self.layer_fwd(p, l, &mut h, t, pos));
+        let (f, e, q, ms, rf) = (
+            c.features(),
+            c.emsize,
+            c.quarter(),
+            c.max_state_dims,
+            c.reward_feature(),
+        );
+        let tok = Tokens { t, pos };
+        // Query tokens have no y encoding: those quarters of h stay zero.
+        let h = zeroed(&mut ws.h, t * e);
+        let [e0, e1, e2, e3] = &mut ws.enc;
+        branch_fwd(p, &self.encoders[0], m(x, f), t, (h, e), e0);
+        branch_fwd(
+            p,
+            &self.encoders[1],
+            m(&x[ms..], f),
+            t,
+            (&mut h[q..], e),
+            e1,
+        );
+        branch_fwd(p, &self.encoders[2], m(y, f), pos, (&mut h[2 * q..], e), e2);
+        branch_fwd(
+            p,
+            &self.encoders[3],
+            m(&y[rf..], f),
+            pos,
+            (&mut h[3 * q..], e),
+            e3,
+        );
+        ws.layers
+            .resize_with(self.layers.len(), LayerCache::default);
+        for (l, lc) in self.layers.iter().zip(&mut ws.layers) {
+            self.layer_fwd(p, l, lc, h, tok, (&mut ws.scores, &mut ws.tmp));
         }
         let nq = t - pos;
-        let mut out = vec![0.0; nq * f];
-        let hq = &h[pos * e..];
-        let dec = [
-            branch_fwd(p, &self.decoders[0], hq, e, nq, &mut out, f),
-            branch_fwd(
-                p,
-                &self.decoders[1],
-                hq,
-                e,
-                nq,
-                &mut out[c.reward_feature()..],
-                f,
-            ),
-        ];
-        (
-            out,
-            SequenceCache {
-                enc,
-                layers,
-                dec,
-                h_final: h,
-            },
-        )
+        // The columns of the action slots are predicted by neither decoder: zero.
+        let out = zeroed(&mut ws.out, nq * f);
+        let hq = m(&h[pos * e..], e);
+        let [d0, d1] = &mut ws.dec;
+        branch_fwd(p, &self.decoders[0], hq, nq, (out, f), d0);
+        branch_fwd(p, &self.decoders[1], hq, nq, (&mut out[rf..], f), d1);
+        &ws.out
     }
 
     fn layer_fwd(
         &self,
         w: &Prepared,
         l: &LayerIx,
+        lc: &mut LayerCache,
         h: &mut [f32],
-        t: usize,
-        pos: usize,
-    ) -> LayerCache {
+        Tokens { t, pos }: Tokens,
+        (scores, tmp): (&mut Vec<f32>, &mut Vec<f32>),
+    ) {
         let c = &self.config;
-        let (e, nh, d) = (c.emsize, c.nhead, c.head_dim());
+        let (e, nh, d, nf) = (c.emsize, c.nhead, c.head_dim(), c.nhid);
         let scale = 1.0 / (d as f32).sqrt();
         let p = w.p;
-        let h_in = h.to_vec();
-        let mut qkv = vec![0.0; t * 3 * e]; // [t, 3e]: Q | K | V, heads side by side
-        lin_fwd(w, &l.in_proj, h, e, t, &mut qkv, 3 * e);
-        let mut lse = vec![0.0; nh * t]; // [nh, t]
-        let mut attn = vec![0.0; t * e]; // [t, e]
-        let mut s = vec![0.0; self.query_tile.min(t) * pos]; // [tile, pos]
+        sized(&mut lc.h_in, t * e).copy_from_slice(h);
+        let qkv = sized(&mut lc.qkv, t * 3 * e);
+        lin_fwd(w, &l.in_proj, m(h, e), t, qkv, 3 * e);
+        let lse = sized(&mut lc.lse, nh * t);
+        let attn = sized(&mut lc.attn, t * e);
+        let tile = self.query_tile.min(t);
+        let s_all = sized(scores, tile * pos);
         for hd in 0..nh {
             // Each tile multiplies the same keys and values: prepared once per head.
             let keys_t = w.mm.rhs(mt(&qkv[e + hd * d..], 3 * e), d, pos); // K^T [d, pos]
             let values = w.mm.rhs(m(&qkv[2 * e + hd * d..], 3 * e), pos, d); // V [pos, d]
-            for r0 in (0..t).step_by(self.query_tile) {
-                let rows = self.query_tile.min(t - r0);
-                let s = &mut s[..rows * pos];
+            for r0 in (0..t).step_by(tile) {
+                let rows = tile.min(t - r0);
+                let s = &mut s_all[..rows * pos];
                 let q = &qkv[r0 * 3 * e + hd * d..];
                 w.mm.matmul_rhs(s, pos, m(q, 3 * e), &keys_t, rows, false);
                 let lse = &mut lse[hd * t + r0..hd * t + r0 + rows];
@@ -570,131 +616,91 @@ impl Network {
                 );
             }
         }
-        let mut tmp = vec![0.0; t * e];
-        lin_fwd(w, &l.out_proj, &attn, e, t, &mut tmp, e);
-        h.iter_mut().zip(&tmp).for_each(|(a, b)| *a += b);
-        let mut xhat1 = vec![0.0; t * e];
-        let mut rstd1 = vec![0.0; t];
-        ln_fwd(p, l.norm1, h, e, c.layer_norm_eps, &mut xhat1, &mut rstd1);
-        let h1 = h.to_vec();
-        let nf = c.nhid;
-        let mut fpre = vec![0.0; t * nf];
-        lin_fwd(w, &l.linear1, h, e, t, &mut fpre, nf);
-        let mut g = vec![0.0; t * nf];
-        crate::simd::gelu_into(&fpre, &mut g);
-        lin_fwd(w, &l.linear2, &g, nf, t, &mut tmp, e);
-        h.iter_mut().zip(&tmp).for_each(|(a, b)| *a += b);
-        let mut xhat2 = vec![0.0; t * e];
-        let mut rstd2 = vec![0.0; t];
-        ln_fwd(p, l.norm2, h, e, c.layer_norm_eps, &mut xhat2, &mut rstd2);
-        LayerCache {
-            h_in,
-            qkv,
-            lse,
-            attn,
-            h1,
-            xhat1,
-            rstd1,
-            f: fpre,
-            g,
-            xhat2,
-            rstd2,
-        }
+        let tmp = sized(tmp, t * e);
+        lin_fwd(w, &l.out_proj, m(attn, e), t, tmp, e);
+        h.iter_mut().zip(tmp.iter()).for_each(|(a, b)| *a += b);
+        let (xhat1, rstd1) = (sized(&mut lc.xhat1, t * e), sized(&mut lc.rstd1, t));
+        ln_fwd(p, l.norm1, h, e, c.layer_norm_eps, xhat1, rstd1);
+        sized(&mut lc.h1, t * e).copy_from_slice(h);
+        let fpre = sized(&mut lc.f, t * nf);
+        lin_fwd(w, &l.linear1, m(h, e), t, fpre, nf);
+        let g = sized(&mut lc.g, t * nf);
+        crate::simd::gelu_into(fpre, g);
+        lin_fwd(w, &l.linear2, m(g, nf), t, tmp, e);
+        h.iter_mut().zip(tmp.iter()).for_each(|(a, b)| *a += b);
+        let (xhat2, rstd2) = (sized(&mut lc.xhat2, t * e), sized(&mut lc.rstd2, t));
+        ln_fwd(p, l.norm2, h, e, c.layer_norm_eps, xhat2, rstd2);
     }
 
-    /// Backward pass of one sequence: accumulates into `grad` the gradient of
-    /// `sum(dout * out)`, where `dout` is the gradient of the loss w.r.t. the predictions.
-    pub fn backward(
+    /// Backward pass of the sequence whose forward pass `ws` holds: accumulates into
+    /// `grad` the gradient of `sum(ws.dout * out)`.
+    fn backward(
         &self,
         p: &Prepared,
         grad: &mut [f32],
-        x: &[f32],
-        y: &[f32],
-        t: usize,
-        pos: usize,
-        cache: &SequenceCache,
-        dout: &[f32],
+        (x, y): (&[f32], &[f32]),
+        tok: Tokens,
+        ws: &mut Workspace,
     ) {
         let c = &self.config;
-        let (f, e, q, ms) = (c.features(), c.emsize, c.quarter(), c.max_state_dims);
+        let (f, e, q, ms, rf) = (
+            c.features(),
+            c.emsize,
+            c.quarter(),
+            c.max_state_dims,
+            c.reward_feature(),
+        );
+        let Tokens { t, pos } = tok;
         let nq = t - pos;
-        let mut dh = vec![0.0; t * e];
-        let hq = &cache.h_final[pos * e..];
-        let rf = c.reward_feature();
+        // The decoders read the query rows only: the context rows of dh start at zero.
+        let dh = zeroed(&mut ws.dh, t * e);
+        let hq = m(&ws.h[pos * e..], e);
+        let dout = &ws.dout[..nq * f];
+        let s = &mut ws.branch;
+        let dq = &mut dh[pos * e..];
         branch_bwd(
             p,
             grad,
-            &self.decoders[0],
-            &cache.dec[0],
+            (&self.decoders[0], &ws.dec[0]),
             hq,
-            e,
             nq,
-            dout,
-            f,
-            Some((&mut dh[pos * e..], e, false)),
+            m(dout, f),
+            Some((&mut *dq, e, false)),
+            s,
         );
         branch_bwd(
             p,
             grad,
-            &self.decoders[1],
-            &cache.dec[1],
+            (&self.decoders[1], &ws.dec[1]),
             hq,
-            e,
             nq,
-            &dout[rf..],
-            f,
-            Some((&mut dh[pos * e..], e, true)),
+            m(&dout[rf..], f),
+            Some((dq, e, true)),
+            s,
         );
-        for (l, lc) in self.layers.iter().zip(&cache.layers).rev() {
-            self.layer_bwd(p, grad, l, lc, &mut dh, t, pos);
+        for (l, lc) in self.layers.iter().zip(&ws.layers).rev() {
+            let scratch = LayerScratch {
+                dg: &mut ws.dg,
+                dattn: &mut ws.dattn,
+                dqkv: &mut ws.dqkv,
+                prob: &mut ws.scores,
+                ds: &mut ws.dscores,
+            };
+            self.layer_bwd(p, grad, (l, lc), dh, tok, scratch);
         }
+        let enc = |i: usize| (&self.encoders[i], &ws.enc[i]);
+        branch_bwd(p, grad, enc(0), m(x, f), t, m(dh, e), None, s);
+        branch_bwd(p, grad, enc(1), m(&x[ms..], f), t, m(&dh[q..], e), None, s);
+        branch_bwd(p, grad, enc(2), m(y, f), pos, m(&dh[2 * q..], e), None, s);
         branch_bwd(
             p,
             grad,
-            &self.encoders[0],
-            &cache.enc[0],
-            x,
-            f,
-            t,
-            &dh,
-            e,
-            None,
-        );
-        branch_bwd(
-            p,
-            grad,
-            &self.encoders[1],
-            &cache.enc[1],
-            &x[ms..],
-            f,
-            t,
-            &dh[q..],
-            e,
-            None,
-        );
-        branch_bwd(
-            p,
-            grad,
-            &self.encoders[2],
-            &cache.enc[2],
-            y,
-            f,
+            enc(3),
+            m(&y[rf..], f),
             pos,
-            &dh[2 * q..],
-            e,
+            m(&dh[3 * q..], e),
             None,
-        );
-        branch_bwd(
-            p,
-            grad,
-            &self.encoders[3],
-            &cache.enc[3],
-            &y[rf..],
-            f,
-            pos,
-            &dh[3 * q..],
-            e,
-            None,
+            s,
         );
     }
 
@@ -702,11 +708,10 @@ impl Network {
         &self,
         w: &Prepared,
         g: &mut [f32],
-        l: &LayerIx,
-        lc: &LayerCache,
+        (l, lc): (&LayerIx, &LayerCache),
         dh: &mut [f32],
-        t: usize,
-        pos: usize,
+        Tokens { t, pos }: Tokens,
+        s: LayerScratch,
     ) {
         let c = &self.config;
         let (e, nh, d, nf) = (c.emsize, c.nhead, c.head_dim(), c.nhid);
@@ -714,47 +719,51 @@ impl Network {
         let p = w.p;
         // dh: gradient w.r.t. the layer output; becomes the gradient w.r.t. z2 = h1 + ffn.
         ln_bwd(p, g, l.norm2, dh, e, &lc.xhat2, &lc.rstd2);
-        let mut dg = vec![0.0; t * nf];
+        let dg = sized(s.dg, t * nf);
         lin_bwd(
             w,
             g,
             &l.linear2,
-            &lc.g,
-            nf,
+            m(&lc.g, nf),
             t,
-            dh,
-            e,
-            Some((&mut dg, nf, false)),
+            m(dh, e),
+            Some((dg, nf, false)),
         );
-        act_bwd(Activation::Gelu, &lc.f, &mut dg);
+        act_bwd(Activation::Gelu, &lc.f, dg);
         // d h1 = d z2 (residual) + linear1's input gradient.
-        lin_bwd(w, g, &l.linear1, &lc.h1, e, t, &dg, nf, Some((dh, e, true)));
+        lin_bwd(
+            w,
+            g,
+            &l.linear1,
+            m(&lc.h1, e),
+            t,
+            m(dg, nf),
+            Some((dh, e, true)),
+        );
         ln_bwd(p, g, l.norm1, dh, e, &lc.xhat1, &lc.rstd1);
         // dh is now d z1 = d h_in (residual) = d proj.
-        let mut dattn = vec![0.0; t * e];
+        let dattn = sized(s.dattn, t * e);
         lin_bwd(
             w,
             g,
             &l.out_proj,
-            &lc.attn,
-            e,
+            m(&lc.attn, e),
             t,
-            dh,
-            e,
-            Some((&mut dattn, e, false)),
+            m(dh, e),
+            Some((dattn, e, false)),
         );
-        let mut dqkv = vec![0.0; t * 3 * e]; // [t, 3e]
+        // K and V of query rows get no gradient; the tiles write the rest.
+        let dqkv = zeroed(s.dqkv, t * 3 * e);
         let tile = self.query_tile.min(t);
-        let mut prob = vec![0.0; tile * pos]; // [tile, pos]
-        let mut ds = vec![0.0; tile * pos]; // [tile, pos]
+        let (prob_all, ds_all) = (sized(s.prob, tile * pos), sized(s.ds, tile * pos));
         for hd in 0..nh {
             let (qh, kh, vh) = (hd * d, e + hd * d, 2 * e + hd * d);
             let keys_t = w.mm.rhs(mt(&lc.qkv[kh..], 3 * e), d, pos); // K^T [d, pos]
             let values_t = w.mm.rhs(mt(&lc.qkv[vh..], 3 * e), d, pos); // V^T [d, pos]
             let keys = w.mm.rhs(m(&lc.qkv[kh..], 3 * e), pos, d); // K [pos, d]
-            for r0 in (0..t).step_by(self.query_tile) {
-                let rows = self.query_tile.min(t - r0);
-                let (prob, ds) = (&mut prob[..rows * pos], &mut ds[..rows * pos]);
+            for r0 in (0..t).step_by(tile) {
+                let rows = tile.min(t - r0);
+                let (prob, ds) = (&mut prob_all[..rows * pos], &mut ds_all[..rows * pos]);
                 let q = &lc.qkv[r0 * 3 * e + qh..];
                 let dout = &dattn[r0 * e + hd * d..];
                 let first = r0 == 0;
@@ -802,44 +811,58 @@ impl Network {
             w,
             g,
             &l.in_proj,
-            &lc.h_in,
-            e,
+            m(&lc.h_in, e),
             t,
-            &dqkv,
-            3 * e,
+            m(dqkv, 3 * e),
             Some((dh, e, true)),
         );
     }
 }
 
+/// A layer's backward scratch, borrowed from the [`Workspace`].
+struct LayerScratch<'a> {
+    /// `[t, nhid]`
+    dg: &'a mut Vec<f32>,
+    /// `[t, e]`
+    dattn: &'a mut Vec<f32>,
+    /// `[t, 3e]`
+    dqkv: &'a mut Vec<f32>,
+    /// `[tile, pos]`
+    prob: &'a mut Vec<f32>,
+    /// `[tile, pos]`
+    ds: &'a mut Vec<f32>,
+}
+
 impl Network {
     /// Squared error of one sequence's query predictions against its normalised targets,
     /// times `scale`; with `grad`, also accumulates the gradient of that scaled loss.
-    /// A batch's MSE uses `scale = 1 / (batch * queries * features)`.
+    /// A batch's MSE uses `scale = 1 / (batch * queries * features)`. Runs in this
+    /// thread's [`Workspace`].
     pub fn sequence_loss(
         &self,
         p: &Prepared,
         grad: Option<&mut [f32]>,
-        x: &[f32],
-        y: &[f32],
+        (x, y): (&[f32], &[f32]),
         t: usize,
         pos: usize,
         scale: f32,
     ) -> f64 {
-        let f = self.config.features();
-        let (out, cache) = self.forward(p, x, y, t, pos);
-        let target = &y[pos * f..t * f];
-        let mut loss = 0.0f64;
-        let mut dout = vec![0.0; out.len()];
-        for ((d, o), y) in dout.iter_mut().zip(&out).zip(target) {
-            let r = o - y;
-            loss += (r as f64) * (r as f64);
-            *d = 2.0 * r * scale;
-        }
-        if let Some(g) = grad {
-            self.backward(p, g, x, y, t, pos, &cache, &dout);
-        }
-        loss * scale as f64
+        WORKSPACE.with_borrow_mut(|ws| {
+            let f = self.config.features();
+            self.forward(p, (x, y), t, pos, ws);
+            let target = &y[pos * f..t * f];
+            let mut loss = 0.0f64;
+            let dout = sized(&mut ws.dout, target.len());
+            for ((d, o), y) in dout.iter_mut().zip(&ws.out).zip(target) {
+                let r = o - y;
+                loss += (r as f64) * (r as f64);
+                *d = 2.0 * r * scale;
+            }
+            if let Some(g) = grad {
+                self.backward(p, g, (x, y), Tokens { t, pos }, ws);
+            }
+            loss * scale as f64
+        })
     }
 }
 
@@ -892,7 +915,8 @@ impl Network {
         let ys = oswm_infer::FeatureStats::from_rows(&y[..n * f], n, f);
         xs.normalise_rows(&mut x);
         ys.normalise_rows(&mut y[..n * f]);
-        let (out, _) = self.forward(&self.prepare(p), &x, &y, t, n);
+        let mut ws = Workspace::default();
+        let out = self.forward(&self.prepare(p), (&x, &y), t, n, &mut ws);
         let rf = cfg.reward_feature();
         let mut ns = vec![0.0; nq * ds];
         let mut r = vec![0.0; nq];

@@ -53,7 +53,7 @@ fn check_network(net: Network) {
     let y: Vec<f32> = (0..t * f).map(|_| rng.range_f32(-1.5, 1.5)).collect();
     let scale = 1.0;
     let mut g = vec![0.0; net.n_params];
-    net.sequence_loss(&net.prepare(&p), Some(&mut g), &x, &y, t, pos, scale);
+    net.sequence_loss(&net.prepare(&p), Some(&mut g), (&x, &y), t, pos, scale);
     let h = 1e-2f32;
     for (i, spec) in net.layout.iter().enumerate() {
         let off = net.offsets[i];
@@ -61,9 +61,9 @@ fn check_network(net: Network) {
         for j in off..off + spec.numel() {
             let mut pp = p.clone();
             pp[j] = p[j] + h;
-            let lp = net.sequence_loss(&net.prepare(&pp), None, &x, &y, t, pos, scale);
+            let lp = net.sequence_loss(&net.prepare(&pp), None, (&x, &y), t, pos, scale);
             pp[j] = p[j] - h;
-            let lm = net.sequence_loss(&net.prepare(&pp), None, &x, &y, t, pos, scale);
+            let lm = net.sequence_loss(&net.prepare(&pp), None, (&x, &y), t, pos, scale);
             let fd = (lp - lm) / (2.0 * h as f64);
             num += (fd - g[j] as f64).powi(2);
             den += (g[j] as f64).powi(2);
@@ -104,7 +104,7 @@ fn loss_and_gradient(net: &Network, t: usize, pos: usize) -> (f64, Vec<f32>) {
     let x: Vec<f32> = (0..t * f).map(|_| rng.range_f32(-1.5, 1.5)).collect();
     let y: Vec<f32> = (0..t * f).map(|_| rng.range_f32(-1.5, 1.5)).collect();
     let mut g = vec![0.0; net.n_params];
-    let loss = net.sequence_loss(&net.prepare(&p), Some(&mut g), &x, &y, t, pos, 1.0);
+    let loss = net.sequence_loss(&net.prepare(&p), Some(&mut g), (&x, &y), t, pos, 1.0);
     (loss, g)
 }
 
@@ -163,5 +163,27 @@ fn bf16_gradients_follow_the_f32_ones() {
                 den.sqrt()
             );
         }
+    }
+}
+
+#[test]
+fn a_reused_workspace_gives_what_a_fresh_one_gives() {
+    // Each thread keeps one workspace: a short sequence after a longer one, or a longer
+    // context after a shorter one, must not read what the earlier sequence left there.
+    let net = Network::new(tiny(Activation::Sigmoid));
+    let fresh = |t: usize, pos: usize| {
+        let net = net.clone();
+        std::thread::spawn(move || loss_and_gradient(&net, t, pos))
+            .join()
+            .unwrap()
+    };
+    for (t, pos) in [(9, 5), (40, 27), (40, 12), (9, 3)] {
+        let (l, g) = loss_and_gradient(&net, t, pos);
+        let (lf, gf) = fresh(t, pos);
+        assert_eq!(l.to_bits(), lf.to_bits(), "t {t} pos {pos}");
+        assert!(
+            g.iter().zip(&gf).all(|(a, b)| a.to_bits() == b.to_bits()),
+            "t {t} pos {pos}"
+        );
     }
 }

@@ -210,6 +210,24 @@ fn training_shapes_on_every_path() {
 }
 
 #[test]
+fn an_empty_depth_writes_zeros_or_leaves_c() {
+    for path in MatmulPath::ALL.into_iter().filter(|p| p.available()) {
+        for accumulate in [false, true] {
+            let s = Case {
+                m: 33,
+                n: 17,
+                k: 0,
+                a_t: false,
+                b_t: false,
+                pad: 1,
+                accumulate,
+            };
+            run(path, 3, s).unwrap();
+        }
+    }
+}
+
+#[test]
 fn this_machine_reports_its_paths() {
     // AMX implies AVX512-BF16 on every CPU that has it (Sapphire Rapids and later).
     if MatmulPath::AmxBf16.available() {

@@ -270,8 +270,9 @@ fn bf16_matmul(
         let kp = pa.depth();
         // AMX splits the depth into chunks of K_CHUNK so that a block of A stays in L1
         // across the columns; the other kernels and the edge blocks take it whole.
+        // (A depth of 0 still takes one pass, which writes the zeros or leaves C as is.)
         let chunks: Vec<usize> = match path {
-            MatmulPath::AmxBf16 => (0..kp).step_by(K_CHUNK).collect(),
+            MatmulPath::AmxBf16 if kp > 0 => (0..kp).step_by(K_CHUNK).collect(),
             _ => vec![0],
         };
         for &k0 in &chunks {

@@ -95,7 +95,7 @@ pub fn batch_loss(
     match grad {
         None => (0..batch.size)
             .into_par_iter()
-            .map(|b| net.sequence_loss(p, None, batch.x(b), batch.y(b), t, pos, scale))
+            .map(|b| net.sequence_loss(p, None, (batch.x(b), batch.y(b)), t, pos, scale))
             .collect::<Vec<f64>>()
             .iter()
             .sum(),
@@ -109,7 +109,7 @@ pub fn batch_loss(
                 .map(|(b, gb)| {
                     gb.clear();
                     gb.resize(n, 0.0);
-                    net.sequence_loss(p, Some(gb), batch.x(b), batch.y(b), t, pos, scale)
+                    net.sequence_loss(p, Some(gb), (batch.x(b), batch.y(b)), t, pos, scale)
                 })
                 .collect();
             g.total.resize(n, 0.0);

@@ -38,9 +38,7 @@ impl Net {
                 o,
                 m(&input, i),
                 mt(&self.w[l], i),
-                rows,
-                o,
-                i,
+                [rows, o, i],
                 false,
             );
             for r in 0..rows {
@@ -266,7 +264,7 @@ fn train_one(
                 let (i, o) = (dims[l], dims[l + 1]);
                 let input: &[f32] = if l == 0 { &xb } else { &acts[l - 1] };
                 let mut gw = vec![0.0; o * i];
-                matmul(&mut gw, i, mt(&d, o), m(input, i), o, i, rows, false);
+                matmul(&mut gw, i, mt(&d, o), m(input, i), [o, i, rows], false);
                 let mut gb = vec![0.0; o];
                 for r in 0..rows {
                     gb.iter_mut()
@@ -275,7 +273,7 @@ fn train_one(
                 }
                 if l > 0 {
                     let mut dx = vec![0.0; rows * i];
-                    matmul(&mut dx, i, m(&d, o), m(&net.w[l], i), rows, i, o, false);
+                    matmul(&mut dx, i, m(&d, o), m(&net.w[l], i), [rows, i, o], false);
                     for (v, a) in dx.iter_mut().zip(&acts[l - 1]) {
                         *v *= 1.0 - a * a;
                     }

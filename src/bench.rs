@@ -90,9 +90,7 @@ pub fn matmul_peak_flops() -> f64 {
             n,
             oswm_train::matmul::m(&a, n),
             oswm_train::matmul::m(&b, n),
-            n,
-            n,
-            n,
+            [n, n, n],
             false,
         );
     });

@@ -118,7 +118,7 @@ fn matmul_rates() {
             let reps = 20;
             let t = Instant::now();
             for _ in 0..reps {
-                path.matmul(&mut c, n, a, b, m, n, k, false);
+                path.matmul(&mut c, n, a, b, [m, n, k], false);
             }
             let gflops = 2.0 * (m * n * k * reps) as f64 / t.elapsed().as_secs_f64() / 1e9;
             line.push_str(&format!(" {} {gflops:.0} GFLOP/s;", path.describe()));

@@ -247,7 +247,7 @@ fn lin_bwd(
 ) {
     let dy_t = View { t: true, ..dy };
     let gw = &mut g[l.w..l.w + l.out * l.inp];
-    w.mm.matmul(gw, l.inp, dy_t, x, l.out, l.inp, rows, true);
+    w.mm.matmul(gw, l.inp, dy_t, x, [l.out, l.inp, rows], true);
     if let Some(b) = l.b {
         let gb = &mut g[b..b + l.out];
         for r in 0..rows {
@@ -296,8 +296,7 @@ fn branch_bwd(
     p: &Prepared,
     g: &mut [f32],
     (br, c): (&BranchIx, &BranchCache),
-    x: View,
-    rows: usize,
+    (x, rows): (View, usize),
     dy: View,
     dx: Option<(&mut [f32], usize, bool)>,
     s: &mut BranchScratch,
@@ -662,8 +661,7 @@ impl Network {
             p,
             grad,
             (&self.decoders[0], &ws.dec[0]),
-            hq,
-            nq,
+            (hq, nq),
             m(dout, f),
             Some((&mut *dq, e, false)),
             s,
@@ -672,8 +670,7 @@ impl Network {
             p,
             grad,
             (&self.decoders[1], &ws.dec[1]),
-            hq,
-            nq,
+            (hq, nq),
             m(&dout[rf..], f),
             Some((dq, e, true)),
             s,
@@ -689,15 +686,22 @@ impl Network {
             self.layer_bwd(p, grad, (l, lc), dh, tok, scratch);
         }
         let enc = |i: usize| (&self.encoders[i], &ws.enc[i]);
-        branch_bwd(p, grad, enc(0), m(x, f), t, m(dh, e), None, s);
-        branch_bwd(p, grad, enc(1), m(&x[ms..], f), t, m(&dh[q..], e), None, s);
-        branch_bwd(p, grad, enc(2), m(y, f), pos, m(&dh[2 * q..], e), None, s);
+        branch_bwd(p, grad, enc(0), (m(x, f), t), m(dh, e), None, s);
+        branch_bwd(
+            p,
+            grad,
+            enc(1),
+            (m(&x[ms..], f), t),
+            m(&dh[q..], e),
+            None,
+            s,
+        );
+        branch_bwd(p, grad, enc(2), (m(y, f), pos), m(&dh[2 * q..], e), None, s);
         branch_bwd(
             p,
             grad,
             enc(3),
-            m(&y[rf..], f),
-            pos,
+            (m(&y[rf..], f), pos),
             m(&dh[3 * q..], e),
             None,
             s,
@@ -779,9 +783,7 @@ impl Network {
                     3 * e,
                     mt(prob, pos),
                     m(dout, e),
-                    pos,
-                    d,
-                    rows,
+                    [pos, d, rows],
                     !first,
                 );
                 // dS = A * (dA - rowsum(dA * A)), times the score scale.
@@ -800,9 +802,7 @@ impl Network {
                     3 * e,
                     mt(ds, pos),
                     m(q, 3 * e),
-                    pos,
-                    d,
-                    rows,
+                    [pos, d, rows],
                     !first,
                 );
             }

@@ -95,9 +95,7 @@ fn run(path: MatmulPath, seed: u64, s: Case) -> Result<(), TestCaseError> {
             ld: ldb,
             t: s.b_t,
         },
-        s.m,
-        s.n,
-        s.k,
+        [s.m, s.n, s.k],
         s.accumulate,
     );
     let exact = reference(&c0, ldc, (&a, lda), (&b, ldb), s, false);

@@ -121,13 +121,11 @@ impl MatmulPath {
         ldc: usize,
         a: View,
         b: View,
-        mdim: usize,
-        ndim: usize,
-        kdim: usize,
+        [mdim, ndim, kdim]: [usize; 3],
         accumulate: bool,
     ) {
         match self {
-            MatmulPath::F32 => matmul(c, ldc, a, b, mdim, ndim, kdim, accumulate),
+            MatmulPath::F32 => matmul(c, ldc, a, b, [mdim, ndim, kdim], accumulate),
             _ => bf16_matmul(
                 self,
                 c,
@@ -183,7 +181,7 @@ impl MatmulPath {
     ) {
         assert_eq!(self, b.path, "operand prepared for another path");
         match &b.packed {
-            None => matmul(c, ldc, a, b.view, mdim, b.n, b.k, accumulate),
+            None => matmul(c, ldc, a, b.view, [mdim, b.n, b.k], accumulate),
             Some(packed) => bf16_matmul(
                 self,
                 c,
@@ -324,15 +322,14 @@ fn bf16_matmul(
     });
 }
 
-/// `c[m, n] = acc * c + a[m, k] * b[k, n]` with `acc` 0 or 1; `c` has row stride `ldc`.
+/// `c[m, n] = acc * c + a[m, k] * b[k, n]` with `acc` 0 or 1 and `dims = [m, n, k]`; `c`
+/// has row stride `ldc`.
 pub fn matmul(
     c: &mut [f32],
     ldc: usize,
     a: View,
     b: View,
-    mdim: usize,
-    ndim: usize,
-    kdim: usize,
+    [mdim, ndim, kdim]: [usize; 3],
     accumulate: bool,
 ) {
     if mdim == 0 || ndim == 0 {

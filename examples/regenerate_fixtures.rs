@@ -4,10 +4,11 @@
 //!
 //! `cargo run --release --example regenerate_fixtures -- fixtures`
 
+use oswm_files::write_atomic;
 use oswm_infer::config::{Activation, BranchConfig, ModelConfig, Target};
 use oswm_infer::{ActionSpace, Transitions};
 use oswm_rng::Rng;
-use oswm_train::export::{to_safetensors, write_atomic, ExportDtype};
+use oswm_train::export::{to_safetensors, ExportDtype};
 use oswm_train::network::Network;
 use oswm_train::params::{init_params, Init};
 use std::path::PathBuf;

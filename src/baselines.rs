@@ -5,8 +5,8 @@
 
 use oswm_infer::Target;
 use oswm_infer::Transitions;
+use oswm_matmul::{m, matmul, mt};
 use oswm_rng::Rng;
-use oswm_train::matmul::{m, matmul, mt};
 
 struct Net {
     w: [Vec<f32>; 3],

@@ -55,7 +55,7 @@ pub fn query_flops(model: &Model, keys: usize) -> f64 {
     2.0 * (enc + c.nlayers as f64 * layer + dec)
 }
 
-oswm_train::multiversion! {
+oswm_matmul::multiversion! {
     /// Reads every value of `v` (the streaming-bandwidth probe); returns their sum.
     pub fn stream_sum(v: &[f32]) -> f32 {
         let mut acc = [0.0f32; 64];
@@ -85,11 +85,11 @@ pub fn matmul_peak_flops() -> f64 {
     let b = a.clone();
     let mut c = vec![0.0f32; n * n];
     let t = median_seconds(5, || {
-        oswm_train::matmul::matmul(
+        oswm_matmul::matmul(
             &mut c,
             n,
-            oswm_train::matmul::m(&a, n),
-            oswm_train::matmul::m(&b, n),
+            oswm_matmul::m(&a, n),
+            oswm_matmul::m(&b, n),
             [n, n, n],
             false,
         );

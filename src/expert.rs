@@ -5,9 +5,9 @@
 use crate::commands::solve::{train_and_test, Protocol, SolveOptions};
 use crate::world_model::Strategy;
 use oswm_env::{ActionRepeat, Space};
+use oswm_files::{safetensors_bytes, write_atomic};
 use oswm_rl::mlp::{Dense, Mlp};
 use oswm_rl::ppo::{ActionKind, Policy};
-use oswm_train::export::{safetensors_bytes, write_atomic};
 use safetensors::Dtype;
 use std::path::Path;
 

@@ -1,7 +1,7 @@
 //! The loader against malformed files: every case is a typed error, none panics.
 
+use oswm_files::safetensors_bytes;
 use oswm_infer::{Error, Model};
-use oswm_train::export::safetensors_bytes;
 use proptest::prelude::*;
 use safetensors::Dtype;
 use std::path::Path;

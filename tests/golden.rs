@@ -182,8 +182,7 @@ fn bf16_copy_loads_and_agrees_within_5e2() {
             (n, safetensors::Dtype::BF16, v.shape().to_vec(), bytes)
         })
         .collect();
-    let model =
-        Model::from_safetensors(&oswm_train::export::safetensors_bytes(&tensors, &meta)).unwrap();
+    let model = Model::from_safetensors(&oswm_files::safetensors_bytes(&tensors, &meta)).unwrap();
     let ctx = Context::encode(&model, &context()).unwrap();
     let (qs, qa) = queries();
     let (mut ns, mut r) = (vec![0.0; qs.len()], vec![0.0; qa.len()]);

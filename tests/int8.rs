@@ -1,10 +1,11 @@
 //! Int8 weights (format version 3): the fixture's int8 copy against the f32 model, the
 //! loader against malformed int8 files, and `oswm quantize`.
 
+use oswm_files::safetensors_bytes;
 use oswm_infer::{
     predict_naive, ActionSpace, Context, Error, Model, Transitions, WeightDtype, Workspace,
 };
-use oswm_train::export::{from_safetensors, safetensors_bytes, to_safetensors, ExportDtype};
+use oswm_train::export::{from_safetensors, to_safetensors, ExportDtype};
 use proptest::prelude::*;
 use safetensors::Dtype;
 use std::path::{Path, PathBuf};

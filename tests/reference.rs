@@ -1,7 +1,7 @@
 //! `oswm convert --from-reference`: the fixture model renamed as the reference
 //! (automl/oswm) names its state dict converts back to the same model.
 
-use oswm_train::export::safetensors_bytes;
+use oswm_files::safetensors_bytes;
 use safetensors::Dtype;
 use std::path::Path;
 use std::process::Command;

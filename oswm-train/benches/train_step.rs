@@ -9,7 +9,7 @@
 //! `cargo bench -p oswm-train --bench train_step [-- WORD...]`: with words, only the
 //! lines whose configuration (`paper`, `default`) or path (`f32`, `bf16`) is among them.
 
-use oswm_train::matmul::MatmulPath;
+use oswm_matmul::MatmulPath;
 use oswm_train::network::Network;
 use oswm_train::optim::{clip_grad_norm, AdamState};
 use oswm_train::params::{init_params, Init};
@@ -87,7 +87,7 @@ fn main() {
 
 /// GFLOP/s of one thread's products on the default model's shapes, on every path here.
 fn matmul_rates() {
-    use oswm_train::matmul::View;
+    use oswm_matmul::View;
     // (what, m, n, k, A transposed, B transposed)
     let shapes = [
         ("in-projection  1001x768x256", 1001, 768, 256, false, true),

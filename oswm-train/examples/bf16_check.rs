@@ -9,8 +9,8 @@
 //! and exits 1 if the check fails, 2 on a CPU without bf16 hardware. `--plot-only` draws
 //! `loss.png` again from `DIR/loss.csv` without training.
 
-use oswm_train::matmul::MatmulPath;
-use oswm_train::plot::{line_chart, Labels, Series, PALETTE};
+use oswm_matmul::MatmulPath;
+use oswm_plot::{line_chart, Labels, Series, PALETTE};
 use oswm_train::train::{
     retain_freed_memory, Gradients, HistoryRow, Precision, TrainConfig, Trainer,
 };
@@ -170,7 +170,7 @@ fn run() -> Result<(), String> {
         ));
     }
     let csv_path = out.join("loss.csv");
-    oswm_train::export::write_atomic(&csv_path, csv.as_bytes())
+    oswm_files::write_atomic(&csv_path, csv.as_bytes())
         .map_err(|e| format!("{}: {e}", csv_path.display()))?;
     plot(&out, &v32, &v16)?;
     let (l32, l16) = (v32.last().unwrap().1, v16.last().unwrap().1);
@@ -191,7 +191,7 @@ fn run() -> Result<(), String> {
     );
     print!("{summary}");
     let sum_path = out.join("summary.txt");
-    oswm_train::export::write_atomic(&sum_path, summary.as_bytes())
+    oswm_files::write_atomic(&sum_path, summary.as_bytes())
         .map_err(|e| format!("{}: {e}", sum_path.display()))?;
     if !pass {
         std::process::exit(1);

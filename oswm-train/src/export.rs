@@ -1,8 +1,8 @@
 //! Writing the weight format of `oswm-infer` (defined in `oswm_infer::config`).
 
 use crate::network::Network;
+use oswm_files::{safetensors_bytes, write_atomic};
 use safetensors::Dtype;
-use std::io::Write;
 use std::path::Path;
 
 /// Element type of an exported model.
@@ -30,75 +30,6 @@ impl ExportDtype {
             _ => None,
         }
     }
-}
-
-/// Serialises named tensors and metadata as a safetensors file, deterministically: the
-/// header lists metadata keys in sorted order and tensors in the given order, so the same
-/// model always gives the same bytes.
-pub fn safetensors_bytes(
-    tensors: &[(String, Dtype, Vec<usize>, Vec<u8>)],
-    metadata: &[(String, String)],
-) -> Vec<u8> {
-    fn esc(s: &str) -> String {
-        let mut o = String::with_capacity(s.len() + 2);
-        o.push('"');
-        for c in s.chars() {
-            match c {
-                '"' => o.push_str("\\\""),
-                '\\' => o.push_str("\\\\"),
-                '\n' => o.push_str("\\n"),
-                c if (c as u32) < 0x20 => o.push_str(&format!("\\u{:04x}", c as u32)),
-                c => o.push(c),
-            }
-        }
-        o.push('"');
-        o
-    }
-    let mut meta: Vec<&(String, String)> = metadata.iter().collect();
-    meta.sort();
-    let mut header = String::from("{");
-    if !meta.is_empty() {
-        header.push_str("\"__metadata__\":{");
-        let items: Vec<String> = meta
-            .iter()
-            .map(|(k, v)| format!("{}:{}", esc(k), esc(v)))
-            .collect();
-        header.push_str(&items.join(","));
-        header.push('}');
-    }
-    let mut at = 0usize;
-    for (name, dtype, shape, bytes) in tensors {
-        if header.len() > 1 {
-            header.push(',');
-        }
-        let dt = match dtype {
-            Dtype::F64 => "F64",
-            Dtype::F32 => "F32",
-            Dtype::F16 => "F16",
-            Dtype::BF16 => "BF16",
-            Dtype::I8 => "I8",
-            other => panic!("unsupported dtype {other:?}"),
-        };
-        let shape: Vec<String> = shape.iter().map(|d| d.to_string()).collect();
-        header.push_str(&format!(
-            "{}:{{\"dtype\":\"{dt}\",\"shape\":[{}],\"data_offsets\":[{at},{}]}}",
-            esc(name),
-            shape.join(","),
-            at + bytes.len()
-        ));
-        at += bytes.len();
-    }
-    header.push('}');
-    while header.len() % 8 != 0 {
-        header.push(' ');
-    }
-    let mut out = Vec::with_capacity(8 + header.len() + at);
-    out.extend_from_slice(&(header.len() as u64).to_le_bytes());
-    out.extend_from_slice(header.as_bytes());
-    for (_, _, _, bytes) in tensors {
-        out.extend_from_slice(bytes);
-    }
-    out
 }
 
 /// The bytes of a safetensors file holding `params` of `net`.
@@ -193,62 +124,6 @@ pub fn from_safetensors(bytes: &[u8]) -> Result<(Network, Vec<f32>), crate::erro
         oswm_infer::format::tensor_f32(&st, spec, out).map_err(TrainError::Model)?;
     }
     Ok((net, params))
-}
-
-/// Writes `bytes` to `path` atomically: a temporary file in the same directory, synced,
-/// then renamed over the target, so a reader sees the old file or the new one and never
-/// half of one. The temporary file is removed on every failure path (a full disk
-/// included). A symlink is written through: its target is replaced and the link stays.
-/// Anything that exists and is not a regular file (a directory, a FIFO, a device node,
-/// or a link to one) is refused with `InvalidInput`.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
-    let target = match std::fs::symlink_metadata(path) {
-        Ok(m) if m.file_type().is_symlink() => {
-            let resolved = std::fs::canonicalize(path).or_else(|_| {
-                // A dangling link: write the file it names.
-                let link = std::fs::read_link(path)?;
-                Ok::<_, std::io::Error>(match path.parent() {
-                    Some(dir) if link.is_relative() => dir.join(link),
-                    _ => link,
-                })
-            })?;
-            match std::fs::metadata(&resolved) {
-                Ok(m) if !m.is_file() => return Err(not_a_file(path)),
-                _ => resolved,
-            }
-        }
-        Ok(m) if !m.is_file() => return Err(not_a_file(path)),
-        _ => path.to_path_buf(),
-    };
-    let dir = target
-        .parent()
-        .filter(|d| !d.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    let name = target
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let tmp = dir.join(format!(".{name}.tmp{}", std::process::id()));
-    let written = (|| {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-        std::fs::rename(&tmp, &target)
-    })();
-    if written.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    written
-}
-
-fn not_a_file(path: &Path) -> std::io::Error {
-    std::io::Error::new(
-        std::io::ErrorKind::InvalidInput,
-        format!(
-            "{} exists and is not a regular file; refusing to replace it",
-            path.display()
-        ),
-    )
 }
 
 /// Exports `params` of `net` to `path` in the engine's format.

@@ -4,11 +4,9 @@
 pub mod error;
 pub mod export;
 pub mod finetune;
-pub mod matmul;
 pub mod network;
 pub mod optim;
 pub mod params;
-pub mod plot;
 pub mod prior;
 pub mod reference;
 pub mod simd;

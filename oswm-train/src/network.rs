@@ -15,9 +15,9 @@
 //! Every matrix product runs on [`Network::matmul`]'s path: f32, or bf16 inputs with f32
 //! accumulation (parameters, gradients and optimiser state stay f32 either way).
 
-use crate::matmul::{m, mt, MatmulPath, Rhs, View};
 use oswm_infer::config::{Activation, BranchConfig, ModelConfig, TensorSpec};
 use oswm_infer::kernels::sigmoid;
+use oswm_matmul::{m, mt, MatmulPath, Rhs, View};
 use rayon::prelude::*;
 
 /// Query rows per attention tile by default: the tile's scores are `[QUERY_TILE, P]` f32

@@ -4,7 +4,7 @@
 //! read off the shapes, and written in the engine's format.
 
 use crate::error::TrainError;
-use crate::export::safetensors_bytes;
+use oswm_files::safetensors_bytes;
 use oswm_infer::config::{Activation, BranchConfig, ModelConfig, Target};
 use safetensors::{Dtype, SafeTensors};
 use std::collections::BTreeMap;

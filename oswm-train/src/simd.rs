@@ -1,41 +1,12 @@
 //! Runtime dispatch of the trainer's element-wise loops to AVX-512 where the CPU has it.
 //!
-//! Without target-cpu flags the compiler emits SSE2; `multiversion!` compiles the same
-//! body a second time with AVX-512 enabled and picks it at run time. The matmuls already
+//! Without target-cpu flags the compiler emits SSE2; `oswm_matmul::multiversion!`
+//! compiles the same body a second time with AVX-512 enabled and picks it at run time. The matmuls already
 //! dispatch inside `gemm`; these loops (softmax, GELU and its derivative, the softmax
 //! backward) were about a fifth of a training step with SSE2 (`benches/train_step.rs`).
 
-/// Defines `pub fn $name(args)` running `$body` through an AVX-512 copy where available.
-#[macro_export]
-macro_rules! multiversion {
-    ($(#[$m:meta])* pub fn $name:ident($($arg:ident: $t:ty),*) $body:block) => {
-        $crate::multiversion! { $(#[$m])* pub fn $name($($arg: $t),*) -> () $body }
-    };
-    ($(#[$m:meta])* pub fn $name:ident($($arg:ident: $t:ty),*) -> $ret:ty $body:block) => {
-        $(#[$m])*
-        pub fn $name($($arg: $t),*) -> $ret {
-            #[inline(always)]
-            fn imp($($arg: $t),*) -> $ret $body
-            #[cfg(target_arch = "x86_64")]
-            {
-                #[target_feature(enable = "avx512f,avx512vl,avx2,fma")]
-                unsafe fn v4($($arg: $t),*) -> $ret {
-                    imp($($arg),*)
-                }
-                if std::is_x86_feature_detected!("avx512f")
-                    && std::is_x86_feature_detected!("avx512vl")
-                    && std::is_x86_feature_detected!("fma")
-                {
-                    // SAFETY: the features `v4` is compiled for were detected just above.
-                    return unsafe { v4($($arg),*) };
-                }
-            }
-            imp($($arg),*)
-        }
-    };
-}
-
 use oswm_infer::kernels::{erf, exp, gelu};
+use oswm_matmul::multiversion;
 
 multiversion! {
     /// Softmax of every row of `cols` scores times `scale`, in place; `lse[r]` receives

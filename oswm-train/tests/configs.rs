@@ -1,6 +1,6 @@
 //! The shipped configuration files parse and say what they claim.
 
-use oswm_train::matmul::MatmulPath;
+use oswm_matmul::MatmulPath;
 use oswm_train::prior::PriorConfig;
 use oswm_train::train::{ModelSpec, Precision, TrainConfig};
 

@@ -7,8 +7,8 @@
 //! Jacobian term or LayerNorm's xhat term was measured at 8 % and 30 %) lies outside 3 %.
 
 use oswm_infer::config::{Activation, BranchConfig, ModelConfig};
+use oswm_matmul::MatmulPath;
 use oswm_rng::Rng;
-use oswm_train::matmul::MatmulPath;
 use oswm_train::network::Network;
 use oswm_train::params::{init_params, Init};
 

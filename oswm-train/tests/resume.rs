@@ -258,7 +258,7 @@ fn a_checkpoint_whose_fields_disagree_is_refused() {
                 )
             })
             .collect();
-        oswm_train::export::safetensors_bytes(&tensors, &m)
+        oswm_files::safetensors_bytes(&tensors, &m)
     };
     assert!(oswm_train::train::Trainer::from_checkpoint(cfg.clone(), &with("zzz", "0")).is_ok());
     for (key, value) in [("adam_t", "2"), ("step", "2")] {

@@ -7,7 +7,7 @@ pub fn from_reference(input: &Path, out: &Path, nhead: usize) -> Result<(), Stri
     let bytes = super::read(input)?;
     let model = oswm_train::reference::from_reference(&bytes, nhead)
         .map_err(|e| format!("{}: {e}", input.display()))?;
-    oswm_train::export::write_atomic(out, &model).map_err(|e| format!("{}: {e}", out.display()))?;
+    oswm_files::write_atomic(out, &model).map_err(|e| format!("{}: {e}", out.display()))?;
     let config = oswm_infer::format::read_config(&model).map_err(|e| e.to_string())?;
     crate::outln!(
         "{}: E={} {} heads, {} layers, FFN {}, encoder width {} depth {}, decoder width {} depth {}; {} parameters",

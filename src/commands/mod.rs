@@ -931,7 +931,7 @@ pub fn run(cli: Cli) -> Result<(), String> {
             let file = ModelFile::load(&model)?;
             let tr = predict::read_context(&context, discrete)?;
             let (bytes, _) = file.finetuned_bytes(&tr, &opts, "")?;
-            oswm_train::export::write_atomic(&out, &bytes)
+            oswm_files::write_atomic(&out, &bytes)
                 .map_err(|e| format!("{}: {e}", out.display()))?;
             crate::outln!("wrote {}", out.display())?;
             Ok(())

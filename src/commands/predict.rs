@@ -35,8 +35,7 @@ pub fn encode(
 ) -> Result<(), String> {
     let model = super::load_model(model)?;
     let ctx = encode_csv(&model, context, discrete)?;
-    oswm_train::export::write_atomic(out, &ctx.to_snapshot())
-        .map_err(|e| format!("{}: {e}", out.display()))
+    oswm_files::write_atomic(out, &ctx.to_snapshot()).map_err(|e| format!("{}: {e}", out.display()))
 }
 
 pub fn run(
@@ -88,7 +87,7 @@ pub fn run(
         text.push_str(&format!("{},{}\n", row.join(","), rewards[i]));
     }
     match out {
-        Some(p) => oswm_train::export::write_atomic(p, text.as_bytes())
+        Some(p) => oswm_files::write_atomic(p, text.as_bytes())
             .map_err(|e| format!("{}: {e}", p.display())),
         None => {
             crate::out!("{text}")?;

@@ -1,9 +1,9 @@
 //! `oswm prior sample` and `oswm prior histograms`.
 
+use oswm_files::{safetensors_bytes, write_atomic};
 use oswm_infer::Target;
+use oswm_plot as plot;
 use oswm_rng::Rng;
-use oswm_train::export::{safetensors_bytes, write_atomic};
-use oswm_train::plot;
 use oswm_train::prior::{sample_batch, sample_dataset, PriorConfig};
 use safetensors::Dtype;
 use std::path::{Path, PathBuf};

@@ -1,7 +1,8 @@
 //! `oswm quantize`: an int8 copy of a model file (format version 3), for devices where the
 //! step is bound by the bytes it streams.
 
-use oswm_train::export::{from_safetensors, to_safetensors_with, write_atomic, ExportDtype};
+use oswm_files::write_atomic;
+use oswm_train::export::{from_safetensors, to_safetensors_with, ExportDtype};
 use std::collections::BTreeSet;
 use std::path::Path;
 

@@ -60,7 +60,7 @@ fn cpu_name() -> String {
 
 /// The one-step errors of one environment against context size, as a plot.
 fn curves_png(name: &str, curves: &[(&str, Vec<(f64, f64)>)], path: &Path) -> Result<(), String> {
-    use oswm_train::plot::{line_chart, Labels, Series, PALETTE};
+    use oswm_plot::{line_chart, Labels, Series, PALETTE};
     let series: Vec<Series> = curves
         .iter()
         .zip(PALETTE)
@@ -218,7 +218,7 @@ pub fn run(file: &ModelFile, opts: &FinetuneExperiment, out: &Path) -> Result<St
         opts.seed
     );
     let md = out.join(format!("{prefix}.md"));
-    oswm_train::export::write_atomic(&md, table.as_bytes())
+    oswm_files::write_atomic(&md, table.as_bytes())
         .map_err(|e| format!("{}: {e}", md.display()))?;
     Ok(table)
 }

@@ -10,9 +10,9 @@ use crate::world_model::{collect_context, collect_with_random_fraction, Strategy
 use oswm_env::ActionRepeat;
 use oswm_infer::context::layout_y;
 use oswm_infer::{Context, FeatureStats, Model, ModelConfig, Target, Transitions, Workspace};
+use oswm_plot::{line_chart, Labels, Series, PALETTE};
 use oswm_rl::ppo::{evaluate, Policy};
 use oswm_rng::Rng;
-use oswm_train::plot::{line_chart, Labels, Series, PALETTE};
 use std::fmt::Write as _;
 use std::path::Path;
 
@@ -425,7 +425,7 @@ pub fn run(
         );
     }
     let md = out.join("proxy_loss.md");
-    oswm_train::export::write_atomic(&md, format!("{table}{figures}").as_bytes())
+    oswm_files::write_atomic(&md, format!("{table}{figures}").as_bytes())
         .map_err(|e| format!("{}: {e}", md.display()))?;
     Ok(table)
 }

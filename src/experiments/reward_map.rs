@@ -5,8 +5,8 @@
 use crate::world_model::{collect_context, Strategy};
 use oswm_env::Env;
 use oswm_infer::{Context, Model, Workspace};
+use oswm_plot::{heatmaps, line_chart, Labels, Series, PALETTE};
 use oswm_rng::Rng;
-use oswm_train::plot::{heatmaps, line_chart, Labels, Series, PALETTE};
 use std::fmt::Write as _;
 use std::path::Path;
 
@@ -235,7 +235,7 @@ pub fn run(
         );
     }
     let path = out.join("reward_map.md");
-    oswm_train::export::write_atomic(&path, md.as_bytes())
+    oswm_files::write_atomic(&path, md.as_bytes())
         .map_err(|e| format!("{}: {e}", path.display()))?;
     Ok(s)
 }

@@ -11,8 +11,8 @@ use crate::commands::solve::{
 };
 use crate::world_model::{random_action, Strategy};
 use oswm_env::{ActionRepeat, Env};
+use oswm_plot::{line_chart, Labels, Series, PALETTE};
 use oswm_rng::Rng;
-use oswm_train::plot::{line_chart, Labels, Series, PALETTE};
 use std::fmt::Write as _;
 use std::path::Path;
 
@@ -292,7 +292,7 @@ pub fn run(
         );
     }
     let md = out.join("table1.md");
-    oswm_train::export::write_atomic(&md, table.as_bytes())
+    oswm_files::write_atomic(&md, table.as_bytes())
         .map_err(|e| format!("{}: {e}", md.display()))?;
     Ok(table)
 }

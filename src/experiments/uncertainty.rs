@@ -153,7 +153,7 @@ pub fn run(
         envs.join(",")
     );
     let md = out.join("uncertainty.md");
-    oswm_train::export::write_atomic(&md, table.as_bytes())
+    oswm_files::write_atomic(&md, table.as_bytes())
         .map_err(|e| format!("{}: {e}", md.display()))?;
     Ok(table)
 }

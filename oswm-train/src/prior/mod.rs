@@ -166,7 +166,7 @@ pub struct Dataset {
     pub action_slots: Vec<usize>,
 }
 
-crate::multiversion! {
+oswm_matmul::multiversion! {
     /// Rolls out one random environment for `cfg.seq_len` transitions.
     pub fn sample_dataset(cfg: &PriorConfig, rng: &mut Rng) -> Dataset {
         rollout(cfg, rng)

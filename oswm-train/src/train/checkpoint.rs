@@ -50,7 +50,7 @@ impl Trainer {
             ("adam_t".to_string(), self.adam.t.to_string()),
             ("config".to_string(), self.config.to_toml()),
         ];
-        crate::export::safetensors_bytes(&tensors, &meta)
+        oswm_files::safetensors_bytes(&tensors, &meta)
     }
 
     /// Restores a run from checkpoint bytes; the configuration must equal `config`.

@@ -8,13 +8,14 @@
 //! line (`run_dir.rs`).
 
 use crate::error::TrainError;
-use crate::export::{export, write_atomic, ExportDtype};
-use crate::matmul::MatmulPath;
+use crate::export::{export, ExportDtype};
 use crate::network::Network;
 use crate::optim::{clip_grad_norm, learning_rate, sample_eval_pos, AdamState, AdamW};
 use crate::params::{init_params, Init};
 use crate::prior::{sample_batch, Batch, PriorConfig};
+use oswm_files::write_atomic;
 use oswm_infer::config::{Activation, BranchConfig, ModelConfig, Target};
+use oswm_matmul::MatmulPath;
 use oswm_rng::Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};

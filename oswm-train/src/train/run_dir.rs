@@ -77,7 +77,7 @@ fn fmt_duration(s: f64) -> String {
 pub fn save(t: &Trainer, run: &RunDir, dtype: ExportDtype) -> std::io::Result<()> {
     write_atomic(&run.checkpoint(), &t.checkpoint_bytes())?;
     write_atomic(&run.loss_csv(), history_csv(&t.history).as_bytes())?;
-    crate::plot::loss_png(&t.history, &run.dir.join("loss.png"))?;
+    loss_png(&t.history, &run.dir.join("loss.png"))?;
     export(&t.net, &t.params, dtype, &run.model())
 }
 
@@ -167,4 +167,45 @@ pub fn run(
 fn note(text: &str) {
     use std::io::Write;
     let _ = std::io::stderr().write_all(text.as_bytes());
+}
+
+/// The training and validation loss curves of a run (log scale).
+pub fn loss_png(history: &[HistoryRow], path: &Path) -> std::io::Result<()> {
+    let train: Vec<(f64, f64)> = history
+        .iter()
+        .map(|h| (h.step as f64, h.train_loss))
+        .collect();
+    // Smooth the noisy per-batch loss with a trailing mean of 25 steps.
+    let smooth: Vec<(f64, f64)> = (0..train.len())
+        .map(|i| {
+            let lo = i.saturating_sub(24);
+            let m = train[lo..=i].iter().map(|p| p.1).sum::<f64>() / (i + 1 - lo) as f64;
+            (train[i].0, m)
+        })
+        .collect();
+    let val: Vec<(f64, f64)> = history
+        .iter()
+        .filter_map(|h| h.val_loss.map(|v| (h.step as f64, v)))
+        .collect();
+    oswm_plot::line_chart(
+        &oswm_plot::Labels {
+            title: "Training on the prior",
+            x: "training step",
+            y: "MSE of normalised y at the queries (log)",
+        },
+        &[
+            oswm_plot::Series {
+                name: "training batch (mean of 25 steps)",
+                points: &smooth,
+                color: oswm_plot::PALETTE[0],
+            },
+            oswm_plot::Series {
+                name: "validation batch (fixed, context 800)",
+                points: &val,
+                color: oswm_plot::PALETTE[1],
+            },
+        ],
+        true,
+        path,
+    )
 }

@@ -151,7 +151,7 @@ impl Canvas {
             wr.write_image_data(&self.px)
                 .map_err(std::io::Error::other)?;
         }
-        crate::export::write_atomic(path, &bytes)
+        oswm_files::write_atomic(path, &bytes)
     }
 }
 
@@ -403,47 +403,6 @@ pub fn histogram(
     f.draw(&mut c);
     f.annotate(&mut c, labels, &[]);
     c.save(path)
-}
-
-/// The training and validation loss curves of a run (log scale).
-pub fn loss_png(history: &[crate::train::HistoryRow], path: &Path) -> std::io::Result<()> {
-    let train: Vec<(f64, f64)> = history
-        .iter()
-        .map(|h| (h.step as f64, h.train_loss))
-        .collect();
-    // Smooth the noisy per-batch loss with a trailing mean of 25 steps.
-    let smooth: Vec<(f64, f64)> = (0..train.len())
-        .map(|i| {
-            let lo = i.saturating_sub(24);
-            let m = train[lo..=i].iter().map(|p| p.1).sum::<f64>() / (i + 1 - lo) as f64;
-            (train[i].0, m)
-        })
-        .collect();
-    let val: Vec<(f64, f64)> = history
-        .iter()
-        .filter_map(|h| h.val_loss.map(|v| (h.step as f64, v)))
-        .collect();
-    line_chart(
-        &Labels {
-            title: "Training on the prior",
-            x: "training step",
-            y: "MSE of normalised y at the queries (log)",
-        },
-        &[
-            Series {
-                name: "training batch (mean of 25 steps)",
-                points: &smooth,
-                color: PALETTE[0],
-            },
-            Series {
-                name: "validation batch (fixed, context 800)",
-                points: &val,
-                color: PALETTE[1],
-            },
-        ],
-        true,
-        path,
-    )
 }
 
 /// A blue-white-red colour for `t` in [0, 1].

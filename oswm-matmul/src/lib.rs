@@ -1,5 +1,6 @@
-//! Row-major matrix products, single-threaded (the trainer parallelises over sequences
-//! instead), on one of several paths:
+//! `oswm-matmul`: the row-major matrix products of training (the trainer, the MLP
+//! baselines, the benchmarks' matmul peak), single-threaded (the trainer parallelises
+//! over sequences instead), on one of several paths:
 //! - f32 over the `gemm` crate (AVX-512 or AVX2 microkernels, picked at run time): the
 //!   reference, the fallback, and what the gradient check runs against;
 //! - bf16 inputs with f32 accumulation (the operands rounded to nearest-even bf16 once,
@@ -373,4 +374,34 @@ pub fn matmul(
             gemm::Parallelism::None,
         )
     }
+}
+
+/// Defines `pub fn $name(args)` running `$body` through an AVX-512 copy where available.
+#[macro_export]
+macro_rules! multiversion {
+    ($(#[$m:meta])* pub fn $name:ident($($arg:ident: $t:ty),*) $body:block) => {
+        $crate::multiversion! { $(#[$m])* pub fn $name($($arg: $t),*) -> () $body }
+    };
+    ($(#[$m:meta])* pub fn $name:ident($($arg:ident: $t:ty),*) -> $ret:ty $body:block) => {
+        $(#[$m])*
+        pub fn $name($($arg: $t),*) -> $ret {
+            #[inline(always)]
+            fn imp($($arg: $t),*) -> $ret $body
+            #[cfg(target_arch = "x86_64")]
+            {
+                #[target_feature(enable = "avx512f,avx512vl,avx2,fma")]
+                unsafe fn v4($($arg: $t),*) -> $ret {
+                    imp($($arg),*)
+                }
+                if std::is_x86_feature_detected!("avx512f")
+                    && std::is_x86_feature_detected!("avx512vl")
+                    && std::is_x86_feature_detected!("fma")
+                {
+                    // SAFETY: the features `v4` is compiled for were detected just above.
+                    return unsafe { v4($($arg),*) };
+                }
+            }
+            imp($($arg),*)
+        }
+    };
 }

@@ -148,7 +148,7 @@ pub(super) mod amx {
 
     /// Holds the tile configuration for one product on this thread (tile state is per
     /// thread, so it is not `Send`); releases the tiles when dropped.
-    pub(in crate::matmul) struct Tiles(core::marker::PhantomData<*const ()>);
+    pub(crate) struct Tiles(core::marker::PhantomData<*const ()>);
 
     impl Tiles {
         /// Configures the tiles. `None` when AMX is not [`available`].

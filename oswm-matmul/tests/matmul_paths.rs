@@ -3,8 +3,8 @@
 //! inputs are rounded to bf16, and to bf16's rounding against the unrounded inputs. Paths
 //! this CPU lacks are reported and skipped.
 
-use oswm_train::matmul::pack::{from_bf16, to_bf16};
-use oswm_train::matmul::{MatmulPath, View};
+use oswm_matmul::pack::{from_bf16, to_bf16};
+use oswm_matmul::{MatmulPath, View};
 use proptest::prelude::*;
 
 #[derive(Debug, Clone, Copy)]

@@ -1,6 +1,6 @@
 //! What `write_atomic` replaces, and what it leaves behind when it cannot write.
 
-use oswm_train::export::write_atomic;
+use oswm_files::write_atomic;
 use std::path::Path;
 
 fn scratch(name: &str) -> std::path::PathBuf {

@@ -6,6 +6,7 @@
 use oswm_infer::Target;
 use oswm_infer::Transitions;
 use oswm_matmul::{m, matmul, mt};
+use oswm_optim::{Adam, AdamState};
 use oswm_rng::Rng;
 
 struct Net {
@@ -244,8 +245,14 @@ fn train_one(
         .map(|l| dims[l] * dims[l + 1] + dims[l + 1])
         .collect();
     let total: usize = sizes.iter().sum();
-    let (mut am, mut av) = (vec![0.0f32; total], vec![0.0f32; total]);
-    let mut t = 0i32;
+    let mut adam_state = AdamState::<f32>::new(total);
+    let adam = Adam {
+        lr: 1e-3,
+        beta1: 0.9,
+        beta2: 0.999,
+        eps: 1e-8,
+        weight_decay: 0.0,
+    };
     let (mut best, mut best_net, mut stale) = (f64::MAX, None, 0);
     for _epoch in 0..1000 {
         let order = rng.permutation(train.len());
@@ -283,22 +290,19 @@ fn train_one(
                 grads.push(gw);
             }
             grads.reverse();
-            t += 1;
-            let (b1, b2, lr, eps) = (0.9f32, 0.999f32, 1e-3f32, 1e-8f32);
-            let (c1, c2) = (1.0 - b1.powi(t), 1.0 - b2.powi(t));
+            let step = adam.begin(&mut adam_state, adam.lr);
+            let AdamState { m: am, v: av, .. } = &mut adam_state;
             let mut at = 0;
             for l in 0..3 {
                 let nw = net.w[l].len();
                 for (j, g) in grads[l].iter().enumerate() {
                     let k = at + j;
-                    am[k] = b1 * am[k] + (1.0 - b1) * g;
-                    av[k] = b2 * av[k] + (1.0 - b2) * g * g;
-                    let step = lr * (am[k] / c1) / ((av[k] / c2).sqrt() + eps);
-                    if j < nw {
-                        net.w[l][j] -= step;
+                    let p = if j < nw {
+                        &mut net.w[l][j]
                     } else {
-                        net.b[l][j - nw] -= step;
-                    }
+                        &mut net.b[l][j - nw]
+                    };
+                    step.apply(p, *g, &mut am[k], &mut av[k]);
                 }
                 at += sizes[l];
             }

@@ -6,6 +6,7 @@
 
 use crate::mlp::{normal, Mlp, Trace};
 use oswm_env::{Env, EnvError, Space};
+use oswm_optim::{clip_grad_norm, Adam, AdamState};
 use oswm_rng::Rng;
 
 /// Hyperparameters; [`Default`] is stable-baselines3's.
@@ -342,9 +343,7 @@ pub struct Ppo {
     pub config: PpoConfig,
     /// The policy being learned.
     pub policy: Policy,
-    adam_m: Vec<f64>,
-    adam_v: Vec<f64>,
-    adam_t: i32,
+    adam: AdamState<f64>,
     rng: Rng,
     obs: Option<Vec<f32>>,
     episode_start: bool,
@@ -374,9 +373,7 @@ impl Ppo {
         Ppo {
             config,
             policy,
-            adam_m: vec![0.0; n],
-            adam_v: vec![0.0; n],
-            adam_t: 0,
+            adam: AdamState::new(n),
             rng,
             obs: None,
             episode_start: true,
@@ -466,7 +463,7 @@ impl Ppo {
             adv[t] = last_gae;
         }
         let returns: Vec<f64> = adv.iter().zip(&r.values).map(|(a, v)| a + v).collect();
-        let np = self.adam_m.len();
+        let np = self.adam.m.len();
         for _ in 0..c.n_epochs {
             let order = self.rng.permutation(n);
             for batch in order.chunks(c.batch_size) {
@@ -494,22 +491,16 @@ impl Ppo {
                     .collect();
                 let mut grad = vec![0.0; np];
                 minibatch_loss(&self.policy, &c, &samples, Some(&mut grad));
-                let norm = grad.iter().map(|g| g * g).sum::<f64>().sqrt();
-                if norm > c.max_grad_norm {
-                    let s = c.max_grad_norm / (norm + 1e-6);
-                    grad.iter_mut().for_each(|g| *g *= s);
-                }
-                self.adam_t += 1;
-                let (b1, b2) = (0.9f64, 0.999f64);
-                let bc1 = 1.0 - b1.powi(self.adam_t);
-                let bc2 = 1.0 - b2.powi(self.adam_t);
+                clip_grad_norm(&mut grad, c.max_grad_norm);
+                let adam = Adam {
+                    lr: c.lr,
+                    beta1: 0.9,
+                    beta2: 0.999,
+                    eps: c.adam_eps,
+                    weight_decay: 0.0,
+                };
                 let mut p = self.policy.params();
-                for j in 0..np {
-                    self.adam_m[j] = b1 * self.adam_m[j] + (1.0 - b1) * grad[j];
-                    self.adam_v[j] = b2 * self.adam_v[j] + (1.0 - b2) * grad[j] * grad[j];
-                    p[j] -= c.lr * (self.adam_m[j] / bc1)
-                        / ((self.adam_v[j] / bc2).sqrt() + c.adam_eps);
-                }
+                adam.update(&mut p, &grad, &mut self.adam, c.lr);
                 self.policy.set_params(&p);
             }
         }

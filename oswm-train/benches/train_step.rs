@@ -10,8 +10,8 @@
 //! lines whose configuration (`paper`, `default`) or path (`f32`, `bf16`) is among them.
 
 use oswm_matmul::MatmulPath;
+use oswm_optim::{clip_grad_norm, AdamState};
 use oswm_train::network::Network;
-use oswm_train::optim::{clip_grad_norm, AdamState};
 use oswm_train::params::{init_params, Init};
 use oswm_train::prior::sample_batch;
 use oswm_train::train::{batch_loss, retain_freed_memory, Gradients, TrainConfig};

@@ -12,11 +12,12 @@
 
 use crate::error::TrainError;
 use crate::network::Network;
-use crate::optim::{clip_grad_norm, sample_eval_pos, AdamState, AdamW};
+use crate::optim::sample_eval_pos;
 use crate::prior::Batch;
 use crate::train::{batch_loss, Gradients};
 use oswm_infer::context::{layout_x, layout_y};
 use oswm_infer::{FeatureStats, Transitions};
+use oswm_optim::{clip_grad_norm, Adam, AdamState};
 use oswm_rng::Rng;
 use std::time::Instant;
 
@@ -278,7 +279,7 @@ pub fn finetune(
         .filter(|(_, s)| opts.trainable.trains(&s.name, net.config.nlayers))
         .map(|(i, s)| (net.offsets[i], net.offsets[i] + s.numel()))
         .collect();
-    let adamw = AdamW {
+    let adamw = Adam {
         lr: opts.lr,
         beta1: 0.9,
         beta2: 0.999,

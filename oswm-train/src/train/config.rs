@@ -429,8 +429,8 @@ impl TrainConfig {
     }
 
     /// The optimiser.
-    pub fn adamw(&self) -> AdamW {
-        AdamW {
+    pub fn adamw(&self) -> Adam {
+        Adam {
             lr: self.lr,
             beta1: self.beta1,
             beta2: self.beta2,

@@ -10,12 +10,13 @@
 use crate::error::TrainError;
 use crate::export::{export, ExportDtype};
 use crate::network::Network;
-use crate::optim::{clip_grad_norm, learning_rate, sample_eval_pos, AdamState, AdamW};
+use crate::optim::{learning_rate, sample_eval_pos};
 use crate::params::{init_params, Init};
 use crate::prior::{sample_batch, Batch, PriorConfig};
 use oswm_files::write_atomic;
 use oswm_infer::config::{Activation, BranchConfig, ModelConfig, Target};
 use oswm_matmul::MatmulPath;
+use oswm_optim::{clip_grad_norm, Adam, AdamState};
 use oswm_rng::Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -54,7 +55,7 @@ pub struct Trainer {
     /// Parameters.
     pub params: Vec<f32>,
     /// Adam state.
-    pub adam: AdamState,
+    pub adam: AdamState<f32>,
     /// Updates taken.
     pub step: u64,
     /// Loss history.

@@ -196,6 +196,18 @@ impl MatmulPath {
     }
 }
 
+/// The CPU's model name as Linux reports it (`/proc/cpuinfo`), for figures that must
+/// say which CPU gave them; "unknown CPU" elsewhere.
+pub fn cpu_name() -> String {
+    std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| {
+            let line = s.lines().find(|l| l.starts_with("model name"))?;
+            Some(line.split(':').nth(1)?.trim().to_string())
+        })
+        .unwrap_or_else(|| "unknown CPU".into())
+}
+
 /// Depth of one AMX pass over C: a block of A is then 32 x 256 bf16 (16 KB, in L1).
 const K_CHUNK: usize = 256;
 
@@ -233,13 +245,11 @@ fn bf16_matmul(
     if mdim == 0 || ndim == 0 {
         return;
     }
-    let (ars, acs) = strides(&a);
-    check(a.data.len(), mdim, kdim, ars, acs, "lhs");
-    if let Operand::View(b) = b {
-        let (brs, bcs) = strides(&b);
-        check(b.data.len(), kdim, ndim, brs, bcs, "rhs");
-    }
-    check(c.len(), mdim, ndim, ldc as isize, 1, "dst");
+    let b_view = match b {
+        Operand::View(b) => Some(b),
+        Operand::Packed(_) => None,
+    };
+    check_views((c, ldc), a, b_view, [mdim, ndim, kdim]);
     assert!(
         path.available(),
         "{} is not available here",
@@ -323,6 +333,23 @@ fn bf16_matmul(
     });
 }
 
+/// Panics unless `a` (`[m, k]`), `b` (`[k, n]`, when given as a view) and `c` (`[m, n]`
+/// at row stride `ldc`) lie inside their slices.
+fn check_views(
+    (c, ldc): (&[f32], usize),
+    a: View,
+    b: Option<View>,
+    [mdim, ndim, kdim]: [usize; 3],
+) {
+    let (ars, acs) = strides(&a);
+    check(a.data.len(), mdim, kdim, ars, acs, "lhs");
+    if let Some(b) = b {
+        let (brs, bcs) = strides(&b);
+        check(b.data.len(), kdim, ndim, brs, bcs, "rhs");
+    }
+    check(c.len(), mdim, ndim, ldc as isize, 1, "dst");
+}
+
 /// `c[m, n] = acc * c + a[m, k] * b[k, n]` with `acc` 0 or 1 and `dims = [m, n, k]`; `c`
 /// has row stride `ldc`.
 pub fn matmul(
@@ -336,11 +363,9 @@ pub fn matmul(
     if mdim == 0 || ndim == 0 {
         return;
     }
+    check_views((c, ldc), a, Some(b), [mdim, ndim, kdim]);
     let (ars, acs) = strides(&a);
     let (brs, bcs) = strides(&b);
-    check(a.data.len(), mdim, kdim, ars, acs, "lhs");
-    check(b.data.len(), kdim, ndim, brs, bcs, "rhs");
-    check(c.len(), mdim, ndim, ldc as isize, 1, "dst");
     if kdim == 0 {
         if !accumulate {
             for r in 0..mdim {

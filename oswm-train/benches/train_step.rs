@@ -17,24 +17,12 @@ use oswm_train::prior::sample_batch;
 use oswm_train::train::{batch_loss, retain_freed_memory, Gradients, TrainConfig};
 use std::time::Instant;
 
-fn cpu_name() -> String {
-    std::fs::read_to_string("/proc/cpuinfo")
-        .ok()
-        .and_then(|s| {
-            s.lines()
-                .find(|l| l.starts_with("model name"))
-                .and_then(|l| l.split(':').nth(1))
-                .map(|v| v.trim().to_string())
-        })
-        .unwrap_or_else(|| "unknown CPU".into())
-}
-
 fn main() {
     retain_freed_memory();
     let threads = rayon::current_num_threads();
     println!(
         "{} ({threads} threads); bf16 path: {}",
-        cpu_name(),
+        oswm_matmul::cpu_name(),
         MatmulPath::fastest_bf16().map_or("none", |p| p.describe())
     );
     let words: Vec<String> = std::env::args()

@@ -26,16 +26,6 @@ fn main() {
     }
 }
 
-fn cpu_name() -> String {
-    std::fs::read_to_string("/proc/cpuinfo")
-        .ok()
-        .and_then(|s| {
-            let line = s.lines().find(|l| l.starts_with("model name"))?;
-            Some(line.split(':').nth(1)?.trim().to_string())
-        })
-        .unwrap_or_else(|| "unknown CPU".into())
-}
-
 /// The validation losses of one run and its seconds per step.
 fn train(config: &TrainConfig, precision: Precision) -> Result<(Vec<HistoryRow>, f64), String> {
     let mut config = config.clone();
@@ -181,7 +171,7 @@ fn run() -> Result<(), String> {
          f32:  validation loss {l32:.5}, {s32:.3} s a step\n\
          {}: validation loss {l16:.5}, {s16:.3} s a step ({:.2}x faster)\n\
          bf16 / f32 = {ratio:.4}: {} (bf16 within {:.0} %)\n",
-        cpu_name(),
+        oswm_matmul::cpu_name(),
         rayon::current_num_threads(),
         config.steps,
         bf16.describe(),

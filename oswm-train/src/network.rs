@@ -178,6 +178,16 @@ fn zeroed(buf: &mut Vec<f32>, n: usize) -> &mut [f32] {
     buf
 }
 
+/// The widths a sequence's passes slice by: features `f` of x and y rows, model width
+/// `e`, an encoder's quarter `q` of it, the state slots `ms`, the reward feature `rf`.
+struct Sizes {
+    f: usize,
+    e: usize,
+    q: usize,
+    ms: usize,
+    rf: usize,
+}
+
 /// A sequence's token counts: `t` tokens, the first `pos` of them the context.
 #[derive(Debug, Clone, Copy)]
 struct Tokens {
@@ -489,6 +499,17 @@ impl Network {
         }
     }
 
+    fn sizes(&self) -> Sizes {
+        let c = &self.config;
+        Sizes {
+            f: c.features(),
+            e: c.emsize,
+            q: c.quarter(),
+            ms: c.max_state_dims,
+            rf: c.reward_feature(),
+        }
+    }
+
     /// `p` ready for the products of [`Network::forward`] and [`Network::backward`] on
     /// [`Network::matmul`]'s path: for bf16, every weight packed twice (about 4 bytes a
     /// parameter), in parallel; for f32, borrowed.
@@ -529,14 +550,7 @@ impl Network {
         pos: usize,
         ws: &'w mut Workspace,
     ) -> &'w [f32] {
-        let c = &self.config;
-        let (f, e, q, ms, rf) = (
-            c.features(),
-            c.emsize,
-            c.quarter(),
-            c.max_state_dims,
-            c.reward_feature(),
-        );
+        let Sizes { f, e, q, ms, rf } = self.sizes();
         let tok = Tokens { t, pos };
         // Query tokens have no y encoding: those quarters of h stay zero.
         let h = zeroed(&mut ws.h, t * e);
@@ -641,14 +655,7 @@ impl Network {
         tok: Tokens,
         ws: &mut Workspace,
     ) {
-        let c = &self.config;
-        let (f, e, q, ms, rf) = (
-            c.features(),
-            c.emsize,
-            c.quarter(),
-            c.max_state_dims,
-            c.reward_feature(),
-        );
+        let Sizes { f, e, q, ms, rf } = self.sizes();
         let Tokens { t, pos } = tok;
         let nq = t - pos;
         // The decoders read the query rows only: the context rows of dh start at zero.

@@ -46,16 +46,11 @@ fn fmt(v: f64) -> String {
 
 /// The CPU's model name (Linux) and the engine's kernel path, for the timing columns.
 fn cpu_name() -> String {
-    let name = std::fs::read_to_string("/proc/cpuinfo")
-        .ok()
-        .and_then(|t| {
-            t.lines()
-                .find(|l| l.starts_with("model name"))
-                .and_then(|l| l.split(':').nth(1))
-                .map(|n| n.trim().to_string())
-        })
-        .unwrap_or_else(|| "an unnamed CPU".into());
-    format!("{name} ({:?} kernels)", oswm_infer::cpu::detected())
+    format!(
+        "{} ({:?} kernels)",
+        oswm_matmul::cpu_name(),
+        oswm_infer::cpu::detected()
+    )
 }
 
 /// The one-step errors of one environment against context size, as a plot.

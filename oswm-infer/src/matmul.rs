@@ -276,6 +276,7 @@ impl Weights<'_> {
 
 /// `y[r, c] = (accumulate ? y[r, c] : 0) + bias[c] + sum_i x[r, i] * w[i, c]` for `rows`
 /// rows, `x` rows `x_stride` apart and `y` rows `y_stride` apart, on the best path.
+#[allow(clippy::too_many_arguments)]
 pub fn matmul(
     x: &[f32],
     x_stride: usize,

@@ -32,18 +32,7 @@ impl EnsembleEnv {
 }
 
 impl Env for EnsembleEnv {
-    fn name(&self) -> &'static str {
-        self.real.name()
-    }
-    fn observation_space(&self) -> Space {
-        self.real.observation_space()
-    }
-    fn action_space(&self) -> Space {
-        self.real.action_space()
-    }
-    fn max_episode_steps(&self) -> usize {
-        self.real.max_episode_steps()
-    }
+    crate::world_model::facts_of_the_real_env!();
     fn reset(&mut self, rng: &mut dyn rand_core::RngCore) -> Vec<f32> {
         self.state = self.real.reset(rng);
         self.steps = 0;
@@ -97,11 +86,5 @@ impl Env for EnsembleEnv {
     }
     fn observation(&self) -> Vec<f32> {
         self.state.clone()
-    }
-    fn terminates(&self, observation: &[f32]) -> bool {
-        self.real.terminates(observation)
-    }
-    fn integer_states(&self) -> bool {
-        self.real.integer_states()
     }
 }

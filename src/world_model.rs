@@ -272,19 +272,35 @@ impl<'a> OswmEnv<'a> {
     }
 }
 
+/// The methods of [`Env`] that a learned copy of an environment answers as the real one
+/// does (name, spaces, step limit, termination rule, integer states), written once for
+/// [`OswmEnv`] and `EnsembleEnv`, which both hold the real environment in `self.real`.
+macro_rules! facts_of_the_real_env {
+    () => {
+        fn name(&self) -> &'static str {
+            self.real.name()
+        }
+        fn observation_space(&self) -> Space {
+            self.real.observation_space()
+        }
+        fn action_space(&self) -> Space {
+            self.real.action_space()
+        }
+        fn max_episode_steps(&self) -> usize {
+            self.real.max_episode_steps()
+        }
+        fn terminates(&self, observation: &[f32]) -> bool {
+            self.real.terminates(observation)
+        }
+        fn integer_states(&self) -> bool {
+            self.real.integer_states()
+        }
+    };
+}
+pub(crate) use facts_of_the_real_env;
+
 impl Env for OswmEnv<'_> {
-    fn name(&self) -> &'static str {
-        self.real.name()
-    }
-    fn observation_space(&self) -> Space {
-        self.real.observation_space()
-    }
-    fn action_space(&self) -> Space {
-        self.real.action_space()
-    }
-    fn max_episode_steps(&self) -> usize {
-        self.real.max_episode_steps()
-    }
+    facts_of_the_real_env!();
     fn reset(&mut self, rng: &mut dyn rand_core::RngCore) -> Vec<f32> {
         match self.starts {
             Starts::RealResets => {
@@ -343,11 +359,5 @@ impl Env for OswmEnv<'_> {
     }
     fn observation(&self) -> Vec<f32> {
         self.sim.state().to_vec()
-    }
-    fn terminates(&self, observation: &[f32]) -> bool {
-        self.real.terminates(observation)
-    }
-    fn integer_states(&self) -> bool {
-        self.real.integer_states()
     }
 }

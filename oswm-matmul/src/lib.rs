@@ -280,11 +280,11 @@ fn bf16_matmul(
         // AMX splits the depth into chunks of K_CHUNK so that a block of A stays in L1
         // across the columns; the other kernels and the edge blocks take it whole.
         // (A depth of 0 still takes one pass, which writes the zeros or leaves C as is.)
-        let chunks: Vec<usize> = match path {
-            MatmulPath::AmxBf16 if kp > 0 => (0..kp).step_by(K_CHUNK).collect(),
-            _ => vec![0],
+        let chunk = match path {
+            MatmulPath::AmxBf16 => K_CHUNK,
+            _ => kp.max(1),
         };
-        for &k0 in &chunks {
+        for k0 in (0..kp.max(1)).step_by(chunk) {
             for i0 in (0..pa.rows()).step_by(BLOCK) {
                 for j0 in (0..pb.cols()).step_by(BLOCK) {
                     let interior = i0 + BLOCK <= mdim && j0 + BLOCK <= ndim;

@@ -231,10 +231,13 @@ fn this_machine_reports_its_paths() {
     if MatmulPath::AmxBf16.available() {
         assert!(MatmulPath::Avx512Bf16.available());
     }
-    assert_eq!(
-        MatmulPath::fastest_bf16(),
-        [MatmulPath::AmxBf16, MatmulPath::Avx512Bf16]
-            .into_iter()
-            .find(|p| p.available())
-    );
+    // The fastest bf16 path is a bf16 path this CPU runs, AMX wherever it is there, and
+    // none only where no bf16 hardware path is.
+    match MatmulPath::fastest_bf16() {
+        Some(p) => {
+            assert!(p.is_bf16() && p.available() && p != MatmulPath::Bf16Portable);
+            assert_eq!(p == MatmulPath::AmxBf16, MatmulPath::AmxBf16.available());
+        }
+        None => assert!(!MatmulPath::AmxBf16.available() && !MatmulPath::Avx512Bf16.available()),
+    }
 }

@@ -138,7 +138,8 @@ pub fn batch_loss(
 /// buffers are fresh mappings that the kernel zeroes, a third of a paper-size step.
 /// One arena for all threads, because the worker threads' own arenas are heaps of at
 /// most 64 MB that glibc unmaps when they empty, whatever the thresholds say: with them a
-/// paper-size bf16 step spent a tenth of its time in page faults.
+/// paper-size bf16 step spent a tenth of its time in page faults (`perf record` on the
+/// `train_step` bench).
 pub fn retain_freed_memory() {
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
     // SAFETY: mallopt only changes allocator thresholds; any value is valid to pass.

@@ -6,8 +6,8 @@
 //! `cargo bench --bench stepping`
 
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
-use oswm::bench::{format, matmul_peak_flops, measure, transitions, CONTEXT};
 use oswm_infer::{config::ModelConfig, predict_naive, Context, Model, Workspace};
+use oswm_lab::bench::{format, matmul_peak_flops, measure, transitions, CONTEXT};
 use oswm_train::export::{to_safetensors, ExportDtype};
 use oswm_train::network::Network;
 use oswm_train::params::{init_params, Init};

@@ -1,7 +1,7 @@
 //! One-step prediction error of a model on an environment (normalised by the context's
 //! target std), random-action transitions. `cargo run --release --example diagnose -- MODEL ENV`
-use oswm::world_model::{collect_context, Strategy};
 use oswm_infer::{Context, Model, Workspace};
+use oswm_lab::world_model::{collect_context, Strategy};
 use oswm_rng::Rng;
 
 fn main() {
@@ -14,7 +14,7 @@ fn main() {
         Strategy::Random,
         None,
         1000,
-        (50, oswm::protocol::past_end(&args[2])),
+        (50, oswm_lab::protocol::past_end(&args[2])),
         &mut rng,
     )
     .unwrap();

@@ -13,8 +13,8 @@ fn main() {
     let net = Network::new(ModelConfig::paper());
     let p = init_params(&net, Init::NonZero, 0);
     let model = Model::from_safetensors(&to_safetensors(&net, &p, ExportDtype::F32)).unwrap();
-    let ctx = Context::encode(&model, &oswm::bench::transitions(1000, 1)).unwrap();
-    let q = oswm::bench::transitions(b, 2);
+    let ctx = Context::encode(&model, &oswm_lab::bench::transitions(1000, 1)).unwrap();
+    let q = oswm_lab::bench::transitions(b, 2);
     let s: Vec<f32> = (0..b).flat_map(|i| q.state(i).to_vec()).collect();
     let a: Vec<f32> = (0..b).flat_map(|i| q.action(i).to_vec()).collect();
     let mut ws = Workspace::with_capacity(&model, &ctx, b);

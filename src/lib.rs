@@ -1,14 +1,6 @@
-//! The `oswm` package: the command line and what it needs beyond the two engine crates.
+//! The `oswm` command line: argument parsing ([`commands`]) and printing ([`output`]) over
+//! the library of the paper's loop, `oswm-lab`, and the engine crates.
 
-pub mod baselines;
-pub mod bench;
 pub mod commands;
-pub mod csv;
-pub mod ensemble_env;
-pub mod experiments;
-pub mod expert;
-pub mod finetune;
-pub mod memory;
+pub mod error;
 pub mod output;
-pub mod protocol;
-pub mod world_model;

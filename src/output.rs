@@ -2,7 +2,7 @@
 //! when stdout is a closed pipe (`oswm predict ... | head -1`) or a full disk; here a
 //! closed pipe ends the process quietly, with the status a shell reports for SIGPIPE
 //! (141), and any other failure is a one-line error. Progress and diagnostics on stderr
-//! are best effort: when stderr itself fails there is nowhere to report it.
+//! go through `oswm_lab::errln!`, best effort.
 
 use std::io::Write;
 
@@ -10,7 +10,7 @@ use std::io::Write;
 pub const CLOSED_PIPE_STATUS: i32 = 141;
 
 /// Writes `text` to stdout and flushes it.
-pub fn stdout(text: &str) -> Result<(), String> {
+pub fn stdout(text: &str) -> Result<(), crate::error::CliError> {
     let mut out = std::io::stdout().lock();
     match out.write_all(text.as_bytes()).and_then(|_| out.flush()) {
         Ok(()) => Ok(()),
@@ -19,40 +19,21 @@ pub fn stdout(text: &str) -> Result<(), String> {
 }
 
 /// The outcome of a failed write to stdout: a quiet exit for a closed pipe, else an error.
-pub fn fail(e: std::io::Error) -> Result<(), String> {
+pub fn fail(e: std::io::Error) -> Result<(), crate::error::CliError> {
     if e.kind() == std::io::ErrorKind::BrokenPipe {
         std::process::exit(CLOSED_PIPE_STATUS);
     }
-    Err(format!("standard output: {e}"))
+    Err(crate::error::CliError::Output(e))
 }
 
-/// Writes `text` to stderr, ignoring failure.
-pub fn stderr(text: &str) {
-    let mut err = std::io::stderr().lock();
-    let _ = err.write_all(text.as_bytes()).and_then(|_| err.flush());
-}
-
-/// `println!` to stdout without the panic; evaluates to `Result<(), String>`.
+/// `println!` to stdout without the panic; evaluates to `Result<(), crate::error::CliError>`.
 #[macro_export]
 macro_rules! outln {
     ($($t:tt)*) => { $crate::output::stdout(&format!("{}\n", format_args!($($t)*))) };
 }
 
-/// `print!` to stdout without the panic; evaluates to `Result<(), String>`.
+/// `print!` to stdout without the panic; evaluates to `Result<(), crate::error::CliError>`.
 #[macro_export]
 macro_rules! out {
     ($($t:tt)*) => { $crate::output::stdout(&format!($($t)*)) };
-}
-
-/// `eprintln!` without the panic (best effort).
-#[macro_export]
-macro_rules! errln {
-    () => { $crate::output::stderr("\n") };
-    ($($t:tt)*) => { $crate::output::stderr(&format!("{}\n", format_args!($($t)*))) };
-}
-
-/// `eprint!` without the panic (best effort).
-#[macro_export]
-macro_rules! err {
-    ($($t:tt)*) => { $crate::output::stderr(&format!($($t)*)) };
 }

@@ -157,11 +157,12 @@ fn proxy_loss_trains_saves_and_reuses_an_expert() {
         table(&std::fs::read_to_string(dir.join("b/proxy_loss.md")).unwrap()),
         "same seed, same table"
     );
-    let policy = oswm::expert::load(&experts.join("GridWorld.safetensors"), "GridWorld").unwrap();
-    assert!(oswm::expert::load(&experts.join("GridWorld.safetensors"), "CartPole-v0").is_err());
+    let policy =
+        oswm_lab::expert::load(&experts.join("GridWorld.safetensors"), "GridWorld").unwrap();
+    assert!(oswm_lab::expert::load(&experts.join("GridWorld.safetensors"), "CartPole-v0").is_err());
     let tmp = dir.join("copy.safetensors");
-    oswm::expert::save(&policy, "GridWorld", &tmp).unwrap();
-    assert_eq!(oswm::expert::load(&tmp, "GridWorld").unwrap(), policy);
+    oswm_lab::expert::save(&policy, "GridWorld", &tmp).unwrap();
+    assert_eq!(oswm_lab::expert::load(&tmp, "GridWorld").unwrap(), policy);
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

@@ -2,9 +2,9 @@
 //! end as the reference collects them (the context then holds states beyond the
 //! termination thresholds, with gymnasium's reward of 0 there).
 
-use oswm::world_model::{collect_context, Strategy};
 use oswm_env::CartPole;
 use oswm_infer::Transitions;
+use oswm_lab::world_model::{collect_context, Strategy};
 use oswm_rng::Rng;
 
 /// Lengths of the context's episodes and, for each, the index of its first transition
@@ -52,8 +52,8 @@ fn episodes_end_at_termination_without_past_end_steps() {
 
 #[test]
 fn cartpole_episodes_run_four_steps_past_their_end_with_reward_zero() {
-    assert_eq!(oswm::protocol::past_end("CartPole-v0"), 4);
-    assert_eq!(oswm::protocol::past_end("Pendulum-v1"), 0);
+    assert_eq!(oswm_lab::protocol::past_end("CartPole-v0"), 4);
+    assert_eq!(oswm_lab::protocol::past_end("Pendulum-v1"), 0);
     let tr = cartpole_context(4, 1);
     assert_eq!(tr.len(), 1000);
     let eps = episodes(&tr);
@@ -91,7 +91,7 @@ fn episodes_are_cut_at_fifty_steps() {
         Strategy::Random,
         None,
         1000,
-        (50, oswm::protocol::past_end("Pendulum-v1")),
+        (50, oswm_lab::protocol::past_end("Pendulum-v1")),
         &mut rng,
     )
     .unwrap();

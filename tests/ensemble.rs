@@ -2,11 +2,11 @@
 //! predictions, computed here independently in f64; one member over the whole set is the
 //! plain context.
 
-use oswm::csv;
 use oswm_infer::{
     ActionSpace, Context, ContextEnsemble, EnsemblePrediction, EnsembleWorkspace, Error, Model,
     Resample, Transitions, Workspace,
 };
+use oswm_lab::csv;
 use std::path::Path;
 
 fn fixture(name: &str) -> std::path::PathBuf {

@@ -1,11 +1,11 @@
 //! The MLP ensemble behind the environment trait: its steps are the ensemble's
 //! predictions, episodes end by the real rule and the real step limit, bad use is an error.
 
-use oswm::baselines::Ensemble;
-use oswm::ensemble_env::EnsembleEnv;
-use oswm::world_model::{collect_context, Strategy};
 use oswm_env::{Env, EnvError};
 use oswm_infer::Target;
+use oswm_lab::baselines::Ensemble;
+use oswm_lab::ensemble_env::EnsembleEnv;
+use oswm_lab::world_model::{collect_context, Strategy};
 use oswm_rng::Rng;
 
 #[test]

@@ -4,7 +4,7 @@
 //! answer holds a non-finite number. 4,000 CSV and 6,000 JSON inputs per run.
 
 use oswm::commands::env::replay_line;
-use oswm::csv;
+use oswm_lab::csv;
 use proptest::prelude::*;
 use serde_json::{json, Value};
 

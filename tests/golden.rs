@@ -4,8 +4,8 @@
 //! with either (`tools/numpy_forward.py`, from SPEC §2-3), so a bug the two Rust
 //! implementations share (the layout of `x` and `y`, the normalisation) shows.
 
-use oswm::csv;
 use oswm_infer::{predict_naive, ActionSpace, Context, Model, Transitions, Workspace};
+use oswm_lab::csv;
 use std::path::Path;
 
 fn fixture(name: &str) -> std::path::PathBuf {

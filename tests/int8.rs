@@ -23,7 +23,7 @@ fn load_fixture(name: &str) -> Model {
 
 /// The fixture context (rows `s0 s1 s2 a ns0 ns1 ns2 r`).
 fn context() -> Transitions {
-    let t = oswm::csv::read(&fixture("context.csv")).unwrap();
+    let t = oswm_lab::csv::read(&fixture("context.csv")).unwrap();
     let mut tr = Transitions::new(3, ActionSpace::Continuous { dims: 1 }).unwrap();
     for r in &t.rows {
         tr.push(&r[0..3], &r[3..4], &r[4..7], r[7], false).unwrap();
@@ -34,7 +34,7 @@ fn context() -> Transitions {
 /// Next states and rewards of the fixture queries, on the cached or the naive path.
 fn predict(model: &Model, naive: bool) -> Vec<f32> {
     let ctx = Context::encode(model, &context()).unwrap();
-    let rows = oswm::csv::read(&fixture("queries.csv")).unwrap().rows;
+    let rows = oswm_lab::csv::read(&fixture("queries.csv")).unwrap().rows;
     let qs: Vec<f32> = rows.iter().flat_map(|r| r[0..3].to_vec()).collect();
     let qa: Vec<f32> = rows.iter().map(|r| r[3]).collect();
     let (mut ns, mut r) = (vec![0.0; qs.len()], vec![0.0; qa.len()]);

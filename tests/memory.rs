@@ -1,9 +1,9 @@
 //! Memory of context encoding: linear in the context length. The allocator
-//! (`oswm::memory`) tracks the bytes live at once; encoding 8,000 transitions once kept an [8,000 x 8,000]
+//! (`oswm_lab::memory`) tracks the bytes live at once; encoding 8,000 transitions once kept an [8,000 x 8,000]
 //! score matrix (256 MB).
 
-use oswm::memory::{peak_bytes_of, PeakAlloc};
 use oswm_infer::{ActionSpace, Context, Model, Transitions};
+use oswm_lab::memory::{peak_bytes_of, PeakAlloc};
 
 #[global_allocator]
 static GLOBAL: PeakAlloc = PeakAlloc;
@@ -77,9 +77,9 @@ fn the_memory_budget_is_what_the_allocator_measures() {
     for dtype in [ExportDtype::F32, ExportDtype::F16, ExportDtype::Int8] {
         let half = dtype != ExportDtype::F32;
         let bytes = random_model_bytes(dtype);
-        let before = oswm::memory::live_bytes();
+        let before = oswm_lab::memory::live_bytes();
         let model = Model::from_safetensors(&bytes).unwrap();
-        let weights = oswm::memory::live_bytes() - before;
+        let weights = oswm_lab::memory::live_bytes() - before;
         let budget = oswm_infer::budget(&model.config, model.weight_dtype, n, b);
         assert_eq!(model.half_cache, half);
         // The few bytes of layer lists and names beside the tensors: under 0.5 %.
@@ -102,9 +102,9 @@ fn the_memory_budget_is_what_the_allocator_measures() {
             tr.push(&s, &[(i % 2) as f32], &ns, 1.0, i % 40 == 0)
                 .unwrap();
         }
-        let before = oswm::memory::live_bytes();
+        let before = oswm_lab::memory::live_bytes();
         let (ctx, peak) = peak_bytes_of(|| Context::encode(&model, &tr).unwrap());
-        let kept = oswm::memory::live_bytes() - before;
+        let kept = oswm_lab::memory::live_bytes() - before;
         assert_eq!(ctx.cache_bytes(), budget.cache, "the cache is exact");
         // The context's rows and statistics are exact; its episode starts take at most
         // the room the budget sets aside for them.
@@ -121,10 +121,10 @@ fn the_memory_budget_is_what_the_allocator_measures() {
             peak.abs_diff(peak_bound) <= room_for_starts + (16 << 10),
             "the encoding peaked at {peak} bytes, the budget says {peak_bound}"
         );
-        let before = oswm::memory::live_bytes();
+        let before = oswm_lab::memory::live_bytes();
         let ws = oswm_infer::Workspace::with_capacity(&model, &ctx, b);
         assert_eq!(
-            oswm::memory::live_bytes() - before,
+            oswm_lab::memory::live_bytes() - before,
             budget.workspace,
             "half {half}"
         );

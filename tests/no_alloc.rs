@@ -173,8 +173,8 @@ fn check_no_alloc(file: &str) {
 
 #[test]
 fn oswm_env_step_allocates_nothing_after_the_first_call() {
-    use oswm::world_model::{collect_context, OswmEnv, Starts, Strategy, UncertaintyOptions};
     use oswm_env::Env;
+    use oswm_lab::world_model::{collect_context, OswmEnv, Starts, Strategy, UncertaintyOptions};
     // Set up unwatched: the context, the model, the ensemble and the environments.
     let bytes = std::fs::read(format!(
         "{}/fixtures/tiny.safetensors",

@@ -3,11 +3,11 @@
 //! action box, be deterministic per seed, refuse bad settings, and allocate nothing
 //! once set up.
 
-use oswm::csv;
 use oswm_infer::plan::{
     ContextDynamics, Dynamics, Method, Objective, PlanActions, PlanConfig, Planner,
 };
 use oswm_infer::{ActionSpace, Context, Error, Model, NeverTerminates, Transitions};
+use oswm_lab::csv;
 use std::path::Path;
 
 fn fixture(name: &str) -> std::path::PathBuf {

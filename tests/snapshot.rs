@@ -2,9 +2,9 @@
 //! bit for bit; a snapshot of another model, or a damaged one, is a typed error, never a
 //! panic (a property test over mutated snapshots).
 
-use oswm::csv;
 use oswm_infer::snapshot::MAGIC;
 use oswm_infer::{predict_naive, ActionSpace, Context, Error, Model, Transitions, Workspace};
+use oswm_lab::csv;
 use proptest::prelude::*;
 use std::path::Path;
 use std::process::Command;

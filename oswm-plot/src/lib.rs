@@ -1,20 +1,21 @@
-//! Small raster plots written as PNG: line charts (loss curves, learning curves),
-//! histograms and heat maps, each with a title, labelled axes and a legend. Self-contained:
-//! text is drawn from an 8x8 bitmap font (`font8x8`), no system fonts.
+//! PNG plots through plotters: line charts (loss curves, learning curves), histograms and
+//! heat maps, each with a title, labelled axes and a legend. Text is DejaVu Sans, embedded
+//! by the `dejavu` crate and registered once with plotters' ab_glyph renderer, so a plot
+//! looks the same on every machine and needs no system font. Every chart is rendered
+//! into a buffer, encoded as PNG and written atomically: a failed plot leaves no
+//! half-written file behind.
 
+use plotters::coord::ranged1d::ValueFormatter;
+use plotters::coord::types::RangedCoordf64;
+use plotters::coord::Shift;
+use plotters::prelude::*;
 use std::path::Path;
-
-/// An RGB image.
-pub struct Canvas {
-    w: usize,
-    h: usize,
-    px: Vec<u8>,
-}
+use std::sync::OnceLock;
 
 /// A colour.
 pub type Rgb = [u8; 3];
 
-/// Distinct series colours.
+/// Distinct series colours (matplotlib's first five, then grey).
 pub const PALETTE: [Rgb; 6] = [
     [31, 119, 180],
     [214, 39, 40],
@@ -24,279 +25,22 @@ pub const PALETTE: [Rgb; 6] = [
     [90, 90, 90],
 ];
 
-/// Rows of a character's 8x8 bitmap, bit 0 the leftmost pixel.
-fn glyph(ch: char) -> [u8; 8] {
-    let i = ch as usize;
-    if i < 128 {
-        font8x8::legacy::BASIC_LEGACY[i]
-    } else {
-        [0; 8]
-    }
-}
-
-/// Pixel width of `s` in the font at `scale`.
-fn text_width(s: &str, scale: i64) -> i64 {
-    s.chars().count() as i64 * 8 * scale
-}
+/// The font family every text of a chart uses (registered from the embedded bytes).
+const FONT: &str = "sans-serif";
+/// Title, axis-label and tick/legend text heights, in pixels.
+const TITLE_PX: u32 = 22;
+const LABEL_PX: u32 = 16;
+const TICK_PX: u32 = 13;
 
 /// What a chart says about itself: its title and what its axes hold (with units).
 #[derive(Debug, Clone, Copy)]
 pub struct Labels<'a> {
     /// Title, above the plot.
     pub title: &'a str,
-    /// The x axis, below it.
+    /// What the x axis holds, with its unit.
     pub x: &'a str,
-    /// The y axis, up its left side.
+    /// What the y axis holds, with its unit.
     pub y: &'a str,
-}
-
-impl Canvas {
-    /// A white canvas.
-    pub fn new(w: usize, h: usize) -> Self {
-        Canvas {
-            w,
-            h,
-            px: vec![255; w * h * 3],
-        }
-    }
-
-    /// Sets one pixel (ignored outside the canvas).
-    pub fn set(&mut self, x: i64, y: i64, c: Rgb) {
-        if x >= 0 && y >= 0 && (x as usize) < self.w && (y as usize) < self.h {
-            let i = (y as usize * self.w + x as usize) * 3;
-            self.px[i..i + 3].copy_from_slice(&c);
-        }
-    }
-
-    /// A straight line (Bresenham).
-    pub fn line(&mut self, (x0, y0): (i64, i64), (x1, y1): (i64, i64), c: Rgb) {
-        let (dx, dy) = ((x1 - x0).abs(), -(y1 - y0).abs());
-        let (sx, sy) = (if x0 < x1 { 1 } else { -1 }, if y0 < y1 { 1 } else { -1 });
-        let (mut x, mut y, mut err) = (x0, y0, dx + dy);
-        loop {
-            self.set(x, y, c);
-            if x == x1 && y == y1 {
-                break;
-            }
-            let e2 = 2 * err;
-            if e2 >= dy {
-                err += dy;
-                x += sx;
-            }
-            if e2 <= dx {
-                err += dx;
-                y += sy;
-            }
-        }
-    }
-
-    /// A filled rectangle.
-    pub fn rect(&mut self, x0: i64, y0: i64, x1: i64, y1: i64, c: Rgb) {
-        for y in y0.min(y1)..=y0.max(y1) {
-            for x in x0.min(x1)..=x0.max(x1) {
-                self.set(x, y, c);
-            }
-        }
-    }
-
-    /// Text in the 8x8 font magnified `scale` times, top-left at (x, y); characters
-    /// outside ASCII are blank.
-    pub fn text(&mut self, x: i64, y: i64, s: &str, c: Rgb, scale: i64) {
-        for (k, ch) in s.chars().enumerate() {
-            let rows = glyph(ch);
-            for (r, bits) in rows.iter().enumerate() {
-                for b in 0..8 {
-                    if bits & (1 << b) != 0 {
-                        let (px, py) = (x + (k as i64 * 8 + b) * scale, y + r as i64 * scale);
-                        self.rect(px, py, px + scale - 1, py + scale - 1, c);
-                    }
-                }
-            }
-        }
-    }
-
-    /// A title centred on `mid` at the top: double size where it fits the canvas.
-    pub fn title(&mut self, mid: i64, s: &str) {
-        let scale = if text_width(s, 2) <= self.w as i64 - 16 {
-            2
-        } else {
-            1
-        };
-        let x = (mid - text_width(s, scale) / 2).max(8);
-        self.text(x, 10 + 4 * (2 - scale), s, [0, 0, 0], scale);
-    }
-
-    /// Text turned a quarter anticlockwise (reading upwards), its first character's
-    /// bottom-left at (x, y): for a y-axis label.
-    pub fn text_up(&mut self, x: i64, y: i64, s: &str, c: Rgb) {
-        for (k, ch) in s.chars().enumerate() {
-            for (r, bits) in glyph(ch).iter().enumerate() {
-                for b in 0..8 {
-                    if bits & (1 << b) != 0 {
-                        self.set(x + r as i64, y - (k as i64 * 8 + b), c);
-                    }
-                }
-            }
-        }
-    }
-
-    /// Encodes as PNG and writes atomically.
-    pub fn save(&self, path: &Path) -> std::io::Result<()> {
-        let mut bytes = Vec::new();
-        {
-            let mut enc = png::Encoder::new(&mut bytes, self.w as u32, self.h as u32);
-            enc.set_color(png::ColorType::Rgb);
-            enc.set_depth(png::BitDepth::Eight);
-            let mut wr = enc.write_header().map_err(std::io::Error::other)?;
-            wr.write_image_data(&self.px)
-                .map_err(std::io::Error::other)?;
-        }
-        oswm_files::write_atomic(path, &bytes)
-    }
-}
-
-fn label(v: f64) -> String {
-    if v == 0.0 {
-        "0".into()
-    } else if v.abs() >= 1e4 || v.abs() < 1e-2 {
-        format!("{v:.1e}")
-    } else if v.abs() >= 100.0 {
-        format!("{v:.0}")
-    } else {
-        format!("{v:.2}")
-    }
-}
-
-/// Axes of a chart: data ranges and the pixel frame.
-pub struct Frame {
-    x0: f64,
-    x1: f64,
-    y0: f64,
-    y1: f64,
-    log_y: bool,
-    left: i64,
-    top: i64,
-    right: i64,
-    bottom: i64,
-}
-
-impl Frame {
-    fn ty(&self, y: f64) -> f64 {
-        if self.log_y {
-            y.max(1e-30).log10()
-        } else {
-            y
-        }
-    }
-
-    /// Pixel of a data point.
-    pub fn at(&self, x: f64, y: f64) -> (i64, i64) {
-        let fx = (x - self.x0) / (self.x1 - self.x0).max(1e-300);
-        let (a, b) = (self.ty(self.y0), self.ty(self.y1));
-        let fy = (self.ty(y) - a) / (b - a).max(1e-300);
-        (
-            self.left + (fx * (self.right - self.left) as f64).round() as i64,
-            self.bottom - (fy * (self.bottom - self.top) as f64).round() as i64,
-        )
-    }
-
-    /// A frame for a `w` x `h` canvas with room for the title, the axis labels and the
-    /// tick numbers.
-    fn new(w: usize, h: usize, (x0, x1): (f64, f64), (y0, y1): (f64, f64), log_y: bool) -> Self {
-        Frame {
-            x0,
-            x1,
-            y0,
-            y1,
-            log_y,
-            left: 96,
-            top: 44,
-            right: w as i64 - 24,
-            bottom: h as i64 - 52,
-        }
-    }
-
-    /// The title, the axis labels and a legend of `(name, colour)` in the top-right
-    /// corner of the plot area (none when no series has a name).
-    fn annotate(&self, c: &mut Canvas, labels: &Labels, legend: &[(&str, Rgb)]) {
-        let black = [0, 0, 0];
-        let mid = (self.left + self.right) / 2;
-        c.text(
-            mid - text_width(labels.title, 2) / 2,
-            10,
-            labels.title,
-            black,
-            2,
-        );
-        c.text(
-            mid - text_width(labels.x, 1) / 2,
-            self.bottom + 28,
-            labels.x,
-            black,
-            1,
-        );
-        let ymid = (self.top + self.bottom) / 2;
-        c.text_up(8, ymid + text_width(labels.y, 1) / 2, labels.y, black);
-        let named: Vec<&(&str, Rgb)> = legend.iter().filter(|(n, _)| !n.is_empty()).collect();
-        if named.is_empty() {
-            return;
-        }
-        let wide = named
-            .iter()
-            .map(|(n, _)| text_width(n, 1))
-            .max()
-            .unwrap_or(0);
-        let (x1, y0) = (self.right - 8, self.top + 8);
-        let x0 = x1 - wide - 36;
-        let y1 = y0 + 14 * named.len() as i64 + 6;
-        c.rect(x0, y0, x1, y1, [255, 255, 255]);
-        for (x, y) in [(x0, y0), (x1, y0), (x1, y1), (x0, y1)]
-            .windows(2)
-            .map(|w| (w[0], w[1]))
-        {
-            c.line(x, y, [120, 120, 120]);
-        }
-        c.line((x0, y1), (x0, y0), [120, 120, 120]);
-        for (k, (name, color)) in named.iter().enumerate() {
-            let y = y0 + 6 + 14 * k as i64;
-            c.rect(x0 + 6, y + 2, x0 + 24, y + 5, *color);
-            c.text(x0 + 30, y, name, black, 1);
-        }
-    }
-
-    /// Draws the frame and the tick labels.
-    pub fn draw(&self, c: &mut Canvas) {
-        let grey = [160, 160, 160];
-        c.line(
-            (self.left, self.bottom),
-            (self.right, self.bottom),
-            [0, 0, 0],
-        );
-        c.line((self.left, self.top), (self.left, self.bottom), [0, 0, 0]);
-        for i in 0..=4 {
-            let fx = self.x0 + (self.x1 - self.x0) * i as f64 / 4.0;
-            let (px, _) = self.at(fx, self.y0);
-            c.line((px, self.bottom), (px, self.bottom + 4), [0, 0, 0]);
-            let t = label(fx);
-            c.text(
-                px - text_width(&t, 1) / 2,
-                self.bottom + 8,
-                &t,
-                [0, 0, 0],
-                1,
-            );
-            let (a, b) = (self.ty(self.y0), self.ty(self.y1));
-            let t = a + (b - a) * i as f64 / 4.0;
-            let fy = if self.log_y { 10f64.powf(t) } else { t };
-            let (_, py) = self.at(self.x0, fy);
-            c.line((self.left - 4, py), (self.left, py), [0, 0, 0]);
-            if i > 0 {
-                c.line((self.left + 1, py), (self.right, py), grey);
-            }
-            let t = label(fy);
-            c.text(self.left - 8 - text_width(&t, 1), py - 4, &t, [0, 0, 0], 1);
-        }
-    }
 }
 
 /// One series of a line chart.
@@ -309,100 +53,239 @@ pub struct Series<'a> {
     pub color: Rgb,
 }
 
-/// A line chart of several series; `log_y` for losses.
+fn rgb(c: Rgb) -> RGBColor {
+    RGBColor(c[0], c[1], c[2])
+}
+
+/// Any plotters failure as an I/O error (what a caller reports with the path).
+fn io_err(e: impl std::fmt::Display) -> std::io::Error {
+    std::io::Error::other(format!("drawing the plot: {e}"))
+}
+
+/// Registers the embedded font once per process.
+fn register_font() -> std::io::Result<()> {
+    static DONE: OnceLock<Result<(), String>> = OnceLock::new();
+    DONE.get_or_init(|| {
+        plotters::style::register_font(FONT, FontStyle::Normal, dejavu::sans::regular())
+            .map_err(|_| "the embedded DejaVu Sans font does not parse".to_string())
+    })
+    .clone()
+    .map_err(std::io::Error::other)
+}
+
+/// Renders `draw` on a white `w` x `h` canvas and writes it to `path` as PNG, atomically.
+fn render(
+    (w, h): (u32, u32),
+    path: &Path,
+    draw: impl FnOnce(&DrawingArea<BitMapBackend, Shift>) -> std::io::Result<()>,
+) -> std::io::Result<()> {
+    register_font()?;
+    let mut px = vec![255u8; (w * h * 3) as usize]; // [h, w, 3] RGB
+    {
+        let root = BitMapBackend::with_buffer(&mut px, (w, h)).into_drawing_area();
+        draw(&root)?;
+        root.present().map_err(io_err)?;
+    }
+    let mut bytes = Vec::new();
+    {
+        let mut enc = png::Encoder::new(&mut bytes, w, h);
+        enc.set_color(png::ColorType::Rgb);
+        enc.set_depth(png::BitDepth::Eight);
+        let mut wr = enc.write_header().map_err(std::io::Error::other)?;
+        wr.write_image_data(&px).map_err(std::io::Error::other)?;
+    }
+    oswm_files::write_atomic(path, &bytes)
+}
+
+/// A tick label: short, in scientific notation where plain digits would not be.
+fn tick(v: f64) -> String {
+    if v == 0.0 {
+        "0".into()
+    } else if v.abs() >= 1e5 || v.abs() < 1e-2 {
+        format!("{v:.1e}")
+    } else if v.abs() >= 100.0 {
+        format!("{v:.0}")
+    } else {
+        let s = format!("{v:.3}");
+        s.trim_end_matches('0').trim_end_matches('.').to_string()
+    }
+}
+
+/// `(lo, hi)` widened where it is empty or a single value, so an axis has extent.
+fn extent((lo, hi): (f64, f64), log: bool) -> (f64, f64) {
+    if lo > hi {
+        return if log { (0.1, 1.0) } else { (0.0, 1.0) };
+    }
+    if hi > lo {
+        return (lo, hi);
+    }
+    if log {
+        (lo / 2.0, lo * 2.0)
+    } else {
+        let d = lo.abs().max(1e-6);
+        (lo - d / 2.0, lo + d / 2.0)
+    }
+}
+
+/// A line chart of several series; `log_y` for losses (points with y <= 0 are left out
+/// there, as are non-finite points everywhere).
 pub fn line_chart(
     labels: &Labels,
     series: &[Series],
     log_y: bool,
     path: &Path,
 ) -> std::io::Result<()> {
-    let (w, h) = (860usize, 520usize);
-    let mut c = Canvas::new(w, h);
-    let pts = series
-        .iter()
-        .flat_map(|s| s.points.iter())
-        .filter(|p| p.0.is_finite() && p.1.is_finite());
-    let pts: Vec<(f64, f64)> = pts.filter(|p| !log_y || p.1 > 0.0).copied().collect();
-    let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
-    for (x, y) in &pts {
-        x0 = x0.min(*x);
-        x1 = x1.max(*x);
-        y0 = y0.min(*y);
-        y1 = y1.max(*y);
-    }
-    if pts.is_empty() {
-        (x0, x1, y0, y1) = (0.0, 1.0, 0.1, 1.0);
-    }
-    if y1 <= y0 {
-        y1 = y0 + y0.abs().max(1e-6);
-    }
-    if x1 <= x0 {
-        x1 = x0 + 1.0;
-    }
-    let f = Frame::new(w, h, (x0, x1), (y0, y1), log_y);
-    f.draw(&mut c);
-    for s in series {
-        let good: Vec<&(f64, f64)> = s
-            .points
-            .iter()
-            .filter(|p| p.0.is_finite() && p.1.is_finite() && (!log_y || p.1 > 0.0))
-            .collect();
-        for win in good.windows(2) {
-            c.line(f.at(win[0].0, win[0].1), f.at(win[1].0, win[1].1), s.color);
+    let keep = |p: &&(f64, f64)| p.0.is_finite() && p.1.is_finite() && (!log_y || p.1 > 0.0);
+    let all = || series.iter().flat_map(|s| s.points.iter()).filter(keep);
+    let fold = |a: (f64, f64), v: f64| (a.0.min(v), a.1.max(v));
+    let xs = extent(all().map(|p| p.0).fold((f64::MAX, f64::MIN), fold), false);
+    let ys = extent(all().map(|p| p.1).fold((f64::MAX, f64::MIN), fold), log_y);
+    render((860, 520), path, |root| {
+        let mut b = ChartBuilder::on(root);
+        b.caption(labels.title, (FONT, TITLE_PX))
+            .margin(12)
+            .x_label_area_size(48)
+            .y_label_area_size(72);
+        if log_y {
+            let mut chart = b
+                .build_cartesian_2d(xs.0..xs.1, (ys.0..ys.1).log_scale())
+                .map_err(io_err)?;
+            mesh(&mut chart, labels)?;
+            lines(&mut chart, series, &keep)?;
+            legend(&mut chart, series)
+        } else {
+            let mut chart = b
+                .build_cartesian_2d(xs.0..xs.1, ys.0..ys.1)
+                .map_err(io_err)?;
+            mesh(&mut chart, labels)?;
+            lines(&mut chart, series, &keep)?;
+            legend(&mut chart, series)
         }
-        if good.len() == 1 {
-            let (px, py) = f.at(good[0].0, good[0].1);
-            c.rect(px - 2, py - 2, px + 2, py + 2, s.color);
-        }
-    }
-    let legend: Vec<(&str, Rgb)> = series.iter().map(|s| (s.name, s.color)).collect();
-    f.annotate(&mut c, labels, &legend);
-    c.save(path)
+    })
 }
 
-/// A histogram of `values` in `bins` bins (the y axis counts values).
+/// The axes: ticks, grid and the two axis labels.
+fn mesh<'a, Y>(
+    chart: &mut ChartContext<'a, BitMapBackend<'a>, Cartesian2d<RangedCoordf64, Y>>,
+    labels: &Labels,
+) -> std::io::Result<()>
+where
+    Y: Ranged<ValueType = f64> + ValueFormatter<f64>,
+{
+    chart
+        .configure_mesh()
+        .x_desc(labels.x)
+        .y_desc(labels.y)
+        .axis_desc_style((FONT, LABEL_PX))
+        .label_style((FONT, TICK_PX))
+        .x_label_formatter(&|v| tick(*v))
+        .y_label_formatter(&|v| tick(*v))
+        .light_line_style(RGBColor(235, 235, 235))
+        .draw()
+        .map_err(io_err)
+}
+
+/// Each series as a line of its colour (a lone point as a small square).
+fn lines<'a, Y>(
+    chart: &mut ChartContext<'a, BitMapBackend<'a>, Cartesian2d<RangedCoordf64, Y>>,
+    series: &[Series],
+    keep: &dyn Fn(&&(f64, f64)) -> bool,
+) -> std::io::Result<()>
+where
+    Y: Ranged<ValueType = f64>,
+{
+    for s in series {
+        let color = rgb(s.color);
+        let pts: Vec<(f64, f64)> = s.points.iter().filter(keep).copied().collect();
+        let style = ShapeStyle::from(color).stroke_width(2);
+        let drawn = if pts.len() == 1 {
+            chart.draw_series(std::iter::once(Rectangle::new(
+                [pts[0], pts[0]],
+                style.filled(),
+            )))
+        } else {
+            chart.draw_series(LineSeries::new(pts, style))
+        }
+        .map_err(io_err)?;
+        if !s.name.is_empty() {
+            drawn.label(s.name).legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 22, y)], color.stroke_width(3))
+            });
+        }
+    }
+    Ok(())
+}
+
+/// The legend box in the upper right, when any series has a name.
+fn legend<'a, Y>(
+    chart: &mut ChartContext<'a, BitMapBackend<'a>, Cartesian2d<RangedCoordf64, Y>>,
+    series: &[Series],
+) -> std::io::Result<()>
+where
+    Y: Ranged<ValueType = f64>,
+{
+    if series.iter().all(|s| s.name.is_empty()) {
+        return Ok(());
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .label_font((FONT, TICK_PX))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+        .map_err(io_err)
+}
+
+/// A histogram of `values` in `bins` bins (the y axis counts values; non-finite values
+/// are left out).
 pub fn histogram(
     labels: &Labels,
     values: &[f32],
     (bins, color): (usize, Rgb),
     path: &Path,
 ) -> std::io::Result<()> {
+    let bins = bins.max(1);
     let finite: Vec<f64> = values
         .iter()
         .filter(|v| v.is_finite())
         .map(|v| *v as f64)
         .collect();
-    let (lo, hi) = finite
+    let range = finite
         .iter()
         .fold((f64::MAX, f64::MIN), |(a, b), v| (a.min(*v), b.max(*v)));
-    let (lo, hi) = if finite.is_empty() {
-        (0.0, 1.0)
-    } else if hi > lo {
-        (lo, hi)
-    } else {
-        (lo - 0.5, lo + 0.5)
-    };
-    let mut counts = vec![0usize; bins.max(1)];
+    let (lo, hi) = extent(range, false);
+    let mut counts = vec![0usize; bins];
     for v in &finite {
         let i = (((v - lo) / (hi - lo)) * bins as f64) as usize;
         counts[i.min(bins - 1)] += 1;
     }
-    let (w, h) = (700usize, 440usize);
-    let mut c = Canvas::new(w, h);
-    let top = *counts.iter().max().unwrap_or(&1) as f64;
-    let f = Frame::new(w, h, (lo, hi), (0.0, top.max(1.0)), false);
-    for (i, n) in counts.iter().enumerate() {
-        let a = lo + (hi - lo) * i as f64 / bins as f64;
-        let b = lo + (hi - lo) * (i + 1) as f64 / bins as f64;
-        let (px0, py) = f.at(a, *n as f64);
-        let (px1, pb) = f.at(b, 0.0);
-        if *n > 0 {
-            c.rect(px0, py, px1 - 1, pb, color);
-        }
-    }
-    f.draw(&mut c);
-    f.annotate(&mut c, labels, &[]);
-    c.save(path)
+    let top = counts.iter().copied().max().unwrap_or(0).max(1) as f64 * 1.05;
+    render((700, 440), path, |root| {
+        let mut chart = ChartBuilder::on(root)
+            .caption(labels.title, (FONT, TITLE_PX))
+            .margin(12)
+            .x_label_area_size(48)
+            .y_label_area_size(72)
+            .build_cartesian_2d(lo..hi, 0.0..top)
+            .map_err(io_err)?;
+        mesh(&mut chart, labels)?;
+        let width = (hi - lo) / bins as f64;
+        let fill = rgb(color).filled();
+        chart
+            .draw_series(
+                counts
+                    .iter()
+                    .enumerate()
+                    .filter(|c| *c.1 > 0)
+                    .map(|(i, n)| {
+                        let a = lo + width * i as f64;
+                        Rectangle::new([(a, 0.0), (a + width * 0.96, *n as f64)], fill)
+                    }),
+            )
+            .map_err(io_err)?;
+        Ok(())
+    })
 }
 
 /// A blue-white-red colour for `t` in [0, 1].
@@ -426,9 +309,12 @@ pub fn diverging(t: f64) -> Rgb {
     }
 }
 
-/// Heat maps side by side (one per grid, rows top to bottom, each with its title), on
-/// one colour scale from the smallest to the largest finite value of all of them, shown
-/// by a labelled colour bar.
+/// The colour of cells without a value.
+const NO_VALUE: Rgb = [200, 200, 200];
+
+/// Heat maps side by side (one per grid, rows top to bottom, each with its name), on one
+/// colour scale from the smallest to the largest finite value of all of them, shown by a
+/// colour bar whose axis is labelled `labels.y`; `labels.x` says what a map's cells are.
 pub fn heatmaps(
     labels: &Labels,
     grids: &[(&str, Vec<Vec<f64>>)],
@@ -439,100 +325,118 @@ pub fn heatmaps(
         .flat_map(|g| g.1.iter())
         .flatten()
         .filter(|v| v.is_finite());
-    let (lo, hi) = finite.fold((f64::MAX, f64::MIN), |(a, b), v| (a.min(*v), b.max(*v)));
-    let (lo, hi) = if hi > lo {
-        (lo, hi)
+    let range = finite.fold((f64::MAX, f64::MIN), |(a, b), v| (a.min(*v), b.max(*v)));
+    let (lo, hi) = if range.1 > range.0 {
+        range
+    } else if range.0 <= range.1 {
+        (range.0 - 1.0, range.0 + 1.0)
     } else {
-        (lo - 1.0, lo + 1.0)
+        (0.0, 1.0)
     };
-    let cell = 24i64;
-    let rows = grids.iter().map(|g| g.1.len()).max().unwrap_or(1) as i64;
+    let rows = grids.iter().map(|g| g.1.len()).max().unwrap_or(1).max(1);
     let cols = grids
         .iter()
         .map(|g| g.1.first().map_or(0, |r| r.len()))
         .max()
-        .unwrap_or(1) as i64;
-    let gap = 24;
-    let top = 64;
-    let w = (grids.len() as i64 * (cols * cell + gap) + gap).max(420) as usize;
-    let h = (top + rows * cell + 96) as usize;
-    let mut c = Canvas::new(w, h);
-    let black = [0, 0, 0];
-    c.text(
-        w as i64 / 2 - text_width(labels.title, 2) / 2,
-        10,
-        labels.title,
-        black,
-        2,
-    );
-    for (g, (name, grid)) in grids.iter().enumerate() {
-        let x0 = gap + g as i64 * (cols * cell + gap);
-        c.text(x0, top - 14, name, black, 1);
-        for (r, row) in grid.iter().enumerate() {
-            for (k, v) in row.iter().enumerate() {
-                let color = if v.is_finite() {
-                    diverging((v - lo) / (hi - lo))
-                } else {
-                    [200, 200, 200]
-                };
-                let (px, py) = (x0 + k as i64 * cell, top + r as i64 * cell);
-                c.rect(px, py, px + cell - 2, py + cell - 2, color);
-            }
+        .unwrap_or(1)
+        .max(1);
+    let cell = 26u32;
+    let panel = (cols as u32 * cell + 24, rows as u32 * cell + 40);
+    let w = (grids.len().max(1) as u32 * panel.0 + 24).max(720);
+    let h = 50 + panel.1 + 40 + 90;
+    render((w, h), path, |root| {
+        let root = root
+            .titled(labels.title, (FONT, TITLE_PX))
+            .map_err(io_err)?;
+        let (maps, below) = root.split_vertically(panel.1 + 40);
+        let (maps, note) = maps.split_vertically(panel.1);
+        for (area, (name, grid)) in maps.split_evenly((1, grids.len().max(1))).iter().zip(grids) {
+            let mut chart = ChartBuilder::on(area)
+                .caption(*name, (FONT, LABEL_PX))
+                .margin(8)
+                .build_cartesian_2d(0..cols, 0..rows)
+                .map_err(io_err)?;
+            let cells = grid.iter().enumerate().flat_map(|(r, row)| {
+                row.iter().enumerate().map(move |(k, v)| {
+                    let c = if v.is_finite() {
+                        diverging((v - lo) / (hi - lo))
+                    } else {
+                        NO_VALUE
+                    };
+                    // Row 0 at the top: the chart's y grows upwards.
+                    let y = rows - 1 - r;
+                    Rectangle::new([(k, y + 1), (k + 1, y)], rgb(c).filled())
+                })
+            });
+            chart.draw_series(cells).map_err(io_err)?;
         }
-    }
-    let below = top + rows * cell + 10;
-    c.text(gap, below, labels.x, black, 1);
-    // The colour bar: the scale of every map, grey for cells without a value.
-    let (bx0, bx1, by) = (gap + 8 * 8, w as i64 - gap - 8 * 8, below + 30);
-    for x in bx0..=bx1 {
-        let t = (x - bx0) as f64 / (bx1 - bx0).max(1) as f64;
-        c.rect(x, by, x, by + 12, diverging(t));
-    }
-    let (tl, th) = (label(lo), label(hi));
-    c.text(bx0 - 8 - text_width(&tl, 1), by + 2, &tl, black, 1);
-    c.text(bx1 + 8, by + 2, &th, black, 1);
-    c.text(
-        w as i64 / 2 - text_width(labels.y, 1) / 2,
-        by + 20,
-        labels.y,
-        black,
-        1,
-    );
-    c.save(path)
+        note.draw_text(labels.x, &(FONT, TICK_PX).into_text_style(&note), (24, 8))
+            .map_err(io_err)?;
+        let mut bar = ChartBuilder::on(&below)
+            .margin_left(80)
+            .margin_right(80)
+            .margin_bottom(8)
+            .x_label_area_size(52)
+            .build_cartesian_2d(lo..hi, 0.0..1.0)
+            .map_err(io_err)?;
+        bar.configure_mesh()
+            .disable_y_axis()
+            .disable_mesh()
+            .x_desc(labels.y)
+            .axis_desc_style((FONT, LABEL_PX))
+            .label_style((FONT, TICK_PX))
+            .x_label_formatter(&|v| tick(*v))
+            .draw()
+            .map_err(io_err)?;
+        let steps = 200;
+        bar.draw_series((0..steps).map(|i| {
+            let (a, b) = (i as f64 / steps as f64, (i + 1) as f64 / steps as f64);
+            Rectangle::new(
+                [(lo + (hi - lo) * a, 0.0), (lo + (hi - lo) * b, 1.0)],
+                rgb(diverging(a)).filled(),
+            )
+        }))
+        .map_err(io_err)?;
+        Ok(())
+    })
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
+    /// (width, RGB pixels) of a PNG file.
     fn decode(path: &Path) -> (usize, Vec<u8>) {
-        let dec = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(path).unwrap()));
-        let mut r = dec.read_info().unwrap();
+        let file = std::io::BufReader::new(std::fs::File::open(path).unwrap());
+        let mut r = png::Decoder::new(file).read_info().unwrap();
         let mut buf = vec![0; r.output_buffer_size().unwrap()];
         let info = r.next_frame(&mut buf).unwrap();
         (info.width as usize, buf[..info.buffer_size()].to_vec())
     }
 
-    /// Pixels of colour `c` in rows `y0..y1`, columns `x0..x1`.
-    fn count(
-        img: &(usize, Vec<u8>),
-        (x0, x1): (usize, usize),
-        (y0, y1): (usize, usize),
-        c: Rgb,
-    ) -> usize {
+    /// Dark (text or line) pixels in columns `x0..x1`, rows `y0..y1`.
+    fn dark(img: &(usize, Vec<u8>), (x0, x1): (usize, usize), (y0, y1): (usize, usize)) -> usize {
         let (w, px) = img;
         (y0..y1)
             .flat_map(|y| (x0..x1).map(move |x| (x, y)))
-            .filter(|(x, y)| px[(y * w + x) * 3..(y * w + x) * 3 + 3] == c)
+            .filter(|(x, y)| {
+                let p = &px[(y * w + x) * 3..(y * w + x) * 3 + 3];
+                p.iter().map(|v| *v as u32).sum::<u32>() < 200
+            })
             .count()
+    }
+
+    fn temp_dir(name: &str) -> std::path::PathBuf {
+        let dir = std::env::temp_dir().join(format!("oswm-plot-{name}-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        dir
     }
 
     #[test]
     fn a_line_chart_has_its_title_axis_labels_and_legend() {
-        let dir = std::env::temp_dir().join(format!("oswm-plot-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+        let dir = temp_dir("line");
         let pts: Vec<(f64, f64)> = (0..50)
-            .map(|i| (i as f64, 1.0 + (i as f64).sin()))
+            .map(|i| (i as f64, 1.5 + (i as f64 / 5.0).sin()))
             .collect();
         let series = |name| {
             [Series {
@@ -542,7 +446,7 @@ mod tests {
             }]
         };
         let labelled = Labels {
-            title: "Title",
+            title: "Title of the chart",
             x: "x axis (s)",
             y: "y axis (m)",
         };
@@ -551,29 +455,126 @@ mod tests {
             x: "",
             y: "",
         };
-        let a = dir.join("a.png");
-        let b = dir.join("b.png");
-        line_chart(&labelled, &series("a series"), false, &a).unwrap();
-        line_chart(&bare, &series(""), false, &b).unwrap();
-        let (a, b) = (decode(&a), decode(&b));
-        let black = [0, 0, 0];
-        // Title band, x-label band, y-label band: text where labels were given.
-        for (xs, ys) in [
-            ((0, 860), (0, 40)),
-            ((0, 860), (490, 520)),
-            ((0, 24), (44, 468)),
-        ] {
-            assert!(count(&a, xs, ys, black) > 20, "no text in {xs:?} x {ys:?}");
-            assert_eq!(
-                count(&b, xs, ys, black),
-                0,
-                "text in {xs:?} x {ys:?} without labels"
-            );
+        for log_y in [false, true] {
+            let (a, b) = (dir.join("a.png"), dir.join("b.png"));
+            line_chart(&labelled, &series("a series"), log_y, &a).unwrap();
+            line_chart(&bare, &series(""), log_y, &b).unwrap();
+            let (a, b) = (decode(&a), decode(&b));
+            // Title band, x-label band, y-label band: text exactly where labels were given.
+            for (xs, ys) in [
+                ((300, 560), (5, 32)),
+                ((300, 560), (488, 515)),
+                ((0, 28), (150, 370)),
+            ] {
+                assert!(dark(&a, xs, ys) > 30, "no text in {xs:?} x {ys:?}");
+                assert_eq!(
+                    dark(&b, xs, ys),
+                    0,
+                    "text in {xs:?} x {ys:?} without labels"
+                );
+            }
+            // The legend's box, swatch and name sit in the top-right corner of the plot.
+            let corner = ((700, 848), (40, 80));
+            assert!(dark(&a, corner.0, corner.1) > 60);
+            assert!(dark(&b, corner.0, corner.1) < 10);
         }
-        // The legend's swatch and name sit in the top-right corner of the plot area.
-        let corner = ((560, 836), (44, 80));
-        assert!(count(&a, corner.0, corner.1, black) > 20);
-        assert!(count(&b, corner.0, corner.1, black) == 0);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn series_are_drawn_in_their_colours_and_non_finite_points_are_left_out() {
+        let dir = temp_dir("colours");
+        let pts: Vec<(f64, f64)> = vec![(0.0, 1.0), (1.0, f64::NAN), (2.0, 2.0), (3.0, 0.0)];
+        let labels = Labels {
+            title: "t",
+            x: "x",
+            y: "y",
+        };
+        let path = dir.join("c.png");
+        let series = [Series {
+            name: "s",
+            points: &pts,
+            color: PALETTE[2],
+        }];
+        // On a log axis the point at y = 0 is dropped; the NaN everywhere.
+        line_chart(&labels, &series, true, &path).unwrap();
+        let (w, px) = decode(&path);
+        let green = px.chunks(3).filter(|p| p == &PALETTE[2].as_slice()).count();
+        assert!(
+            green > 200,
+            "{green} pixels of the series' colour ({w} wide)"
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_histogram_counts_its_values_in_bars() {
+        let dir = temp_dir("hist");
+        let labels = Labels {
+            title: "h",
+            x: "value (m)",
+            y: "count",
+        };
+        let path = dir.join("h.png");
+        // Every value in the lowest of 4 bins but one in the highest: the first bar is
+        // tall, the last one short, the middle two absent.
+        let mut values = vec![0.0f32; 99];
+        values.push(1.0);
+        values.push(f32::NAN);
+        histogram(&labels, &values, (4, PALETTE[0]), &path).unwrap();
+        let (w, px) = decode(&path);
+        let h = px.len() / 3 / w;
+        let column = |x: usize| {
+            (0..h)
+                .filter(|y| px[(y * w + x) * 3..(y * w + x) * 3 + 3] == PALETTE[0])
+                .count()
+        };
+        // The plot spans about x = 84..688: bins of ~150 px.
+        let (first, middle, last) = (column(150), column(380), column(640));
+        assert!(first > 250, "first bar {first} px tall");
+        assert_eq!(middle, 0);
+        assert!((1..10).contains(&last), "last bar {last} px tall");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn heat_maps_share_one_colour_scale_and_grey_out_missing_cells() {
+        let dir = temp_dir("heat");
+        let labels = Labels {
+            title: "maps",
+            x: "cells",
+            y: "value",
+        };
+        let path = dir.join("m.png");
+        let lowest = vec![vec![-1.0, f64::NAN]];
+        let highest = vec![vec![1.0, 1.0]];
+        heatmaps(&labels, &[("a", lowest), ("b", highest)], &path).unwrap();
+        let (_, px) = decode(&path);
+        let pixels = |c: Rgb| px.chunks(3).filter(|p| *p == c.as_slice()).count();
+        let (low, high, grey) = (
+            pixels(diverging(0.0)),
+            pixels(diverging(1.0)),
+            pixels(NO_VALUE),
+        );
+        // One grey cell of some thousand pixels; one lowest cell (and the colour bar's
+        // end); the two highest cells of the second map, as large.
+        assert!(grey > 1000, "{grey} grey pixels");
+        assert_eq!((low as f64 / grey as f64).round(), 1.0, "{low} vs {grey}");
+        assert_eq!((high as f64 / grey as f64).round(), 2.0, "{high} vs {grey}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_plot_that_cannot_be_written_is_an_error_and_leaves_nothing() {
+        let dir = temp_dir("unwritable");
+        let path = dir.join("no-such-folder").join("p.png");
+        let labels = Labels {
+            title: "t",
+            x: "x",
+            y: "y",
+        };
+        assert!(histogram(&labels, &[1.0], (4, PALETTE[0]), &path).is_err());
+        assert!(!dir.join("no-such-folder").exists());
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -1,18 +1,19 @@
 //! `oswm bench`.
 
-use crate::bench::{format, matmul_peak_flops, measure};
+use crate::error::{CliError, Result};
 use oswm_infer::{config::ModelConfig, Model};
+use oswm_lab::bench::{format, matmul_peak_flops, measure};
 use oswm_train::export::{to_safetensors, ExportDtype};
 use oswm_train::network::Network;
 use oswm_train::params::{init_params, Init};
 use std::path::Path;
 
-pub fn run(model: &Path, no_paper: bool, encode_sizes: &[usize]) -> Result<(), String> {
+pub fn run(model: &Path, no_paper: bool, encode_sizes: &[usize]) -> Result<()> {
     // One thread throughout: the engine is single-threaded and so is the peak probe.
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(1)
         .build()
-        .map_err(|e| e.to_string())?;
+        .map_err(|e| CliError::System(format!("a one-thread pool: {e}")))?;
     pool.install(|| {
         crate::outln!("kernels: {:?}", oswm_infer::cpu::detected())?;
         let peak = matmul_peak_flops();
@@ -24,14 +25,14 @@ pub fn run(model: &Path, no_paper: bool, encode_sizes: &[usize]) -> Result<(), S
             let net = Network::new(ModelConfig::paper());
             let p = init_params(&net, Init::NonZero, 0);
             let f32_model = Model::from_safetensors(&to_safetensors(&net, &p, ExportDtype::F32))
-                .map_err(|e| e.to_string())?;
+                ?;
             let r32 = measure("paper size, f32 weights (random)", &f32_model, 3);
             crate::out!("{}", format(&r32, peak))?;
             drop(f32_model);
             // Each smaller dtype beside f32, one model in memory at a time.
             for (dtype, name) in [(ExportDtype::F16, "f16"), (ExportDtype::Int8, "int8")] {
                 let m = Model::from_safetensors(&to_safetensors(&net, &p, dtype))
-                    .map_err(|e| e.to_string())?;
+                    ?;
                 let r = measure(&format!("paper size, {name} weights (random)"), &m, 3);
                 crate::out!("{}", format(&r, peak))?;
                 crate::outln!(
@@ -56,9 +57,9 @@ pub fn run(model: &Path, no_paper: bool, encode_sizes: &[usize]) -> Result<(), S
             r.qps64 / p.qps64,
             p.encode_s / r.encode_s
         )?;
-        crate::out!("\n{}", crate::bench::ensemble_lines(&m, &[1, 4, 8])?)?;
+        crate::out!("\n{}", oswm_lab::bench::ensemble_lines(&m, &[1, 4, 8])?)?;
         if !encode_sizes.is_empty() {
-            crate::out!("\n{}", crate::bench::encode_lines(&m, encode_sizes)?)?;
+            crate::out!("\n{}", oswm_lab::bench::encode_lines(&m, encode_sizes)?)?;
         }
         Ok(())
     })

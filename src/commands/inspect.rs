@@ -1,23 +1,26 @@
 //! `oswm inspect`.
 
+use crate::error::{CliError, Result};
 use std::path::Path;
 
 /// Largest `--context` and `--batch` the budget is printed for (the engine's own limits
 /// are the machine's memory; these keep the arithmetic far from overflow).
 const MAX_BUDGET_SIZE: usize = 1 << 30;
 
-pub fn run(path: &Path, context: usize, batch: usize) -> Result<(), String> {
+pub fn run(path: &Path, context: usize, batch: usize) -> Result<()> {
     if !(2..=MAX_BUDGET_SIZE).contains(&context) {
-        return Err(format!(
+        return Err(CliError::usage(format!(
             "--context: {context} is outside 2..={MAX_BUDGET_SIZE}"
-        ));
+        )));
     }
     if !(1..=MAX_BUDGET_SIZE).contains(&batch) {
-        return Err(format!("--batch: {batch} is outside 1..={MAX_BUDGET_SIZE}"));
+        return Err(CliError::usage(format!(
+            "--batch: {batch} is outside 1..={MAX_BUDGET_SIZE}"
+        )));
     }
-    let bytes = super::read(path)?;
-    let model = oswm_infer::Model::from_safetensors(&bytes)
-        .map_err(|e| format!("{}: {e}", path.display()))?;
+    let bytes = oswm_lab::error::read(path)?;
+    let model =
+        oswm_infer::Model::from_safetensors(&bytes).map_err(|e| CliError::model_file(path, e))?;
     // The file's own version (the loader has accepted it, so the header parses).
     let version = safetensors::SafeTensors::read_metadata(&bytes)
         .ok()

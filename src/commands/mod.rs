@@ -4,15 +4,16 @@ mod bench;
 mod convert;
 pub mod env;
 mod inspect;
-pub mod plan;
 pub mod predict;
 mod prior;
 mod quantize;
 pub mod solve;
 mod train;
 
-use crate::finetune::ModelFile;
+use crate::error::{CliError, Result};
 use clap::{Args, Parser, Subcommand};
+use oswm_lab::model_file::ModelFile;
+use oswm_lab::{plan, solve as lab_solve};
 use oswm_train::finetune::{FinetuneOptions, Trainable};
 use std::path::PathBuf;
 
@@ -274,12 +275,14 @@ struct PpoArgs {
 
 impl PpoArgs {
     /// The protocol, checked.
-    fn checked(&self) -> Result<solve::Protocol, String> {
+    fn checked(&self) -> Result<lab_solve::Protocol> {
         if self.n_steps == 0 || self.eval_every == 0 {
-            return Err("--n-steps and --eval-every must be positive".into());
+            return Err(CliError::usage(
+                "--n-steps and --eval-every must be positive",
+            ));
         }
         if self.context < 2 {
-            return Err("--context must be at least 2 transitions".into());
+            return Err(CliError::usage("--context must be at least 2 transitions"));
         }
         // Sizes bound what PPO allocates (rollout buffers of n_steps, curves of
         // steps / eval_every points): refused here, before any allocation.
@@ -290,10 +293,12 @@ impl PpoArgs {
             ("--context", self.context, 100_000),
         ] {
             if v > max {
-                return Err(format!("{flag} {v} exceeds its limit {max}"));
+                return Err(CliError::usage(format!(
+                    "{flag} {v} exceeds its limit {max}"
+                )));
             }
         }
-        Ok(solve::Protocol {
+        Ok(lab_solve::Protocol {
             steps: self.steps,
             n_steps: self.n_steps,
             eval_every: self.eval_every,
@@ -325,7 +330,7 @@ struct FinetuneSettings {
 
 impl FinetuneSettings {
     /// The options, checked; `seed` seeds the splits.
-    fn checked(&self, seed: u64) -> Result<FinetuneOptions, String> {
+    fn checked(&self, seed: u64) -> Result<FinetuneOptions> {
         finetune_options(
             self.finetune_steps,
             self.finetune_seconds,
@@ -353,26 +358,29 @@ struct UncertaintyArgs {
 
 impl UncertaintyArgs {
     /// The options, checked, or None when neither a penalty nor a threshold is set.
-    fn checked(&self) -> Result<Option<crate::world_model::UncertaintyOptions>, String> {
+    fn checked(&self) -> Result<Option<oswm_lab::world_model::UncertaintyOptions>> {
         if !(self.penalty.is_finite() && self.penalty >= 0.0) {
-            return Err(format!("--penalty must be 0 or more, not {}", self.penalty));
+            return Err(CliError::usage(format!(
+                "--penalty must be 0 or more, not {}",
+                self.penalty
+            )));
         }
         if self.max_spread.is_nan() || self.max_spread <= 0.0 {
-            return Err(format!(
+            return Err(CliError::usage(format!(
                 "--max-spread must be positive, not {}",
                 self.max_spread
-            ));
+            )));
         }
         if !(2..=64).contains(&self.members) {
-            return Err(format!(
+            return Err(CliError::usage(format!(
                 "--members must lie in 2..=64, not {}",
                 self.members
-            ));
+            )));
         }
         if self.penalty == 0.0 && self.max_spread.is_infinite() {
             return Ok(None);
         }
-        Ok(Some(crate::world_model::UncertaintyOptions {
+        Ok(Some(oswm_lab::world_model::UncertaintyOptions {
             members: self.members,
             penalty: self.penalty,
             max_spread: self.max_spread,
@@ -392,7 +400,7 @@ struct FinetuneArgs {
 
 impl FinetuneArgs {
     /// The options, checked, or None without `--finetune`.
-    fn checked(&self, seed: u64) -> Result<Option<FinetuneOptions>, String> {
+    fn checked(&self, seed: u64) -> Result<Option<FinetuneOptions>> {
         if !self.finetune {
             return Ok(None);
         }
@@ -408,19 +416,21 @@ fn finetune_options(
     l2: f64,
     trainable: &str,
     seed: u64,
-) -> Result<FinetuneOptions, String> {
+) -> Result<FinetuneOptions> {
     let o = FinetuneOptions {
         steps,
         seconds,
         lr,
         l2_to_start: l2,
         trainable: Trainable::from_name(trainable).ok_or_else(|| {
-            format!("unknown trainable set `{trainable}` (all, last-layer or decoders)")
+            CliError::usage(format!(
+                "unknown trainable set `{trainable}` (all, last-layer or decoders)"
+            ))
         })?,
         seed,
         ..FinetuneOptions::default()
     };
-    o.validate().map_err(|e| e.to_string())?;
+    o.validate()?;
     Ok(o)
 }
 
@@ -437,7 +447,7 @@ struct ExperimentArgs {
 
 impl ExperimentArgs {
     /// The model and the output directory of `experiment`.
-    fn open(&self, experiment: &str) -> Result<(ModelFile, PathBuf), String> {
+    fn open(&self, experiment: &str) -> Result<(ModelFile, PathBuf)> {
         let out = self
             .out
             .clone()
@@ -585,19 +595,19 @@ enum EnvCommand {
 
 /// Runs a parsed command line.
 /// `--sizes`: context sizes of 10 to 100,000 transitions.
-fn context_sizes(sizes: &str) -> Result<Vec<usize>, String> {
+fn context_sizes(sizes: &str) -> Result<Vec<usize>> {
     names(sizes)
         .iter()
         .map(|s| match s.parse::<usize>() {
             Ok(n) if (10..=100_000).contains(&n) => Ok(n),
-            _ => Err(format!(
+            _ => Err(CliError::usage(format!(
                 "--sizes: `{s}` is not a context size in 10..=100000"
-            )),
+            ))),
         })
         .collect()
 }
 
-pub fn run(cli: Cli) -> Result<(), String> {
+pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Inspect {
             model,
@@ -615,7 +625,7 @@ pub fn run(cli: Cli) -> Result<(), String> {
             let source = match (context, snapshot) {
                 (_, Some(p)) => predict::ContextSource::Snapshot(p),
                 (Some(p), None) => predict::ContextSource::Csv(p, discrete),
-                (None, None) => return Err("--context or --snapshot is required".into()),
+                (None, None) => return Err(CliError::usage("--context or --snapshot is required")),
             };
             predict::run(&model, &source, &queries, out.as_deref())
         }
@@ -648,7 +658,9 @@ pub fn run(cli: Cli) -> Result<(), String> {
                 .iter()
                 .find(|&&n| !(2..=1_000_000).contains(&n))
             {
-                return Err(format!("--encode-sizes: {n} is outside 2..=1000000"));
+                return Err(CliError::usage(format!(
+                    "--encode-sizes: {n} is outside 2..=1000000"
+                )));
             }
             bench::run(&model, no_paper, &encode_sizes)
         }
@@ -666,16 +678,18 @@ pub fn run(cli: Cli) -> Result<(), String> {
                 },
         } => {
             if !(2..=64).contains(&members) {
-                return Err(format!("--members must lie in 2..=64, not {members}"));
+                return Err(CliError::usage(format!(
+                    "--members must lie in 2..=64, not {members}"
+                )));
             }
             let envs = env_names(envs.as_deref());
             for e in &envs {
-                oswm_env::make(e).map_err(|err| format!("{e}: {err}"))?;
+                oswm_env::make(e).map_err(|err| oswm_lab::Error::env(e, err))?;
             }
             let (m, out) = common.open("uncertainty")?;
             crate::out!(
                 "{}",
-                crate::experiments::uncertainty::run(
+                oswm_lab::experiments::uncertainty::run(
                     &m.model, &envs, members, &experts, seed, &out
                 )?
             )?;
@@ -696,17 +710,17 @@ pub fn run(cli: Cli) -> Result<(), String> {
             let sizes = context_sizes(&sizes)?;
             let envs = env_names(envs.as_deref());
             for e in &envs {
-                oswm_env::make(e).map_err(|err| format!("{e}: {err}"))?;
+                oswm_env::make(e).map_err(|err| oswm_lab::Error::env(e, err))?;
             }
             let (m, out) = common.open("finetune")?;
-            let opts = crate::experiments::finetune::FinetuneExperiment {
+            let opts = oswm_lab::experiments::finetune::FinetuneExperiment {
                 envs,
                 sizes,
                 seed,
                 finetune: Some(finetune),
                 ensemble,
             };
-            crate::out!("{}", crate::experiments::finetune::run(&m, &opts, &out)?)?;
+            crate::out!("{}", oswm_lab::experiments::finetune::run(&m, &opts, &out)?)?;
             Ok(())
         }
         Command::Experiment {
@@ -722,17 +736,17 @@ pub fn run(cli: Cli) -> Result<(), String> {
             let sizes = context_sizes(&sizes)?;
             let envs = env_names(envs.as_deref());
             for e in &envs {
-                oswm_env::make(e).map_err(|err| format!("{e}: {err}"))?;
+                oswm_env::make(e).map_err(|err| oswm_lab::Error::env(e, err))?;
             }
             let (m, out) = common.open("context-size")?;
-            let opts = crate::experiments::finetune::FinetuneExperiment {
+            let opts = oswm_lab::experiments::finetune::FinetuneExperiment {
                 envs,
                 sizes,
                 seed,
                 finetune: None,
                 ensemble,
             };
-            crate::out!("{}", crate::experiments::finetune::run(&m, &opts, &out)?)?;
+            crate::out!("{}", oswm_lab::experiments::finetune::run(&m, &opts, &out)?)?;
             Ok(())
         }
         Command::Experiment {
@@ -749,7 +763,7 @@ pub fn run(cli: Cli) -> Result<(), String> {
             let (m, out) = common.open("reward-map")?;
             crate::out!(
                 "{}",
-                crate::experiments::reward_map::run(&m, &envs, seed, finetune.as_ref(), &out)?
+                oswm_lab::experiments::reward_map::run(&m, &envs, seed, finetune.as_ref(), &out)?
             )?;
             Ok(())
         }
@@ -769,12 +783,12 @@ pub fn run(cli: Cli) -> Result<(), String> {
             let finetune = finetune.checked(seed)?;
             let envs = env_names(envs.as_deref());
             for e in &envs {
-                oswm_env::make(e).map_err(|err| format!("{e}: {err}"))?;
+                oswm_env::make(e).map_err(|err| oswm_lab::Error::env(e, err))?;
             }
             let (m, out) = common.open("proxy-loss")?;
             crate::out!(
                 "{}",
-                crate::experiments::proxy_loss::run(
+                oswm_lab::experiments::proxy_loss::run(
                     &m,
                     &envs,
                     &experts,
@@ -809,24 +823,24 @@ pub fn run(cli: Cli) -> Result<(), String> {
                 .map(|s| {
                     s.trim()
                         .parse::<u64>()
-                        .map_err(|_| format!("--seeds: `{s}` is not a number"))
+                        .map_err(|_| CliError::usage(format!("--seeds: `{s}` is not a number")))
                 })
-                .collect::<Result<Vec<_>, _>>()?;
+                .collect::<Result<Vec<_>>>()?;
             let envs = env_names(envs.as_deref());
             let (m, out) = common.open("table1")?;
-            let opts = crate::experiments::table1::Table1Options {
+            let opts = oswm_lab::experiments::table1::Table1Options {
                 envs,
                 seeds,
                 protocol,
                 finetune,
                 uncertainty,
                 mlp_ensemble,
-                mpc: (mpc_episodes > 0).then_some(crate::experiments::table1::MpcOptions {
+                mpc: (mpc_episodes > 0).then_some(oswm_lab::experiments::table1::MpcOptions {
                     config: oswm_infer::plan::PlanConfig::default(),
                     episodes: mpc_episodes,
                 }),
             };
-            crate::out!("{}", crate::experiments::table1::run(&m, &opts, &out)?)?;
+            crate::out!("{}", oswm_lab::experiments::table1::run(&m, &opts, &out)?)?;
             Ok(())
         }
         Command::Solve {
@@ -842,11 +856,11 @@ pub fn run(cli: Cli) -> Result<(), String> {
             let protocol = ppo.checked()?;
             let finetune = finetune.checked(seed)?;
             let uncertainty = uncertainty.checked()?;
-            let strategy = crate::world_model::Strategy::Random;
+            let strategy = oswm_lab::world_model::Strategy::Random;
             let world_model = world_model_named(&world_model)?;
             solve::run(
                 &model,
-                solve::SolveOptions {
+                lab_solve::SolveOptions {
                     env,
                     seed,
                     protocol,
@@ -875,19 +889,23 @@ pub fn run(cli: Cli) -> Result<(), String> {
             let objective = match objective.as_str() {
                 "model" => plan::PlanObjective::Model,
                 "known" => plan::PlanObjective::Known,
-                other => return Err(format!("--objective: `{other}` is not model or known")),
+                other => {
+                    return Err(CliError::usage(format!(
+                        "--objective: `{other}` is not model or known"
+                    )))
+                }
             };
             let method = match planner.as_str() {
                 "cem" => oswm_infer::plan::Method::Cem,
                 "mppi" => oswm_infer::plan::Method::Mppi,
                 other => {
-                    return Err(format!(
+                    return Err(CliError::usage(format!(
                         "--planner: unknown planner `{other}` (cem or mppi)"
-                    ))
+                    )))
                 }
             };
             if episodes == 0 {
-                return Err("--episodes must be positive".into());
+                return Err(CliError::usage("--episodes must be positive"));
             }
             let run = plan::PlanRun {
                 env: env.clone(),
@@ -906,7 +924,7 @@ pub fn run(cli: Cli) -> Result<(), String> {
             };
             let file = ModelFile::load(&model)?;
             let r = plan::plan(&file, &run)?;
-            let (m, sd) = crate::experiments::mean_std(&r.returns);
+            let (m, sd) = oswm_lab::experiments::mean_std(&r.returns);
             crate::outln!(
                 "{env} seed {seed}: {planner} H={horizon} P={population} I={iterations} in {}, {:?} objective: real return {m:.1} ± {sd:.1} over {episodes} episodes, {:.1} ms per control step",
                 world_model.name(),
@@ -931,8 +949,7 @@ pub fn run(cli: Cli) -> Result<(), String> {
             let file = ModelFile::load(&model)?;
             let tr = predict::read_context(&context, discrete)?;
             let (bytes, _) = file.finetuned_bytes(&tr, &opts, "")?;
-            oswm_files::write_atomic(&out, &bytes)
-                .map_err(|e| format!("{}: {e}", out.display()))?;
+            oswm_lab::error::write_atomic(&out, &bytes)?;
             crate::outln!("wrote {}", out.display())?;
             Ok(())
         }
@@ -956,23 +973,18 @@ fn names(list: &str) -> Vec<String> {
 }
 
 /// `--world-model`: `oswm` or `mlp-ensemble`.
-fn world_model_named(name: &str) -> Result<solve::WorldModel, String> {
+fn world_model_named(name: &str) -> Result<lab_solve::WorldModel> {
     match name {
-        "oswm" => Ok(solve::WorldModel::Oswm),
-        "mlp-ensemble" => Ok(solve::WorldModel::MlpEnsemble),
-        other => Err(format!(
+        "oswm" => Ok(lab_solve::WorldModel::Oswm),
+        "mlp-ensemble" => Ok(lab_solve::WorldModel::MlpEnsemble),
+        other => Err(CliError::usage(format!(
             "--world-model: unknown `{other}` (oswm or mlp-ensemble)"
-        )),
+        ))),
     }
 }
 
-/// Reads a file, naming it in the error.
-pub(crate) fn read(path: &std::path::Path) -> Result<Vec<u8>, String> {
-    std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))
-}
-
 /// Loads a model file, naming it in the error.
-pub(crate) fn load_model(path: &std::path::Path) -> Result<oswm_infer::Model, String> {
-    oswm_infer::Model::from_safetensors(&read(path)?)
-        .map_err(|e| format!("{}: {e}", path.display()))
+pub(crate) fn load_model(path: &std::path::Path) -> Result<oswm_infer::Model> {
+    oswm_infer::Model::from_safetensors(&oswm_lab::error::read(path)?)
+        .map_err(|e| CliError::model_file(path, e))
 }

@@ -1,8 +1,9 @@
 //! `oswm predict`: a context (CSV, or a snapshot) and a queries CSV in, predictions out;
 //! `oswm encode`: a context CSV in, its snapshot out.
 
-use crate::csv;
+use crate::error::{CliError, Result};
 use oswm_infer::{ActionSpace, Context, Model, Transitions, Workspace};
+use oswm_lab::csv;
 use std::path::{Path, PathBuf};
 
 /// Where `oswm predict` gets its context.
@@ -15,42 +16,34 @@ pub enum ContextSource {
 }
 
 /// Encodes a context CSV, its errors named by file, line and column.
-fn encode_csv(model: &Model, context: &Path, discrete: Option<usize>) -> Result<Context, String> {
+fn encode_csv(model: &Model, context: &Path, discrete: Option<usize>) -> Result<Context> {
     let tr = read_context(context, discrete)?;
     let cname = context.display().to_string();
     Context::encode(model, &tr).map_err(|e| match e {
         // The header says how many dims; too few rows end where a row is missing.
-        oswm_infer::Error::DimsOutOfRange { .. } => format!("{cname}:1:1: {e}"),
-        oswm_infer::Error::ContextTooSmall(n) => format!("{cname}:{}:1: {e}", n + 2),
-        _ => format!("{cname}: {e}"),
+        oswm_infer::Error::DimsOutOfRange { .. } => CliError::input(format_args!("{cname}:1:1"), e),
+        oswm_infer::Error::ContextTooSmall(n) => {
+            CliError::input(format_args!("{cname}:{}:1", n + 2), e)
+        }
+        _ => CliError::input(&cname, e),
     })
 }
 
 /// `oswm encode`: writes the snapshot of a context CSV encoded by `model`.
-pub fn encode(
-    model: &Path,
-    context: &Path,
-    discrete: Option<usize>,
-    out: &Path,
-) -> Result<(), String> {
+pub fn encode(model: &Path, context: &Path, discrete: Option<usize>, out: &Path) -> Result<()> {
     let model = super::load_model(model)?;
     let ctx = encode_csv(&model, context, discrete)?;
-    oswm_files::write_atomic(out, &ctx.to_snapshot()).map_err(|e| format!("{}: {e}", out.display()))
+    Ok(oswm_lab::error::write_atomic(out, &ctx.to_snapshot())?)
 }
 
-pub fn run(
-    model: &Path,
-    source: &ContextSource,
-    queries: &Path,
-    out: Option<&Path>,
-) -> Result<(), String> {
+pub fn run(model: &Path, source: &ContextSource, queries: &Path, out: Option<&Path>) -> Result<()> {
     let model = super::load_model(model)?;
     let ctx = match source {
         ContextSource::Csv(path, discrete) => encode_csv(&model, path, *discrete)?,
         ContextSource::Snapshot(path) => {
-            let bytes = super::read(path)?;
+            let bytes = oswm_lab::error::read(path)?;
             Context::from_snapshot(&model, &bytes)
-                .map_err(|e| format!("{}: {e}", path.display()))?
+                .map_err(|e| oswm_lab::Error::engine_file(path, e))?
         }
     };
     let n = ctx.state_dims();
@@ -76,7 +69,7 @@ pub fn run(
             &mut next[i * n..(i + 1) * n],
             &mut rewards[i..i + 1],
         )
-        .map_err(|e| format!("{qname}:{}: {e}", q.lines[i]))?;
+        .map_err(|e| CliError::input(format_args!("{qname}:{}", q.lines[i]), e))?;
     }
     let mut text = csv::names("ns", n).join(",") + ",r\n";
     for i in 0..q.rows.len() {
@@ -87,8 +80,7 @@ pub fn run(
         text.push_str(&format!("{},{}\n", row.join(","), rewards[i]));
     }
     match out {
-        Some(p) => oswm_files::write_atomic(p, text.as_bytes())
-            .map_err(|e| format!("{}: {e}", p.display())),
+        Some(p) => Ok(oswm_lab::error::write_atomic(p, text.as_bytes())?),
         None => {
             crate::out!("{text}")?;
             Ok(())
@@ -98,21 +90,21 @@ pub fn run(
 
 /// Reads a context CSV (`s0..`, `a0..`, `ns0..`, `r`) into transitions; `discrete` gives
 /// the number of actions when the single action column holds an index.
-pub fn read_context(context: &Path, discrete: Option<usize>) -> Result<Transitions, String> {
+pub fn read_context(context: &Path, discrete: Option<usize>) -> Result<Transitions> {
     let cname = context.display().to_string();
     let ctx_table = csv::read(context)?;
     let n = csv::count_prefixed(&ctx_table.header, 0, "s");
     let m = csv::count_prefixed(&ctx_table.header, n, "a");
     if n == 0 {
-        return Err(format!(
+        return Err(CliError::usage(format!(
             "{cname}:1:1: the header must start with state columns s0, s1, ..."
-        ));
+        )));
     }
     if m == 0 {
-        return Err(format!(
+        return Err(CliError::usage(format!(
             "{cname}:1:{}: expected action columns a0, a1, ... after the states",
             n + 1
-        ));
+        )));
     }
     let mut want = csv::names("s", n);
     want.extend(csv::names("a", m));
@@ -120,18 +112,20 @@ pub fn read_context(context: &Path, discrete: Option<usize>) -> Result<Transitio
     want.push("r".into());
     csv::expect_header(&cname, &ctx_table.header, &want)?;
     if discrete == Some(0) {
-        return Err("--discrete: the number of actions must be at least 1".into());
+        return Err(CliError::usage(
+            "--discrete: the number of actions must be at least 1",
+        ));
     }
     let space = match discrete {
         Some(k) if m == 1 => ActionSpace::Discrete { n: k },
         Some(_) => {
-            return Err(format!(
+            return Err(CliError::usage(format!(
                 "{cname}: --discrete needs exactly one action column, found {m}"
-            ))
+            )))
         }
         None => ActionSpace::Continuous { dims: m },
     };
-    let mut tr = Transitions::new(n, space).map_err(|e| format!("{cname}: {e}"))?;
+    let mut tr = Transitions::new(n, space).map_err(|e| CliError::input(&cname, e))?;
     for (i, row) in ctx_table.rows.iter().enumerate() {
         tr.push(
             &row[..n],
@@ -140,7 +134,7 @@ pub fn read_context(context: &Path, discrete: Option<usize>) -> Result<Transitio
             row[2 * n + m],
             i == 0,
         )
-        .map_err(|e| format!("{cname}:{}: {e}", ctx_table.lines[i]))?;
+        .map_err(|e| CliError::input(format_args!("{cname}:{}", ctx_table.lines[i]), e))?;
     }
     Ok(tr)
 }

@@ -1,7 +1,7 @@
 //! `oswm quantize`: an int8 copy of a model file (format version 3), for devices where the
 //! step is bound by the bytes it streams.
 
-use oswm_files::write_atomic;
+use crate::error::{CliError, Result};
 use oswm_train::export::{from_safetensors, to_safetensors_with, ExportDtype};
 use std::collections::BTreeSet;
 use std::path::Path;
@@ -9,13 +9,14 @@ use std::path::Path;
 /// The metadata key naming the fingerprint of the file an int8 copy was made from.
 const QUANTIZED_FROM: &str = "oswm.quantized_from";
 
-pub fn run(input: &Path, out: &Path) -> Result<(), String> {
-    let bytes = super::read(input)?;
-    let named = |e: &dyn std::fmt::Display| format!("{}: {e}", input.display());
-    let (net, params) = from_safetensors(&bytes).map_err(|e| named(&e))?;
+pub fn run(input: &Path, out: &Path) -> Result<()> {
+    let bytes = oswm_lab::error::read(input)?;
+    let (net, params) =
+        from_safetensors(&bytes).map_err(|e| CliError::input(input.display(), e))?;
     // Everything the file says beyond its configuration (fine-tuning records and the
     // like) carries over; the configuration's own keys are written anew.
-    let (_, meta) = safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| named(&e))?;
+    let (_, meta) = safetensors::SafeTensors::read_metadata(&bytes)
+        .map_err(|e| CliError::input(input.display(), e))?;
     let own: BTreeSet<String> = net.config.to_metadata().into_iter().map(|e| e.0).collect();
     let mut extra: Vec<(String, String)> = meta
         .metadata()
@@ -31,8 +32,8 @@ pub fn run(input: &Path, out: &Path) -> Result<(), String> {
     let q = to_safetensors_with(&net, &params, ExportDtype::Int8, &extra);
     // The copy must load before it replaces anything.
     let model = oswm_infer::Model::from_safetensors(&q)
-        .map_err(|e| format!("the int8 copy does not load: {e}"))?;
-    write_atomic(out, &q).map_err(|e| format!("{}: {e}", out.display()))?;
+        .map_err(|e| CliError::input("the int8 copy does not load", e))?;
+    oswm_lab::error::write_atomic(out, &q)?;
     crate::outln!(
         "{}: int8 weights, {} bytes ({} bytes in {}); a step reads {} bytes of weights",
         out.display(),

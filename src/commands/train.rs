@@ -1,5 +1,6 @@
 //! `oswm train`.
 
+use crate::error::{CliError, Result};
 use oswm_train::train::{Precision, TrainConfig};
 use std::path::Path;
 
@@ -9,16 +10,19 @@ pub fn run(
     resume: bool,
     max_steps: Option<u64>,
     matmul: Option<&str>,
-) -> Result<(), String> {
-    let text = String::from_utf8(super::read(config)?)
-        .map_err(|_| format!("{}: not UTF-8", config.display()))?;
+) -> Result<()> {
+    let text = String::from_utf8(oswm_lab::error::read(config)?)
+        .map_err(|_| CliError::input(config.display(), "not UTF-8"))?;
     let mut cfg =
-        TrainConfig::from_toml(&text).map_err(|e| format!("{}: {e}", config.display()))?;
+        TrainConfig::from_toml(&text).map_err(|e| CliError::input(config.display(), e))?;
     if let Some(name) = matmul {
-        cfg.matmul = Precision::from_name(name)
-            .ok_or_else(|| format!("--matmul: unknown precision `{name}` (auto, f32 or bf16)"))?;
+        cfg.matmul = Precision::from_name(name).ok_or_else(|| {
+            CliError::usage(format!(
+                "--matmul: unknown precision `{name}` (auto, f32 or bf16)"
+            ))
+        })?;
     }
-    let t = oswm_train::train::run(cfg, out, resume, max_steps).map_err(|e| e.to_string())?;
+    let t = oswm_train::train::run(cfg, out, resume, max_steps)?;
     let val = t.history.iter().rev().find_map(|h| h.val_loss);
     crate::outln!(
         "step {} of {}; validation loss {}; model {}",

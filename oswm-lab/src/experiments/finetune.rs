@@ -12,8 +12,9 @@ use super::proxy_loss::{
     oswm_predictor,
 };
 use crate::baselines::Ensemble;
-use crate::finetune::ModelFile;
+use crate::model_file::ModelFile;
 use crate::world_model::{collect_context, Strategy};
+use crate::Result;
 use oswm_infer::{Context, Model, Target};
 use oswm_rng::Rng;
 use oswm_train::finetune::FinetuneOptions;
@@ -54,7 +55,7 @@ fn cpu_name() -> String {
 }
 
 /// The one-step errors of one environment against context size, as a plot.
-fn curves_png(name: &str, curves: &[(&str, Vec<(f64, f64)>)], path: &Path) -> Result<(), String> {
+fn curves_png(name: &str, curves: &[(&str, Vec<(f64, f64)>)], path: &Path) -> Result<()> {
     use oswm_plot::{line_chart, Labels, Series, PALETTE};
     let series: Vec<Series> = curves
         .iter()
@@ -72,13 +73,13 @@ fn curves_png(name: &str, curves: &[(&str, Vec<(f64, f64)>)], path: &Path) -> Re
         x: "context transitions (random actions)",
         y: "normalised MSE, 500 test transitions (log)",
     };
-    line_chart(&labels, &series, true, path).map_err(|e| format!("{}: {e}", path.display()))
+    line_chart(&labels, &series, true, path).map_err(|e| crate::Error::io(path, e))
 }
 
 /// Runs the experiment into `out` (`finetune.md`, or `context_size.md` without
 /// fine-tuning, and a PNG per environment); returns the table.
-pub fn run(file: &ModelFile, opts: &FinetuneExperiment, out: &Path) -> Result<String, String> {
-    std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
+pub fn run(file: &ModelFile, opts: &FinetuneExperiment, out: &Path) -> Result<String> {
+    std::fs::create_dir_all(out).map_err(|e| crate::Error::io(out, e))?;
     let prefix = if opts.finetune.is_some() {
         "finetune"
     } else {
@@ -109,7 +110,7 @@ pub fn run(file: &ModelFile, opts: &FinetuneExperiment, out: &Path) -> Result<St
     );
     let rf = file.model.config.reward_feature();
     for name in &opts.envs {
-        let mut env = oswm_env::make(name).map_err(|e| format!("{name}: {e}"))?;
+        let mut env = oswm_env::make(name).map_err(|e| crate::Error::env(name, e))?;
         let mut rng = Rng::new(opts.seed, &[0x7E57]);
         let test = collect_context(env.as_mut(), Strategy::Random, None, 500, (50, 0), &mut rng)?;
         let tests = [test];
@@ -127,8 +128,8 @@ pub fn run(file: &ModelFile, opts: &FinetuneExperiment, out: &Path) -> Result<St
             let mut rng = Rng::new(opts.seed, &[0xC0_47E7, n as u64]);
             let tr = collect_context(env.as_mut(), Strategy::Random, None, n, (50, 0), &mut rng)?;
             let ys = next_state_stats(&file.model.config, &tr);
-            let mse_of = |m: &Model| -> Result<f64, String> {
-                let ctx = Context::encode(m, &tr).map_err(|e| e.to_string())?;
+            let mse_of = |m: &Model| -> Result<f64> {
+                let ctx = Context::encode(m, &tr)?;
                 let mut p = oswm_predictor(m, &ctx);
                 one_step_mse(&ys, rf, &tests, &mut *p)
             };
@@ -137,7 +138,7 @@ pub fn run(file: &ModelFile, opts: &FinetuneExperiment, out: &Path) -> Result<St
             let (tuned_mse, report) = match &opts.finetune {
                 Some(f) => {
                     let (bytes, report) = file.finetuned_bytes(&tr, f, &label)?;
-                    let tuned = Model::from_safetensors(&bytes).map_err(|e| e.to_string())?;
+                    let tuned = Model::from_safetensors(&bytes)?;
                     (mse_of(&tuned)?, Some(report))
                 }
                 None => (f64::NAN, None),
@@ -213,7 +214,6 @@ pub fn run(file: &ModelFile, opts: &FinetuneExperiment, out: &Path) -> Result<St
         opts.seed
     );
     let md = out.join(format!("{prefix}.md"));
-    oswm_files::write_atomic(&md, table.as_bytes())
-        .map_err(|e| format!("{}: {e}", md.display()))?;
+    crate::error::write_atomic(&md, table.as_bytes())?;
     Ok(table)
 }

@@ -4,12 +4,13 @@
 //! seeds; learning curves (mean, best and worst seed) like the paper's Fig. 2.
 
 use super::mean_std;
-use crate::commands::plan::{plan, PlanObjective, PlanRun};
-use crate::commands::solve::{
+use crate::plan::{plan, PlanObjective, PlanRun};
+use crate::solve::{
     action_repeat, solve, solve_in_mlp_ensemble, train_and_test, Protocol, SolveOptions,
     SolveResult, WorldModel, ENSEMBLE_MEMBERS,
 };
 use crate::world_model::{random_action, Strategy};
+use crate::Result;
 use oswm_env::{ActionRepeat, Env};
 use oswm_plot::{line_chart, Labels, Series, PALETTE};
 use oswm_rng::Rng;
@@ -17,9 +18,9 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 /// Mean real return of uniformly random actions over `episodes` episodes.
-pub fn random_return(name: &str, episodes: usize, seed: u64) -> Result<f64, String> {
+pub fn random_return(name: &str, episodes: usize, seed: u64) -> Result<f64> {
     let mut env = ActionRepeat {
-        inner: oswm_env::make(name).map_err(|e| e.to_string())?,
+        inner: oswm_env::make(name)?,
         k: action_repeat(name),
     };
     let mut rng = Rng::new(seed, &[0x4A4D]);
@@ -28,9 +29,7 @@ pub fn random_return(name: &str, episodes: usize, seed: u64) -> Result<f64, Stri
     for _ in 0..episodes {
         env.reset(&mut rng);
         loop {
-            let s = env
-                .step(&random_action(&space, &mut rng))
-                .map_err(|e| e.to_string())?;
+            let s = env.step(&random_action(&space, &mut rng))?;
             total += s.reward;
             if s.terminated || s.truncated {
                 break;
@@ -132,16 +131,16 @@ fn curves_png(name: &str, runs: &[SolveResult], path: &Path) -> std::io::Result<
 
 /// Runs the experiment into `out` (`table1.md`, `table1_{env}.png`); returns the table.
 pub fn run(
-    model: &crate::finetune::ModelFile,
+    model: &crate::model_file::ModelFile,
     opts: &Table1Options,
     out: &Path,
-) -> Result<String, String> {
-    std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
+) -> Result<String> {
+    std::fs::create_dir_all(out).map_err(|e| crate::Error::io(out, e))?;
     let mut table = String::from(
         "| env | OSWM-PPO | MLP-ensemble-PPO (fit) | OSWM-MPC | MLP-ensemble-MPC | PPO (real env) | random | paper OSWM-PPO | paper PPO | paper random |\n|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for name in &opts.envs {
-        oswm_env::make(name).map_err(|e| format!("{name}: {e}"))?;
+        oswm_env::make(name).map_err(|e| crate::Error::env(name, e))?;
         let mut oswm_runs = Vec::new();
         let mut real_runs = Vec::new();
         let mut randoms = Vec::new();
@@ -169,7 +168,7 @@ pub fn run(
                 fits.push(fit_s);
             }
             let mut real = ActionRepeat {
-                inner: oswm_env::make(name).map_err(|e| e.to_string())?,
+                inner: oswm_env::make(name)?,
                 k: action_repeat(name),
             };
             real_runs.push(train_and_test(
@@ -243,7 +242,7 @@ pub fn run(
             pc(2)
         );
         let png = out.join(format!("table1_{name}.png"));
-        curves_png(name, &oswm_runs, &png).map_err(|e| format!("{}: {e}", png.display()))?;
+        curves_png(name, &oswm_runs, &png).map_err(|e| crate::Error::io(&png, e))?;
         crate::errln!(
             "{name}: OSWM-PPO {} | PPO {} | random {}",
             cell(&o),
@@ -292,7 +291,6 @@ pub fn run(
         );
     }
     let md = out.join("table1.md");
-    oswm_files::write_atomic(&md, table.as_bytes())
-        .map_err(|e| format!("{}: {e}", md.display()))?;
+    crate::error::write_atomic(&md, table.as_bytes())?;
     Ok(table)
 }

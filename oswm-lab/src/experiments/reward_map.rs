@@ -3,6 +3,7 @@
 //! angular velocity. The model's context is 1,000 random transitions.
 
 use crate::world_model::{collect_context, Strategy};
+use crate::Result;
 use oswm_env::Env;
 use oswm_infer::{Context, Model, Workspace};
 use oswm_plot::{heatmaps, line_chart, Labels, Series, PALETTE};
@@ -16,28 +17,27 @@ fn model_reward(
     ws: &mut Workspace,
     s: &[f32],
     a: &[f32],
-) -> Result<f64, String> {
+) -> Result<f64> {
     let (mut ns, mut r) = (vec![0.0; s.len()], [0.0]);
-    ws.predict(model, ctx, s, a, &mut ns, &mut r)
-        .map_err(|e| e.to_string())?;
+    ws.predict(model, ctx, s, a, &mut ns, &mut r)?;
     Ok(r[0] as f64)
 }
 
-fn real_reward(env: &mut dyn Env, s: &[f64], a: &[f32]) -> Result<f64, String> {
-    env.set_state(s, 0).map_err(|e| e.to_string())?;
-    Ok(env.step(a).map_err(|e| e.to_string())?.reward)
+fn real_reward(env: &mut dyn Env, s: &[f64], a: &[f32]) -> Result<f64> {
+    env.set_state(s, 0)?;
+    Ok(env.step(a)?.reward)
 }
 
 /// Writes the maps for `name` into `out`; returns a line of summary (mean absolute gap
 /// between the maps).
 pub fn run_env(
-    file: &crate::finetune::ModelFile,
+    file: &crate::model_file::ModelFile,
     name: &str,
     seed: u64,
     finetune: Option<&oswm_train::finetune::FinetuneOptions>,
     out: &Path,
-) -> Result<String, String> {
-    let mut env = oswm_env::make(name).map_err(|e| e.to_string())?;
+) -> Result<String> {
+    let mut env = oswm_env::make(name)?;
     let mut rng = Rng::new(seed, &[0x3A9]);
     let tr = collect_context(
         env.as_mut(),
@@ -49,7 +49,7 @@ pub fn run_env(
     )?;
     let tuned = file.for_context(&tr, finetune, &format!("{name}: "))?;
     let model = tuned.as_ref().unwrap_or(&file.model);
-    let ctx = Context::encode(model, &tr).map_err(|e| e.to_string())?;
+    let ctx = Context::encode(model, &tr)?;
     let mut ws = Workspace::new();
     let (mut gap, mut n) = (0.0, 0usize);
     match name {
@@ -83,7 +83,7 @@ pub fn run_env(
                 x: "each map: x from 0 (left) to 7, y from 7 (top) to 0; grey: no reward computed",
                 y: "reward of the step",
             };
-            heatmaps(&labels, &grids, &p).map_err(|e| format!("{}: {e}", p.display()))?;
+            heatmaps(&labels, &grids, &p).map_err(|e| crate::Error::io(&p, e))?;
         }
         "CartPole-v0" => {
             // Mean reward over the context's states with the angle replaced, per angle bin.
@@ -135,7 +135,7 @@ pub fn run_env(
                 false,
                 &p,
             )
-            .map_err(|e| format!("{}: {e}", p.display()))?;
+            .map_err(|e| crate::Error::io(&p, e))?;
         }
         "Pendulum-v1" => {
             let (nt, nv) = (24, 16);
@@ -159,12 +159,12 @@ pub fn run_env(
                 y: "reward of the step",
             };
             heatmaps(&labels, &[("real", real), ("OSWM", pred)], &p)
-                .map_err(|e| format!("{}: {e}", p.display()))?;
+                .map_err(|e| crate::Error::io(&p, e))?;
         }
         other => {
-            return Err(format!(
+            return Err(crate::Error::invalid(format!(
                 "{other}: no reward map (GridWorld, CartPole-v0, Pendulum-v1)"
-            ))
+            )))
         }
     }
     Ok(format!(
@@ -197,13 +197,13 @@ fn caption(name: &str) -> &'static str {
 /// Runs the maps for `envs` into `out`, with `reward_map.md` describing them; returns
 /// the summary.
 pub fn run(
-    file: &crate::finetune::ModelFile,
+    file: &crate::model_file::ModelFile,
     envs: &[String],
     seed: u64,
     finetune: Option<&oswm_train::finetune::FinetuneOptions>,
     out: &Path,
-) -> Result<String, String> {
-    std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
+) -> Result<String> {
+    std::fs::create_dir_all(out).map_err(|e| crate::Error::io(out, e))?;
     let mut s = String::new();
     let mut md = format!(
         "# Reward maps: the real environment beside the model\n\n\
@@ -235,7 +235,6 @@ pub fn run(
         );
     }
     let path = out.join("reward_map.md");
-    oswm_files::write_atomic(&path, md.as_bytes())
-        .map_err(|e| format!("{}: {e}", path.display()))?;
+    crate::error::write_atomic(&path, md.as_bytes())?;
     Ok(s)
 }

@@ -9,6 +9,7 @@
 
 use super::proxy_loss::{expert, next_state_stats, test_set};
 use crate::world_model::{collect_context, Strategy};
+use crate::Result;
 use oswm_infer::{
     Context, ContextEnsemble, EnsemblePrediction, EnsembleWorkspace, Model, Resample, Transitions,
     Workspace,
@@ -54,8 +55,8 @@ fn spreads_and_errors(
     tr: &Transitions,
     ens: &ContextEnsemble,
     tests: &[Transitions],
-) -> Result<(Vec<f64>, Vec<f64>), String> {
-    let ctx = Context::encode(model, tr).map_err(|e| e.to_string())?;
+) -> Result<(Vec<f64>, Vec<f64>)> {
+    let ctx = Context::encode(model, tr)?;
     let ys = next_state_stats(&model.config, tr);
     let rf = model.config.reward_feature();
     let ds = tr.state_dims();
@@ -68,16 +69,14 @@ fn spreads_and_errors(
     for t in tests {
         for i in 0..t.len() {
             let (s, a) = (t.state(i), t.action(i));
-            ws.predict(model, &ctx, s, a, &mut ns, &mut r)
-                .map_err(|e| e.to_string())?;
+            ws.predict(model, &ctx, s, a, &mut ns, &mut r)?;
             let mut p = EnsemblePrediction {
                 next_states: &mut ens_ns,
                 next_state_std: &mut ens_std,
                 rewards: &mut ens_r,
                 reward_std: &mut ens_rstd,
             };
-            ews.predict(model, ens, s, a, &mut p)
-                .map_err(|e| e.to_string())?;
+            ews.predict(model, ens, s, a, &mut p)?;
             spreads.push(p.spread(ens, 0) as f64);
             let mut se = 0.0;
             for (j, (p, y)) in ns.iter().zip(t.next_state(i)).enumerate() {
@@ -98,8 +97,8 @@ pub fn run(
     experts: &Path,
     seed: u64,
     out: &Path,
-) -> Result<String, String> {
-    std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
+) -> Result<String> {
+    std::fs::create_dir_all(out).map_err(|e| crate::Error::io(out, e))?;
     let mut table = format!(
         "Context: 1,000 random-action transitions; a bootstrap ensemble of {members}; test: \
          1,500 held-out transitions at 0, 50 and 100 % random actions from the expert. \
@@ -110,7 +109,7 @@ pub fn run(
     );
     for name in envs {
         let pol = expert(name, experts, 100_000, seed)?;
-        let mut env = oswm_env::make(name).map_err(|e| format!("{name}: {e}"))?;
+        let mut env = oswm_env::make(name).map_err(|e| crate::Error::env(name, e))?;
         let mut rng = Rng::new(seed, &[0xC0_47E7]);
         let tr = collect_context(
             env.as_mut(),
@@ -127,8 +126,7 @@ pub fn run(
             members,
             Resample::Bootstrap,
             &mut Rng::new(seed, &[0xE45E]),
-        )
-        .map_err(|e| e.to_string())?;
+        )?;
         let (sp, err) = spreads_and_errors(model, &tr, &ens, &tests)?;
         let rho = spearman(&sp, &err);
         let mut order: Vec<usize> = (0..sp.len()).collect();
@@ -153,8 +151,7 @@ pub fn run(
         envs.join(",")
     );
     let md = out.join("uncertainty.md");
-    oswm_files::write_atomic(&md, table.as_bytes())
-        .map_err(|e| format!("{}: {e}", md.display()))?;
+    crate::error::write_atomic(&md, table.as_bytes())?;
     Ok(table)
 }
 

@@ -2,6 +2,7 @@
 //! an ensemble of MLPs (two hidden layers of 200, tanh, inputs and targets z-scored, Adam,
 //! early stopping on a held-out tenth), as a model-based-RL user would fit one.
 #![allow(clippy::needless_range_loop)] // layer-indexed dense algebra reads clearer indexed
+use crate::Result;
 
 use oswm_infer::Target;
 use oswm_infer::Transitions;

@@ -7,6 +7,7 @@
 //! simulator does for OSWM.
 
 use crate::baselines::Ensemble;
+use crate::Result;
 use oswm_env::{Env, EnvError, Observation, Space, Step};
 
 /// An MLP ensemble as an environment.
@@ -20,8 +21,8 @@ pub struct EnsembleEnv {
 
 impl EnsembleEnv {
     /// A learned copy of the environment called `name`.
-    pub fn new(ensemble: Ensemble, name: &str) -> Result<Self, String> {
-        let real = oswm_env::make(name).map_err(|e| e.to_string())?;
+    pub fn new(ensemble: Ensemble, name: &str) -> Result<Self> {
+        let real = oswm_env::make(name)?;
         Ok(EnsembleEnv {
             ensemble,
             real,

@@ -1,6 +1,7 @@
 //! A model file as the engine runs it and as fine-tuning starts from it: `oswm finetune`
 //! and the `--finetune` of `solve` and the experiments.
 
+use crate::{Error, Result};
 use oswm_infer::{Model, Transitions};
 use oswm_train::export::{from_safetensors, to_safetensors_with, ExportDtype};
 use oswm_train::finetune::{finetune, FinetuneOptions, FinetuneReport, FinetuneRow};
@@ -20,11 +21,11 @@ pub struct ModelFile {
 
 impl ModelFile {
     /// Reads and validates `path`.
-    pub fn load(path: &Path) -> Result<Self, String> {
-        let bytes = crate::commands::read(path)?;
-        let named = |e: &dyn std::fmt::Display| format!("{}: {e}", path.display());
-        let model = Model::from_safetensors(&bytes).map_err(|e| named(&e))?;
-        let (net, params) = from_safetensors(&bytes).map_err(|e| named(&e))?;
+    pub fn load(path: &Path) -> Result<Self> {
+        let bytes = crate::error::read(path)?;
+        let model = Model::from_safetensors(&bytes).map_err(|e| Error::engine_file(path, e))?;
+        let (net, params) = from_safetensors(&bytes)
+            .map_err(|e| Error::Malformed(format!("{}: {e}", path.display())))?;
         Ok(ModelFile { model, net, params })
     }
 
@@ -35,7 +36,7 @@ impl ModelFile {
         tr: &Transitions,
         opts: &FinetuneOptions,
         label: &str,
-    ) -> Result<(Vec<u8>, FinetuneReport), String> {
+    ) -> Result<(Vec<u8>, FinetuneReport)> {
         let tty = std::io::stderr().is_terminal();
         let mut last_print = 0.0f64;
         let mut show = |r: &FinetuneRow| {
@@ -53,8 +54,7 @@ impl ModelFile {
                 }
             }
         };
-        let (params, report) =
-            finetune(&self.net, &self.params, tr, opts, &mut show).map_err(|e| e.to_string())?;
+        let (params, report) = finetune(&self.net, &self.params, tr, opts, &mut show)?;
         if tty {
             crate::errln!();
         }
@@ -86,13 +86,16 @@ impl ModelFile {
         tr: &Transitions,
         finetune: Option<&FinetuneOptions>,
         label: &str,
-    ) -> Result<Option<Model>, String> {
+    ) -> Result<Option<Model>> {
         let Some(opts) = finetune else {
             return Ok(None);
         };
         let (bytes, _) = self.finetuned_bytes(tr, opts, label)?;
         Model::from_safetensors(&bytes)
             .map(Some)
-            .map_err(|e| format!("the fine-tuned model: {e}"))
+            .map_err(|source| Error::Engine {
+                context: "the fine-tuned model: ".into(),
+                source,
+            })
     }
 }

@@ -3,9 +3,10 @@
 //! world model, of which the first action is taken. The world model is OSWM given the
 //! context (optionally fine-tuned on it) or the MLP ensemble fitted on the same context.
 
-use crate::commands::solve::{WorldModel, ENSEMBLE_MEMBERS};
-use crate::finetune::ModelFile;
+use crate::model_file::ModelFile;
+use crate::solve::{WorldModel, ENSEMBLE_MEMBERS};
 use crate::world_model::{collect_context, Strategy};
+use crate::Result;
 use oswm_env::Space;
 use oswm_infer::plan::{
     ContextDynamics, Dynamics, Objective, PlanActions, PlanConfig, Planner, PredictedReward,
@@ -95,8 +96,8 @@ pub struct PlanResult {
 }
 
 /// Runs MPC on the real environment.
-pub fn plan(file: &ModelFile, run: &PlanRun) -> Result<PlanResult, String> {
-    let mut real = oswm_env::make(&run.env).map_err(|e| format!("{}: {e}", run.env))?;
+pub fn plan(file: &ModelFile, run: &PlanRun) -> Result<PlanResult> {
+    let mut real = oswm_env::make(&run.env).map_err(|e| crate::Error::env(&run.env, e))?;
     let mut rng = Rng::new(run.seed, &[0xC0_47E7]);
     let tr = collect_context(
         real.as_mut(),
@@ -115,14 +116,15 @@ pub fn plan(file: &ModelFile, run: &PlanRun) -> Result<PlanResult, String> {
             });
             let tuned = file.for_context(&tr, finetune.as_ref(), &label)?;
             let model = tuned.as_ref().unwrap_or(&file.model);
-            let ctx = Context::encode(model, &tr).map_err(|e| e.to_string())?;
-            let mut dynamics = ContextDynamics::new(model, &ctx, run.config.population)
-                .map_err(|e| e.to_string())?;
+            let ctx = Context::encode(model, &tr)?;
+            let mut dynamics = ContextDynamics::new(model, &ctx, run.config.population)?;
             control(&mut dynamics, real.as_mut(), run, &label, 0.0)
         }
         WorldModel::MlpEnsemble => {
             if run.finetune.is_some() {
-                return Err("--world-model mlp-ensemble takes no --finetune flags".into());
+                return Err(crate::Error::invalid(
+                    "--world-model mlp-ensemble takes no --finetune flags",
+                ));
             }
             let started = Instant::now();
             let mut ensemble =
@@ -143,20 +145,20 @@ fn control(
     run: &PlanRun,
     label: &str,
     fit_s: f64,
-) -> Result<PlanResult, String> {
+) -> Result<PlanResult> {
     let actions = match real.action_space() {
         Space::Discrete(n) => PlanActions::Discrete(n),
         Space::Box { low, high } => PlanActions::Box { low, high },
     };
-    let mut planner = Planner::new(dynamics, actions, run.config).map_err(|e| e.to_string())?;
-    let judge = oswm_env::make(&run.env).map_err(|e| e.to_string())?;
+    let mut planner = Planner::new(dynamics, actions, run.config)?;
+    let judge = oswm_env::make(&run.env)?;
     let mut term = |s: &[f32], _: usize| judge.terminates(s);
     let mut known = match run.objective {
         PlanObjective::Known => Some(KnownCost::new(&run.env).ok_or_else(|| {
-            format!(
+            crate::Error::invalid(format!(
                 "no known cost is written for {} (CartPole-v0, Pendulum-v1, Reacher-v4)",
                 run.env
-            )
+            ))
         })?),
         PlanObjective::Model => None,
     };
@@ -179,10 +181,10 @@ fn control(
                     &mut plan_rng,
                 ),
             };
-            let a = planned.map_err(|e| e.to_string())?.to_vec();
+            let a = planned?.to_vec();
             seconds += t.elapsed().as_secs_f64();
             steps += 1;
-            let s = real.step(&a).map_err(|e| e.to_string())?;
+            let s = real.step(&a)?;
             ret += s.reward;
             if s.terminated || s.truncated {
                 break;

@@ -3,6 +3,7 @@
 //! naive full-recompute step of the reference, and two machine limits measured in the
 //! same run: the time to stream the bytes a batch-1 step reads, and the f32 matmul peak.
 
+use crate::Result;
 use oswm_infer::{predict_naive, ActionSpace, Context, Model, Transitions, Workspace};
 use oswm_rng::Rng;
 use std::time::Instant;
@@ -220,7 +221,7 @@ pub fn format(r: &Report, peak: f64) -> String {
 /// Context encoding at each size of `sizes` (transitions): its time and the most heap
 /// bytes it held at once (needs [`crate::memory::PeakAlloc`] as the global allocator, as
 /// the `oswm` binary has), against the key/value cache it keeps.
-pub fn encode_lines(model: &Model, sizes: &[usize]) -> Result<String, String> {
+pub fn encode_lines(model: &Model, sizes: &[usize]) -> Result<String> {
     let mut out = String::from(
         "context encoding against context size (1 thread; peak = heap bytes held at once):\n",
     );
@@ -229,7 +230,10 @@ pub fn encode_lines(model: &Model, sizes: &[usize]) -> Result<String, String> {
         let start = Instant::now();
         let (ctx, peak) = crate::memory::peak_bytes_of(|| Context::encode(model, &tr));
         let seconds = start.elapsed().as_secs_f64();
-        let ctx = ctx.map_err(|e| format!("encoding {n} transitions: {e}"))?;
+        let ctx = ctx.map_err(|source| crate::Error::Engine {
+            context: format!("encoding {n} transitions: "),
+            source,
+        })?;
         out.push_str(&format!(
             "  {n:>7} transitions  {seconds:>9.3} s   peak {:>9.1} MB   key/value cache {:>9.1} MB   {:.0} bytes a transition\n",
             peak as f64 / 1e6,
@@ -242,7 +246,7 @@ pub fn encode_lines(model: &Model, sizes: &[usize]) -> Result<String, String> {
 
 /// The context ensemble's cost on one thread: for each member count, the encoding time,
 /// the key/value bytes and the batch-1 and batch-64 query times (every member queried).
-pub fn ensemble_lines(model: &Model, members: &[usize]) -> Result<String, String> {
+pub fn ensemble_lines(model: &Model, members: &[usize]) -> Result<String> {
     use oswm_infer::{ContextEnsemble, EnsemblePrediction, EnsembleWorkspace, Resample};
     let tr = transitions(CONTEXT, 7);
     let mut out = String::from(
@@ -260,10 +264,11 @@ pub fn ensemble_lines(model: &Model, members: &[usize]) -> Result<String, String
                 &mut rng,
             ));
         });
-        let ens = ens
-            .expect("ran")
-            .map_err(|e| format!("ensemble of {k}: {e}"))?;
-        let step = |b: usize| -> Result<f64, String> {
+        let ens = ens.expect("ran").map_err(|source| crate::Error::Engine {
+            context: format!("ensemble of {k}: "),
+            source,
+        })?;
+        let step = |b: usize| -> Result<f64> {
             let mut ws = EnsembleWorkspace::with_capacity(model, &ens, b);
             let s = vec![0.1f32; b * STATE_DIMS];
             let a = vec![0.2f32; b];
@@ -282,10 +287,10 @@ pub fn ensemble_lines(model: &Model, members: &[usize]) -> Result<String, String
                     reward_std: &mut rs,
                 };
                 if let Err(e) = ws.predict(model, &ens, &s, &a, &mut p) {
-                    failed = Some(e.to_string());
+                    failed = Some(e);
                 }
             });
-            failed.map_or(Ok(t), Err)
+            failed.map_or(Ok(t), |e| Err(e.into()))
         };
         let (t1, t64) = (step(1)?, step(64)?);
         out.push_str(&format!(

@@ -7,6 +7,7 @@
 //! `[s, a, 1]` and an ensemble of 5 MLPs ([`crate::baselines::Ensemble`]).
 
 use crate::world_model::{collect_context, collect_with_random_fraction, Strategy};
+use crate::Result;
 use oswm_env::ActionRepeat;
 use oswm_infer::context::layout_y;
 use oswm_infer::{Context, FeatureStats, Model, ModelConfig, Target, Transitions, Workspace};
@@ -32,14 +33,13 @@ pub fn test_set(
     n: usize,
     pool: usize,
     rng: &mut Rng,
-) -> Result<Vec<Transitions>, String> {
-    let mut e = oswm_env::make(env).map_err(|e| e.to_string())?;
+) -> Result<Vec<Transitions>> {
+    let mut e = oswm_env::make(env)?;
     let mut out = Vec::new();
     for p in [0.0, 0.5, 1.0] {
         let all = collect_with_random_fraction(e.as_mut(), expert, p, pool, 50, rng)?;
         let pick = rng.permutation(all.len());
-        let mut sub =
-            Transitions::new(all.state_dims(), all.action_space()).map_err(|e| e.to_string())?;
+        let mut sub = Transitions::new(all.state_dims(), all.action_space())?;
         for &i in pick.iter().take(n) {
             sub.push(
                 all.state(i),
@@ -47,8 +47,7 @@ pub fn test_set(
                 all.next_state(i),
                 all.reward(i),
                 false,
-            )
-            .map_err(|e| e.to_string())?;
+            )?;
         }
         out.push(sub);
     }
@@ -162,7 +161,7 @@ pub fn next_state_stats(c: &ModelConfig, tr: &Transitions) -> FeatureStats {
 }
 
 /// A world model under test: `(s, a) -> (s', r)` in raw units.
-pub type Predictor<'a> = dyn FnMut(&[f32], &[f32]) -> Result<(Vec<f32>, f32), String> + 'a;
+pub type Predictor<'a> = dyn FnMut(&[f32], &[f32]) -> Result<(Vec<f32>, f32)> + 'a;
 
 /// Mean squared one-step error of `predict` over the test sets, per term (each next-state
 /// dim and the reward), in the normalised space of `ys`.
@@ -171,7 +170,7 @@ pub fn one_step_mse(
     reward_feature: usize,
     tests: &[Transitions],
     predict: &mut Predictor<'_>,
-) -> Result<f64, String> {
+) -> Result<f64> {
     let (mut total, mut n) = (0.0, 0usize);
     for t in tests {
         for i in 0..t.len() {
@@ -189,8 +188,7 @@ pub fn oswm_predictor<'a>(model: &'a Model, ctx: &'a Context) -> Box<Predictor<'
     let mut ws = Workspace::new();
     Box::new(move |s: &[f32], a: &[f32]| {
         let (mut ns, mut r) = (vec![0.0; s.len()], [0.0]);
-        ws.predict(model, ctx, s, a, &mut ns, &mut r)
-            .map_err(|e| e.to_string())?;
+        ws.predict(model, ctx, s, a, &mut ns, &mut r)?;
         Ok((ns, r[0]))
     })
 }
@@ -228,8 +226,8 @@ pub fn proxy_losses(
     tests: &[Transitions],
     ensemble_size: usize,
     seed: u64,
-) -> Result<(f64, f64, f64), String> {
-    let ctx = Context::encode(model, ctx_tr).map_err(|e| e.to_string())?;
+) -> Result<(f64, f64, f64)> {
+    let ctx = Context::encode(model, ctx_tr)?;
     let rf = model.config.reward_feature();
     let ys = next_state_stats(&model.config, ctx_tr);
     let mut p = oswm_predictor(model, &ctx);
@@ -248,13 +246,13 @@ pub fn proxy_losses(
 }
 
 /// The expert for `env`: loaded from `dir/{env}.safetensors`, or trained and saved there.
-pub fn expert(env: &str, dir: &Path, steps: usize, seed: u64) -> Result<Policy, String> {
+pub fn expert(env: &str, dir: &Path, steps: usize, seed: u64) -> Result<Policy> {
     let path = dir.join(format!("{env}.safetensors"));
     if path.exists() {
         return crate::expert::load(&path, env);
     }
     let (p, ret) = crate::expert::train(env, steps, seed)?;
-    std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    std::fs::create_dir_all(dir).map_err(|e| crate::Error::io(dir, e))?;
     crate::expert::save(&p, env, &path)?;
     crate::errln!(
         "trained expert for {env}: test return {ret:.1}, saved to {}",
@@ -267,7 +265,7 @@ pub fn expert(env: &str, dir: &Path, steps: usize, seed: u64) -> Result<Policy, 
 /// copy of the model is measured on the same contexts and test sets beside it.
 #[allow(clippy::too_many_arguments)]
 pub fn run(
-    file: &crate::finetune::ModelFile,
+    file: &crate::model_file::ModelFile,
     envs: &[String],
     experts: &Path,
     expert_steps: usize,
@@ -276,17 +274,22 @@ pub fn run(
     int8: bool,
     finetune: Option<&oswm_train::finetune::FinetuneOptions>,
     out: &Path,
-) -> Result<String, String> {
+) -> Result<String> {
     use oswm_train::export::{to_safetensors, ExportDtype};
     let model = &file.model;
     let int8_model = if int8 {
         let bytes = to_safetensors(&file.net, &file.params, ExportDtype::Int8);
-        Some(Model::from_safetensors(&bytes).map_err(|e| format!("int8 copy: {e}"))?)
+        Some(
+            Model::from_safetensors(&bytes).map_err(|source| crate::Error::Engine {
+                context: "int8 copy: ".into(),
+                source,
+            })?,
+        )
     } else {
         None
     };
     let mut growth: Vec<(String, f64)> = Vec::new();
-    std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
+    std::fs::create_dir_all(out).map_err(|e| crate::Error::io(out, e))?;
     let head = STRATEGIES
         .iter()
         .map(|(n, _)| *n)
@@ -327,17 +330,16 @@ pub fn run(
     for env in envs {
         let exp = expert(env, experts, expert_steps, seed)?;
         let mut real = ActionRepeat {
-            inner: oswm_env::make(env).map_err(|e| e.to_string())?,
+            inner: oswm_env::make(env)?,
             k: crate::protocol::action_repeat(env),
         };
-        let expert_return = evaluate(&exp, &mut real, 100, &mut Rng::new(seed, &[0xE7A1]))
-            .map_err(|e| e.to_string())?;
+        let expert_return = evaluate(&exp, &mut real, 100, &mut Rng::new(seed, &[0xE7A1]))?;
         let mut rng = Rng::new(seed, &[0x9A0C5]);
         let tests = test_set(env, &exp, 500, 5000, &mut rng)?;
         let mut cells = Vec::new();
         let mut curves: [Vec<(f64, f64)>; 3] = Default::default();
         for (k, (name, strategy)) in STRATEGIES.into_iter().enumerate() {
-            let mut e = oswm_env::make(env).map_err(|e| e.to_string())?;
+            let mut e = oswm_env::make(env)?;
             let ctx = collect_context(e.as_mut(), strategy, Some(&exp), 1000, (50, 0), &mut rng)?;
             let label = format!("{env} {name}: ");
             let tuned = file.for_context(&ctx, finetune, &label)?;
@@ -347,7 +349,7 @@ pub fn run(
                 "{env} {name}: OSWM {o:.3e}, least squares {l:.3e}, MLP ensemble {e:.3e}"
             );
             if let Some(m8) = &int8_model {
-                let ctx8 = Context::encode(m8, &ctx).map_err(|e| e.to_string())?;
+                let ctx8 = Context::encode(m8, &ctx)?;
                 let ys = next_state_stats(&m8.config, &ctx);
                 let mut p = oswm_predictor(m8, &ctx8);
                 let o8 = one_step_mse(&ys, m8.config.reward_feature(), &tests, &mut *p)?;
@@ -382,7 +384,7 @@ pub fn run(
             x: "strategy: 0 random, 1 repeat, 2 expert, 3 p-expert, 4 mixture",
             y: "normalised MSE on the test set (log)",
         };
-        line_chart(&labels, &series, true, &png).map_err(|e| format!("{}: {e}", png.display()))?;
+        line_chart(&labels, &series, true, &png).map_err(|e| crate::Error::io(&png, e))?;
         figures.push_str(&format!("\n![{env}](proxy_loss_{env}.png)\n"));
         let paper = crate::protocol::of(env)
             .map(|p| p.paper_table3)
@@ -425,7 +427,6 @@ pub fn run(
         );
     }
     let md = out.join("proxy_loss.md");
-    oswm_files::write_atomic(&md, format!("{table}{figures}").as_bytes())
-        .map_err(|e| format!("{}: {e}", md.display()))?;
+    crate::error::write_atomic(&md, format!("{table}{figures}").as_bytes())?;
     Ok(table)
 }

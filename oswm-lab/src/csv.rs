@@ -1,6 +1,7 @@
 //! The CSV files of `oswm predict`: a header row, then numbers. Errors name the file, the
 //! line and the column (1-based).
 
+use crate::{Error, Result};
 use std::path::Path;
 
 /// A parsed numeric table.
@@ -30,47 +31,47 @@ fn echo(cell: &str) -> String {
 }
 
 /// Parses CSV text; `name` labels errors (usually the file path).
-pub fn parse(name: &str, text: &str) -> Result<Table, String> {
+pub fn parse(name: &str, text: &str) -> Result<Table> {
     // A UTF-8 byte-order mark (spreadsheets write one) is not part of the first name.
     let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     let mut lines = text
         .lines()
         .enumerate()
         .filter(|(_, l)| !l.trim().is_empty());
-    let (_, head) = lines
-        .next()
-        .ok_or_else(|| format!("{name}:1:1: empty file, expected a header row"))?;
+    let (_, head) = lines.next().ok_or_else(|| {
+        Error::Malformed(format!("{name}:1:1: empty file, expected a header row"))
+    })?;
     let header: Vec<String> = head.split(',').map(|h| h.trim().to_string()).collect();
     let (mut rows, mut line_numbers) = (Vec::new(), Vec::new());
     for (i, line) in lines {
         let fields: Vec<&str> = line.split(',').collect();
         if fields.len() != header.len() {
-            return Err(format!(
+            return Err(Error::Malformed(format!(
                 "{name}:{}:{}: {} fields, the header has {}",
                 i + 1,
                 fields.len().min(header.len()) + 1,
                 fields.len(),
                 header.len()
-            ));
+            )));
         }
         let mut row = Vec::with_capacity(fields.len());
         for (j, f) in fields.iter().enumerate() {
             let v: f32 = f.trim().parse().map_err(|_| {
-                format!(
+                Error::Malformed(format!(
                     "{name}:{}:{}: `{}` in column {} is not a number",
                     i + 1,
                     j + 1,
                     echo(f.trim()),
                     echo(&header[j])
-                )
+                ))
             })?;
             if !v.is_finite() {
-                return Err(format!(
+                return Err(Error::Malformed(format!(
                     "{name}:{}:{}: value in column {} is not finite",
                     i + 1,
                     j + 1,
                     header[j]
-                ));
+                )));
             }
             row.push(v);
         }
@@ -86,15 +87,15 @@ pub fn parse(name: &str, text: &str) -> Result<Table, String> {
 
 /// Reads and parses a CSV file; text that is not UTF-8 is an error naming the line and
 /// column of the first bad byte.
-pub fn read(path: &Path) -> Result<Table, String> {
+pub fn read(path: &Path) -> Result<Table> {
     let name = path.display().to_string();
-    let bytes = std::fs::read(path).map_err(|e| format!("{name}: {e}"))?;
+    let bytes = crate::error::read(path)?;
     let text = std::str::from_utf8(&bytes).map_err(|e| {
         let good = &bytes[..e.valid_up_to()];
         let line = good.iter().filter(|b| **b == b'\n').count() + 1;
         let start = good.iter().rposition(|b| *b == b'\n').map_or(0, |p| p + 1);
         let col = String::from_utf8_lossy(&good[start..]).chars().count() + 1;
-        format!("{name}:{line}:{col}: not UTF-8 text")
+        Error::Malformed(format!("{name}:{line}:{col}: not UTF-8 text"))
     })?;
     parse(&name, text)
 }
@@ -109,30 +110,30 @@ pub fn count_prefixed(header: &[String], at: usize, prefix: &str) -> usize {
 }
 
 /// Checks that the header is exactly `expected`.
-pub fn expect_header(name: &str, header: &[String], expected: &[String]) -> Result<(), String> {
+pub fn expect_header(name: &str, header: &[String], expected: &[String]) -> Result<()> {
     for (j, want) in expected.iter().enumerate() {
         match header.get(j) {
             Some(h) if h == want => {}
             Some(h) => {
-                return Err(format!(
+                return Err(Error::Malformed(format!(
                     "{name}:1:{}: header `{h}`, expected `{want}`",
                     j + 1
-                ))
+                )))
             }
             None => {
-                return Err(format!(
+                return Err(Error::Malformed(format!(
                     "{name}:1:{}: header ends, expected `{want}`",
                     j + 1
-                ))
+                )))
             }
         }
     }
     if header.len() > expected.len() {
-        return Err(format!(
+        return Err(Error::Malformed(format!(
             "{name}:1:{}: unexpected column `{}`",
             expected.len() + 1,
             header[expected.len()]
-        ));
+        )));
     }
     Ok(())
 }

@@ -2,6 +2,7 @@
 //! strategies (SPEC §6, §8), encoded once; then steps of the engine's simulator behind the
 //! `oswm_env::Env` trait, with the real environment's known termination function.
 
+use crate::Result;
 use oswm_env::{Env, EnvError, Observation, Space, Step};
 use oswm_infer::{
     ActionSpace, Context, ContextEnsemble, EnsemblePrediction, EnsembleWorkspace, Model, Simulator,
@@ -81,17 +82,15 @@ fn rollout(
     (cut, past_end): (usize, usize),
     rng: &mut Rng,
     mut choose: impl FnMut(usize, &[f32], bool, &mut Rng) -> Vec<f32>,
-) -> Result<Transitions, String> {
+) -> Result<Transitions> {
     let space = env.action_space();
-    let mut tr = Transitions::new(env.observation_space().dims(), engine_action_space(&space))
-        .map_err(|e| e.to_string())?;
+    let mut tr = Transitions::new(env.observation_space().dims(), engine_action_space(&space))?;
     let mut obs = env.reset(rng);
     let (mut t, mut past) = (0, None);
     for i in 0..n {
         let action = choose(i, &obs, t == 0, rng);
-        let step = env.step(&action).map_err(|e| e.to_string())?;
-        tr.push(&obs, &action, &step.observation, step.reward as f32, t == 0)
-            .map_err(|e| e.to_string())?;
+        let step = env.step(&action)?;
+        tr.push(&obs, &action, &step.observation, step.reward as f32, t == 0)?;
         t += 1;
         if past.is_none() && (step.terminated || step.truncated || t >= cut) {
             past = Some(0);
@@ -118,7 +117,7 @@ pub fn collect_with_random_fraction(
     n: usize,
     cut: usize,
     rng: &mut Rng,
-) -> Result<Transitions, String> {
+) -> Result<Transitions> {
     let space = env.action_space();
     rollout(env, n, (cut, 0), rng, |_, obs, _, rng| {
         if rng.chance(p_random) {
@@ -138,9 +137,11 @@ pub fn collect_context(
     n: usize,
     ends: (usize, usize),
     rng: &mut Rng,
-) -> Result<Transitions, String> {
+) -> Result<Transitions> {
     if strategy.needs_expert() && expert.is_none() {
-        return Err("this context strategy needs an expert policy".into());
+        return Err(crate::Error::invalid(
+            "this context strategy needs an expert policy",
+        ));
     }
     let space = env.action_space();
     let (mut held, mut hold_left) = (Vec::new(), 0usize);
@@ -227,20 +228,15 @@ pub struct OswmEnv<'a> {
 
 impl<'a> OswmEnv<'a> {
     /// A learned copy of the environment called `name`, from an encoded context.
-    pub fn new(
-        model: &'a Model,
-        context: &'a Context,
-        name: &str,
-        starts: Starts,
-    ) -> Result<Self, String> {
-        let real = oswm_env::make(name).map_err(|e| e.to_string())?;
-        let judge = oswm_env::make(name).map_err(|e| e.to_string())?;
+    pub fn new(model: &'a Model, context: &'a Context, name: &str, starts: Starts) -> Result<Self> {
+        let real = oswm_env::make(name)?;
+        let judge = oswm_env::make(name)?;
         let term: Term = Box::new(move |s: &[f32], _| judge.terminates(s));
         let options = SimulatorOptions {
             max_steps: real.max_episode_steps(),
             round_states: real.integer_states(),
         };
-        let sim = Simulator::new(model, context, term, options).map_err(|e| e.to_string())?;
+        let sim = Simulator::new(model, context, term, options)?;
         Ok(OswmEnv {
             sim,
             real,

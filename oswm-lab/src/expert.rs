@@ -2,8 +2,9 @@
 //! reloaded (the context strategies `expert`, `p-expert` and `mixture` and the proxy-loss
 //! test sets need one).
 
-use crate::commands::solve::{train_and_test, Protocol, SolveOptions};
+use crate::solve::{train_and_test, Protocol, SolveOptions};
 use crate::world_model::Strategy;
+use crate::Result;
 use oswm_env::{ActionRepeat, Space};
 use oswm_files::{safetensors_bytes, write_atomic};
 use oswm_rl::mlp::{Dense, Mlp};
@@ -13,9 +14,9 @@ use std::path::Path;
 
 /// Trains an expert for `env` with `steps` PPO steps (stable-baselines3 defaults) and
 /// returns the best checkpoint and its test return.
-pub fn train(env: &str, steps: usize, seed: u64) -> Result<(Policy, f64), String> {
+pub fn train(env: &str, steps: usize, seed: u64) -> Result<(Policy, f64)> {
     let mut real = ActionRepeat {
-        inner: oswm_env::make(env).map_err(|e| e.to_string())?,
+        inner: oswm_env::make(env)?,
         k: crate::protocol::action_repeat(env),
     };
     let opts = SolveOptions {
@@ -34,7 +35,9 @@ pub fn train(env: &str, steps: usize, seed: u64) -> Result<(Policy, f64), String
         uncertainty: None,
     };
     let r = train_and_test(&mut real, env, &opts, &format!("expert {env}"))?;
-    let policy = r.best_policy.ok_or("no checkpoint")?;
+    let policy = r
+        .best_policy
+        .ok_or_else(|| crate::Error::invalid("no checkpoint: --steps is below --eval-every"))?;
     Ok((policy, r.test_return))
 }
 
@@ -57,7 +60,7 @@ fn mlp_tensors(prefix: &str, m: &Mlp, out: &mut Vec<(String, Dtype, Vec<usize>, 
 }
 
 /// Writes a policy for `env` to `path`.
-pub fn save(policy: &Policy, env: &str, path: &Path) -> Result<(), String> {
+pub fn save(policy: &Policy, env: &str, path: &Path) -> Result<()> {
     let mut t = Vec::new();
     mlp_tensors("actor", &policy.actor, &mut t);
     mlp_tensors("critic", &policy.critic, &mut t);
@@ -70,14 +73,13 @@ pub fn save(policy: &Policy, env: &str, path: &Path) -> Result<(), String> {
         t.push(("log_std".into(), Dtype::F64, vec![policy.log_std.len()], ls));
     }
     let meta = vec![("oswm.env".to_string(), env.to_string())];
-    write_atomic(path, &safetensors_bytes(&t, &meta))
-        .map_err(|e| format!("{}: {e}", path.display()))
+    write_atomic(path, &safetensors_bytes(&t, &meta)).map_err(|e| crate::Error::io(path, e))
 }
 
 /// Reads a policy written by [`save`]; checks it belongs to `env`.
-pub fn load(path: &Path, env: &str) -> Result<Policy, String> {
-    let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    let bad = |m: &str| format!("{}: {m}", path.display());
+pub fn load(path: &Path, env: &str) -> Result<Policy> {
+    let bytes = crate::error::read(path)?;
+    let bad = |m: &str| crate::Error::Malformed(format!("{}: {m}", path.display()));
     let (_, md) =
         safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| bad(&e.to_string()))?;
     let stored = md
@@ -89,7 +91,7 @@ pub fn load(path: &Path, env: &str) -> Result<Policy, String> {
         return Err(bad(&format!("an expert for {stored}, not {env}")));
     }
     let st = safetensors::SafeTensors::deserialize(&bytes).map_err(|e| bad(&e.to_string()))?;
-    let f64s = |name: &str| -> Result<(Vec<usize>, Vec<f64>), String> {
+    let f64s = |name: &str| -> Result<(Vec<usize>, Vec<f64>)> {
         let v = st
             .tensor(name)
             .map_err(|_| bad(&format!("missing {name}")))?;
@@ -104,7 +106,7 @@ pub fn load(path: &Path, env: &str) -> Result<Policy, String> {
                 .collect(),
         ))
     };
-    let mlp = |prefix: &str| -> Result<Mlp, String> {
+    let mlp = |prefix: &str| -> Result<Mlp> {
         let mut layers = Vec::new();
         for i in 0..3 {
             let (shape, w) = f64s(&format!("{prefix}.{i}.weight"))?;
@@ -121,7 +123,7 @@ pub fn load(path: &Path, env: &str) -> Result<Policy, String> {
         }
         Ok(Mlp { layers })
     };
-    let real = oswm_env::make(env).map_err(|e| e.to_string())?;
+    let real = oswm_env::make(env)?;
     let kind = match real.action_space() {
         Space::Discrete(n) => ActionKind::Discrete(n),
         Space::Box { low, high } => ActionKind::Continuous { low, high },

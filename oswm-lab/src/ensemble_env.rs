@@ -22,7 +22,7 @@ pub struct EnsembleEnv {
 impl EnsembleEnv {
     /// A learned copy of the environment called `name`.
     pub fn new(ensemble: Ensemble, name: &str) -> Result<Self> {
-        let real = oswm_env::make(name)?;
+        let real = crate::protocol::make(name)?;
         Ok(EnsembleEnv {
             ensemble,
             real,

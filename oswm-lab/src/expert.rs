@@ -16,7 +16,7 @@ use std::path::Path;
 /// returns the best checkpoint and its test return.
 pub fn train(env: &str, steps: usize, seed: u64) -> Result<(Policy, f64)> {
     let mut real = ActionRepeat {
-        inner: oswm_env::make(env)?,
+        inner: crate::protocol::make(env)?,
         k: crate::protocol::action_repeat(env),
     };
     let opts = SolveOptions {
@@ -123,7 +123,7 @@ pub fn load(path: &Path, env: &str) -> Result<Policy> {
         }
         Ok(Mlp { layers })
     };
-    let real = oswm_env::make(env)?;
+    let real = crate::protocol::make(env)?;
     let kind = match real.action_space() {
         Space::Discrete(n) => ActionKind::Discrete(n),
         Space::Box { low, high } => ActionKind::Continuous { low, high },

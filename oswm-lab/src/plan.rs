@@ -97,7 +97,7 @@ pub struct PlanResult {
 
 /// Runs MPC on the real environment.
 pub fn plan(file: &ModelFile, run: &PlanRun) -> Result<PlanResult> {
-    let mut real = oswm_env::make(&run.env).map_err(|e| crate::Error::env(&run.env, e))?;
+    let mut real = crate::protocol::make(&run.env)?;
     let mut rng = Rng::new(run.seed, &[0xC0_47E7]);
     let tr = collect_context(
         real.as_mut(),
@@ -151,7 +151,7 @@ fn control(
         Space::Box { low, high } => PlanActions::Box { low, high },
     };
     let mut planner = Planner::new(dynamics, actions, run.config)?;
-    let judge = oswm_env::make(&run.env)?;
+    let judge = crate::protocol::make(&run.env)?;
     let mut term = |s: &[f32], _: usize| judge.terminates(s);
     let mut known = match run.objective {
         PlanObjective::Known => Some(KnownCost::new(&run.env).ok_or_else(|| {

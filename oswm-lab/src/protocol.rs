@@ -94,6 +94,11 @@ pub fn past_end(env: &str) -> usize {
     of(env).map_or(0, |p| p.past_end)
 }
 
+/// The real environment `name`, an unknown name being an error that says it.
+pub fn make(name: &str) -> crate::Result<Box<dyn oswm_env::Env>> {
+    oswm_env::make(name).map_err(|e| crate::Error::env(name, e))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

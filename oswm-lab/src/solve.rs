@@ -74,7 +74,7 @@ pub fn train_and_test(
 ) -> Result<SolveResult> {
     let k = action_repeat(name);
     let mut eval_env = ActionRepeat {
-        inner: oswm_env::make(name)?,
+        inner: crate::protocol::make(name)?,
         k,
     };
     let steps = opts
@@ -142,7 +142,7 @@ pub fn train_and_test(
 /// The run's context: `protocol.context` transitions of the real environment with the run's strategy,
 /// episodes cut at 50 steps and run `past_end` steps past their end.
 fn context_of(opts: &SolveOptions, expert: Option<&Policy>) -> Result<Transitions> {
-    let mut real = oswm_env::make(&opts.env)?;
+    let mut real = crate::protocol::make(&opts.env)?;
     let mut rng = Rng::new(opts.seed, &[0xC0_47E7]);
     let past_end = opts
         .protocol

@@ -229,8 +229,8 @@ pub struct OswmEnv<'a> {
 impl<'a> OswmEnv<'a> {
     /// A learned copy of the environment called `name`, from an encoded context.
     pub fn new(model: &'a Model, context: &'a Context, name: &str, starts: Starts) -> Result<Self> {
-        let real = oswm_env::make(name)?;
-        let judge = oswm_env::make(name)?;
+        let real = crate::protocol::make(name)?;
+        let judge = crate::protocol::make(name)?;
         let term: Term = Box::new(move |s: &[f32], _| judge.terminates(s));
         let options = SimulatorOptions {
             max_steps: real.max_episode_steps(),

@@ -62,7 +62,7 @@ pub fn replay_line(env: &mut dyn Env, line: &Value) -> Result<Value> {
 }
 
 pub fn replay(name: &str) -> Result<()> {
-    let mut env = oswm_env::make(name).map_err(|e| oswm_lab::Error::env(name, e))?;
+    let mut env = oswm_lab::protocol::make(name)?;
     let stdin = std::io::stdin();
     let mut out = std::io::stdout().lock();
     for (i, line) in stdin.lock().lines().enumerate() {

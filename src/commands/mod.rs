@@ -684,7 +684,7 @@ pub fn run(cli: Cli) -> Result<()> {
             }
             let envs = env_names(envs.as_deref());
             for e in &envs {
-                oswm_env::make(e).map_err(|err| oswm_lab::Error::env(e, err))?;
+                oswm_lab::protocol::make(e)?;
             }
             let (m, out) = common.open("uncertainty")?;
             crate::out!(
@@ -710,7 +710,7 @@ pub fn run(cli: Cli) -> Result<()> {
             let sizes = context_sizes(&sizes)?;
             let envs = env_names(envs.as_deref());
             for e in &envs {
-                oswm_env::make(e).map_err(|err| oswm_lab::Error::env(e, err))?;
+                oswm_lab::protocol::make(e)?;
             }
             let (m, out) = common.open("finetune")?;
             let opts = oswm_lab::experiments::finetune::FinetuneExperiment {
@@ -736,7 +736,7 @@ pub fn run(cli: Cli) -> Result<()> {
             let sizes = context_sizes(&sizes)?;
             let envs = env_names(envs.as_deref());
             for e in &envs {
-                oswm_env::make(e).map_err(|err| oswm_lab::Error::env(e, err))?;
+                oswm_lab::protocol::make(e)?;
             }
             let (m, out) = common.open("context-size")?;
             let opts = oswm_lab::experiments::finetune::FinetuneExperiment {
@@ -783,7 +783,7 @@ pub fn run(cli: Cli) -> Result<()> {
             let finetune = finetune.checked(seed)?;
             let envs = env_names(envs.as_deref());
             for e in &envs {
-                oswm_env::make(e).map_err(|err| oswm_lab::Error::env(e, err))?;
+                oswm_lab::protocol::make(e)?;
             }
             let (m, out) = common.open("proxy-loss")?;
             crate::out!(

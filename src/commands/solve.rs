@@ -8,7 +8,7 @@ use std::path::Path;
 
 /// Runs `oswm solve` and prints its one line.
 pub fn run(model: &Path, opts: SolveOptions, world_model: WorldModel) -> Result<()> {
-    oswm_env::make(&opts.env).map_err(|e| oswm_lab::Error::env(&opts.env, e))?;
+    oswm_lab::protocol::make(&opts.env)?;
     let r = match world_model {
         WorldModel::Oswm => solve(&ModelFile::load(model)?, &opts, None)?,
         WorldModel::MlpEnsemble => {

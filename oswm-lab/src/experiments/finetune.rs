@@ -110,7 +110,7 @@ pub fn run(file: &ModelFile, opts: &FinetuneExperiment, out: &Path) -> Result<St
     );
     let rf = file.model.config.reward_feature();
     for name in &opts.envs {
-        let mut env = oswm_env::make(name).map_err(|e| crate::Error::env(name, e))?;
+        let mut env = crate::protocol::make(name)?;
         let mut rng = Rng::new(opts.seed, &[0x7E57]);
         let test = collect_context(env.as_mut(), Strategy::Random, None, 500, (50, 0), &mut rng)?;
         let tests = [test];

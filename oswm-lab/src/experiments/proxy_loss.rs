@@ -34,7 +34,7 @@ pub fn test_set(
     pool: usize,
     rng: &mut Rng,
 ) -> Result<Vec<Transitions>> {
-    let mut e = oswm_env::make(env)?;
+    let mut e = crate::protocol::make(env)?;
     let mut out = Vec::new();
     for p in [0.0, 0.5, 1.0] {
         let all = collect_with_random_fraction(e.as_mut(), expert, p, pool, 50, rng)?;
@@ -330,7 +330,7 @@ pub fn run(
     for env in envs {
         let exp = expert(env, experts, expert_steps, seed)?;
         let mut real = ActionRepeat {
-            inner: oswm_env::make(env)?,
+            inner: crate::protocol::make(env)?,
             k: crate::protocol::action_repeat(env),
         };
         let expert_return = evaluate(&exp, &mut real, 100, &mut Rng::new(seed, &[0xE7A1]))?;
@@ -339,7 +339,7 @@ pub fn run(
         let mut cells = Vec::new();
         let mut curves: [Vec<(f64, f64)>; 3] = Default::default();
         for (k, (name, strategy)) in STRATEGIES.into_iter().enumerate() {
-            let mut e = oswm_env::make(env)?;
+            let mut e = crate::protocol::make(env)?;
             let ctx = collect_context(e.as_mut(), strategy, Some(&exp), 1000, (50, 0), &mut rng)?;
             let label = format!("{env} {name}: ");
             let tuned = file.for_context(&ctx, finetune, &label)?;

@@ -37,7 +37,7 @@ pub fn run_env(
     finetune: Option<&oswm_train::finetune::FinetuneOptions>,
     out: &Path,
 ) -> Result<String> {
-    let mut env = oswm_env::make(name)?;
+    let mut env = crate::protocol::make(name)?;
     let mut rng = Rng::new(seed, &[0x3A9]);
     let tr = collect_context(
         env.as_mut(),

@@ -20,7 +20,7 @@ use std::path::Path;
 /// Mean real return of uniformly random actions over `episodes` episodes.
 pub fn random_return(name: &str, episodes: usize, seed: u64) -> Result<f64> {
     let mut env = ActionRepeat {
-        inner: oswm_env::make(name)?,
+        inner: crate::protocol::make(name)?,
         k: action_repeat(name),
     };
     let mut rng = Rng::new(seed, &[0x4A4D]);
@@ -140,7 +140,7 @@ pub fn run(
         "| env | OSWM-PPO | MLP-ensemble-PPO (fit) | OSWM-MPC | MLP-ensemble-MPC | PPO (real env) | random | paper OSWM-PPO | paper PPO | paper random |\n|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for name in &opts.envs {
-        oswm_env::make(name).map_err(|e| crate::Error::env(name, e))?;
+        crate::protocol::make(name)?;
         let mut oswm_runs = Vec::new();
         let mut real_runs = Vec::new();
         let mut randoms = Vec::new();
@@ -168,7 +168,7 @@ pub fn run(
                 fits.push(fit_s);
             }
             let mut real = ActionRepeat {
-                inner: oswm_env::make(name)?,
+                inner: crate::protocol::make(name)?,
                 k: action_repeat(name),
             };
             real_runs.push(train_and_test(

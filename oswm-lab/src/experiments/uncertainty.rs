@@ -109,7 +109,7 @@ pub fn run(
     );
     for name in envs {
         let pol = expert(name, experts, 100_000, seed)?;
-        let mut env = oswm_env::make(name).map_err(|e| crate::Error::env(name, e))?;
+        let mut env = crate::protocol::make(name)?;
         let mut rng = Rng::new(seed, &[0xC0_47E7]);
         let tr = collect_context(
             env.as_mut(),

@@ -1,13 +1,8 @@
 //! `oswm prior sample`, `oswm prior histograms` and `oswm train` from the command line.
 
-use std::process::Command;
-
-fn oswm(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_oswm"))
-        .args(args)
-        .output()
-        .unwrap()
-}
+#[path = "support/cli.rs"]
+mod cli;
+use cli::oswm;
 
 #[test]
 fn prior_sample_writes_a_batch_and_is_deterministic() {

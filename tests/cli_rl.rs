@@ -2,12 +2,9 @@
 
 use std::process::Command;
 
-fn oswm(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_oswm"))
-        .args(args)
-        .output()
-        .unwrap()
-}
+#[path = "support/cli.rs"]
+mod cli;
+use cli::oswm;
 
 #[test]
 fn solve_runs_the_loop_and_reports_a_test_return() {

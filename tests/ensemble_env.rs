@@ -5,22 +5,14 @@ use oswm_env::{Env, EnvError};
 use oswm_infer::Target;
 use oswm_lab::baselines::Ensemble;
 use oswm_lab::ensemble_env::EnsembleEnv;
-use oswm_lab::world_model::{collect_context, Strategy};
+use oswm_lab::world_model::random_transitions;
 use oswm_rng::Rng;
 
 #[test]
 fn steps_are_the_ensembles_predictions_and_episodes_end_by_the_real_rules() {
     let mut real = oswm_env::make("CartPole-v0").unwrap();
     let mut rng = Rng::new(3, &[]);
-    let tr = collect_context(
-        real.as_mut(),
-        Strategy::Random,
-        None,
-        120,
-        (50, 0),
-        &mut rng,
-    )
-    .unwrap();
+    let tr = random_transitions(real.as_mut(), 120, &mut rng).unwrap();
     let ens = Ensemble::fit(&tr, 1, 0, Target::Delta);
     let twin = Ensemble::fit(&tr, 1, 0, Target::Delta);
     let mut env = EnsembleEnv::new(ens, "CartPole-v0").unwrap();

@@ -174,7 +174,7 @@ fn check_no_alloc(file: &str) {
 #[test]
 fn oswm_env_step_allocates_nothing_after_the_first_call() {
     use oswm_env::Env;
-    use oswm_lab::world_model::{collect_context, OswmEnv, Starts, Strategy, UncertaintyOptions};
+    use oswm_lab::world_model::{random_transitions, OswmEnv, Starts, UncertaintyOptions};
     // Set up unwatched: the context, the model, the ensemble and the environments.
     let bytes = std::fs::read(format!(
         "{}/fixtures/tiny.safetensors",
@@ -184,15 +184,7 @@ fn oswm_env_step_allocates_nothing_after_the_first_call() {
     let model = Model::from_safetensors(&bytes).unwrap();
     let mut rng = oswm_rng::Rng::new(3, &[]);
     let mut real = oswm_env::make("Pendulum-v1").unwrap();
-    let tr = collect_context(
-        real.as_mut(),
-        Strategy::Random,
-        None,
-        120,
-        (50, 0),
-        &mut rng,
-    )
-    .unwrap();
+    let tr = random_transitions(real.as_mut(), 120, &mut rng).unwrap();
     let ctx = Context::encode(&model, &tr).unwrap();
     let ens = ContextEnsemble::encode(&model, &tr, 3, Resample::Bootstrap, &mut rng).unwrap();
     let options = UncertaintyOptions {

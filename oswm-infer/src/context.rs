@@ -303,7 +303,7 @@ impl Context {
         for (l, layer) in model.layers.iter().enumerate() {
             let k = &mut keys[l * kl..(l + 1) * kl];
             let v = &mut values[l * vl..(l + 1) * vl];
-            layer.forward_full(&c, &mut h, n, n, model.half_cache, &mut ls, Some((k, v)));
+            layer.forward_full(&c, &mut h, (n, n), model.half_cache, &mut ls, Some((k, v)));
         }
         let mut start_states = Vec::new();
         for &i in transitions.episode_starts() {

@@ -254,6 +254,11 @@ impl Weights<'_> {
         }
     }
 
+    /// Columns (`n`).
+    pub fn cols(&self) -> usize {
+        self.dims().2
+    }
+
     /// Scales of an int8 matrix (padded to whole panels); `None` for float weights.
     fn scales(&self) -> Option<&[f32]> {
         match self {
@@ -274,46 +279,68 @@ impl Weights<'_> {
     }
 }
 
-/// `y[r, c] = (accumulate ? y[r, c] : 0) + bias[c] + sum_i x[r, i] * w[i, c]` for `rows`
-/// rows, `x` rows `x_stride` apart and `y` rows `y_stride` apart, on the best path.
-#[allow(clippy::too_many_arguments)]
-pub fn matmul(
-    x: &[f32],
-    x_stride: usize,
-    rows: usize,
-    w: Weights,
-    bias: Option<&[f32]>,
-    y: &mut [f32],
-    y_stride: usize,
-    accumulate: bool,
-) {
-    matmul_with(
-        cpu::detected(),
-        x,
-        x_stride,
-        rows,
-        w,
-        bias,
-        y,
-        y_stride,
-        accumulate,
-    )
+/// The left operand of a product: `rows` rows of a row-major matrix whose rows start
+/// `stride` floats apart (`stride` >= the row's length, so a row may be a column range of
+/// a wider matrix).
+#[derive(Debug, Clone, Copy)]
+pub struct Rows<'a> {
+    /// The rows, from the first one's first element.
+    pub data: &'a [f32],
+    /// Floats from one row's start to the next's.
+    pub stride: usize,
+    /// Rows.
+    pub rows: usize,
+}
+
+impl<'a> Rows<'a> {
+    /// `rows` rows of `data`, `stride` floats apart.
+    pub fn new(data: &'a [f32], stride: usize, rows: usize) -> Self {
+        Rows { data, stride, rows }
+    }
+}
+
+/// Where a product goes: rows of `data` `stride` floats apart, overwritten or added to.
+#[derive(Debug)]
+pub struct Out<'a> {
+    /// The output rows, from the first one's first element.
+    pub data: &'a mut [f32],
+    /// Floats from one row's start to the next's.
+    pub stride: usize,
+    /// Add the product to what the rows hold (a residual connection) instead of
+    /// overwriting them.
+    pub accumulate: bool,
+}
+
+impl<'a> Out<'a> {
+    /// Rows of `data`, `stride` apart, that the product overwrites.
+    pub fn write(data: &'a mut [f32], stride: usize) -> Self {
+        Out {
+            data,
+            stride,
+            accumulate: false,
+        }
+    }
+
+    /// Rows of `data`, `stride` apart, that the product is added to.
+    pub fn add(data: &'a mut [f32], stride: usize) -> Self {
+        Out {
+            data,
+            stride,
+            accumulate: true,
+        }
+    }
+}
+
+/// `y[r, c] = (y.accumulate ? y[r, c] : 0) + bias[c] + sum_i x[r, i] * w[i, c]` for the
+/// rows of `x`, on the best path.
+pub fn matmul(x: Rows, w: Weights, bias: Option<&[f32]>, y: Out) {
+    matmul_with(cpu::detected(), x, w, bias, y)
 }
 
 /// [`matmul`] on a chosen path; a path above [`cpu::detected`] falls back to the best one.
-#[allow(clippy::too_many_arguments)]
-pub fn matmul_with(
-    isa: Isa,
-    x: &[f32],
-    x_stride: usize,
-    rows: usize,
-    w: Weights,
-    bias: Option<&[f32]>,
-    y: &mut [f32],
-    y_stride: usize,
-    accumulate: bool,
-) {
+pub fn matmul_with(isa: Isa, x: Rows, w: Weights, bias: Option<&[f32]>, y: Out) {
     let (len, k, n) = w.dims();
+    let (rows, x_stride, y_stride) = (x.rows, x.stride, y.stride);
     let need = |rows: usize, stride: usize, width: usize| {
         if rows == 0 || width == 0 {
             0
@@ -323,11 +350,11 @@ pub fn matmul_with(
     };
     assert!(len >= packed_len(k, n), "matmul: weights too short");
     assert!(
-        x.len() >= need(rows, x_stride, k) && x_stride >= k,
+        x.data.len() >= need(rows, x_stride, k) && x_stride >= k,
         "matmul: input too short"
     );
     assert!(
-        y.len() >= need(rows, y_stride, n) && y_stride >= n,
+        y.data.len() >= need(rows, y_stride, n) && y_stride >= n,
         "matmul: output too short"
     );
     assert!(bias.is_none_or(|b| b.len() >= n), "matmul: bias too short");
@@ -344,31 +371,23 @@ pub fn matmul_with(
     match isa {
         // SAFETY: the CPU supports AVX-512 F/BW/VL (detected) and the asserts above prove
         // that every element the kernel reads or writes lies inside its slice.
-        Isa::Avx512 => {
-            return unsafe { x86::avx512(x, x_stride, rows, w, bias, y, y_stride, accumulate) }
-        }
+        Isa::Avx512 => return unsafe { x86::avx512(x, w, bias, y) },
         // SAFETY: as above, for AVX2, FMA and F16C.
-        Isa::Avx2 => {
-            return unsafe { x86::avx2(x, x_stride, rows, w, bias, y, y_stride, accumulate) }
-        }
+        Isa::Avx2 => return unsafe { x86::avx2(x, w, bias, y) },
         Isa::Portable => {}
     }
     let _ = isa;
-    portable(x, x_stride, rows, w, bias, y, y_stride, accumulate);
+    portable(x, w, bias, y);
 }
 
-#[allow(clippy::too_many_arguments)]
-fn portable(
-    x: &[f32],
-    x_stride: usize,
-    rows: usize,
-    w: Weights,
-    bias: Option<&[f32]>,
-    y: &mut [f32],
-    y_stride: usize,
-    accumulate: bool,
-) {
+fn portable(x: Rows, w: Weights, bias: Option<&[f32]>, y: Out) {
     let (_, k, n) = w.dims();
+    let Out {
+        data: y,
+        stride: y_stride,
+        accumulate,
+    } = y;
+    let (rows, x, x_stride) = (x.rows, x.data, x.stride);
     for r in 0..rows {
         let yr = &mut y[r * y_stride..r * y_stride + n];
         if !accumulate {
@@ -412,7 +431,7 @@ fn portable(
 
 #[cfg(target_arch = "x86_64")]
 mod x86 {
-    use super::{Weights, PANEL};
+    use super::{Out, Rows, Weights, PANEL};
     use core::arch::x86_64::*;
 
     /// Element kinds, as the kernels' const parameter.
@@ -576,15 +595,7 @@ mod x86 {
         }
     }
 
-    fn job(
-        x: &[f32],
-        x_stride: usize,
-        w: &Weights,
-        bias: Option<&[f32]>,
-        y: &mut [f32],
-        y_stride: usize,
-        accumulate: bool,
-    ) -> (Job, u8) {
+    fn job(x: Rows, w: &Weights, bias: Option<&[f32]>, y: Out) -> (Job, u8) {
         let (wp, k, n, kind): (*const u8, usize, usize, u8) = match *w {
             Weights::F32 { data, k, n } => (data.as_ptr().cast(), k, n, F32),
             Weights::F16 { data, k, n } => (data.as_ptr().cast(), k, n, F16),
@@ -594,34 +605,25 @@ mod x86 {
         let bias = bias.map_or(core::ptr::null(), <[f32]>::as_ptr);
         (
             Job {
-                x: x.as_ptr(),
-                x_stride,
+                x: x.data.as_ptr(),
+                x_stride: x.stride,
                 w: wp,
                 scales,
                 k,
                 n,
                 bias,
-                y: y.as_mut_ptr(),
-                y_stride,
-                accumulate,
+                y: y.data.as_mut_ptr(),
+                y_stride: y.stride,
+                accumulate: y.accumulate,
             },
             kind,
         )
     }
 
-    #[allow(clippy::too_many_arguments)]
     #[target_feature(enable = "avx512f,avx512bw,avx512vl,fma,f16c")]
-    pub(super) unsafe fn avx512(
-        x: &[f32],
-        x_stride: usize,
-        rows: usize,
-        w: Weights,
-        bias: Option<&[f32]>,
-        y: &mut [f32],
-        y_stride: usize,
-        acc: bool,
-    ) {
-        let (j, kind) = job(x, x_stride, &w, bias, y, y_stride, acc);
+    pub(super) unsafe fn avx512(x: Rows, w: Weights, bias: Option<&[f32]>, y: Out) {
+        let rows = x.rows;
+        let (j, kind) = job(x, &w, bias, y);
         // SAFETY: the caller checked the shapes (scales included) and the CPU features.
         unsafe {
             match kind {
@@ -721,19 +723,10 @@ mod x86 {
         }
     }
 
-    #[allow(clippy::too_many_arguments)]
     #[target_feature(enable = "avx2,fma,f16c")]
-    pub(super) unsafe fn avx2(
-        x: &[f32],
-        x_stride: usize,
-        rows: usize,
-        w: Weights,
-        bias: Option<&[f32]>,
-        y: &mut [f32],
-        y_stride: usize,
-        acc: bool,
-    ) {
-        let (j, kind) = job(x, x_stride, &w, bias, y, y_stride, acc);
+    pub(super) unsafe fn avx2(x: Rows, w: Weights, bias: Option<&[f32]>, y: Out) {
+        let rows = x.rows;
+        let (j, kind) = job(x, &w, bias, y);
         // SAFETY: the caller checked the shapes (scales included) and the CPU features.
         unsafe {
             match kind {

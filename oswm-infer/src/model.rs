@@ -3,7 +3,7 @@
 
 use crate::config::{Activation, BranchConfig, ModelConfig};
 use crate::kernels;
-use crate::matmul::{matmul, pack_into, packed_len, Packed, WeightDtype, Weights};
+use crate::matmul::{matmul, pack_into, packed_len, Out, Packed, Rows, WeightDtype, Weights};
 use alloc::vec::Vec;
 
 /// A PyTorch `Linear` with its weight transposed to `[inp, out]` and packed for the
@@ -21,27 +21,9 @@ pub struct Linear {
 }
 
 impl Linear {
-    /// `y[r] = W x[r] + b` for `rows` rows; `x` rows `x_stride` apart, `y` rows `y_stride`
-    /// apart; with `accumulate`, adds into `y` instead.
-    pub fn forward(
-        &self,
-        x: &[f32],
-        x_stride: usize,
-        rows: usize,
-        y: &mut [f32],
-        y_stride: usize,
-        accumulate: bool,
-    ) {
-        matmul(
-            x,
-            x_stride,
-            rows,
-            self.weight.view(),
-            self.bias.as_deref(),
-            y,
-            y_stride,
-            accumulate,
-        );
+    /// `y[r] = W x[r] + b` for every row of `x` (added to `y` where it accumulates).
+    pub fn forward(&self, x: Rows, y: Out) {
+        matmul(x, self.weight.view(), self.bias.as_deref(), y);
     }
 
     /// Bytes of weights and bias.
@@ -107,18 +89,20 @@ impl Branch {
             &mut scratch.h[..n],
             &mut scratch.t[..n],
         );
-        self.input.forward(x, x_stride, rows, r, w, false);
+        self.input
+            .forward(Rows::new(x, x_stride, rows), Out::write(r, w));
         h.copy_from_slice(r);
         kernels::activate_fast(self.activation, h);
         for lin in &self.hidden {
-            lin.forward(h, w, rows, t, w, false);
+            lin.forward(Rows::new(h, w, rows), Out::write(t, w));
             kernels::activate_fast(self.activation, t);
             if self.residual {
                 kernels::add_assign(t, r);
             }
             h.copy_from_slice(t);
         }
-        self.output.forward(h, w, rows, y, y_stride, false);
+        self.output
+            .forward(Rows::new(h, w, rows), Out::write(y, y_stride));
     }
 
     /// Bytes of the branch's parameters.
@@ -311,60 +295,42 @@ impl Layer {
         let (e, f) = (config.emsize, config.nhid);
         let eps = config.layer_norm_eps;
         self.out_proj
-            .forward(&s.attn[..rows * e], e, rows, h, e, true);
+            .forward(Rows::new(&s.attn[..rows * e], e, rows), Out::add(h, e));
         kernels::layer_norm_rows(h, &self.norm1.0, &self.norm1.1, eps);
         let ffn = &mut s.ffn[..rows * f];
-        self.linear1.forward(h, e, rows, ffn, f, false);
+        self.linear1
+            .forward(Rows::new(h, e, rows), Out::write(ffn, f));
         kernels::activate_fast(Activation::Gelu, ffn);
-        self.linear2.forward(ffn, f, rows, h, e, true);
+        self.linear2
+            .forward(Rows::new(ffn, f, rows), Out::add(h, e));
         kernels::layer_norm_rows(h, &self.norm2.0, &self.norm2.1, eps);
     }
 
-    /// Attention of `rows` queries (`q`, row stride `q_stride`, the head's columns from
-    /// `head * d`) against one head's packed transposed keys and packed values, written to
-    /// the head's columns of `attn`.
-    #[allow(clippy::too_many_arguments)]
+    /// Attention of the rows of `q` (the head's columns from `head * d`) against one head's
+    /// packed transposed keys `[d, keys]` and packed values `[keys, d]`, written to the
+    /// head's columns of `attn`.
     fn attend(
         config: &ModelConfig,
         head: usize,
-        q: &[f32],
-        q_stride: usize,
-        kt: Weights,
-        vp: Weights,
-        rows: usize,
-        keys: usize,
+        q: Rows,
+        (kt, vp): (Weights, Weights),
         scores: &mut [f32],
         attn: &mut [f32],
     ) {
         let (e, d) = (config.emsize, config.head_dim());
+        let keys = kt.cols();
         // Row tiles: each row's softmax spans all keys but no other row, so a tile of rows
         // at a time gives the same result with scores of [ATTENTION_ROW_TILE, keys], memory
         // linear in the context length (a context of 100,000 transitions would need 40 GB
         // of [n, n] scores).
-        for r0 in (0..rows).step_by(ATTENTION_ROW_TILE) {
-            let tile = ATTENTION_ROW_TILE.min(rows - r0);
+        for r0 in (0..q.rows).step_by(ATTENTION_ROW_TILE) {
+            let tile = ATTENTION_ROW_TILE.min(q.rows - r0);
             let scores = &mut scores[..tile * keys];
-            matmul(
-                &q[r0 * q_stride + head * d..],
-                q_stride,
-                tile,
-                kt,
-                None,
-                scores,
-                keys,
-                false,
-            );
+            let q_tile = Rows::new(&q.data[r0 * q.stride + head * d..], q.stride, tile);
+            matmul(q_tile, kt, None, Out::write(scores, keys));
             kernels::softmax_rows(scores, keys, 1.0 / libm::sqrtf(d as f32));
-            matmul(
-                scores,
-                keys,
-                tile,
-                vp,
-                None,
-                &mut attn[r0 * e + head * d..],
-                e,
-                false,
-            );
+            let out = Out::write(&mut attn[r0 * e + head * d..], e);
+            matmul(Rows::new(scores, keys, tile), vp, None, out);
         }
     }
 
@@ -373,13 +339,11 @@ impl Layer {
     /// given, the context's keys (per head, transposed and packed, [`head_keys_len`]
     /// each) and values (per head, packed, [`head_values_len`] each) are stored. With
     /// `half_cache` (f16 models) keys and values are rounded to f16, as the cache keeps them.
-    #[allow(clippy::too_many_arguments)]
     pub fn forward_full(
         &self,
         config: &ModelConfig,
         h: &mut [f32],
-        rows: usize,
-        keys: usize,
+        (rows, keys): (usize, usize),
         half_cache: bool,
         s: &mut LayerScratch,
         mut kv_out: Option<(&mut [f32], &mut [f32])>,
@@ -387,11 +351,11 @@ impl Layer {
         let (e, d) = (config.emsize, config.head_dim());
         let (kl, vl) = (head_keys_len(config, keys), head_values_len(config, keys));
         self.q_proj
-            .forward(h, e, rows, &mut s.q[..rows * e], e, false);
+            .forward(Rows::new(h, e, rows), Out::write(&mut s.q[..rows * e], e));
         self.k_proj
-            .forward(h, e, keys, &mut s.k[..keys * e], e, false);
+            .forward(Rows::new(h, e, keys), Out::write(&mut s.k[..keys * e], e));
         self.v_proj
-            .forward(h, e, keys, &mut s.v[..keys * e], e, false);
+            .forward(Rows::new(h, e, keys), Out::write(&mut s.v[..keys * e], e));
         for head in 0..config.nhead {
             let (kbuf, vbuf) = (&s.k, &s.v);
             pack_into(&mut s.keys_t[..kl], d, keys, |i, c| {
@@ -419,18 +383,8 @@ impl Layer {
                 k: keys,
                 n: d,
             };
-            Self::attend(
-                config,
-                head,
-                &s.q,
-                e,
-                kt,
-                vp,
-                rows,
-                keys,
-                &mut s.scores,
-                &mut s.attn,
-            );
+            let q = Rows::new(&s.q, e, rows);
+            Self::attend(config, head, q, (kt, vp), &mut s.scores, &mut s.attn);
         }
         self.finish(config, h, rows, s);
     }
@@ -449,21 +403,11 @@ impl Layer {
     ) {
         let e = config.emsize;
         self.q_proj
-            .forward(h, e, rows, &mut s.q[..rows * e], e, false);
+            .forward(Rows::new(h, e, rows), Out::write(&mut s.q[..rows * e], e));
         for head in 0..config.nhead {
             let (kt, vp) = kv.head(config, head, keys);
-            Self::attend(
-                config,
-                head,
-                &s.q,
-                e,
-                kt,
-                vp,
-                rows,
-                keys,
-                &mut s.scores,
-                &mut s.attn,
-            );
+            let q = Rows::new(&s.q, e, rows);
+            Self::attend(config, head, q, (kt, vp), &mut s.scores, &mut s.attn);
         }
         self.finish(config, h, rows, s);
     }

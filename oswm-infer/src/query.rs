@@ -211,7 +211,7 @@ pub fn predict_naive(
     let mut ls = LayerScratch::default();
     ls.reserve(c, rows, n, true);
     for layer in &model.layers {
-        layer.forward_full(c, &mut h, rows, n, model.half_cache, &mut ls, None);
+        layer.forward_full(c, &mut h, (rows, n), model.half_cache, &mut ls, None);
     }
     let mut out = alloc::vec![0.0; b * f];
     model.decode(&h[n * e..], b, &mut out, &mut bs);

@@ -2,7 +2,7 @@
 //! portable one (and the portable one with a plain triple loop).
 
 use oswm_infer::cpu::{self, Isa};
-use oswm_infer::matmul::{matmul_with, Packed, PackedData, PANEL};
+use oswm_infer::matmul::{matmul_with, Out, Packed, PackedData, Rows, PANEL};
 use proptest::prelude::*;
 
 #[derive(Clone, Copy)]
@@ -78,7 +78,8 @@ proptest! {
         let want = reference(&x, &w, b, &y0, s, acc);
         for isa in cpu::available() {
             let mut y = y0.clone();
-            matmul_with(isa, &x, s.x_stride, rows, packed.view(), b, &mut y, s.y_stride, acc);
+            let out = Out { data: &mut y, stride: s.y_stride, accumulate: acc };
+            matmul_with(isa, Rows::new(&x, s.x_stride, rows), packed.view(), b, out);
             for (i, (g, e)) in y.iter().zip(&want).enumerate() {
                 prop_assert!((g - e).abs() <= 1e-5 * (1.0 + k as f32), "{isa:?} element {i}: {g} vs {e}");
             }

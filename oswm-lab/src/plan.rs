@@ -5,7 +5,7 @@
 
 use crate::model_file::ModelFile;
 use crate::solve::{WorldModel, ENSEMBLE_MEMBERS};
-use crate::world_model::{collect_context, Strategy};
+use crate::world_model::paper_context;
 use crate::Result;
 use oswm_env::Space;
 use oswm_infer::plan::{
@@ -98,15 +98,7 @@ pub struct PlanResult {
 /// Runs MPC on the real environment.
 pub fn plan(file: &ModelFile, run: &PlanRun) -> Result<PlanResult> {
     let mut real = crate::protocol::make(&run.env)?;
-    let mut rng = Rng::new(run.seed, &[0xC0_47E7]);
-    let tr = collect_context(
-        real.as_mut(),
-        Strategy::Random,
-        None,
-        1000,
-        (50, crate::protocol::past_end(&run.env)),
-        &mut rng,
-    )?;
+    let tr = paper_context(&run.env, 1000, &mut Rng::new(run.seed, &[0xC0_47E7]))?;
     let label = format!("{} seed {}: ", run.env, run.seed);
     match run.world_model {
         WorldModel::Oswm => {

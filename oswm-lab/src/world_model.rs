@@ -128,6 +128,20 @@ pub fn collect_with_random_fraction(
     })
 }
 
+/// The paper's context of the real environment `name`: `n` random-action transitions,
+/// episodes cut at 50 steps and run past their end as the protocol says
+/// ([`crate::protocol::past_end`]).
+pub fn paper_context(name: &str, n: usize, rng: &mut Rng) -> Result<Transitions> {
+    let mut real = crate::protocol::make(name)?;
+    let ends = (50, crate::protocol::past_end(name));
+    collect_context(real.as_mut(), Strategy::Random, None, n, ends, rng)
+}
+
+/// `n` random-action transitions of `env`, episodes cut at 50 steps, none run past its end.
+pub fn random_transitions(env: &mut dyn Env, n: usize, rng: &mut Rng) -> Result<Transitions> {
+    collect_context(env, Strategy::Random, None, n, (50, 0), rng)
+}
+
 /// Collects `n` transitions from `env` with `strategy`; `ends = (cut, past_end)`: episodes
 /// cut at `cut` steps and run `past_end` steps past their end (see [`crate::protocol::past_end`]).
 pub fn collect_context(

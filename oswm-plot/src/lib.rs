@@ -426,6 +426,13 @@ mod tests {
             .count()
     }
 
+    /// The labels of the charts whose text the test does not look at.
+    const LABELS: Labels = Labels {
+        title: "a chart",
+        x: "x (m)",
+        y: "y (s)",
+    };
+
     fn temp_dir(name: &str) -> std::path::PathBuf {
         let dir = std::env::temp_dir().join(format!("oswm-plot-{name}-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
@@ -485,11 +492,6 @@ mod tests {
     fn series_are_drawn_in_their_colours_and_non_finite_points_are_left_out() {
         let dir = temp_dir("colours");
         let pts: Vec<(f64, f64)> = vec![(0.0, 1.0), (1.0, f64::NAN), (2.0, 2.0), (3.0, 0.0)];
-        let labels = Labels {
-            title: "t",
-            x: "x",
-            y: "y",
-        };
         let path = dir.join("c.png");
         let series = [Series {
             name: "s",
@@ -497,7 +499,7 @@ mod tests {
             color: PALETTE[2],
         }];
         // On a log axis the point at y = 0 is dropped; the NaN everywhere.
-        line_chart(&labels, &series, true, &path).unwrap();
+        line_chart(&LABELS, &series, true, &path).unwrap();
         let (w, px) = decode(&path);
         let green = px.chunks(3).filter(|p| p == &PALETTE[2].as_slice()).count();
         assert!(
@@ -510,18 +512,13 @@ mod tests {
     #[test]
     fn a_histogram_counts_its_values_in_bars() {
         let dir = temp_dir("hist");
-        let labels = Labels {
-            title: "h",
-            x: "value (m)",
-            y: "count",
-        };
         let path = dir.join("h.png");
         // Every value in the lowest of 4 bins but one in the highest: the first bar is
         // tall, the last one short, the middle two absent.
         let mut values = vec![0.0f32; 99];
         values.push(1.0);
         values.push(f32::NAN);
-        histogram(&labels, &values, (4, PALETTE[0]), &path).unwrap();
+        histogram(&LABELS, &values, (4, PALETTE[0]), &path).unwrap();
         let (w, px) = decode(&path);
         let h = px.len() / 3 / w;
         let column = |x: usize| {
@@ -540,15 +537,10 @@ mod tests {
     #[test]
     fn heat_maps_share_one_colour_scale_and_grey_out_missing_cells() {
         let dir = temp_dir("heat");
-        let labels = Labels {
-            title: "maps",
-            x: "cells",
-            y: "value",
-        };
         let path = dir.join("m.png");
         let lowest = vec![vec![-1.0, f64::NAN]];
         let highest = vec![vec![1.0, 1.0]];
-        heatmaps(&labels, &[("a", lowest), ("b", highest)], &path).unwrap();
+        heatmaps(&LABELS, &[("a", lowest), ("b", highest)], &path).unwrap();
         let (_, px) = decode(&path);
         let pixels = |c: Rgb| px.chunks(3).filter(|p| *p == c.as_slice()).count();
         let (low, high, grey) = (
@@ -568,12 +560,7 @@ mod tests {
     fn a_plot_that_cannot_be_written_is_an_error_and_leaves_nothing() {
         let dir = temp_dir("unwritable");
         let path = dir.join("no-such-folder").join("p.png");
-        let labels = Labels {
-            title: "t",
-            x: "x",
-            y: "y",
-        };
-        assert!(histogram(&labels, &[1.0], (4, PALETTE[0]), &path).is_err());
+        assert!(histogram(&LABELS, &[1.0], (4, PALETTE[0]), &path).is_err());
         assert!(!dir.join("no-such-folder").exists());
         std::fs::remove_dir_all(&dir).unwrap();
     }

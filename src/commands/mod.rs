@@ -70,12 +70,8 @@ enum Command {
         /// Model file.
         #[arg(long)]
         model: PathBuf,
-        /// Context CSV: s0..s{n-1}, a0..a{m-1}, ns0..ns{n-1}, r.
-        #[arg(long)]
-        context: PathBuf,
-        /// Number of discrete actions, if the single action column holds an index.
-        #[arg(long)]
-        discrete: Option<usize>,
+        #[command(flatten)]
+        context: ContextCsv,
         /// Snapshot file to write.
         #[arg(long)]
         out: PathBuf,
@@ -207,12 +203,8 @@ enum Command {
         /// Model file to start from.
         #[arg(long)]
         model: PathBuf,
-        /// Context CSV: s0..s{n-1}, a0..a{m-1}, ns0..ns{n-1}, r.
-        #[arg(long)]
-        context: PathBuf,
-        /// Number of discrete actions, if the single action column holds an index.
-        #[arg(long)]
-        discrete: Option<usize>,
+        #[command(flatten)]
+        context: ContextCsv,
         /// The fine-tuned model file to write.
         #[arg(long)]
         out: PathBuf,
@@ -253,6 +245,17 @@ enum Command {
 }
 
 /// The PPO protocol of `solve` and `table1`.
+/// A context of real transitions in a CSV file (`oswm encode`, `oswm finetune`).
+#[derive(Debug, Args)]
+struct ContextCsv {
+    /// Context CSV: s0..s{n-1}, a0..a{m-1}, ns0..ns{n-1}, r.
+    #[arg(long)]
+    context: PathBuf,
+    /// Number of discrete actions, if the single action column holds an index.
+    #[arg(long)]
+    discrete: Option<usize>,
+}
+
 #[derive(Debug, Args)]
 struct PpoArgs {
     /// PPO steps inside OSWM (default 50,000; MountainCar 200,000 with action repeat 5).
@@ -632,9 +635,8 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Encode {
             model,
             context,
-            discrete,
             out,
-        } => predict::encode(&model, &context, discrete, &out),
+        } => predict::encode(&model, &context.context, context.discrete, &out),
         Command::Quantize { input, out } => quantize::run(&input, &out),
         Command::Convert {
             from_reference,
@@ -790,13 +792,15 @@ pub fn run(cli: Cli) -> Result<()> {
                 "{}",
                 oswm_lab::experiments::proxy_loss::run(
                     &m,
-                    &envs,
-                    &experts,
-                    expert_steps,
-                    ensemble,
-                    seed,
-                    int8,
-                    finetune.as_ref(),
+                    &oswm_lab::experiments::proxy_loss::ProxyLossOptions {
+                        envs,
+                        experts: &experts,
+                        expert_steps,
+                        ensemble_size: ensemble,
+                        seed,
+                        int8,
+                        finetune: finetune.as_ref(),
+                    },
                     &out
                 )?
             )?;
@@ -935,8 +939,7 @@ pub fn run(cli: Cli) -> Result<()> {
         }
         Command::Finetune {
             model,
-            context,
-            discrete,
+            context: ContextCsv { context, discrete },
             out,
             steps,
             seconds,

@@ -13,7 +13,7 @@ use super::proxy_loss::{
 };
 use crate::baselines::Ensemble;
 use crate::model_file::ModelFile;
-use crate::world_model::{collect_context, Strategy};
+use crate::world_model::random_transitions;
 use crate::Result;
 use oswm_infer::{Context, Model, Target};
 use oswm_rng::Rng;
@@ -112,7 +112,7 @@ pub fn run(file: &ModelFile, opts: &FinetuneExperiment, out: &Path) -> Result<St
     for name in &opts.envs {
         let mut env = crate::protocol::make(name)?;
         let mut rng = Rng::new(opts.seed, &[0x7E57]);
-        let test = collect_context(env.as_mut(), Strategy::Random, None, 500, (50, 0), &mut rng)?;
+        let test = random_transitions(env.as_mut(), 500, &mut rng)?;
         let tests = [test];
         let mut curves: Vec<(&str, Vec<(f64, f64)>)> = [
             "OSWM",
@@ -126,7 +126,7 @@ pub fn run(file: &ModelFile, opts: &FinetuneExperiment, out: &Path) -> Result<St
         .collect();
         for &n in &opts.sizes {
             let mut rng = Rng::new(opts.seed, &[0xC0_47E7, n as u64]);
-            let tr = collect_context(env.as_mut(), Strategy::Random, None, n, (50, 0), &mut rng)?;
+            let tr = random_transitions(env.as_mut(), n, &mut rng)?;
             let ys = next_state_stats(&file.model.config, &tr);
             let mse_of = |m: &Model| -> Result<f64> {
                 let ctx = Context::encode(m, &tr)?;

@@ -261,20 +261,40 @@ pub fn expert(env: &str, dir: &Path, steps: usize, seed: u64) -> Result<Policy> 
     Ok(p)
 }
 
-/// Runs the experiment into `out/proxy_loss.md`; returns the table. With `int8`, an int8
-/// copy of the model is measured on the same contexts and test sets beside it.
-#[allow(clippy::too_many_arguments)]
+/// What `oswm experiment proxy-loss` measures.
+#[derive(Debug, Clone)]
+pub struct ProxyLossOptions<'a> {
+    /// Environment names.
+    pub envs: Vec<String>,
+    /// Folder of the expert policies, trained (and saved there) where missing.
+    pub experts: &'a Path,
+    /// PPO steps of an expert trained here.
+    pub expert_steps: usize,
+    /// Members of the MLP ensemble fitted beside OSWM (0: none).
+    pub ensemble_size: usize,
+    /// Seed of contexts, test sets, experts and the ensemble.
+    pub seed: u64,
+    /// Measure an int8 copy of the model on the same contexts beside it.
+    pub int8: bool,
+    /// Fine-tune the model on each context first.
+    pub finetune: Option<&'a oswm_train::finetune::FinetuneOptions>,
+}
+
+/// Runs the experiment into `out/proxy_loss.md`; returns the table.
 pub fn run(
     file: &crate::model_file::ModelFile,
-    envs: &[String],
-    experts: &Path,
-    expert_steps: usize,
-    ensemble_size: usize,
-    seed: u64,
-    int8: bool,
-    finetune: Option<&oswm_train::finetune::FinetuneOptions>,
+    opts: &ProxyLossOptions,
     out: &Path,
 ) -> Result<String> {
+    let ProxyLossOptions {
+        ref envs,
+        experts,
+        expert_steps,
+        ensemble_size,
+        seed,
+        int8,
+        finetune,
+    } = *opts;
     use oswm_train::export::{to_safetensors, ExportDtype};
     let model = &file.model;
     let int8_model = if int8 {

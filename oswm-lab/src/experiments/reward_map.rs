@@ -2,7 +2,7 @@
 //! GridWorld per cell and action, CartPole binned by pole angle, Pendulum over angle and
 //! angular velocity. The model's context is 1,000 random transitions.
 
-use crate::world_model::{collect_context, Strategy};
+use crate::world_model::paper_context;
 use crate::Result;
 use oswm_env::Env;
 use oswm_infer::{Context, Model, Workspace};
@@ -38,15 +38,7 @@ pub fn run_env(
     out: &Path,
 ) -> Result<String> {
     let mut env = crate::protocol::make(name)?;
-    let mut rng = Rng::new(seed, &[0x3A9]);
-    let tr = collect_context(
-        env.as_mut(),
-        Strategy::Random,
-        None,
-        1000,
-        (50, crate::protocol::past_end(name)),
-        &mut rng,
-    )?;
+    let tr = paper_context(name, 1000, &mut Rng::new(seed, &[0x3A9]))?;
     let tuned = file.for_context(&tr, finetune, &format!("{name}: "))?;
     let model = tuned.as_ref().unwrap_or(&file.model);
     let ctx = Context::encode(model, &tr)?;

@@ -8,7 +8,7 @@
 //! most and least uncertain tenth.
 
 use super::proxy_loss::{expert, next_state_stats, test_set};
-use crate::world_model::{collect_context, Strategy};
+use crate::world_model::paper_context;
 use crate::Result;
 use oswm_infer::{
     Context, ContextEnsemble, EnsemblePrediction, EnsembleWorkspace, Model, Resample, Transitions,
@@ -109,16 +109,7 @@ pub fn run(
     );
     for name in envs {
         let pol = expert(name, experts, 100_000, seed)?;
-        let mut env = crate::protocol::make(name)?;
-        let mut rng = Rng::new(seed, &[0xC0_47E7]);
-        let tr = collect_context(
-            env.as_mut(),
-            Strategy::Random,
-            None,
-            1000,
-            (50, crate::protocol::past_end(name)),
-            &mut rng,
-        )?;
+        let tr = paper_context(name, 1000, &mut Rng::new(seed, &[0xC0_47E7]))?;
         let tests = test_set(name, &pol, 500, 5000, &mut Rng::new(seed, &[0x7E57]))?;
         let ens = ContextEnsemble::encode(
             model,

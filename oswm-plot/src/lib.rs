@@ -99,7 +99,8 @@ fn render(
 
 /// A tick label: short, in scientific notation where plain digits would not be.
 fn tick(v: f64) -> String {
-    if v == 0.0 {
+    // A tick at zero computed as a sum of steps lands a rounding error away from it.
+    if v.abs() < 1e-12 {
         "0".into()
     } else if v.abs() >= 1e5 || v.abs() < 1e-2 {
         format!("{v:.1e}")

@@ -684,10 +684,7 @@ pub fn run(cli: Cli) -> Result<()> {
                     "--members must lie in 2..=64, not {members}"
                 )));
             }
-            let envs = env_names(envs.as_deref());
-            for e in &envs {
-                oswm_lab::protocol::make(e)?;
-            }
+            let envs = env_names(envs.as_deref())?;
             let (m, out) = common.open("uncertainty")?;
             crate::out!(
                 "{}",
@@ -710,10 +707,7 @@ pub fn run(cli: Cli) -> Result<()> {
         } => {
             let finetune = settings.checked(seed)?;
             let sizes = context_sizes(&sizes)?;
-            let envs = env_names(envs.as_deref());
-            for e in &envs {
-                oswm_lab::protocol::make(e)?;
-            }
+            let envs = env_names(envs.as_deref())?;
             let (m, out) = common.open("finetune")?;
             let opts = oswm_lab::experiments::finetune::FinetuneExperiment {
                 envs,
@@ -736,10 +730,7 @@ pub fn run(cli: Cli) -> Result<()> {
                 },
         } => {
             let sizes = context_sizes(&sizes)?;
-            let envs = env_names(envs.as_deref());
-            for e in &envs {
-                oswm_lab::protocol::make(e)?;
-            }
+            let envs = env_names(envs.as_deref())?;
             let (m, out) = common.open("context-size")?;
             let opts = oswm_lab::experiments::finetune::FinetuneExperiment {
                 envs,
@@ -783,10 +774,7 @@ pub fn run(cli: Cli) -> Result<()> {
                 },
         } => {
             let finetune = finetune.checked(seed)?;
-            let envs = env_names(envs.as_deref());
-            for e in &envs {
-                oswm_lab::protocol::make(e)?;
-            }
+            let envs = env_names(envs.as_deref())?;
             let (m, out) = common.open("proxy-loss")?;
             crate::out!(
                 "{}",
@@ -830,7 +818,7 @@ pub fn run(cli: Cli) -> Result<()> {
                         .map_err(|_| CliError::usage(format!("--seeds: `{s}` is not a number")))
                 })
                 .collect::<Result<Vec<_>>>()?;
-            let envs = env_names(envs.as_deref());
+            let envs = env_names(envs.as_deref())?;
             let (m, out) = common.open("table1")?;
             let opts = oswm_lab::experiments::table1::Table1Options {
                 envs,
@@ -959,12 +947,18 @@ pub fn run(cli: Cli) -> Result<()> {
     }
 }
 
-/// The environments of `--envs`, or every environment `oswm_env::make` knows.
-fn env_names(list: Option<&str>) -> Vec<String> {
-    list.map_or_else(
+/// The environments of `--envs`, or every environment `oswm_env::make` knows; an unknown
+/// name is an error.
+fn env_names(list: Option<&str>) -> Result<Vec<String>> {
+    let envs = list.map_or_else(
         || oswm_env::NAMES.iter().map(|n| n.to_string()).collect(),
         names,
-    )
+    );
+    // An unknown name fails here, before the experiment writes anything.
+    for e in &envs {
+        oswm_lab::protocol::make(e)?;
+    }
+    Ok(envs)
 }
 
 /// The items of a comma-separated list.

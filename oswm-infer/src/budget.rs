@@ -5,8 +5,9 @@
 //! scratch `reserve`s); `tests/memory.rs` checks them against a counting allocator.
 
 use crate::config::ModelConfig;
+use crate::kv_cache::{head_keys_len, head_values_len};
 use crate::matmul::{packed_len, WeightDtype, PANEL};
-use crate::model::{head_keys_len, head_values_len, LayerScratch};
+use crate::model::LayerScratch;
 
 /// Bytes, by what holds them.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -3,7 +3,8 @@
 
 use crate::config::ModelConfig;
 use crate::error::Error;
-use crate::model::{BranchScratch, KvSlices, LayerScratch, Model};
+use crate::kv_cache::{head_keys_len, head_values_len, KvCache, KvSlices};
+use crate::model::{BranchScratch, LayerScratch, Model};
 use crate::normalisation::FeatureStats;
 use alloc::vec::Vec;
 
@@ -214,13 +215,6 @@ pub fn layout_y(
     out[config.reward_feature()] = reward;
 }
 
-/// The keys and values of every layer, f32 or f16 (f16 models).
-#[derive(Debug, Clone)]
-pub(crate) enum KvCache {
-    F32(Vec<f32>, Vec<f32>),
-    F16(Vec<u16>, Vec<u16>),
-}
-
 /// An encoded context: normalisation statistics, the normalised rows, and the keys and
 /// values of every layer. Encoding costs one forward over the context; every query after
 /// that costs only its own path.
@@ -296,8 +290,8 @@ impl Context {
         model.embed(&x, Some(&y), n, &mut h, &mut bs);
         let mut ls = LayerScratch::default();
         ls.reserve(&c, n, n, true);
-        let kl = c.nhead * crate::model::head_keys_len(&c, n);
-        let vl = c.nhead * crate::model::head_values_len(&c, n);
+        let kl = c.nhead * head_keys_len(&c, n);
+        let vl = c.nhead * head_values_len(&c, n);
         let mut keys = alloc::vec![0.0; c.nlayers * kl];
         let mut values = alloc::vec![0.0; c.nlayers * vl];
         for (l, layer) in model.layers.iter().enumerate() {
@@ -318,17 +312,7 @@ impl Context {
             y_stats,
             x_norm: x,
             y_norm: y,
-            cache: if model.half_cache {
-                // Already rounded to f16 by the forward, so this conversion is exact.
-                let bits = |v: &[f32]| {
-                    v.iter()
-                        .map(|x| half::f16::from_f32(*x).to_bits())
-                        .collect()
-                };
-                KvCache::F16(bits(&keys), bits(&values))
-            } else {
-                KvCache::F32(keys, values)
-            },
+            cache: KvCache::from_f32(keys, values, model.half_cache),
             len: n,
             start_states,
         })
@@ -376,25 +360,12 @@ impl Context {
 
     /// Keys and values of layer `l`, as [`crate::model::Layer::forward_full`] stores them.
     pub(crate) fn layer_kv(&self, l: usize) -> KvSlices<'_> {
-        let nl = self.config.nlayers;
-        match &self.cache {
-            KvCache::F32(k, v) => {
-                let (kl, vl) = (k.len() / nl, v.len() / nl);
-                KvSlices::F32(&k[l * kl..(l + 1) * kl], &v[l * vl..(l + 1) * vl])
-            }
-            KvCache::F16(k, v) => {
-                let (kl, vl) = (k.len() / nl, v.len() / nl);
-                KvSlices::F16(&k[l * kl..(l + 1) * kl], &v[l * vl..(l + 1) * vl])
-            }
-        }
+        self.cache.layer(l, self.config.nlayers)
     }
 
     /// Bytes of the key/value cache (what every query reads besides the weights).
     pub fn cache_bytes(&self) -> usize {
-        match &self.cache {
-            KvCache::F32(k, v) => 4 * (k.len() + v.len()),
-            KvCache::F16(k, v) => 2 * (k.len() + v.len()),
-        }
+        self.cache.bytes()
     }
 
     /// The fingerprint of the model that encoded this context.

@@ -26,6 +26,7 @@ pub mod error;
 pub mod format;
 #[allow(unsafe_code)]
 pub mod kernels;
+pub mod kv_cache;
 #[allow(unsafe_code)]
 pub mod matmul;
 pub mod model;

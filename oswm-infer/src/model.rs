@@ -3,7 +3,8 @@
 
 use crate::config::{Activation, BranchConfig, ModelConfig};
 use crate::kernels;
-use crate::matmul::{matmul, pack_into, packed_len, Out, Packed, Rows, WeightDtype, Weights};
+use crate::kv_cache::{self, head_keys_len, head_values_len, KvSlices};
+use crate::matmul::{matmul, Out, Packed, Rows, WeightDtype, Weights};
 use alloc::vec::Vec;
 
 /// A PyTorch `Linear` with its weight transposed to `[inp, out]` and packed for the
@@ -187,68 +188,6 @@ pub struct LayerScratch {
 /// Query rows whose attention scores are held at once (`[tile, keys]` floats).
 pub const ATTENTION_ROW_TILE: usize = 256;
 
-/// One layer's cached keys and values, per head packed as [`Layer::forward_full`] stores
-/// them, in f32 or (for f16 models) f16.
-#[derive(Debug, Clone, Copy)]
-pub enum KvSlices<'a> {
-    /// f32 keys, values.
-    F32(&'a [f32], &'a [f32]),
-    /// f16 keys, values.
-    F16(&'a [u16], &'a [u16]),
-}
-
-impl<'a> KvSlices<'a> {
-    /// The packed transposed keys and packed values of `head`.
-    pub fn head(
-        &self,
-        config: &ModelConfig,
-        head: usize,
-        keys: usize,
-    ) -> (Weights<'a>, Weights<'a>) {
-        let (d, kl, vl) = (
-            config.head_dim(),
-            head_keys_len(config, keys),
-            head_values_len(config, keys),
-        );
-        match *self {
-            KvSlices::F32(k, v) => (
-                Weights::F32 {
-                    data: &k[head * kl..(head + 1) * kl],
-                    k: d,
-                    n: keys,
-                },
-                Weights::F32 {
-                    data: &v[head * vl..(head + 1) * vl],
-                    k: keys,
-                    n: d,
-                },
-            ),
-            KvSlices::F16(k, v) => (
-                Weights::F16 {
-                    data: &k[head * kl..(head + 1) * kl],
-                    k: d,
-                    n: keys,
-                },
-                Weights::F16 {
-                    data: &v[head * vl..(head + 1) * vl],
-                    k: keys,
-                    n: d,
-                },
-            ),
-        }
-    }
-}
-
-/// Elements of one head's packed transposed keys for `keys` context tokens.
-pub fn head_keys_len(config: &ModelConfig, keys: usize) -> usize {
-    packed_len(config.head_dim(), keys)
-}
-
-/// Elements of one head's packed values for `keys` context tokens.
-pub fn head_values_len(config: &ModelConfig, keys: usize) -> usize {
-    packed_len(keys, config.head_dim())
-}
-
 impl LayerScratch {
     /// Grows the buffers for `rows` tokens and `keys` keys (allocates only when growing);
     /// `full` also sizes the key and value projections of a full forward.
@@ -357,18 +296,8 @@ impl Layer {
         self.v_proj
             .forward(Rows::new(h, e, keys), Out::write(&mut s.v[..keys * e], e));
         for head in 0..config.nhead {
-            let (kbuf, vbuf) = (&s.k, &s.v);
-            pack_into(&mut s.keys_t[..kl], d, keys, |i, c| {
-                kbuf[c * e + head * d + i]
-            });
-            pack_into(&mut s.values_p[..vl], keys, d, |i, c| {
-                vbuf[i * e + head * d + c]
-            });
-            if half_cache {
-                for v in s.keys_t[..kl].iter_mut().chain(s.values_p[..vl].iter_mut()) {
-                    *v = half::f16::from_f32(*v).to_f32();
-                }
-            }
+            let (kt, vp) = (&mut s.keys_t[..kl], &mut s.values_p[..vl]);
+            kv_cache::pack_head(config, (head, keys), (&s.k, &s.v), (kt, vp), half_cache);
             if let Some((k_out, v_out)) = kv_out.as_mut() {
                 k_out[head * kl..(head + 1) * kl].copy_from_slice(&s.keys_t[..kl]);
                 v_out[head * vl..(head + 1) * vl].copy_from_slice(&s.values_p[..vl]);

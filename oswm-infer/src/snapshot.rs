@@ -14,10 +14,9 @@
 //! allocate more than the snapshot's own size suggests (postcard's sequences preallocate
 //! cautiously).
 
-use crate::config::ModelConfig;
-use crate::context::{ActionSpace, Context, KvCache};
+use crate::context::{ActionSpace, Context};
 use crate::error::Error;
-use crate::matmul::PANEL;
+use crate::kv_cache::{cache_lens, KvCache};
 use crate::model::Model;
 use crate::normalisation::FeatureStats;
 use alloc::vec::Vec;
@@ -73,17 +72,6 @@ fn finite(v: &[f32], m: &'static str) -> Result<(), Error> {
 fn f16_finite(v: &[u16]) -> bool {
     // An f16 is NaN or infinite when its exponent bits are all ones.
     v.iter().all(|b| b & 0x7c00 != 0x7c00)
-}
-
-/// Elements of the packed keys and values of all layers for `n` context tokens, or None
-/// on overflow (`head_keys_len` and `head_values_len` per head, checked).
-fn cache_lens(c: &ModelConfig, n: usize) -> Option<(usize, usize)> {
-    let d = c.head_dim();
-    let padded = |v: usize| v.div_ceil(PANEL).checked_mul(PANEL);
-    let keys = d.checked_mul(padded(n)?)?;
-    let values = n.checked_mul(padded(d)?)?;
-    let per = |v: usize| v.checked_mul(c.nhead)?.checked_mul(c.nlayers);
-    Some((per(keys)?, per(values)?))
 }
 
 impl Context {

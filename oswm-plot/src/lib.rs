@@ -112,6 +112,34 @@ fn tick(v: f64) -> String {
     }
 }
 
+/// Ticks of a log axis over `(lo, hi)` (both > 0): 1, 2 and 5 times each power of ten
+/// inside it, or, where fewer than three of those fall inside, round linear steps.
+fn log_ticks((lo, hi): (f64, f64)) -> Vec<f64> {
+    let mut ticks = Vec::new();
+    for k in (lo.log10().floor() as i32)..=(hi.log10().ceil() as i32) {
+        for m in [1.0, 2.0, 5.0] {
+            let v = m * 10f64.powi(k);
+            if v >= lo && v <= hi {
+                ticks.push(v);
+            }
+        }
+    }
+    if ticks.len() >= 3 {
+        return ticks;
+    }
+    // A round step (1, 2 or 5 times a power of ten) giving about five ticks.
+    let raw = (hi - lo) / 5.0;
+    let p = 10f64.powf(raw.log10().floor());
+    let step = [1.0, 2.0, 5.0, 10.0]
+        .iter()
+        .map(|m| m * p)
+        .find(|s| *s >= raw)
+        .unwrap_or(10.0 * p);
+    let first = (lo / step).ceil() as i64;
+    let last = (hi / step).floor() as i64;
+    (first..=last).map(|i| i as f64 * step).collect()
+}
+
 /// `(lo, hi)` widened where it is empty or a single value, so an axis has extent.
 fn extent((lo, hi): (f64, f64), log: bool) -> (f64, f64) {
     if lo > hi {
@@ -129,7 +157,9 @@ fn extent((lo, hi): (f64, f64), log: bool) -> (f64, f64) {
 }
 
 /// A line chart of several series; `log_y` for losses (points with y <= 0 are left out
-/// there, as are non-finite points everywhere).
+/// there, as are non-finite points everywhere; the log axis is ticked at 1, 2 and 5 times
+/// the powers of ten inside it, or at round linear steps where its data span too little
+/// of a decade for three of those).
 pub fn line_chart(
     labels: &Labels,
     series: &[Series],
@@ -148,8 +178,9 @@ pub fn line_chart(
             .x_label_area_size(48)
             .y_label_area_size(72);
         if log_y {
+            let ticks = log_ticks(ys);
             let mut chart = b
-                .build_cartesian_2d(xs.0..xs.1, (ys.0..ys.1).log_scale())
+                .build_cartesian_2d(xs.0..xs.1, (ys.0..ys.1).log_scale().with_key_points(ticks))
                 .map_err(io_err)?;
             mesh(&mut chart, labels)?;
             lines(&mut chart, series, &keep)?;
@@ -486,6 +517,23 @@ mod tests {
             assert!(dark(&a, corner.0, corner.1) > 60);
             assert!(dark(&b, corner.0, corner.1) < 10);
         }
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_log_chart_within_one_decade_still_has_y_ticks() {
+        let dir = temp_dir("decade");
+        let pts: Vec<(f64, f64)> = (0..20).map(|i| (i as f64, 0.6 - 0.01 * i as f64)).collect();
+        let series = [Series {
+            name: "",
+            points: &pts,
+            color: PALETTE[0],
+        }];
+        let path = dir.join("d.png");
+        line_chart(&LABELS, &series, true, &path).unwrap();
+        // Tick labels sit between the y-axis label and the axis.
+        let img = decode(&path);
+        assert!(dark(&img, (40, 80), (60, 440)) > 100, "no y tick labels");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 

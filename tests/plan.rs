@@ -8,6 +8,7 @@ use oswm_infer::plan::{
 };
 use oswm_infer::{ActionSpace, Context, Error, Model, NeverTerminates, Transitions};
 use oswm_lab::csv;
+use oswm_lab::plan::KnownCost;
 use std::path::Path;
 
 fn fixture(name: &str) -> std::path::PathBuf {
@@ -363,4 +364,75 @@ fn cem_swings_the_pendulum_up_in_its_true_dynamics() {
         "Pendulum-v1 in its true dynamics, CEM H=30 P=200 I=5 from rest at 2 rad: return {ret:.1}"
     );
     assert!(ret > -400.0, "return {ret}");
+}
+
+/// MountainCar-v0 itself as the dynamics: the observation `(x, v)` is its whole state.
+struct TrueMountainCar(Box<dyn oswm_env::Env>);
+
+impl Dynamics for TrueMountainCar {
+    fn state_dims(&self) -> usize {
+        2
+    }
+    fn action_space(&self) -> ActionSpace {
+        ActionSpace::Discrete { n: 3 }
+    }
+    fn step_batch(
+        &mut self,
+        states: &[f32],
+        actions: &[f32],
+        next: &mut [f32],
+        rewards: &mut [f32],
+    ) -> Result<(), Error> {
+        for i in 0..rewards.len() {
+            let s = [states[2 * i] as f64, states[2 * i + 1] as f64];
+            self.0.set_state(&s, 0).unwrap();
+            let step = self.0.step(&actions[i..i + 1]).unwrap();
+            next[2 * i..2 * i + 2].copy_from_slice(&step.observation);
+            rewards[i] = step.reward as f32;
+        }
+        Ok(())
+    }
+}
+
+#[test]
+fn the_energy_cost_drives_mountain_car_to_its_goal_in_its_true_dynamics() {
+    // gymnasium's -1 a step is flat over a 15-step horizon that cannot reach the goal;
+    // the known cost's energy term is what lets a short plan pump the car up. Without it
+    // (the predicted reward) the same planner stays at -200.
+    let run = |known: bool| {
+        let mut dynamics = TrueMountainCar(oswm_env::make("MountainCar-v0").unwrap());
+        let config = PlanConfig {
+            horizon: 15,
+            population: 64,
+            iterations: 3,
+            ..PlanConfig::default()
+        };
+        let mut planner = Planner::new(&dynamics, PlanActions::Discrete(3), config).unwrap();
+        let mut real = oswm_env::make("MountainCar-v0").unwrap();
+        let mut rng = oswm_rng::Rng::new(5, &[]);
+        let mut obs = real.reset(&mut rng);
+        let judge = oswm_env::make("MountainCar-v0").unwrap();
+        let mut term = |s: &[f32], _: usize| judge.terminates(s);
+        let mut cost = KnownCost::MountainCar;
+        let mut ret = 0.0;
+        loop {
+            let plan = if known {
+                planner.plan(&mut dynamics, &obs, &mut term, &mut cost, &mut rng)
+            } else {
+                let mut predicted = oswm_infer::plan::PredictedReward;
+                planner.plan(&mut dynamics, &obs, &mut term, &mut predicted, &mut rng)
+            };
+            let a = plan.unwrap().to_vec();
+            let step = real.step(&a).unwrap();
+            ret += step.reward;
+            obs = step.observation.to_vec();
+            if step.terminated || step.truncated {
+                break ret;
+            }
+        }
+    };
+    let (known, predicted) = (run(true), run(false));
+    println!("MountainCar-v0 in its true dynamics, categorical CEM H=15 P=64 I=3: known cost {known:.1}, its own reward {predicted:.1}");
+    assert!(known > -200.0, "the energy cost reaches the goal: {known}");
+    assert_eq!(predicted, -200.0);
 }

@@ -50,32 +50,66 @@ pub enum PlanObjective {
 /// - CartPole-v0: 1 - (theta / 0.2095 rad)^2 - (x / 2.4 m)^2, the pole upright and the
 ///   cart centred, scaled to the termination limits (gymnasium pays 1 a step alive, which
 ///   a short horizon cannot tell apart);
+/// - MountainCar-v0: -1 a step (gymnasium's) plus the car's mechanical energy short of
+///   what the goal needs, in units of that: min(0, E / E_goal - 1) with E = v^2 / 2 +
+///   (0.0025 / 3) sin(3x), the potential of gymnasium's gravity term 0.0025 cos(3x), and
+///   E_goal the potential at x = 0.5 (gymnasium's -1 alone is flat over any horizon that
+///   does not reach the goal; energy is what a controller pumps);
 /// - Pendulum-v1: gymnasium's own reward, -(theta^2 + 0.1 thetadot^2 + 0.001 u^2), with
 ///   theta = atan2(sin, cos) from the observation;
 /// - Reacher-v4: gymnasium's own reward, -|fingertip - target| - |u|^2, the distance from
 ///   the observation's last three entries.
-pub struct KnownCost {
-    env: String,
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum KnownCost {
+    /// CartPole-v0's.
+    CartPole,
+    /// MountainCar-v0's.
+    MountainCar,
+    /// Pendulum-v1's.
+    Pendulum,
+    /// Reacher-v4's.
+    Reacher,
 }
 
+/// MountainCar-v0's gravity term: `v += ... - GRAVITY cos(3x)` a step.
+const MOUNTAIN_CAR_GRAVITY: f32 = 0.0025;
+/// MountainCar-v0's goal position.
+const MOUNTAIN_CAR_GOAL: f32 = 0.5;
+
 impl KnownCost {
+    /// The environments a cost is written for.
+    pub const ENVS: &'static str = "CartPole-v0, MountainCar-v0, Pendulum-v1, Reacher-v4";
+
     /// The cost of `env`, if one is written here.
     pub fn new(env: &str) -> Option<Self> {
-        matches!(env, "CartPole-v0" | "Pendulum-v1" | "Reacher-v4").then(|| KnownCost {
-            env: env.to_string(),
-        })
+        match env {
+            "CartPole-v0" => Some(KnownCost::CartPole),
+            "MountainCar-v0" => Some(KnownCost::MountainCar),
+            "Pendulum-v1" => Some(KnownCost::Pendulum),
+            "Reacher-v4" => Some(KnownCost::Reacher),
+            _ => None,
+        }
     }
+}
+
+/// MountainCar-v0's mechanical energy per unit mass at position `x`, velocity `v`.
+fn mountain_car_energy(x: f32, v: f32) -> f32 {
+    0.5 * v * v + MOUNTAIN_CAR_GRAVITY / 3.0 * (3.0 * x).sin()
 }
 
 impl Objective for KnownCost {
     fn reward(&mut self, _: &[f32], a: &[f32], next: &[f32], _: f32) -> f32 {
-        match self.env.as_str() {
-            "CartPole-v0" => 1.0 - (next[2] / 0.2095).powi(2) - (next[0] / 2.4).powi(2),
-            "Pendulum-v1" => {
+        match self {
+            KnownCost::CartPole => 1.0 - (next[2] / 0.2095).powi(2) - (next[0] / 2.4).powi(2),
+            KnownCost::MountainCar => {
+                let goal = mountain_car_energy(MOUNTAIN_CAR_GOAL, 0.0);
+                -1.0 + (mountain_car_energy(next[0], next[1]) / goal - 1.0).min(0.0)
+            }
+            KnownCost::Pendulum => {
                 let theta = next[1].atan2(next[0]);
                 -(theta * theta + 0.1 * next[2] * next[2] + 0.001 * a[0] * a[0])
             }
-            _ => {
+            KnownCost::Reacher => {
                 let d = &next[next.len() - 3..];
                 -(d.iter().map(|v| v * v).sum::<f32>()).sqrt()
                     - a.iter().map(|u| u * u).sum::<f32>()
@@ -148,8 +182,9 @@ fn control(
     let mut known = match run.objective {
         PlanObjective::Known => Some(KnownCost::new(&run.env).ok_or_else(|| {
             crate::Error::invalid(format!(
-                "no known cost is written for {} (CartPole-v0, Pendulum-v1, Reacher-v4)",
-                run.env
+                "no known cost is written for {} ({})",
+                run.env,
+                KnownCost::ENVS
             ))
         })?),
         PlanObjective::Model => None,

@@ -184,7 +184,8 @@ enum Command {
         #[arg(long, default_value_t = 5)]
         episodes: usize,
         /// What the plan maximises: `model` (its predicted reward) or `known` (a cost
-        /// written from the environment's definition; CartPole-v0, Pendulum-v1, Reacher-v4).
+        /// written from the environment's definition; CartPole-v0, MountainCar-v0, Pendulum-v1,
+        /// Reacher-v4).
         #[arg(long, default_value = "model")]
         objective: String,
         /// Seed.

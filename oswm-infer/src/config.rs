@@ -158,10 +158,24 @@ pub struct TensorSpec {
     /// What the tensor is in the model, so that initialisation and the loaders dispatch on
     /// it rather than on its name.
     pub role: TensorRole,
+    /// The module it belongs to, so that a subset (fine-tuning's trainable sets) is chosen
+    /// by structure rather than by name.
+    pub module: TensorModule,
     /// Rows (out features, or the vector length).
     pub rows: usize,
     /// Columns (in features), or 0 for a 1-D tensor.
     pub cols: usize,
+}
+
+/// The module of the model a tensor belongs to (SPEC §3).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TensorModule {
+    /// An encoder branch.
+    Encoder,
+    /// Transformer layer `l` (from 0).
+    Layer(usize),
+    /// A decoder branch.
+    Decoder,
 }
 
 /// The part a tensor plays (SPEC §3), which decides its initialisation.
@@ -335,7 +349,13 @@ impl ModelConfig {
         let mut out = Vec::new();
         let q = self.quarter();
         for (name, inp) in ENCODER_BRANCHES.iter().zip(self.encoder_inputs()) {
-            push_branch(&mut out, name, inp, q, &self.encoder);
+            push_branch(
+                &mut out,
+                (name, TensorModule::Encoder),
+                inp,
+                q,
+                &self.encoder,
+            );
         }
         let e = self.emsize;
         for l in 0..self.nlayers {
@@ -344,6 +364,7 @@ impl ModelConfig {
                 out.push(TensorSpec {
                     name: format!("{p}.{n}"),
                     role,
+                    module: TensorModule::Layer(l),
                     rows,
                     cols,
                 })
@@ -363,7 +384,7 @@ impl ModelConfig {
             t("norm2.bias", R::NormBias, e, 0);
         }
         for (name, o) in DECODER_BRANCHES.iter().zip(self.decoder_outputs()) {
-            push_branch(&mut out, name, e, o, &self.decoder);
+            push_branch(&mut out, (name, TensorModule::Decoder), e, o, &self.decoder);
         }
         out
     }
@@ -488,11 +509,18 @@ impl ModelConfig {
     }
 }
 
-fn push_branch(out: &mut Vec<TensorSpec>, prefix: &str, inp: usize, outw: usize, b: &BranchConfig) {
+fn push_branch(
+    out: &mut Vec<TensorSpec>,
+    (prefix, module): (&str, TensorModule),
+    inp: usize,
+    outw: usize,
+    b: &BranchConfig,
+) {
     let mut lin = |n: String, rows: usize, cols: usize| {
         out.push(TensorSpec {
             name: format!("{n}.weight"),
             role: TensorRole::Weight,
+            module,
             rows,
             cols,
         });
@@ -500,6 +528,7 @@ fn push_branch(out: &mut Vec<TensorSpec>, prefix: &str, inp: usize, outw: usize,
             out.push(TensorSpec {
                 name: format!("{n}.bias"),
                 role: TensorRole::Bias,
+                module,
                 rows,
                 cols: 0,
             });

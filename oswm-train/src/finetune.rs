@@ -15,6 +15,7 @@ use crate::network::Network;
 use crate::optim::sample_eval_pos;
 use crate::prior::Batch;
 use crate::train::{batch_loss, Gradients};
+use oswm_infer::config::TensorModule;
 use oswm_infer::context::{layout_x, layout_y};
 use oswm_infer::{FeatureStats, Transitions};
 use oswm_optim::{clip_grad_norm, Adam, AdamState};
@@ -52,15 +53,12 @@ impl Trainable {
         }
     }
 
-    /// Whether tensor `name` of a model with `nlayers` layers is trained.
-    fn trains(self, name: &str, nlayers: usize) -> bool {
-        let decoder = name.starts_with("decoder.");
-        match self {
-            Trainable::All => true,
-            Trainable::Decoders => decoder,
-            Trainable::LastLayer => {
-                decoder || name.starts_with(&format!("transformer.layers.{}.", nlayers - 1))
-            }
+    /// Whether a tensor of `module`, in a model with `nlayers` layers, is trained.
+    fn trains(self, module: TensorModule, nlayers: usize) -> bool {
+        match (self, module) {
+            (Trainable::All, _) | (_, TensorModule::Decoder) => true,
+            (Trainable::LastLayer, TensorModule::Layer(l)) => l + 1 == nlayers,
+            _ => false,
         }
     }
 }
@@ -276,7 +274,7 @@ pub fn finetune(
         .layout
         .iter()
         .enumerate()
-        .filter(|(_, s)| opts.trainable.trains(&s.name, net.config.nlayers))
+        .filter(|(_, s)| opts.trainable.trains(s.module, net.config.nlayers))
         .map(|(i, s)| (net.offsets[i], net.offsets[i] + s.numel()))
         .collect();
     let adamw = Adam {

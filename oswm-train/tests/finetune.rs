@@ -178,6 +178,19 @@ fn fine_tuning_is_deterministic_and_freezes_what_it_is_told() {
         let same = net.tensor(&d, i) == net.tensor(&p0, i);
         assert_eq!(same, !spec.name.starts_with("decoder."), "{}", spec.name);
     }
+    // The last layer and the decoders, told by the names (the code under test goes by the
+    // layout's modules).
+    let last = FinetuneOptions {
+        trainable: Trainable::LastLayer,
+        ..dec
+    };
+    let (e, _) = finetune(&net, &p0, &ctx, &last, &mut |_| {}).unwrap();
+    let last_layer = format!("transformer.layers.{}.", net.config.nlayers - 1);
+    for (i, spec) in net.layout.iter().enumerate() {
+        let trained = spec.name.starts_with("decoder.") || spec.name.starts_with(&last_layer);
+        let same = net.tensor(&e, i) == net.tensor(&p0, i);
+        assert_eq!(same, !trained, "{}", spec.name);
+    }
 }
 
 #[test]

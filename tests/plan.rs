@@ -291,16 +291,42 @@ fn the_planner_drives_a_known_system_to_its_optimum_and_refuses_other_dynamics()
     assert!(matches!(err, Error::BadPlan(_)), "{err}");
 }
 
-/// Pendulum-v1 itself as the dynamics: the observation `(cos θ, sin θ, θ')` is its whole
-/// state, so each rollout step sets the simulator to it and steps once.
-struct TruePendulum(Box<dyn oswm_env::Env>);
+/// An environment itself as the dynamics: each rollout step sets the simulator to the
+/// state its observation gives (`state_of`) and steps once. Pendulum-v1's observation
+/// `(cos θ, sin θ, θ')` and MountainCar-v0's `(x, v)` are their whole states.
+struct TrueDynamics {
+    env: Box<dyn oswm_env::Env>,
+    dims: usize,
+    space: ActionSpace,
+    state_of: fn(&[f32]) -> Vec<f64>,
+}
 
-impl Dynamics for TruePendulum {
+impl TrueDynamics {
+    fn pendulum() -> Self {
+        TrueDynamics {
+            env: oswm_env::make("Pendulum-v1").unwrap(),
+            dims: 3,
+            space: ActionSpace::Continuous { dims: 1 },
+            state_of: |s| vec![(s[1] as f64).atan2(s[0] as f64), s[2] as f64],
+        }
+    }
+
+    fn mountain_car() -> Self {
+        TrueDynamics {
+            env: oswm_env::make("MountainCar-v0").unwrap(),
+            dims: 2,
+            space: ActionSpace::Discrete { n: 3 },
+            state_of: |s| vec![s[0] as f64, s[1] as f64],
+        }
+    }
+}
+
+impl Dynamics for TrueDynamics {
     fn state_dims(&self) -> usize {
-        3
+        self.dims
     }
     fn action_space(&self) -> ActionSpace {
-        ActionSpace::Continuous { dims: 1 }
+        self.space
     }
     fn step_batch(
         &mut self,
@@ -309,12 +335,13 @@ impl Dynamics for TruePendulum {
         next: &mut [f32],
         rewards: &mut [f32],
     ) -> Result<(), Error> {
+        let d = self.dims;
         for i in 0..rewards.len() {
-            let s = &states[3 * i..3 * i + 3];
-            let theta = (s[1] as f64).atan2(s[0] as f64);
-            self.0.set_state(&[theta, s[2] as f64], 0).unwrap();
-            let step = self.0.step(&actions[i..i + 1]).unwrap();
-            next[3 * i..3 * i + 3].copy_from_slice(&step.observation);
+            let state = (self.state_of)(&states[d * i..d * (i + 1)]);
+            self.env.set_state(&state, 0).unwrap();
+            // Both environments take one action value (a torque, or an index).
+            let step = self.env.step(&actions[i..i + 1]).unwrap();
+            next[d * i..d * (i + 1)].copy_from_slice(&step.observation);
             rewards[i] = step.reward as f32;
         }
         Ok(())
@@ -326,7 +353,7 @@ fn cem_swings_the_pendulum_up_in_its_true_dynamics() {
     // The planner, not the model: with exact dynamics and reward, MPC swings Pendulum-v1
     // up from rest at 2 rad off upright and holds it (random actions average about -1230,
     // the paper's PPO -269). From rest hanging down (3 rad) this horizon of 1.5 s is too short.
-    let mut dynamics = TruePendulum(oswm_env::make("Pendulum-v1").unwrap());
+    let mut dynamics = TrueDynamics::pendulum();
     let config = PlanConfig {
         horizon: 30,
         population: 200,
@@ -366,41 +393,13 @@ fn cem_swings_the_pendulum_up_in_its_true_dynamics() {
     assert!(ret > -400.0, "return {ret}");
 }
 
-/// MountainCar-v0 itself as the dynamics: the observation `(x, v)` is its whole state.
-struct TrueMountainCar(Box<dyn oswm_env::Env>);
-
-impl Dynamics for TrueMountainCar {
-    fn state_dims(&self) -> usize {
-        2
-    }
-    fn action_space(&self) -> ActionSpace {
-        ActionSpace::Discrete { n: 3 }
-    }
-    fn step_batch(
-        &mut self,
-        states: &[f32],
-        actions: &[f32],
-        next: &mut [f32],
-        rewards: &mut [f32],
-    ) -> Result<(), Error> {
-        for i in 0..rewards.len() {
-            let s = [states[2 * i] as f64, states[2 * i + 1] as f64];
-            self.0.set_state(&s, 0).unwrap();
-            let step = self.0.step(&actions[i..i + 1]).unwrap();
-            next[2 * i..2 * i + 2].copy_from_slice(&step.observation);
-            rewards[i] = step.reward as f32;
-        }
-        Ok(())
-    }
-}
-
 #[test]
 fn the_energy_cost_drives_mountain_car_to_its_goal_in_its_true_dynamics() {
     // gymnasium's -1 a step is flat over a 15-step horizon that cannot reach the goal;
     // the known cost's energy term is what lets a short plan pump the car up. Without it
     // (the predicted reward) the same planner stays at -200.
     let run = |known: bool| {
-        let mut dynamics = TrueMountainCar(oswm_env::make("MountainCar-v0").unwrap());
+        let mut dynamics = TrueDynamics::mountain_car();
         let config = PlanConfig {
             horizon: 15,
             population: 64,

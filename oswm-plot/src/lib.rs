@@ -97,10 +97,11 @@ fn render(
     oswm_files::write_atomic(path, &bytes)
 }
 
-/// A tick label: short, in scientific notation where plain digits would not be.
-fn tick(v: f64) -> String {
+/// A tick label on an axis spanning `span`: short, in scientific notation where plain
+/// digits would not be.
+fn tick(v: f64, span: f64) -> String {
     // A tick at zero computed as a sum of steps lands a rounding error away from it.
-    if v.abs() < 1e-12 {
+    if v.abs() < 1e-9 * span.abs() {
         "0".into()
     } else if v.abs() >= 1e5 || v.abs() < 1e-2 {
         format!("{v:.1e}")
@@ -204,14 +205,16 @@ fn mesh<'a, Y>(
 where
     Y: Ranged<ValueType = f64> + ValueFormatter<f64>,
 {
+    let (xr, yr) = (chart.x_range(), chart.y_range());
+    let (x_span, y_span) = (xr.end - xr.start, yr.end - yr.start);
     chart
         .configure_mesh()
         .x_desc(labels.x)
         .y_desc(labels.y)
         .axis_desc_style((FONT, LABEL_PX))
         .label_style((FONT, TICK_PX))
-        .x_label_formatter(&|v| tick(*v))
-        .y_label_formatter(&|v| tick(*v))
+        .x_label_formatter(&|v| tick(*v, x_span))
+        .y_label_formatter(&|v| tick(*v, y_span))
         .light_line_style(RGBColor(235, 235, 235))
         .draw()
         .map_err(io_err)
@@ -417,7 +420,7 @@ pub fn heatmaps(
             .x_desc(labels.y)
             .axis_desc_style((FONT, LABEL_PX))
             .label_style((FONT, TICK_PX))
-            .x_label_formatter(&|v| tick(*v))
+            .x_label_formatter(&|v| tick(*v, hi - lo))
             .draw()
             .map_err(io_err)?;
         let steps = 200;
@@ -518,6 +521,15 @@ mod tests {
             assert!(dark(&b, corner.0, corner.1) < 10);
         }
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_tick_a_rounding_error_from_zero_reads_0_and_small_values_stay() {
+        assert_eq!(tick(-2.8e-17, 0.6), "0");
+        assert_eq!(tick(0.0, 1.0), "0");
+        // On an axis of tiny values a tiny tick is a value, not zero.
+        assert_eq!(tick(2.0e-13, 1.0e-12), "2.0e-13");
+        assert_eq!(tick(0.25, 1.0), "0.25");
     }
 
     #[test]

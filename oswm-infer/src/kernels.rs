@@ -33,15 +33,25 @@ pub fn add_assign(y: &mut [f32], x: &[f32]) {
     }
 }
 
+/// Abramowitz and Stegun 7.1.26: `erf(a) = 1 - t (A0 + A1 t + ... + A4 t^4) exp(-a^2)`
+/// with `t = 1 / (1 + P a)` for `a >= 0`.
+pub const ERF_P: f32 = 0.327_591_1;
+/// The polynomial's coefficients `A0..A4` of [`ERF_P`]'s formula.
+pub const ERF_A: [f32; 5] = [
+    0.254_829_6,
+    -0.284_496_74,
+    1.421_413_8,
+    -1.453_152,
+    1.061_405_4,
+];
+
 /// The error function, branch-free so that loops over it vectorise: Abramowitz and
 /// Stegun 7.1.26 with [`exp`]; absolute error below 5e-7 in f32 (the test bounds it).
 #[inline]
 pub fn erf(x: f32) -> f32 {
     let a = x.abs();
-    let t = 1.0 / (1.0 + 0.327_591_1 * a);
-    let poly = ((((1.061_405_4 * t - 1.453_152) * t + 1.421_413_8) * t - 0.284_496_74) * t
-        + 0.254_829_6)
-        * t;
+    let t = 1.0 / (1.0 + ERF_P * a);
+    let poly = ((((ERF_A[4] * t + ERF_A[3]) * t + ERF_A[2]) * t + ERF_A[1]) * t + ERF_A[0]) * t;
     let y = 1.0 - poly * exp(-a * a);
     y.copysign(x)
 }

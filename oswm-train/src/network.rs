@@ -200,8 +200,9 @@ thread_local! {
     static WORKSPACE: std::cell::RefCell<Workspace> = std::cell::RefCell::default();
 }
 
+/// The activation in place, on the engine's AVX-512 copy where the CPU has it.
 fn act_fwd(act: Activation, v: &mut [f32]) {
-    oswm_infer::kernels::activate(act, v)
+    oswm_infer::kernels::activate_fast(act, v)
 }
 
 /// `d *= act'(pre)` element-wise.

@@ -5,7 +5,7 @@
 //! dispatch inside `gemm`; these loops (softmax, GELU and its derivative, the softmax
 //! backward) were about a fifth of a training step with SSE2 (`benches/train_step.rs`).
 
-use oswm_infer::kernels::{erf, exp, gelu};
+use oswm_infer::kernels::{exp, gelu, ERF_A, ERF_P};
 use oswm_matmul::multiversion;
 
 multiversion! {
@@ -66,11 +66,20 @@ multiversion! {
 
 multiversion! {
     /// `d *= gelu'(pre)` element-wise, with `gelu'(x) = Phi(x) + x phi(x)`.
+    ///
+    /// `erf`'s Abramowitz-Stegun form (as in `oswm_infer::kernels::erf`) needs
+    /// `exp(-(x / sqrt 2)^2) = exp(-x^2 / 2)`, which is also the density's: one `exp`
+    /// serves both.
     pub fn gelu_backward(pre: &[f32], d: &mut [f32]) {
         const INV_SQRT_2PI: f32 = 0.398_942_3;
         for (g, &x) in d.iter_mut().zip(pre) {
-            let cdf = 0.5 * (1.0 + erf(x * std::f32::consts::FRAC_1_SQRT_2));
-            *g *= cdf + x * INV_SQRT_2PI * exp(-0.5 * x * x);
+            let e = exp(-0.5 * x * x);
+            let t = 1.0 / (1.0 + ERF_P * x.abs() * std::f32::consts::FRAC_1_SQRT_2);
+            let poly = ((((ERF_A[4] * t + ERF_A[3]) * t + ERF_A[2]) * t + ERF_A[1]) * t
+                + ERF_A[0])
+                * t;
+            let erf = (1.0 - poly * e).copysign(x);
+            *g *= 0.5 * (1.0 + erf) + x * INV_SQRT_2PI * e;
         }
     }
 }
@@ -95,6 +104,35 @@ multiversion! {
             for (dv, av) in drow.iter_mut().zip(arow) {
                 *dv = av * (*dv - dot) * scale;
             }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    /// GELU's exact derivative in f64, from libm's `erf` (independent of the kernels).
+    fn gelu_derivative(x: f64) -> f64 {
+        let cdf = 0.5 * (1.0 + libm::erf(x / std::f64::consts::SQRT_2));
+        let pdf = (-0.5 * x * x).exp() / (2.0 * std::f64::consts::PI).sqrt();
+        cdf + x * pdf
+    }
+
+    #[test]
+    fn gelu_backward_is_the_exact_derivative_times_the_gradient() {
+        // Dense over [-8, 8] plus the tails, with gradients of both signs.
+        let pre: Vec<f32> = (0..=1600)
+            .map(|i| -8.0 + i as f32 * 0.01)
+            .chain([-30.0, -12.5, 12.5, 30.0])
+            .collect();
+        let grad: Vec<f32> = (0..pre.len()).map(|i| 1.5 - (i % 3) as f32).collect();
+        let mut d = grad.clone();
+        super::gelu_backward(&pre, &mut d);
+        for ((&x, &g), &got) in pre.iter().zip(&grad).zip(&d) {
+            let want = g as f64 * gelu_derivative(x as f64);
+            assert!(
+                (got as f64 - want).abs() <= 2e-6 * (1.0 + want.abs()),
+                "x = {x}: {got} against {want}"
+            );
         }
     }
 }

@@ -43,9 +43,15 @@ impl ModelFile {
             if r.seconds - last_print >= 1.0 || r.step == 0 {
                 last_print = r.seconds;
                 let h = r.holdout_loss.map_or("-".into(), |v| format!("{v:.5}"));
+                // Step 0 comes before any update, so it has no query loss yet.
+                let q = if r.train_loss.is_nan() {
+                    "-".into()
+                } else {
+                    format!("{:.5}", r.train_loss)
+                };
                 let line = format!(
-                    "{label}fine-tuning step {} ({:.1} s): query loss {:.5}, held-out {h}",
-                    r.step, r.seconds, r.train_loss
+                    "{label}fine-tuning step {} ({:.1} s): query loss {q}, held-out {h}",
+                    r.step, r.seconds
                 );
                 if tty {
                     crate::err!("\r{line}   ");

@@ -918,8 +918,13 @@ pub fn run(cli: Cli) -> Result<()> {
             let file = ModelFile::load(&model)?;
             let r = plan::plan(&file, &run)?;
             let (m, sd) = oswm_lab::experiments::mean_std(&r.returns);
+            let tuned = if run.finetune.is_some() {
+                "fine-tuned "
+            } else {
+                ""
+            };
             crate::outln!(
-                "{env} seed {seed}: {planner} H={horizon} P={population} I={iterations} in {}, {:?} objective: real return {m:.1} ± {sd:.1} over {episodes} episodes, {:.1} ms per control step",
+                "{env} seed {seed}: {planner} H={horizon} P={population} I={iterations} in {tuned}{}, {:?} objective: real return {m:.1} ± {sd:.1} over {episodes} episodes, {:.1} ms per control step",
                 world_model.name(),
                 run.objective,
                 r.ms_per_step

@@ -35,6 +35,47 @@ fn solve_runs_the_loop_and_reports_a_test_return() {
     assert_eq!(o.status.code(), Some(1));
 }
 
+/// The return after `s` in "`s` N": the first number there.
+fn number_after(line: &str, s: &str) -> f64 {
+    let rest = &line[line.find(s).unwrap_or_else(|| panic!("{s} in {line}")) + s.len()..];
+    let n: String = rest
+        .trim_start()
+        .chars()
+        .take_while(|c| c.is_ascii_digit() || *c == '.' || *c == '-')
+        .collect();
+    n.parse()
+        .unwrap_or_else(|_| panic!("a number after {s} in {line}"))
+}
+
+#[test]
+fn solve_tests_the_last_checkpoint_too() {
+    // One evaluation, at the last step: the best checkpoint is the last one, and both
+    // are tested on the same 100 episodes.
+    let args = [
+        "solve",
+        "CartPole-v0",
+        "--model",
+        "fixtures/tiny.safetensors",
+        "--steps",
+        "256",
+        "--eval-every",
+        "256",
+    ];
+    let o = oswm(&args);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let s = String::from_utf8_lossy(&o.stdout).to_string();
+    let best = number_after(&s, "100 test episodes:");
+    let last = number_after(&s, "the last checkpoint:");
+    assert_eq!(best, last, "{s}");
+    // Evaluated at steps 128 and 256: the line still names both.
+    let mut two = args;
+    two[7] = "128";
+    let o = oswm(&two);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let s = String::from_utf8_lossy(&o.stdout).to_string();
+    assert!(number_after(&s, "the last checkpoint:") > 0.0, "{s}");
+}
+
 #[test]
 fn table1_writes_a_table_with_the_paper_beside_it() {
     let dir = std::env::temp_dir().join(format!("oswm-t1-{}", std::process::id()));
@@ -59,7 +100,12 @@ fn table1_writes_a_table_with_the_paper_beside_it() {
     // The OSWM-MPC column is filled (the MLP-ensemble one needs --mlp-ensemble).
     let row = md.lines().find(|l| l.starts_with("| GridWorld |")).unwrap();
     let cells: Vec<&str> = row.split('|').map(str::trim).collect();
-    assert!(cells[4].ends_with("ms/step)") && cells[5] == "-", "{row}");
+    assert!(cells[5].ends_with("ms/step)") && cells[6] == "-", "{row}");
+    // Both OSWM-PPO columns are measured returns.
+    assert!(
+        cells[2].contains(" ± ") && cells[3].contains(" ± "),
+        "{row}"
+    );
     assert!(
         md.contains("OSWM-MPC / MLP-ensemble-MPC: `oswm plan`"),
         "{md}"
@@ -81,15 +127,16 @@ fn table1_writes_a_table_with_the_paper_beside_it() {
     // a copy of it (a std of exactly 0.3 over two seeds would be).
     for (line, paper) in [(row, -14.2), (reacher, -42.8)] {
         let cells: Vec<&str> = line.split('|').map(str::trim).collect();
-        let (mean, std) = cells[7].split_once(" ± ").unwrap();
+        let (mean, std) = cells[8].split_once(" ± ").unwrap();
         let (mean, std): (f64, f64) = (mean.parse().unwrap(), std.parse().unwrap());
         assert!((mean - paper).abs() < 3.0 && std.is_finite(), "{line}");
         assert_ne!(
-            cells[7], cells[10],
+            cells[8], cells[11],
             "the random column is the paper's: {line}"
         );
-        // The OSWM-PPO and PPO columns are measured returns in the environment's range.
-        for c in [cells[2], cells[6]] {
+        // The OSWM-PPO (best and last) and PPO columns are measured returns in the
+        // environment's range.
+        for c in [cells[2], cells[3], cells[7]] {
             let m: f64 = c.split_once(" ± ").unwrap().0.parse().unwrap();
             assert!(m.is_finite() && m <= 10.0, "{line}");
         }

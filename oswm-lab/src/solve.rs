@@ -1,7 +1,7 @@
 //! `oswm solve ENV`: the paper's loop for one environment and seed. Collect 1,000 random
 //! transitions of the real environment as context, train PPO only inside OSWM, evaluate
 //! on the real environment every `--eval-every` steps over 10 deterministic episodes, and
-//! test the best checkpoint on 100 real episodes.
+//! test the best checkpoint and the last one on 100 real episodes.
 
 use crate::model_file::ModelFile;
 use crate::world_model::{collect_context, OswmEnv, Starts, Strategy, UncertaintyOptions};
@@ -53,6 +53,10 @@ pub struct SolveOptions {
 pub struct SolveResult {
     /// Mean real return of the best checkpoint over 100 test episodes.
     pub test_return: f64,
+    /// Mean real return of the last checkpoint (the policy of the last evaluation) over
+    /// the same 100 test episodes: how much of the best survives the rest of the run
+    /// (PPO inside a model learns its errors late in a run).
+    pub last_test_return: f64,
     /// Its evaluation return (10 episodes).
     pub best_eval: f64,
     /// Step of the best checkpoint.
@@ -90,6 +94,7 @@ pub fn train_and_test(
     let mut ppo = Ppo::new(train_env, cfg);
     let mut eval_rng = Rng::new(opts.seed, &[0xE7A1]);
     let mut best: Option<(f64, usize, Policy)> = None;
+    let mut last: Option<Policy> = None;
     let mut curve = Vec::new();
     let mut failure = None;
     let tty = std::io::stderr().is_terminal();
@@ -103,6 +108,7 @@ pub fn train_and_test(
                 if best.as_ref().is_none_or(|b| r > b.0) {
                     best = Some((r, t, policy.clone()));
                 }
+                last = Some(policy.clone());
                 let b = best.as_ref().map_or(f64::NAN, |b| b.0);
                 let line = format!("{label} step {t}/{steps}: eval {r:.1}, best {b:.1}");
                 if tty {
@@ -129,8 +135,16 @@ pub fn train_and_test(
         100,
         &mut Rng::new(opts.seed, &[0x7E57]),
     )?;
+    let last = last.as_ref().unwrap_or(&policy);
+    let last_test_return = evaluate(
+        last,
+        &mut eval_env,
+        100,
+        &mut Rng::new(opts.seed, &[0x7E57]),
+    )?;
     Ok(SolveResult {
         test_return,
+        last_test_return,
         best_eval,
         best_step,
         curve,

@@ -21,8 +21,8 @@ pub fn run(model: &Path, opts: SolveOptions, world_model: WorldModel) -> Result<
         }
     };
     crate::outln!(
-        "{} seed {}: best checkpoint at step {} (evaluation {:.1}); real return over 100 test episodes: {:.1}",
-        opts.env, opts.seed, r.best_step, r.best_eval, r.test_return
+        "{} seed {}: best checkpoint at step {} (evaluation {:.1}); real return over 100 test episodes: {:.1} (the last checkpoint: {:.1})",
+        opts.env, opts.seed, r.best_step, r.best_eval, r.test_return, r.last_test_return
     )?;
     Ok(())
 }

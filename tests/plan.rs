@@ -435,3 +435,61 @@ fn the_energy_cost_drives_mountain_car_to_its_goal_in_its_true_dynamics() {
     assert!(known > -200.0, "the energy cost reaches the goal: {known}");
     assert_eq!(predicted, -200.0);
 }
+
+#[test]
+fn the_energy_cost_swings_the_pendulum_up_from_hanging_down_in_its_true_dynamics() {
+    // The planner's defaults (H=15 P=100 I=3), from rest hanging down (3.1 rad off
+    // upright): gymnasium's quadratic cost is flat over 15 steps there and the plan never
+    // pumps (about -1,500, every step near the worst); the known cost's energy term
+    // makes the same planner swing up and hold the pendulum.
+    let known = swing_from_hanging(&mut KnownCost::Pendulum);
+    let plain = swing_from_hanging(&mut GymnasiumPendulumReward);
+    println!(
+        "Pendulum-v1 in its true dynamics from hanging down, CEM H=15 P=100 I=3: known cost {known:.1}, gymnasium's cost alone {plain:.1}"
+    );
+    assert!(known > -450.0, "known cost: {known}");
+    assert!(plain < -1000.0, "gymnasium's cost: {plain}");
+}
+
+/// The real return of MPC in Pendulum-v1's true dynamics with the planner's defaults,
+/// from rest hanging down, maximising `objective`.
+fn swing_from_hanging(objective: &mut impl oswm_infer::plan::Objective) -> f64 {
+    let mut dynamics = TrueDynamics::pendulum();
+    let boxed = PlanActions::Box {
+        low: vec![-2.0],
+        high: vec![2.0],
+    };
+    let mut planner = Planner::new(&dynamics, boxed, PlanConfig::default()).unwrap();
+    let mut real = oswm_env::make("Pendulum-v1").unwrap();
+    real.set_state(&[3.1, 0.0], 0).unwrap();
+    let mut obs = real.observation();
+    let (mut ret, mut rng) = (0.0, oswm_rng::Rng::new(7, &[]));
+    loop {
+        let a = planner
+            .plan(
+                &mut dynamics,
+                &obs,
+                &mut NeverTerminates,
+                objective,
+                &mut rng,
+            )
+            .unwrap()
+            .to_vec();
+        let step = real.step(&a).unwrap();
+        ret += step.reward;
+        obs = step.observation.to_vec();
+        if step.truncated {
+            return ret;
+        }
+    }
+}
+
+/// Pendulum-v1's reward as gymnasium computes it, from the next observation.
+struct GymnasiumPendulumReward;
+
+impl oswm_infer::plan::Objective for GymnasiumPendulumReward {
+    fn reward(&mut self, _: &[f32], a: &[f32], next: &[f32], _: f32) -> f32 {
+        let theta = next[1].atan2(next[0]);
+        -(theta * theta + 0.1 * next[2] * next[2] + 0.001 * a[0] * a[0])
+    }
+}

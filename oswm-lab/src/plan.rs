@@ -56,7 +56,10 @@ pub enum PlanObjective {
 ///   E_goal the potential at x = 0.5 (gymnasium's -1 alone is flat over any horizon that
 ///   does not reach the goal; energy is what a controller pumps);
 /// - Pendulum-v1: gymnasium's own reward, -(theta^2 + 0.1 thetadot^2 + 0.001 u^2), with
-///   theta = atan2(sin, cos) from the observation;
+///   theta = atan2(sin, cos) from the observation, minus 20 (E_top - E)^2 / (2 E_top)^2
+///   with E = thetadot^2 / 2 + 15 cos(theta) (conserved without torque) and E_top = 15,
+///   upright at rest's (the quadratic cost alone gives a 15-step plan from hanging down
+///   nothing to climb: in the true dynamics it stays near -1,300; the energy term pumps);
 /// - Reacher-v4: gymnasium's own reward, -|fingertip - target| - |u|^2, the distance from
 ///   the observation's last three entries.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -92,6 +95,15 @@ impl KnownCost {
     }
 }
 
+/// Pendulum-v1's `3 g / (2 l)` (1/s², g = 10, l = 1): `θ'' = PENDULUM_GRAVITY sin θ + 3 u`
+/// with θ = 0 upright, so `θ'^2 / 2 + PENDULUM_GRAVITY cos θ` is conserved without torque.
+const PENDULUM_GRAVITY: f32 = 15.0;
+/// Weight of the squared energy gap in Pendulum-v1's cost, the gap measured in units of
+/// the whole swing (hanging at rest to upright at rest, `2 PENDULUM_GRAVITY`). Below about
+/// 10 the 15-step plan from hanging down still does not pump (`tests/plan.rs`); 20 to 50
+/// gave the same returns there.
+const PENDULUM_ENERGY_WEIGHT: f32 = 20.0;
+
 /// MountainCar-v0's mechanical energy per unit mass at position `x`, velocity `v`.
 fn mountain_car_energy(x: f32, v: f32) -> f32 {
     0.5 * v * v + MOUNTAIN_CAR_GRAVITY / 3.0 * (3.0 * x).sin()
@@ -106,8 +118,14 @@ impl Objective for KnownCost {
                 -1.0 + (mountain_car_energy(next[0], next[1]) / goal - 1.0).min(0.0)
             }
             KnownCost::Pendulum => {
+                // gymnasium's cost, plus the energy short of (or past) upright at rest's:
+                // the quadratic cost alone is flat over a 15-step horizon from hanging
+                // down (no short plan reaches the top), the energy term is what pumps.
                 let theta = next[1].atan2(next[0]);
+                let energy = 0.5 * next[2] * next[2] + PENDULUM_GRAVITY * next[0];
+                let gap = (PENDULUM_GRAVITY - energy) / (2.0 * PENDULUM_GRAVITY);
                 -(theta * theta + 0.1 * next[2] * next[2] + 0.001 * a[0] * a[0])
+                    - PENDULUM_ENERGY_WEIGHT * gap * gap
             }
             KnownCost::Reacher => {
                 let d = &next[next.len() - 3..];

@@ -302,12 +302,45 @@ struct TrueDynamics {
 }
 
 impl TrueDynamics {
+    /// Values per action: a discrete action is one index.
+    fn action_values(&self) -> usize {
+        match self.space {
+            ActionSpace::Continuous { dims } => dims,
+            ActionSpace::Discrete { .. } => 1,
+        }
+    }
+}
+
+impl TrueDynamics {
     fn pendulum() -> Self {
         TrueDynamics {
             env: oswm_env::make("Pendulum-v1").unwrap(),
             dims: 3,
             space: ActionSpace::Continuous { dims: 1 },
             state_of: |s| vec![(s[1] as f64).atan2(s[0] as f64), s[2] as f64],
+        }
+    }
+
+    /// Reacher-v4's observation `(cos q, sin q, target, q', fingertip - target)` gives
+    /// its joint angles, target and joint velocities; the target does not move.
+    fn reacher() -> Self {
+        TrueDynamics {
+            env: oswm_env::make("Reacher-v4").unwrap(),
+            dims: 11,
+            space: ActionSpace::Continuous { dims: 2 },
+            state_of: |s| {
+                let f = |i: usize| s[i] as f64;
+                vec![
+                    f(2).atan2(f(0)),
+                    f(3).atan2(f(1)),
+                    f(4),
+                    f(5),
+                    f(6),
+                    f(7),
+                    0.0,
+                    0.0,
+                ]
+            },
         }
     }
 
@@ -335,12 +368,11 @@ impl Dynamics for TrueDynamics {
         next: &mut [f32],
         rewards: &mut [f32],
     ) -> Result<(), Error> {
-        let d = self.dims;
+        let (d, da) = (self.dims, self.action_values());
         for i in 0..rewards.len() {
             let state = (self.state_of)(&states[d * i..d * (i + 1)]);
             self.env.set_state(&state, 0).unwrap();
-            // Both environments take one action value (a torque, or an index).
-            let step = self.env.step(&actions[i..i + 1]).unwrap();
+            let step = self.env.step(&actions[da * i..da * (i + 1)]).unwrap();
             next[d * i..d * (i + 1)].copy_from_slice(&step.observation);
             rewards[i] = step.reward as f32;
         }
@@ -492,4 +524,47 @@ impl oswm_infer::plan::Objective for GymnasiumPendulumReward {
         let theta = next[1].atan2(next[0]);
         -(theta * theta + 0.1 * next[2] * next[2] + 0.001 * a[0] * a[0])
     }
+}
+
+#[test]
+fn the_known_cost_reaches_reachers_target_in_its_true_dynamics() {
+    // The planner's ceiling on Reacher-v4 with a perfect model: its defaults (H=15 P=100
+    // I=3) average about -5.8 over five real episodes (random actions -43, the paper's
+    // PPO -4.6), so what OSWM-MPC loses below that is the model's.
+    let mut dynamics = TrueDynamics::reacher();
+    let boxed = PlanActions::Box {
+        low: vec![-1.0; 2],
+        high: vec![1.0; 2],
+    };
+    let mut planner = Planner::new(&dynamics, boxed, PlanConfig::default()).unwrap();
+    let mut real = oswm_env::make("Reacher-v4").unwrap();
+    let mut rng = oswm_rng::Rng::new(3, &[]);
+    let mut returns = Vec::new();
+    for _ in 0..5 {
+        let mut obs = real.reset(&mut rng);
+        planner.reset();
+        let mut ret = 0.0;
+        loop {
+            let a = planner
+                .plan(
+                    &mut dynamics,
+                    &obs,
+                    &mut NeverTerminates,
+                    &mut KnownCost::Reacher,
+                    &mut rng,
+                )
+                .unwrap()
+                .to_vec();
+            let step = real.step(&a).unwrap();
+            ret += step.reward;
+            obs = step.observation.to_vec();
+            if step.truncated || step.terminated {
+                break;
+            }
+        }
+        returns.push(ret);
+    }
+    let mean = returns.iter().sum::<f64>() / returns.len() as f64;
+    println!("Reacher-v4 in its true dynamics, CEM H=15 P=100 I=3: mean return {mean:.2} over 5 episodes");
+    assert!(mean > -7.5, "{returns:?}");
 }

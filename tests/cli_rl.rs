@@ -301,6 +301,8 @@ fn context_size_writes_a_table_and_a_plot_per_environment() {
             "{row}"
         );
         assert_eq!(cells[4], "-", "{row}");
+        // No ensemble fitted, so no fitting time (not NaN).
+        assert_eq!(cells[cells.len() - 2], "-", "{row}");
     }
     assert!(md.contains("oswm experiment context-size --envs SimpleEnv --sizes 20,80"));
     assert!(dir.join("context_size_SimpleEnv.png").exists());

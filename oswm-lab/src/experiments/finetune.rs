@@ -185,14 +185,19 @@ pub fn run(file: &ModelFile, opts: &FinetuneExperiment, out: &Path) -> Result<St
                 }
                 None => "- | -".to_string(),
             };
+            // No ensemble fitted (`--ensemble 0`): no fitting time either.
+            let fit = if fit_s.is_nan() {
+                "-".to_string()
+            } else {
+                format!("{fit_s:.1}")
+            };
             let row = format!(
-                "| {name} | {n} | {} | {} | {} | {} | {} | {tuning} | {:.1} |",
+                "| {name} | {n} | {} | {} | {} | {} | {} | {tuning} | {fit} |",
                 fmt(plain),
                 fmt(tuned_mse),
                 fmt(ls),
                 fmt(mlp[0]),
                 fmt(mlp[1]),
-                fit_s
             );
             crate::errln!("{row}");
             let _ = writeln!(table, "{row}");

@@ -72,7 +72,8 @@ pub struct MpcOptions {
     pub episodes: usize,
 }
 
-fn curves_png(name: &str, runs: &[SolveResult], path: &Path) -> std::io::Result<()> {
+/// The learning curves of `runs` under `title`.
+fn curves_png(title: &str, runs: &[SolveResult], path: &Path) -> std::io::Result<()> {
     if runs.is_empty() || runs[0].curve.is_empty() {
         return Ok(());
     }
@@ -100,10 +101,9 @@ fn curves_png(name: &str, runs: &[SolveResult], path: &Path) -> std::io::Result<
             .collect()
     };
     let (b, w) = (pts(best), pts(worst));
-    let title = format!("{name}: PPO trained inside OSWM");
     line_chart(
         &Labels {
-            title: &title,
+            title,
             x: "PPO steps inside OSWM",
             y: "real return (10 evaluation episodes)",
         },
@@ -245,7 +245,23 @@ pub fn run(
             pc(2)
         );
         let png = out.join(format!("table1_{name}.png"));
-        curves_png(name, &oswm_runs, &png).map_err(|e| crate::Error::io(&png, e))?;
+        // The title says which model PPO trained in, and with which options.
+        let mut title = format!(
+            "{name}: PPO trained inside {}OSWM",
+            if opts.finetune.is_some() {
+                "fine-tuned "
+            } else {
+                ""
+            }
+        );
+        if let Some(u) = &opts.uncertainty {
+            let _ = write!(
+                title,
+                " (penalty {}, max spread {})",
+                u.penalty, u.max_spread
+            );
+        }
+        curves_png(&title, &oswm_runs, &png).map_err(|e| crate::Error::io(&png, e))?;
         crate::errln!(
             "{name}: OSWM-PPO {} | PPO {} | random {}",
             cell(&o),

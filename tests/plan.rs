@@ -385,40 +385,13 @@ fn cem_swings_the_pendulum_up_in_its_true_dynamics() {
     // The planner, not the model: with exact dynamics and reward, MPC swings Pendulum-v1
     // up from rest at 2 rad off upright and holds it (random actions average about -1230,
     // the paper's PPO -269). From rest hanging down (3 rad) this horizon of 1.5 s is too short.
-    let mut dynamics = TrueDynamics::pendulum();
     let config = PlanConfig {
         horizon: 30,
         population: 200,
         iterations: 5,
         ..PlanConfig::default()
     };
-    let boxed = PlanActions::Box {
-        low: vec![-2.0],
-        high: vec![2.0],
-    };
-    let mut planner = Planner::new(&dynamics, boxed, config).unwrap();
-    let mut real = oswm_env::make("Pendulum-v1").unwrap();
-    real.set_state(&[2.0, 0.0], 0).unwrap();
-    let mut obs = real.observation();
-    let (mut ret, mut rng) = (0.0, oswm_rng::Rng::new(7, &[]));
-    loop {
-        let a = planner
-            .plan(
-                &mut dynamics,
-                &obs,
-                &mut NeverTerminates,
-                &mut oswm_infer::plan::PredictedReward,
-                &mut rng,
-            )
-            .unwrap()
-            .to_vec();
-        let step = real.step(&a).unwrap();
-        ret += step.reward;
-        obs = step.observation.to_vec();
-        if step.truncated {
-            break;
-        }
-    }
+    let ret = pendulum_episode(2.0, config, &mut oswm_infer::plan::PredictedReward);
     println!(
         "Pendulum-v1 in its true dynamics, CEM H=30 P=200 I=5 from rest at 2 rad: return {ret:.1}"
     );
@@ -474,8 +447,8 @@ fn the_energy_cost_swings_the_pendulum_up_from_hanging_down_in_its_true_dynamics
     // upright): gymnasium's quadratic cost is flat over 15 steps there and the plan never
     // pumps (about -1,500, every step near the worst); the known cost's energy term
     // makes the same planner swing up and hold the pendulum.
-    let known = swing_from_hanging(&mut KnownCost::Pendulum);
-    let plain = swing_from_hanging(&mut GymnasiumPendulumReward);
+    let known = pendulum_episode(3.1, PlanConfig::default(), &mut KnownCost::Pendulum);
+    let plain = pendulum_episode(3.1, PlanConfig::default(), &mut GymnasiumPendulumReward);
     println!(
         "Pendulum-v1 in its true dynamics from hanging down, CEM H=15 P=100 I=3: known cost {known:.1}, gymnasium's cost alone {plain:.1}"
     );
@@ -483,17 +456,21 @@ fn the_energy_cost_swings_the_pendulum_up_from_hanging_down_in_its_true_dynamics
     assert!(plain < -1000.0, "gymnasium's cost: {plain}");
 }
 
-/// The real return of MPC in Pendulum-v1's true dynamics with the planner's defaults,
-/// from rest hanging down, maximising `objective`.
-fn swing_from_hanging(objective: &mut impl oswm_infer::plan::Objective) -> f64 {
+/// The real return of one Pendulum-v1 episode of MPC in its true dynamics, from rest at
+/// `start` rad off upright, maximising `objective` (the true reward is the predicted one).
+fn pendulum_episode(
+    start: f64,
+    config: PlanConfig,
+    objective: &mut impl oswm_infer::plan::Objective,
+) -> f64 {
     let mut dynamics = TrueDynamics::pendulum();
     let boxed = PlanActions::Box {
         low: vec![-2.0],
         high: vec![2.0],
     };
-    let mut planner = Planner::new(&dynamics, boxed, PlanConfig::default()).unwrap();
+    let mut planner = Planner::new(&dynamics, boxed, config).unwrap();
     let mut real = oswm_env::make("Pendulum-v1").unwrap();
-    real.set_state(&[3.1, 0.0], 0).unwrap();
+    real.set_state(&[start, 0.0], 0).unwrap();
     let mut obs = real.observation();
     let (mut ret, mut rng) = (0.0, oswm_rng::Rng::new(7, &[]));
     loop {

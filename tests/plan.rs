@@ -471,24 +471,44 @@ fn pendulum_episode(
     let mut planner = Planner::new(&dynamics, boxed, config).unwrap();
     let mut real = oswm_env::make("Pendulum-v1").unwrap();
     real.set_state(&[start, 0.0], 0).unwrap();
-    let mut obs = real.observation();
-    let (mut ret, mut rng) = (0.0, oswm_rng::Rng::new(7, &[]));
-    loop {
-        let a = planner
-            .plan(
-                &mut dynamics,
-                &obs,
-                &mut NeverTerminates,
-                objective,
-                &mut rng,
-            )
-            .unwrap()
-            .to_vec();
-        let step = real.step(&a).unwrap();
-        ret += step.reward;
-        obs = step.observation.to_vec();
-        if step.truncated {
-            return ret;
+    let obs = real.observation();
+    let mut rng = oswm_rng::Rng::new(7, &[]);
+    let mut episode = Episode {
+        planner: &mut planner,
+        dynamics: &mut dynamics,
+        real: real.as_mut(),
+    };
+    episode.run(obs, objective, &mut rng)
+}
+
+/// MPC on a real environment with the true dynamics planned in.
+struct Episode<'a> {
+    planner: &'a mut Planner,
+    dynamics: &'a mut TrueDynamics,
+    real: &'a mut dyn oswm_env::Env,
+}
+
+impl Episode<'_> {
+    /// The real return from `obs` to the episode's end.
+    fn run(
+        &mut self,
+        mut obs: Vec<f32>,
+        objective: &mut impl oswm_infer::plan::Objective,
+        rng: &mut oswm_rng::Rng,
+    ) -> f64 {
+        let mut ret = 0.0;
+        loop {
+            let a = self
+                .planner
+                .plan(self.dynamics, &obs, &mut NeverTerminates, objective, rng)
+                .unwrap()
+                .to_vec();
+            let step = self.real.step(&a).unwrap();
+            ret += step.reward;
+            obs = step.observation.to_vec();
+            if step.truncated || step.terminated {
+                return ret;
+            }
         }
     }
 }
@@ -518,28 +538,14 @@ fn the_known_cost_reaches_reachers_target_in_its_true_dynamics() {
     let mut rng = oswm_rng::Rng::new(3, &[]);
     let mut returns = Vec::new();
     for _ in 0..5 {
-        let mut obs = real.reset(&mut rng);
+        let obs = real.reset(&mut rng);
         planner.reset();
-        let mut ret = 0.0;
-        loop {
-            let a = planner
-                .plan(
-                    &mut dynamics,
-                    &obs,
-                    &mut NeverTerminates,
-                    &mut KnownCost::Reacher,
-                    &mut rng,
-                )
-                .unwrap()
-                .to_vec();
-            let step = real.step(&a).unwrap();
-            ret += step.reward;
-            obs = step.observation.to_vec();
-            if step.truncated || step.terminated {
-                break;
-            }
-        }
-        returns.push(ret);
+        let mut episode = Episode {
+            planner: &mut planner,
+            dynamics: &mut dynamics,
+            real: real.as_mut(),
+        };
+        returns.push(episode.run(obs, &mut KnownCost::Reacher, &mut rng));
     }
     let mean = returns.iter().sum::<f64>() / returns.len() as f64;
     println!("Reacher-v4 in its true dynamics, CEM H=15 P=100 I=3: mean return {mean:.2} over 5 episodes");

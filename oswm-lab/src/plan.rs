@@ -59,7 +59,7 @@ pub enum PlanObjective {
 ///   theta = atan2(sin, cos) from the observation, minus 20 (E_top - E)^2 / (2 E_top)^2
 ///   with E = thetadot^2 / 2 + 15 cos(theta) (conserved without torque) and E_top = 15,
 ///   upright at rest's (the quadratic cost alone gives a 15-step plan from hanging down
-///   nothing to climb: in the true dynamics it stays near -1,300; the energy term pumps);
+///   nothing to climb: in the true dynamics it stays at -1,500; the energy term pumps);
 /// - Reacher-v4: gymnasium's own reward, -|fingertip - target| - |u|^2, the distance from
 ///   the observation's last three entries.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

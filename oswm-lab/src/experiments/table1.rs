@@ -1,7 +1,8 @@
 //! Table 1 of the paper: for each environment, PPO trained only inside OSWM, PPO on the
 //! real environment, and random actions; the best checkpoint (evaluated every
 //! `eval_every` steps on 10 real episodes) tested on 100 real episodes, and the last
-//! checkpoint on the same episodes; mean ± std over seeds; learning curves (mean, best and worst seed) like the paper's Fig. 2.
+//! checkpoint on the same episodes; mean ± std over seeds; learning curves (mean, best
+//! and worst seed) like the paper's Fig. 2.
 
 use super::mean_std;
 use crate::plan::{plan, PlanObjective, PlanRun};

@@ -5,7 +5,7 @@
 # seconds budget set high so that the step count, not the machine's load, ends it). Each
 # folder gets table1.md (best and last checkpoint, each tested on 100 episodes), the
 # learning curves and log.txt. From the repository root: `bash results/finetune-rl/run.sh`
-# (about 75 minutes on two shared cores).
+# (about two hours on two shared cores).
 set -euo pipefail
 d=results/finetune-rl
 ft=(--finetune --finetune-steps 150 --finetune-seconds 600 --seeds 0,1,2)
@@ -19,3 +19,6 @@ t1 "$d/cartpole" --envs CartPole-v0
 t1 "$d/cartpole-penalty" --envs CartPole-v0 --penalty 1 --max-spread 0.2
 t1 "$d/reacher" --envs Reacher-v4
 t1 "$d/reacher-penalty0.1" --envs Reacher-v4 --penalty 0.1 --max-spread 0.5
+# Two stronger settings of the options on CartPole-v0 (seed 2's late fall):
+t1 "$d/cartpole-penalty2-spread0.2" --envs CartPole-v0 --penalty 2 --max-spread 0.2
+t1 "$d/cartpole-penalty1-spread0.1" --envs CartPole-v0 --penalty 1 --max-spread 0.1

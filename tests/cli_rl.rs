@@ -127,16 +127,16 @@ fn table1_writes_a_table_with_the_paper_beside_it() {
     // a copy of it (a std of exactly 0.3 over two seeds would be).
     for (line, paper) in [(row, -14.2), (reacher, -42.8)] {
         let cells: Vec<&str> = line.split('|').map(str::trim).collect();
-        let (mean, std) = cells[8].split_once(" ± ").unwrap();
+        let (mean, std) = cells[9].split_once(" ± ").unwrap();
         let (mean, std): (f64, f64) = (mean.parse().unwrap(), std.parse().unwrap());
         assert!((mean - paper).abs() < 3.0 && std.is_finite(), "{line}");
         assert_ne!(
-            cells[8], cells[11],
+            cells[9], cells[12],
             "the random column is the paper's: {line}"
         );
-        // The OSWM-PPO (best and last) and PPO columns are measured returns in the
-        // environment's range.
-        for c in [cells[2], cells[3], cells[7]] {
+        // The OSWM-PPO and PPO columns (best and last checkpoints) are measured returns
+        // in the environment's range.
+        for c in [cells[2], cells[3], cells[7], cells[8]] {
             let m: f64 = c.split_once(" ± ").unwrap().0.parse().unwrap();
             assert!(m.is_finite() && m <= 10.0, "{line}");
         }

@@ -392,10 +392,11 @@ impl UncertaintyArgs {
     }
 }
 
-/// Fine-tuning of the model on each run's own context (`solve`, `table1`).
+/// Fine-tuning of the model on each run's own context (`solve`, `table1`, `plan`).
 #[derive(Debug, Args)]
 struct FinetuneArgs {
-    /// Fine-tune the model on the context before PPO trains inside it.
+    /// Fine-tune the model on the context before it is used (PPO trains or the planner
+    /// plans inside it).
     #[arg(long)]
     finetune: bool,
     #[command(flatten)]

@@ -1,7 +1,8 @@
 //! Table 1 of the paper: for each environment, PPO trained only inside OSWM, PPO on the
 //! real environment, and random actions; the best checkpoint (evaluated every
 //! `eval_every` steps on 10 real episodes) tested on 100 real episodes, and the last
-//! checkpoint on the same episodes; mean ± std over seeds; learning curves (mean, best
+//! checkpoint on the same episodes (for PPO on the real environment too: how much of a
+//! late fall is PPO's own, not the model's); mean ± std over seeds; learning curves (mean, best
 //! and worst seed) like the paper's Fig. 2.
 
 use super::mean_std;
@@ -138,7 +139,7 @@ pub fn run(
 ) -> Result<String> {
     std::fs::create_dir_all(out).map_err(|e| crate::Error::io(out, e))?;
     let mut table = String::from(
-        "| env | OSWM-PPO | OSWM-PPO, last checkpoint | MLP-ensemble-PPO (fit) | OSWM-MPC | MLP-ensemble-MPC | PPO (real env) | random | paper OSWM-PPO | paper PPO | paper random |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| env | OSWM-PPO | OSWM-PPO, last checkpoint | MLP-ensemble-PPO (fit) | OSWM-MPC | MLP-ensemble-MPC | PPO (real env) | PPO (real env), last checkpoint | random | paper OSWM-PPO | paper PPO | paper random |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for name in &opts.envs {
         crate::protocol::make(name)?;
@@ -197,12 +198,13 @@ pub fn run(
                 }
             }
             crate::errln!(
-                "{name} seed {seed}: OSWM-PPO {:.2} (best at step {}; the last checkpoint {:.2}), PPO {:.2} (best at step {}), random {:.2}",
+                "{name} seed {seed}: OSWM-PPO {:.2} (best at step {}; the last checkpoint {:.2}), PPO {:.2} (best at step {}; the last checkpoint {:.2}), random {:.2}",
                 oswm_runs[oswm_runs.len() - 1].test_return,
                 oswm_runs[oswm_runs.len() - 1].best_step,
                 oswm_runs[oswm_runs.len() - 1].last_test_return,
                 real_runs[real_runs.len() - 1].test_return,
                 real_runs[real_runs.len() - 1].best_step,
+                real_runs[real_runs.len() - 1].last_test_return,
                 randoms[randoms.len() - 1]
             );
         }
@@ -213,6 +215,7 @@ pub fn run(
         let o: Vec<f64> = oswm_runs.iter().map(|r| r.test_return).collect();
         let o_last: Vec<f64> = oswm_runs.iter().map(|r| r.last_test_return).collect();
         let p: Vec<f64> = real_runs.iter().map(|r| r.test_return).collect();
+        let p_last: Vec<f64> = real_runs.iter().map(|r| r.last_test_return).collect();
         let paper = crate::protocol::of(name).map(|p| p.paper_table1);
         let pc = |i: usize| {
             paper.map_or("-".to_string(), |v| {
@@ -229,7 +232,7 @@ pub fn run(
         };
         let _ = writeln!(
             table,
-            "| {name} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+            "| {name} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
             cell(&o),
             cell(&o_last),
             if opts.mlp_ensemble {
@@ -240,6 +243,7 @@ pub fn run(
             mpc_cell(&mpc_oswm),
             mpc_cell(&mpc_mlp),
             cell(&p),
+            cell(&p_last),
             cell(&randoms),
             pc(0),
             pc(1),

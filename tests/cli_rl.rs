@@ -92,11 +92,16 @@ fn table1_writes_a_table_with_the_paper_beside_it() {
         "200",
         "--mpc-episodes",
         "1",
+        "--anneal-lr",
         "--out",
         dir.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let md = std::fs::read_to_string(dir.join("table1.md")).unwrap();
+    assert!(
+        md.contains("decays its learning rate linearly to 0"),
+        "{md}"
+    );
     // The OSWM-MPC column is filled (the MLP-ensemble one needs --mlp-ensemble).
     let row = md.lines().find(|l| l.starts_with("| GridWorld |")).unwrap();
     let cells: Vec<&str> = row.split('|').map(str::trim).collect();

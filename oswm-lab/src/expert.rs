@@ -28,6 +28,7 @@ pub fn train(env: &str, steps: usize, seed: u64) -> Result<(Policy, f64)> {
             eval_every: 2048,
             past_end: Some(0),
             context: 1000,
+            anneal_lr: false,
         },
         strategy: Strategy::Random,
         context_starts: false,

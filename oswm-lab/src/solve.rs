@@ -27,6 +27,9 @@ pub struct Protocol {
     pub past_end: Option<usize>,
     /// Context transitions (the paper: 1,000).
     pub context: usize,
+    /// PPO's learning rate decays linearly to 0 over the run ([`PpoConfig::anneal_lr`]),
+    /// inside the world model and on the real environment alike; the paper's is constant.
+    pub anneal_lr: bool,
 }
 
 /// Options of one run.
@@ -89,6 +92,7 @@ pub fn train_and_test(
     let cfg = PpoConfig {
         n_steps: opts.protocol.n_steps,
         seed: opts.seed,
+        anneal_lr: opts.protocol.anneal_lr,
         ..PpoConfig::default()
     };
     let mut ppo = Ppo::new(train_env, cfg);

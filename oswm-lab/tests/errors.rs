@@ -24,6 +24,7 @@ fn options(env: &str, steps: usize, eval_every: usize) -> SolveOptions {
             eval_every,
             past_end: None,
             context: 100,
+            anneal_lr: false,
         },
         strategy: Strategy::Random,
         context_starts: false,

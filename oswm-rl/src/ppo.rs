@@ -38,6 +38,11 @@ pub struct PpoConfig {
     pub normalize_advantage: bool,
     /// Seed of initialisation, sampling and minibatch order.
     pub seed: u64,
+    /// Decay the learning rate linearly towards 0 over each [`Ppo::learn`] call, set before
+    /// every rollout to `lr` times the fraction of the call's steps still to come
+    /// (CleanRL's default; stable-baselines3's, and so the paper's protocol, keeps it
+    /// constant). A late policy then moves less, so the last one is close to the best.
+    pub anneal_lr: bool,
 }
 
 impl Default for PpoConfig {
@@ -56,6 +61,7 @@ impl Default for PpoConfig {
             adam_eps: 1e-5,
             normalize_advantage: true,
             seed: 0,
+            anneal_lr: false,
         }
     }
 }
@@ -391,8 +397,13 @@ impl Ppo {
     ) -> Result<(), EnvError> {
         let end = self.timesteps + steps;
         while self.timesteps < end {
+            let lr = if self.config.anneal_lr {
+                self.config.lr * (end - self.timesteps) as f64 / steps as f64
+            } else {
+                self.config.lr
+            };
             let rollout = self.collect(env, &mut on_step)?;
-            self.train(&rollout);
+            self.train(&rollout, lr);
         }
         Ok(())
     }
@@ -447,7 +458,8 @@ impl Ppo {
         Ok((r, last_value, self.episode_start))
     }
 
-    fn train(&mut self, (r, last_value, last_start): &(Rollout, f64, bool)) {
+    /// One PPO update on a rollout at learning rate `lr`.
+    fn train(&mut self, (r, last_value, last_start): &(Rollout, f64, bool), lr: f64) {
         let c = self.config.clone();
         let n = r.rewards.len();
         let mut adv = vec![0.0; n];
@@ -493,14 +505,14 @@ impl Ppo {
                 minibatch_loss(&self.policy, &c, &samples, Some(&mut grad));
                 clip_grad_norm(&mut grad, c.max_grad_norm);
                 let adam = Adam {
-                    lr: c.lr,
+                    lr,
                     beta1: 0.9,
                     beta2: 0.999,
                     eps: c.adam_eps,
                     weight_decay: 0.0,
                 };
                 let mut p = self.policy.params();
-                adam.update(&mut p, &grad, &mut self.adam, c.lr);
+                adam.update(&mut p, &grad, &mut self.adam, lr);
                 self.policy.set_params(&p);
             }
         }

@@ -54,3 +54,54 @@ fn policy_evaluation_takes_the_mean_action() {
     let b = wide.sample(&obs, &mut rng).env_action;
     assert_ne!(a, b);
 }
+
+#[test]
+fn annealing_sets_each_rollouts_rate_to_the_fraction_of_steps_to_come() {
+    // Three rollouts of 64 steps with annealing train at lr x 3/3, 2/3, 1/3; the oracle is
+    // three constant-rate calls at those rates, with everything else (rng, observation,
+    // Adam moments) carried over. The same parameters up to the rates' last-bit rounding,
+    // and far from a constant rate throughout (so the test fails if annealing does
+    // nothing).
+    let (lr, n) = (1e-3, 64);
+    let config = PpoConfig {
+        lr,
+        n_steps: n,
+        batch_size: 32,
+        n_epochs: 2,
+        ..PpoConfig::default()
+    };
+    let learn = |anneal_lr: bool, rates: &[f64], steps: usize| {
+        let mut env = make("CartPole-v0").unwrap();
+        let mut ppo = Ppo::new(
+            env.as_ref(),
+            PpoConfig {
+                anneal_lr,
+                ..config.clone()
+            },
+        );
+        for &r in rates {
+            ppo.config.lr = r;
+            ppo.learn(env.as_mut(), steps, |_, _| {}).unwrap();
+        }
+        ppo.policy.params()
+    };
+    let annealed = learn(true, &[lr], 3 * n);
+    let stepped = learn(false, &[lr, lr * 2.0 / 3.0, lr / 3.0], n);
+    let constant = learn(false, &[lr], 3 * n);
+    let dist = |a: &[f64], b: &[f64]| {
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f64::max)
+    };
+    assert!(
+        dist(&annealed, &stepped) < 1e-12,
+        "{}",
+        dist(&annealed, &stepped)
+    );
+    assert!(
+        dist(&annealed, &constant) > 1e-6,
+        "{}",
+        dist(&annealed, &constant)
+    );
+}

@@ -22,3 +22,6 @@ t1 "$d/reacher-penalty0.1" --envs Reacher-v4 --penalty 0.1 --max-spread 0.5
 # Two stronger settings of the options on CartPole-v0 (seed 2's late fall):
 t1 "$d/cartpole-penalty2-spread0.2" --envs CartPole-v0 --penalty 2 --max-spread 0.2
 t1 "$d/cartpole-penalty1-spread0.1" --envs CartPole-v0 --penalty 1 --max-spread 0.1
+# Learning-rate annealing (CleanRL's default; the paper's protocol keeps it constant), on
+# the best CartPole-v0 setting above; PPO on the real environment anneals too:
+t1 "$d/cartpole-penalty-anneal" --envs CartPole-v0 --penalty 1 --max-spread 0.2 --anneal-lr

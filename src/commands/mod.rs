@@ -275,6 +275,10 @@ struct PpoArgs {
     /// Context transitions collected from the real environment (the paper: 1,000).
     #[arg(long, default_value_t = 1000)]
     context: usize,
+    /// Decay PPO's learning rate linearly to 0 over the run (CleanRL's default), in the
+    /// model and on the real environment alike; the paper's protocol keeps it constant.
+    #[arg(long)]
+    anneal_lr: bool,
 }
 
 impl PpoArgs {
@@ -308,6 +312,7 @@ impl PpoArgs {
             eval_every: self.eval_every,
             past_end: self.past_end,
             context: self.context,
+            anneal_lr: self.anneal_lr,
         })
     }
 }

@@ -295,6 +295,13 @@ pub fn run(
             u.members, u.penalty, u.max_spread
         );
     }
+    if opts.protocol.anneal_lr {
+        let _ = writeln!(
+            table,
+            "\nPPO here (inside the world models and on the real environment) decays its \
+             learning rate linearly to 0 over the run (`--anneal-lr`); the paper's is constant."
+        );
+    }
     if opts.mlp_ensemble {
         let _ = writeln!(
             table,

@@ -2,8 +2,8 @@
 //! real environment, and random actions; the best checkpoint (evaluated every
 //! `eval_every` steps on 10 real episodes) tested on 100 real episodes, and the last
 //! checkpoint on the same episodes (for PPO on the real environment too: how much of a
-//! late fall is PPO's own, not the model's); mean ± std over seeds; learning curves (mean, best
-//! and worst seed) like the paper's Fig. 2.
+//! late fall is PPO's own, not the model's); mean ± std over seeds; learning curves
+//! (mean, best and worst seed) like the paper's Fig. 2.
 
 use super::mean_std;
 use crate::plan::{plan, PlanObjective, PlanRun};

@@ -174,6 +174,20 @@ fn bench_prints_every_figure_and_ratio() {
 }
 
 #[test]
+fn bench_skips_the_encoding_sizes_when_given_none() {
+    // `--encode-sizes` with no value: the stepping figures, no encoding-size lines.
+    let o = Command::new(env!("CARGO_BIN_EXE_oswm"))
+        .args(["bench", "--no-paper", "--encode-sizes", "--model"])
+        .arg(fixture("tiny.safetensors"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let s = String::from_utf8_lossy(&o.stdout);
+    assert!(s.contains("batch-64 rate"), "{s}");
+    assert!(!s.contains("context encoding against context size"), "{s}");
+}
+
+#[test]
 fn finetune_writes_a_loadable_model_and_refuses_bad_flags_cleanly() {
     let dir = std::env::temp_dir().join(format!("oswm-cli-ft-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();

@@ -131,8 +131,13 @@ enum Command {
         #[arg(long)]
         no_paper: bool,
         /// Context sizes (transitions) to time the encoding at, with its peak memory;
-        /// empty to skip.
-        #[arg(long, value_delimiter = ',', default_value = "1000,10000,100000")]
+        /// the flag with no sizes skips it.
+        #[arg(
+            long,
+            value_delimiter = ',',
+            num_args = 0..,
+            default_value = "1000,10000,100000"
+        )]
         encode_sizes: Vec<usize>,
     },
     /// Train PPO inside OSWM from 1,000 real random transitions and report the real

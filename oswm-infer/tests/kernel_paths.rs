@@ -116,8 +116,13 @@ proptest! {
                 // Panel layout: column c of row i.
                 let q = values[((c / PANEL) * k + i) * PANEL + c % PANEL];
                 prop_assert!((-127..=127).contains(&q));
+                // Half a step, plus f32 rounding: `v / s` carries a relative error of
+                // eps/2, so near a tie it may round to the farther integer, by up to
+                // 127 * eps/2 steps (= eps/2 * max); forming `q * s` and the difference
+                // here adds about eps * max more.
                 let err = (w[i * n + c] - q as f32 * s).abs();
-                prop_assert!(err <= 0.5 * s * (1.0 + 1e-5), "{} vs {q} * {s}", w[i * n + c]);
+                let bound = 0.5 * s + 2.0 * f32::EPSILON * max;
+                prop_assert!(err <= bound, "{} vs {q} * {s}", w[i * n + c]);
             }
         }
         prop_assert!(scales[n..].iter().all(|s| *s == 0.0), "padding scales are zero");

@@ -1,5 +1,6 @@
-//! Profiling aid: repeats cached paper-size steps at a given batch size.
-//! `cargo run --release --example profile_step -- 64`
+//! Profiling aid: repeats cached paper-size steps at a given batch size and prints the
+//! time they took; `N` sets how many (default 2,000 / batch, at least 20).
+//! `N=200 cargo run --release --example profile_step -- 64`
 use oswm_infer::{config::ModelConfig, Context, Model, Workspace};
 use oswm_train::export::{to_safetensors, ExportDtype};
 use oswm_train::network::Network;
@@ -20,7 +21,11 @@ fn main() {
     let mut ws = Workspace::with_capacity(&model, &ctx, b);
     let (mut ns, mut r) = (vec![0.0; 4 * b], vec![0.0; b]);
     let t = std::time::Instant::now();
-    for _ in 0..(2000 / b).max(20) {
+    for _ in 0..std::env::var("N")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or((2000 / b).max(20))
+    {
         ws.predict(&model, &ctx, &s, &a, &mut ns, &mut r).unwrap();
     }
     println!("{:?}", t.elapsed());

@@ -197,12 +197,16 @@ fn bf16_copy_loads_and_agrees_within_5e2() {
 }
 
 #[test]
-fn the_portable_kernels_give_the_same_predictions() {
+fn the_portable_and_avx2_kernels_give_the_same_predictions() {
+    use oswm_infer::cpu::{set_ceiling, Isa};
     let fast = predict("tiny.safetensors", false);
-    oswm_infer::cpu::set_ceiling(Some(oswm_infer::cpu::Isa::Portable));
+    set_ceiling(Some(Isa::Portable));
     let slow = predict("tiny.safetensors", false);
-    oswm_infer::cpu::set_ceiling(None);
+    set_ceiling(Some(Isa::Avx2));
+    let avx2 = predict("tiny.safetensors", false);
+    set_ceiling(None);
     assert!(max_err(&fast, &slow) <= 1e-5);
+    assert!(max_err(&fast, &avx2) <= 1e-5);
 }
 
 #[test]

@@ -1,7 +1,11 @@
 //! Hand-written f32 kernels: the whole arithmetic of the forward pass.
 //!
 //! Written so that LLVM vectorises the inner loops (independent accumulators, slices
-//! of equal length); no `unsafe`.
+//! of equal length), without `unsafe` except in the dispatch to AVX-512 copies and in
+//! [`x86`], the attention softmax on FMA intrinsics.
+
+#[cfg(target_arch = "x86_64")]
+mod x86;
 
 /// Dot product of two equal-length slices, with eight independent accumulators so the
 /// loop vectorises without reassociation flags.
@@ -68,8 +72,10 @@ pub fn sigmoid(x: f32) -> f32 {
     1.0 / (1.0 + exp(-x))
 }
 
-/// Applies an activation in place.
-#[inline]
+/// Applies an activation in place. Always inlined: called from [`activate_fast`]'s
+/// AVX-512 copy, it must be compiled there to vectorise 16 wide (left out of line, LLVM
+/// kept it as a baseline SSE function, 7 % of a batch-64 step).
+#[inline(always)]
 pub fn activate(act: crate::config::Activation, v: &mut [f32]) {
     use crate::config::Activation::*;
     match act {
@@ -81,7 +87,8 @@ pub fn activate(act: crate::config::Activation, v: &mut [f32]) {
 }
 
 /// LayerNorm over each row of width `w.len()`, in place, with biased variance (PyTorch).
-#[inline]
+/// Always inlined, for the reason [`activate`] is.
+#[inline(always)]
 pub fn layer_norm(v: &mut [f32], w: &[f32], b: &[f32], eps: f32) {
     let n = w.len();
     for row in v.chunks_exact_mut(n) {
@@ -160,9 +167,9 @@ pub fn max(v: &[f32]) -> f32 {
     m
 }
 
-/// Defines a function whose body is compiled twice, once for the baseline target and
-/// once with AVX-512 enabled, and which runs the second where [`crate::cpu`] finds it:
-/// element-wise loops then vectorise 16 wide without target-cpu flags.
+/// Defines a function whose body is compiled three times, for the baseline target, with
+/// AVX2 and with AVX-512 enabled, and which runs the best copy [`crate::cpu`] allows:
+/// element-wise loops then vectorise 8 or 16 wide without target-cpu flags.
 macro_rules! dispatch {
     ($(#[$m:meta])* pub fn $name:ident($($arg:ident: $t:ty),*) $body:block) => {
         $(#[$m])*
@@ -175,9 +182,16 @@ macro_rules! dispatch {
                 unsafe fn v4($($arg: $t),*) {
                     imp($($arg),*)
                 }
-                if crate::cpu::detected() == crate::cpu::Isa::Avx512 {
+                #[target_feature(enable = "avx2,fma")]
+                unsafe fn v3($($arg: $t),*) {
+                    imp($($arg),*)
+                }
+                match crate::cpu::detected() {
                     // SAFETY: the features `v4` is compiled for were detected at run time.
-                    return unsafe { v4($($arg),*) };
+                    crate::cpu::Isa::Avx512 => return unsafe { v4($($arg),*) },
+                    // SAFETY: as above, for `v3`'s.
+                    crate::cpu::Isa::Avx2 => return unsafe { v3($($arg),*) },
+                    crate::cpu::Isa::Portable => {}
                 }
             }
             imp($($arg),*)
@@ -192,17 +206,77 @@ dispatch! {
     }
 }
 
-dispatch! {
-    /// Softmax of `scale * v` for every row of `cols` values of `v`.
-    pub fn softmax_rows(v: &mut [f32], cols: usize, scale: f32) {
-        for row in v.chunks_exact_mut(cols) {
-            row.iter_mut().for_each(|x| *x *= scale);
-            let m = max(row);
-            row.iter_mut().for_each(|x| *x = exp(*x - m));
-            let inv = 1.0 / sum(row);
-            row.iter_mut().for_each(|x| *x *= inv);
+/// Lanes of the fused softmax's accumulators: one zmm register of f32.
+const SOFTMAX_LANES: usize = 16;
+
+/// Softmax of `scale * row` in place, in three passes over the row (the largest scaled
+/// value; the exponentials and their sum; the division): the portable path, and the
+/// oracle of the intrinsic ones in [`x86`] (a batched query step spends a fifth of its
+/// time in the softmax, on rows of every context key). The maximum compares with `>` (not `f32::max`, whose NaN rule does not vectorise
+/// cleanly); a NaN score then makes the row NaN, which the callers' finiteness checks
+/// report, as before.
+#[inline(always)]
+fn softmax_row(row: &mut [f32], scale: f32) {
+    const L: usize = SOFTMAX_LANES;
+    let mut top = [f32::NEG_INFINITY; L];
+    let mut it = row.chunks_exact(L);
+    for c in &mut it {
+        for k in 0..L {
+            let s = c[k] * scale;
+            top[k] = if s > top[k] { s } else { top[k] };
         }
     }
+    let mut m = it.remainder().iter().fold(f32::NEG_INFINITY, |m, x| {
+        let s = x * scale;
+        if s > m {
+            s
+        } else {
+            m
+        }
+    });
+    m = top.iter().fold(m, |m, &t| if t > m { t } else { m });
+    let mut acc = [0.0f32; L];
+    let mut it = row.chunks_exact_mut(L);
+    for c in &mut it {
+        for k in 0..L {
+            let e = exp(c[k] * scale - m);
+            c[k] = e;
+            acc[k] += e;
+        }
+    }
+    let mut total = sum(&acc);
+    for x in it.into_remainder() {
+        *x = exp(*x * scale - m);
+        total += *x;
+    }
+    let inv = 1.0 / total;
+    row.iter_mut().for_each(|x| *x *= inv);
+}
+
+/// Softmax of `scale * v` for every row of `cols` values of `v` (any sign of `scale`),
+/// on the best path [`crate::cpu::detected`] allows.
+pub fn softmax_rows(v: &mut [f32], cols: usize, scale: f32) {
+    softmax_rows_with(crate::cpu::detected(), v, cols, scale);
+}
+
+/// [`softmax_rows`] on the path of `isa` (or the best this CPU has, if lower), so that
+/// tests and benchmarks can compare the paths.
+pub fn softmax_rows_with(isa: crate::cpu::Isa, v: &mut [f32], cols: usize, scale: f32) {
+    use crate::cpu::{probed_best, Isa};
+    if cols == 0 {
+        return;
+    }
+    let rows = v.chunks_exact_mut(cols);
+    #[cfg(target_arch = "x86_64")]
+    match isa.min(probed_best()) {
+        // SAFETY: AVX-512 F was detected.
+        Isa::Avx512 => return rows.for_each(|r| unsafe { x86::softmax_row_avx512(r, scale) }),
+        // SAFETY: AVX2 and FMA were detected.
+        Isa::Avx2 => return rows.for_each(|r| unsafe { x86::softmax_row_avx2(r, scale) }),
+        Isa::Portable => {}
+    }
+    let _ = (isa, probed_best);
+    rows.for_each(|r| softmax_row(r, scale));
 }
 
 dispatch! {

@@ -438,6 +438,8 @@ mod x86 {
     const F32: u8 = 0;
     const F16: u8 = 1;
     const I8: u8 = 2;
+    /// Bytes of one weight of each kind.
+    const KIND_BYTES: [usize; 3] = [4, 2, 1];
 
     /// What every tile of one product shares.
     struct Job {
@@ -446,6 +448,7 @@ mod x86 {
         w: *const u8,
         /// Per-column scales of int8 weights (padded to whole panels), else null.
         scales: *const f32,
+        /// The inner dimension (a panel holds `k` rows of `PANEL` weights).
         k: usize,
         n: usize,
         bias: *const f32,
@@ -482,9 +485,14 @@ mod x86 {
         }
     }
 
-    /// `R` rows by `P` consecutive panels (2 registers each) from panel `b0`.
+    /// `R` rows by `P` consecutive panels (2 registers each) from panel `b0`. With
+    /// `PREFETCH`, each step over the inner dimension also asks for the matching 128
+    /// bytes of the panel after these into L2: the many-row path walks the panels in
+    /// order, and the weights and key/value cache of a batch-64 step live in L3, so the
+    /// first tile of a panel would otherwise wait on them (11 % of a paper-size batch-64
+    /// step, `oswm bench`). L2, not L1: the panel in use and its 12 rows of x fill L1.
     #[inline(always)]
-    unsafe fn tile512<const R: usize, const P: usize, const KIND: u8>(
+    unsafe fn tile512<const R: usize, const P: usize, const KIND: u8, const PREFETCH: bool>(
         j: &Job,
         r0: usize,
         b0: usize,
@@ -510,6 +518,13 @@ mod x86 {
             }
             for i in 0..j.k {
                 let mut wv = [[_mm512_setzero_ps(); 2]; P];
+                if PREFETCH {
+                    // A hint only: it never faults, so past the last panel the address
+                    // (formed with `wrapping_add`, never read) is harmless.
+                    let next = ((b0 + P) * j.k + i) * PANEL * KIND_BYTES[KIND as usize];
+                    _mm_prefetch::<_MM_HINT_T1>(j.w.wrapping_add(next).cast());
+                    _mm_prefetch::<_MM_HINT_T1>(j.w.wrapping_add(next + 64).cast());
+                }
                 for (p, pw) in wv.iter_mut().enumerate() {
                     let at = ((b0 + p) * j.k + i) * PANEL;
                     for (h, v) in pw.iter_mut().enumerate() {
@@ -560,35 +575,35 @@ mod x86 {
                 for r in 0..rows {
                     let mut b = 0;
                     while b + 2 <= panels {
-                        tile512::<1, 2, KIND>(j, r, b);
+                        tile512::<1, 2, KIND, false>(j, r, b);
                         b += 2;
                     }
                     if b < panels {
-                        tile512::<1, 1, KIND>(j, r, b);
+                        tile512::<1, 1, KIND, false>(j, r, b);
                     }
                 }
                 return;
             }
             // Up to 12 rows a tile: 24 accumulators of the 32 registers, so each panel of
-            // weights is read once per 12 rows.
+            // weights is read once per 12 rows, while the next one is fetched into L2.
             for b in 0..panels {
                 let mut r0 = 0;
                 while r0 + 12 <= rows {
-                    tile512::<12, 1, KIND>(j, r0, b);
+                    tile512::<12, 1, KIND, true>(j, r0, b);
                     r0 += 12;
                 }
                 match rows - r0 {
-                    11 => tile512::<11, 1, KIND>(j, r0, b),
-                    10 => tile512::<10, 1, KIND>(j, r0, b),
-                    9 => tile512::<9, 1, KIND>(j, r0, b),
-                    8 => tile512::<8, 1, KIND>(j, r0, b),
-                    7 => tile512::<7, 1, KIND>(j, r0, b),
-                    6 => tile512::<6, 1, KIND>(j, r0, b),
-                    5 => tile512::<5, 1, KIND>(j, r0, b),
-                    4 => tile512::<4, 1, KIND>(j, r0, b),
-                    3 => tile512::<3, 1, KIND>(j, r0, b),
-                    2 => tile512::<2, 1, KIND>(j, r0, b),
-                    1 => tile512::<1, 1, KIND>(j, r0, b),
+                    11 => tile512::<11, 1, KIND, true>(j, r0, b),
+                    10 => tile512::<10, 1, KIND, true>(j, r0, b),
+                    9 => tile512::<9, 1, KIND, true>(j, r0, b),
+                    8 => tile512::<8, 1, KIND, true>(j, r0, b),
+                    7 => tile512::<7, 1, KIND, true>(j, r0, b),
+                    6 => tile512::<6, 1, KIND, true>(j, r0, b),
+                    5 => tile512::<5, 1, KIND, true>(j, r0, b),
+                    4 => tile512::<4, 1, KIND, true>(j, r0, b),
+                    3 => tile512::<3, 1, KIND, true>(j, r0, b),
+                    2 => tile512::<2, 1, KIND, true>(j, r0, b),
+                    1 => tile512::<1, 1, KIND, true>(j, r0, b),
                     _ => {}
                 }
             }

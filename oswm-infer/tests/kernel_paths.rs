@@ -155,13 +155,34 @@ fn elementwise_kernels_match_scalar_definitions() {
             "gelu({x}) = {a}, want {exact}"
         );
     }
-    let mut s = v.clone();
-    kernels::softmax_rows(&mut s, 61, 0.5);
-    for (row, src) in s.chunks(61).zip(v.chunks(61)) {
-        let m = src.iter().fold(f64::MIN, |a, b| a.max(*b as f64 * 0.5));
-        let z: f64 = src.iter().map(|x| (*x as f64 * 0.5 - m).exp()).sum();
-        for (p, x) in row.iter().zip(src) {
-            assert!((*p as f64 - (*x as f64 * 0.5 - m).exp() / z).abs() < 1e-6);
+}
+
+#[test]
+fn every_softmax_path_matches_the_definition() {
+    use oswm_infer::kernels;
+    // Row lengths around both vector widths (8 and 16 lanes) and their tails, a context's
+    // 1,000 keys, and scales of both signs; scores up to 100 in magnitude, so that some
+    // exponentials fall below the -87 clamp.
+    let v: Vec<f32> = (0..3000).map(|i| (i as f32 * 0.37).sin() * 6.0).collect();
+    for isa in cpu::available() {
+        for cols in [1, 7, 8, 9, 15, 16, 17, 61, 1000] {
+            for scale in [0.5f32, -0.125, 16.0] {
+                let src = &v[..(3000 / cols) * cols];
+                let mut s = src.to_vec();
+                kernels::softmax_rows_with(isa, &mut s, cols, scale);
+                for (row, src) in s.chunks(cols).zip(src.chunks(cols)) {
+                    let scaled = |x: &f32| *x as f64 * scale as f64;
+                    let m = src.iter().map(scaled).fold(f64::MIN, f64::max);
+                    let z: f64 = src.iter().map(|x| (scaled(x) - m).exp()).sum();
+                    for (p, x) in row.iter().zip(src) {
+                        let want = (scaled(x) - m).exp() / z;
+                        assert!(
+                            (*p as f64 - want).abs() < 1e-6,
+                            "{isa:?}, {cols} columns, scale {scale}: {p} against {want}"
+                        );
+                    }
+                }
+            }
         }
     }
 }

@@ -487,10 +487,11 @@ mod x86 {
 
     /// `R` rows by `P` consecutive panels (2 registers each) from panel `b0`. With
     /// `PREFETCH`, each step over the inner dimension also asks for the matching 128
-    /// bytes of the panel after these into L2: the many-row path walks the panels in
+    /// bytes of the panel two after these into L2: the many-row path walks the panels in
     /// order, and the weights and key/value cache of a batch-64 step live in L3, so the
-    /// first tile of a panel would otherwise wait on them (11 % of a paper-size batch-64
-    /// step, `oswm bench`). L2, not L1: the panel in use and its 12 rows of x fill L1.
+    /// first tile of a panel would otherwise wait on them (14 % of a paper-size batch-64
+    /// step, `examples/profile_step.rs`; one panel ahead gained 11 %, four 9 %). L2, not
+    /// L1: the panel in use and its 12 rows of x fill L1.
     #[inline(always)]
     unsafe fn tile512<const R: usize, const P: usize, const KIND: u8, const PREFETCH: bool>(
         j: &Job,
@@ -521,7 +522,7 @@ mod x86 {
                 if PREFETCH {
                     // A hint only: it never faults, so past the last panel the address
                     // (formed with `wrapping_add`, never read) is harmless.
-                    let next = ((b0 + P) * j.k + i) * PANEL * KIND_BYTES[KIND as usize];
+                    let next = ((b0 + 2 * P) * j.k + i) * PANEL * KIND_BYTES[KIND as usize];
                     _mm_prefetch::<_MM_HINT_T1>(j.w.wrapping_add(next).cast());
                     _mm_prefetch::<_MM_HINT_T1>(j.w.wrapping_add(next + 64).cast());
                 }

@@ -69,7 +69,7 @@ pub fn histograms(cfg: &PriorConfig, seed: u64, datasets: usize, out: &Path) -> 
         let d = sample_dataset(cfg, &mut rng);
         for (dim, &slot) in d.state_slots.iter().enumerate() {
             let values: Vec<f32> = (0..cfg.seq_len).map(|t| d.x[t * f + slot]).collect();
-            let kind = if dim < 2 * d.momentum_pairs {
+            let kind = if dim < d.momentum_dims {
                 "momentum"
             } else {
                 "nn"

@@ -60,3 +60,21 @@ fn matmul_precision_is_a_key_that_a_run_may_change() {
     let bf16 = TrainConfig::from_toml(&read("bf16-check.toml")).unwrap();
     assert_eq!(bf16.model, auto.model, "the check trains the default shape");
 }
+
+#[test]
+fn the_angles_run_warm_starts_the_long_runs_model_under_the_extended_prior() {
+    let angles = TrainConfig::from_toml(&read("default-delta-angles.toml")).unwrap();
+    let long = TrainConfig::from_toml(&read("default-delta.toml")).unwrap();
+    assert_eq!(angles.model, long.model);
+    assert_eq!(
+        angles.init_from.as_deref(),
+        Some("runs/default-delta/checkpoint.safetensors")
+    );
+    assert_eq!(angles.prior.momentum.p_angle_both, 0.5);
+    assert_eq!(angles.prior.momentum.dt_max, Some(0.05));
+    // Everything else in the prior is the paper's.
+    let mut rest = angles.prior.clone();
+    rest.momentum.p_angle_both = 0.0;
+    rest.momentum.dt_max = None;
+    assert_eq!(rest, PriorConfig::default());
+}

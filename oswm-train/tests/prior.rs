@@ -3,7 +3,7 @@
 use oswm_infer::Target;
 use oswm_rng::Rng;
 use oswm_train::prior::momentum::{Pair, PairKind};
-use oswm_train::prior::{sample_batch, sample_dataset, MomentumConfig, PriorConfig};
+use oswm_train::prior::{sample_batch, sample_dataset, MomentumConfig, PriorConfig, PriorEnv};
 
 #[test]
 fn batch_shapes_and_normalisation() {
@@ -187,4 +187,106 @@ fn delta_targets_hold_the_state_change_of_the_same_environments() {
     let b = sample_batch(&cfg, Target::Delta, 3, &[2], 2);
     assert_eq!(a.x, b.x);
     assert_ne!(a.y, b.y);
+}
+
+#[test]
+fn angles_observed_as_cosine_and_sine_take_three_dims_on_the_unit_circle() {
+    let cfg = PriorConfig {
+        momentum: MomentumConfig {
+            p_angle_both: 1.0,
+            ..MomentumConfig::default()
+        },
+        ..PriorConfig::default()
+    };
+    let (mut on_circle, mut cosine_only) = (0, 0);
+    for i in 0..300 {
+        let mut rng = Rng::new(4, &[i]);
+        let mut env = PriorEnv::random(&cfg, &mut rng);
+        let dims: usize = env.pairs.iter().map(Pair::dims).sum();
+        assert_eq!(env.momentum_dims, dims);
+        assert!(
+            dims <= env.state_dims,
+            "{dims} momentum dims of {}",
+            env.state_dims
+        );
+        // Every sine or cosine angle became both, unless the state had no room left.
+        assert!(env.pairs.iter().all(|p| p.kind != PairKind::Sin));
+        if env.pairs.iter().any(|p| p.kind == PairKind::Cos) {
+            assert_eq!(dims, env.state_dims);
+            cosine_only += 1;
+        }
+        let mut s = vec![0.0; env.state_dims];
+        env.reset(&mut rng, &mut s);
+        let (mut next, mut scratch) = (s.clone(), Vec::new());
+        let a = vec![1.0; env.actions.dims()];
+        for _ in 0..60 {
+            env.step(&s, &a, &mut next, &mut scratch);
+            s.copy_from_slice(&next);
+            let mut at = 0;
+            for pair in &env.pairs {
+                if pair.kind == PairKind::CosSin {
+                    let (c, sn) = (s[at] as f64, s[at + 1] as f64);
+                    assert!((c * c + sn * sn - 1.0).abs() < 1e-5, "cos {c}, sin {sn}");
+                    assert_eq!(s[at + 2].abs(), pair.v.abs() as f32, "the velocity follows");
+                    on_circle += 1;
+                }
+                at += pair.dims();
+            }
+        }
+    }
+    assert!(
+        on_circle > 1000 && cosine_only > 0,
+        "{on_circle} {cosine_only}"
+    );
+}
+
+#[test]
+fn dt_max_lets_an_angle_move_up_to_max_velocity_times_it_a_step() {
+    for (dt_max, slowest, fastest) in [(None, 0.0, 0.07), (Some(0.05), 0.1, 0.35)] {
+        let m = MomentumConfig {
+            dt_max,
+            ..MomentumConfig::default()
+        };
+        let mut largest = 0.0f64;
+        for i in 0..200 {
+            let mut rng = Rng::new(6, &[i]);
+            let mut pair = Pair::random(&mut rng, &m, 1);
+            pair.reset(&mut rng);
+            for _ in 0..100 {
+                let before = pair.p;
+                pair.step(&[1000.0]);
+                if !matches!(pair.kind, PairKind::X | PairKind::Y) {
+                    largest = largest.max((pair.p - before).abs());
+                }
+            }
+        }
+        assert!(
+            largest > slowest && largest <= fastest + 1e-12,
+            "dt_max {dt_max:?}: largest angle step {largest}"
+        );
+    }
+}
+
+#[test]
+fn prior_options_beyond_the_paper_are_range_checked_and_round_trip() {
+    let cfg = PriorConfig::from_toml("[momentum]\np_angle_both = 0.5\ndt_max = 0.05").unwrap();
+    assert_eq!(cfg.momentum.p_angle_both, 0.5);
+    assert_eq!(cfg.momentum.dt_max, Some(0.05));
+    let text = toml::to_string(&cfg).unwrap();
+    assert_eq!(PriorConfig::from_toml(&text).unwrap(), cfg);
+    // The paper's prior serialises as before: neither key appears.
+    let paper = toml::to_string(&PriorConfig::default()).unwrap();
+    assert!(
+        !paper.contains("p_angle_both") && !paper.contains("dt_max"),
+        "{paper}"
+    );
+    for bad in [
+        "[momentum]\np_angle_both = 1.5",
+        "[momentum]\np_angle_both = nan",
+        "[momentum]\ndt_max = 0.001",
+        "[momentum]\ndt_max = 2.0",
+        "[momentum]\ndt = 0.0",
+    ] {
+        assert!(PriorConfig::from_toml(bad).is_err(), "{bad}");
+    }
 }

@@ -270,3 +270,57 @@ fn a_checkpoint_whose_fields_disagree_is_refused() {
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn a_warm_start_begins_from_the_other_runs_parameters_under_its_own_prior() {
+    let dir = std::env::temp_dir().join(format!("oswm-warm-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let first = run(
+        TrainConfig::from_toml(CONFIG).unwrap(),
+        &dir.join("a"),
+        false,
+        None,
+    )
+    .unwrap();
+    let from = dir.join("a/checkpoint.safetensors");
+    let warm_toml = format!(
+        "init_from = {:?}\n{}\n[prior.momentum]\np_angle_both = 0.5\ndt_max = 0.05\n",
+        from.to_str().unwrap(),
+        CONFIG
+    );
+    let warm = TrainConfig::from_toml(&warm_toml).unwrap();
+    // Before any step, the parameters are the other run's last ones, the optimiser fresh.
+    let start = oswm_train::train::Trainer::new(warm.clone()).unwrap();
+    assert_eq!(start.params, first.params);
+    assert_eq!(start.step, 0);
+    assert!(start.adam.m.iter().all(|m| *m == 0.0));
+    // A run of it trains from there and resumes like any other.
+    let mut two = warm.clone();
+    two.steps = 4;
+    let straight = run(two.clone(), &dir.join("b"), false, None).unwrap();
+    run(two.clone(), &dir.join("c"), false, Some(2)).unwrap();
+    std::fs::remove_file(&from).unwrap(); // resuming does not read it again
+    let resumed = run(two, &dir.join("c"), true, None).unwrap();
+    assert_eq!(straight.params, resumed.params);
+    assert_ne!(straight.params, first.params);
+    // Another model is refused, naming the file; so is a missing file.
+    let mut other = warm.clone();
+    other.model.nhid += 8;
+    std::fs::copy(dir.join("b/checkpoint.safetensors"), &from).unwrap();
+    let e = oswm_train::train::Trainer::new(other)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(
+        e.contains("checkpoint.safetensors") && e.contains("model"),
+        "{e}"
+    );
+    let mut missing = warm;
+    missing.init_from = Some(dir.join("none.safetensors").to_str().unwrap().into());
+    let e = oswm_train::train::Trainer::new(missing)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(e.contains("none.safetensors"), "{e}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

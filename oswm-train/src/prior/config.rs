@@ -72,6 +72,21 @@ pub struct MomentumConfig {
     pub restitution_max: f64,
     /// Reset velocities `~ U(-v, v)`.
     pub reset_velocity: f64,
+    /// Probability that an angle observed as its sine or its cosine is observed as both,
+    /// `(cos, sin, velocity)` in three state dims, as Pendulum-v1 and Reacher-v4 observe
+    /// their joints (not in the paper's prior: 0 keeps it, and its random streams, exact).
+    #[serde(skip_serializing_if = "is_zero")]
+    pub p_angle_both: f64,
+    /// If set, each pair's integration step is drawn log-uniform in `[dt, dt_max]`
+    /// instead of `dt` (not in the paper's prior: an angle then moves up to
+    /// `max_velocity * dt_max` a step; Pendulum-v1's moves up to 0.4 rad, the paper
+    /// prior's up to 0.07).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub dt_max: Option<f64>,
+}
+
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
 }
 
 impl Default for MomentumConfig {
@@ -88,6 +103,8 @@ impl Default for MomentumConfig {
             restitution_min: 0.3,
             restitution_max: 1.0,
             reset_velocity: 3.0,
+            p_angle_both: 0.0,
+            dt_max: None,
         }
     }
 }
@@ -185,6 +202,16 @@ impl PriorConfig {
             return Err(TrainError::Config(format!(
                 "prior.discrete_actions holds {n}, more than 1024 actions"
             )));
+        }
+        let m = &self.momentum;
+        if !(0.0..=1.0).contains(&m.p_angle_both) {
+            return bad("prior.momentum.p_angle_both must lie in [0, 1]");
+        }
+        if !(m.dt > 0.0 && m.dt <= 1.0) {
+            return bad("prior.momentum.dt must lie in (0, 1]");
+        }
+        if m.dt_max.is_some_and(|d| !(d >= m.dt && d <= 1.0)) {
+            return bad("prior.momentum.dt_max must lie in [dt, 1]");
         }
         for (key, v) in [
             ("discrete_value_bound", self.discrete_value_bound),

@@ -40,8 +40,11 @@ impl PriorActions {
 pub struct PriorEnv {
     /// State dimension.
     pub state_dims: usize,
-    /// Momentum pairs; they occupy state dims `0..2k` (before the slot permutation).
+    /// Momentum pairs; they occupy state dims `0..momentum_dims` in order (before the
+    /// slot permutation), two each or three for an angle observed as cosine and sine.
     pub pairs: Vec<Pair>,
+    /// State dims the pairs occupy.
+    pub momentum_dims: usize,
     nets: Vec<SmallNet>,
     reward_net: Option<SmallNet>,
     /// The action space.
@@ -74,21 +77,34 @@ impl PriorEnv {
             }
         };
         let da = actions.dims();
-        let pairs = (0..k)
+        let mut pairs: Vec<Pair> = (0..k)
             .map(|_| Pair::random(rng, &cfg.momentum, da))
             .collect();
-        let nets = (2 * k..ds)
+        // k <= ds / 2 pairs of two fit; a third dim for each cosine-and-sine angle may
+        // not, and then the last of them are observed by their cosine alone.
+        let mut momentum_dims: usize = pairs.iter().map(Pair::dims).sum();
+        for pair in pairs.iter_mut().rev() {
+            if momentum_dims <= ds {
+                break;
+            }
+            if pair.dims() == 3 {
+                pair.observe_cosine_only();
+                momentum_dims -= 1;
+            }
+        }
+        let nets = (momentum_dims..ds)
             .map(|_| SmallNet::random(rng, ds + da, cfg.nn_width))
             .collect();
         let reward_net = (!rng.chance(cfg.p_constant_reward))
             .then(|| SmallNet::random(rng, 2 * ds + da, cfg.nn_width));
         let init_offset = (cfg.init_offset * (rng.uniform() - 0.5)) as f32;
-        let init_scales = (2 * k..ds)
+        let init_scales = (momentum_dims..ds)
             .map(|_| (cfg.init_scale * rng.uniform()) as f32)
             .collect();
         PriorEnv {
             state_dims: ds,
             pairs,
+            momentum_dims,
             nets,
             reward_net,
             actions,
@@ -100,13 +116,13 @@ impl PriorEnv {
 
     /// Resets every dimension; writes the observed state into `s`.
     pub fn reset(&mut self, rng: &mut Rng, s: &mut [f32]) {
-        for (j, pair) in self.pairs.iter_mut().enumerate() {
+        let mut at = 0;
+        for pair in &mut self.pairs {
             pair.reset(rng);
-            let (p, v) = pair.observe();
-            s[2 * j] = p;
-            s[2 * j + 1] = v;
+            pair.observe_into(&mut s[at..]);
+            at += pair.dims();
         }
-        let k2 = 2 * self.pairs.len();
+        let k2 = self.momentum_dims;
         for (i, sc) in self.init_scales.iter().enumerate() {
             s[k2 + i] = (rng.uniform() as f32 - self.init_offset) * sc;
         }
@@ -124,15 +140,15 @@ impl PriorEnv {
         let (input, net_scratch) = scratch.split_at_mut(2 * ds + a.len());
         input[..ds].copy_from_slice(s);
         input[ds..ds + a.len()].copy_from_slice(a);
-        let k2 = 2 * self.pairs.len();
+        let k2 = self.momentum_dims;
         for (i, net) in self.nets.iter().enumerate() {
             next[k2 + i] = net.eval(&input[..ds + a.len()], net_scratch);
         }
-        for (j, pair) in self.pairs.iter_mut().enumerate() {
+        let mut at = 0;
+        for pair in &mut self.pairs {
             pair.step(a);
-            let (p, v) = pair.observe();
-            next[2 * j] = p;
-            next[2 * j + 1] = v;
+            pair.observe_into(&mut next[at..]);
+            at += pair.dims();
         }
         match &self.reward_net {
             None => 1.0,
@@ -160,6 +176,8 @@ pub struct Dataset {
     pub discrete: Option<usize>,
     /// Number of momentum pairs.
     pub momentum_pairs: usize,
+    /// State dims the momentum pairs occupy (the first ones, before the slot permutation).
+    pub momentum_dims: usize,
     /// Slot of each state dim.
     pub state_slots: Vec<usize>,
     /// Slot (among the action slots) of each action dim.
@@ -229,6 +247,7 @@ fn rollout(cfg: &PriorConfig, rng: &mut Rng) -> Dataset {
         action_dims: da,
         discrete,
         momentum_pairs: env.pairs.len(),
+        momentum_dims: env.momentum_dims,
         state_slots,
         action_slots,
     }

@@ -14,6 +14,9 @@ pub enum PairKind {
     Sin,
     /// An angle observed as its cosine.
     Cos,
+    /// An angle observed as its cosine and its sine (three dims with the velocity; drawn
+    /// in place of `Sin` or `Cos` with probability `p_angle_both`).
+    CosSin,
     /// An angle observed wrapped, to `[0, 2 pi)` if `positive`, else to `(-pi, pi]`.
     Rad { positive: bool },
     /// A position in [-1, 1], observed raw.
@@ -31,6 +34,8 @@ pub struct Pair {
     pub control: usize,
     gravity: Option<f64>,
     damping: f64,
+    /// Integration step of this pair.
+    dt: f64,
     restitution: f64,
     velocity_sign: f64,
     cfg: MomentumConfig,
@@ -41,9 +46,11 @@ pub struct Pair {
 }
 
 impl Pair {
-    /// A random pair controlled by one of `action_dims` action dimensions.
+    /// A random pair controlled by one of `action_dims` action dimensions. The options
+    /// beyond the paper's prior (`p_angle_both`, `dt_max`) draw from `rng` only when set,
+    /// so that without them every dataset is the paper prior's, bit for bit.
     pub fn random(rng: &mut Rng, cfg: &MomentumConfig, action_dims: usize) -> Self {
-        let kind = match rng.below(5) {
+        let mut kind = match rng.below(5) {
             0 => PairKind::Sin,
             1 => PairKind::Cos,
             2 => PairKind::Rad {
@@ -51,6 +58,16 @@ impl Pair {
             },
             3 => PairKind::X,
             _ => PairKind::Y,
+        };
+        if matches!(kind, PairKind::Sin | PairKind::Cos)
+            && cfg.p_angle_both > 0.0
+            && rng.chance(cfg.p_angle_both)
+        {
+            kind = PairKind::CosSin;
+        }
+        let dt = match cfg.dt_max {
+            Some(hi) if hi > cfg.dt => (rng.range(cfg.dt.ln(), hi.ln())).exp(),
+            _ => cfg.dt,
         };
         let gravity = rng
             .chance(cfg.p_gravity)
@@ -66,6 +83,7 @@ impl Pair {
             control: rng.below(action_dims),
             gravity,
             damping,
+            dt,
             restitution,
             velocity_sign,
             cfg: cfg.clone(),
@@ -87,10 +105,10 @@ impl Pair {
     /// One integration step under the action vector `a`.
     pub fn step(&mut self, a: &[f32]) {
         let c = &self.cfg;
-        let dt = c.dt;
+        let dt = self.dt;
         self.v += a[self.control] as f64 * dt;
         match self.kind {
-            PairKind::Sin | PairKind::Cos | PairKind::Rad { .. } => {
+            PairKind::Sin | PairKind::Cos | PairKind::CosSin | PairKind::Rad { .. } => {
                 if let Some(g) = self.gravity {
                     self.v -= g * self.p.cos() * dt * 5.0;
                 }
@@ -118,15 +136,37 @@ impl Pair {
         }
     }
 
-    /// The observed (position, velocity).
-    pub fn observe(&self) -> (f32, f32) {
+    /// State dims the pair is observed in: 3 for `CosSin`, else 2.
+    pub fn dims(&self) -> usize {
+        if self.kind == PairKind::CosSin {
+            3
+        } else {
+            2
+        }
+    }
+
+    /// An angle observed as both its cosine and its sine becomes one observed as its
+    /// cosine (for a state with no room for the third dim).
+    pub fn observe_cosine_only(&mut self) {
+        if self.kind == PairKind::CosSin {
+            self.kind = PairKind::Cos;
+        }
+    }
+
+    /// Writes the observed position (one value, or the cosine and the sine) and then the
+    /// velocity into `out[..self.dims()]`.
+    pub fn observe_into(&self, out: &mut [f32]) {
         let pos = match self.kind {
             PairKind::Sin => self.p.sin(),
-            PairKind::Cos => self.p.cos(),
+            PairKind::Cos | PairKind::CosSin => self.p.cos(),
             PairKind::Rad { positive: true } => self.p.rem_euclid(TAU),
             PairKind::Rad { positive: false } => self.p.sin().atan2(self.p.cos()),
             PairKind::X | PairKind::Y => self.p,
         };
-        (pos as f32, (self.velocity_sign * self.v) as f32)
+        out[0] = pos as f32;
+        if self.kind == PairKind::CosSin {
+            out[1] = self.p.sin() as f32;
+        }
+        out[self.dims() - 1] = (self.velocity_sign * self.v) as f32;
     }
 }

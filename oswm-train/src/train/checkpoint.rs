@@ -67,7 +67,7 @@ impl Trainer {
         if !config.continues(&stored, step) {
             return Err(TrainError::ConfigMismatch);
         }
-        let mut t = Trainer::new(config)?;
+        let mut t = Trainer::initialised(config)?;
         let st = safetensors::SafeTensors::deserialize(bytes).map_err(|e| bad(&e.to_string()))?;
         let read = |name: &str, n: usize| -> Result<Vec<f32>, TrainError> {
             let v = st.tensor(name).map_err(|_| bad(name))?;
@@ -132,6 +132,40 @@ impl Trainer {
         }
         Ok(t)
     }
+}
+
+/// The parameters of the checkpoint `bytes` of another run, to start a run of `config`
+/// from (`init_from`): that run's model, with its prior's feature sizes, must be this one's.
+pub(super) fn warm_start_params(
+    config: &TrainConfig,
+    bytes: &[u8],
+) -> Result<Vec<f32>, TrainError> {
+    let bad = |m: &str| TrainError::Checkpoint(m.to_string());
+    let (_, md) =
+        safetensors::SafeTensors::read_metadata(bytes).map_err(|e| bad(&e.to_string()))?;
+    let meta = md.metadata().clone().ok_or_else(|| bad("no metadata"))?;
+    let stored = TrainConfig::from_toml(meta.get("config").ok_or_else(|| bad("no config"))?)?;
+    let mine = config.model.to_config(&config.prior)?;
+    if stored.model.to_config(&stored.prior)? != mine {
+        return Err(bad(
+            "init_from: its model (or its prior's feature sizes) differs from this run's",
+        ));
+    }
+    let st = safetensors::SafeTensors::deserialize(bytes).map_err(|e| bad(&e.to_string()))?;
+    let n = Network::new(mine).n_params;
+    let v = st.tensor("params").map_err(|_| bad("params"))?;
+    if v.shape() != [n] || v.dtype() != safetensors::Dtype::F32 {
+        return Err(bad("params"));
+    }
+    let params: Vec<f32> = v
+        .data()
+        .chunks_exact(4)
+        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+        .collect();
+    if params.iter().any(|p| !p.is_finite()) {
+        return Err(bad("params (not finite)"));
+    }
+    Ok(params)
 }
 
 fn f32_bytes(v: &[f32]) -> Vec<u8> {

@@ -170,6 +170,14 @@ pub struct TrainConfig {
     /// f32 whatever it says, and a run may change it between pieces.
     #[serde(default, skip_serializing_if = "Precision::is_auto")]
     pub matmul: Precision,
+    /// A checkpoint of another run (its `checkpoint.safetensors`, a path relative to the
+    /// working directory) whose parameters start this run instead of a random
+    /// initialisation: a warm start, so that a model trained long on one prior can go on
+    /// learning under a changed one. Its model and feature sizes must be this run's; the
+    /// optimiser state starts fresh (Adam's moments at zero, this run's own schedule and
+    /// warm-up). Read once, when the run starts; resuming reads only this run's checkpoint.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub init_from: Option<String>,
     /// The model.
     pub model: ModelSpec,
     /// The prior.

@@ -151,8 +151,25 @@ pub fn retain_freed_memory() {
 }
 
 impl Trainer {
-    /// A fresh run.
+    /// A fresh run: randomly initialised, or warm-started from `config.init_from`.
     pub fn new(config: TrainConfig) -> Result<Self, TrainError> {
+        let mut t = Self::initialised(config)?;
+        if let Some(path) = t.config.init_from.clone() {
+            let bytes = std::fs::read(&path).map_err(|source| TrainError::Io {
+                path: path.clone().into(),
+                source,
+            })?;
+            t.params = checkpoint::warm_start_params(&t.config, &bytes).map_err(|e| match e {
+                TrainError::Checkpoint(m) => TrainError::Checkpoint(format!("{path}: {m}")),
+                other => other,
+            })?;
+        }
+        Ok(t)
+    }
+
+    /// A run at step 0 with random parameters (what [`Trainer::new`] and
+    /// [`Trainer::from_checkpoint`] start from).
+    fn initialised(config: TrainConfig) -> Result<Self, TrainError> {
         let mc = config.model.to_config(&config.prior)?;
         let mut net = Network::new(mc);
         net.matmul = config.matmul.path()?;

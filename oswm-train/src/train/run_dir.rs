@@ -112,6 +112,9 @@ pub fn run(
     let total = t.config.steps;
     let start_step = t.step;
     let stop_at = max_steps_now.map_or(total, |m| (start_step + m).min(total));
+    if let (Some(from), 0) = (&t.config.init_from, start_step) {
+        note(&format!("warm start: parameters from {from}\n"));
+    }
     note(&format!(
         "training {} parameters, batch {} x {}, steps {}..{} of {}, matmul {}\n",
         t.net.n_params,

@@ -129,12 +129,14 @@ impl MatmulPath {
             MatmulPath::F32 => matmul(c, ldc, a, b, [mdim, ndim, kdim], accumulate),
             _ => bf16_matmul(
                 self,
-                c,
-                ldc,
+                (c, ldc),
                 a,
                 Operand::View(b),
                 [mdim, ndim, kdim],
-                accumulate,
+                Finish {
+                    accumulate,
+                    then: None,
+                },
             ),
         }
     }
@@ -180,20 +182,67 @@ impl MatmulPath {
         mdim: usize,
         accumulate: bool,
     ) {
+        self.matmul_rhs_then(
+            c,
+            ldc,
+            a,
+            b,
+            mdim,
+            Finish {
+                accumulate,
+                then: None,
+            },
+        );
+    }
+
+    /// [`MatmulPath::matmul_rhs`], then `finish.then` over every row of C once (see
+    /// [`Epilogue`]); `finish.accumulate` as `accumulate` there.
+    pub fn matmul_rhs_then(
+        self,
+        c: &mut [f32],
+        ldc: usize,
+        a: View,
+        b: &Rhs,
+        mdim: usize,
+        finish: Finish,
+    ) {
         assert_eq!(self, b.path, "operand prepared for another path");
         match &b.packed {
-            None => matmul(c, ldc, a, b.view, [mdim, b.n, b.k], accumulate),
+            None => {
+                matmul(c, ldc, a, b.view, [mdim, b.n, b.k], finish.accumulate);
+                if let Some(then) = finish.then {
+                    for r in 0..mdim {
+                        then(r, 0, &mut c[r * ldc..r * ldc + b.n]);
+                    }
+                }
+            }
             Some(packed) => bf16_matmul(
                 self,
-                c,
-                ldc,
+                (c, ldc),
                 a,
                 Operand::Packed(packed),
                 [mdim, b.n, b.k],
-                accumulate,
+                finish,
             ),
         }
     }
+}
+
+/// An element-wise step fused into a product (the activation's derivative after the
+/// backward product of the layer above it): called as `then(row, col, values)` with
+/// `values` the finished `C[row][col..col + values.len()]`, once for every element of C.
+/// The bf16 paths call it on each 32 x 32 block as soon as the block is final, while it
+/// is in L1, instead of in a separate pass over C from memory; the f32 path after the
+/// product, a row at a time.
+pub type Epilogue<'a> = &'a dyn Fn(usize, usize, &mut [f32]);
+
+/// How a product ends: added to C or written over it, and an optional [`Epilogue`].
+#[derive(Clone, Copy)]
+pub struct Finish<'a> {
+    /// `C += A B` instead of `C = A B`.
+    pub accumulate: bool,
+    /// Applied to C's finished values.
+    pub then: Option<Epilogue<'a>>,
 }
 
 /// The CPU's model name as Linux reports it (`/proc/cpuinfo`), for figures that must
@@ -235,12 +284,11 @@ thread_local! {
 
 fn bf16_matmul(
     path: MatmulPath,
-    c: &mut [f32],
-    ldc: usize,
+    (c, ldc): (&mut [f32], usize),
     a: View,
     b: Operand,
     [mdim, ndim, kdim]: [usize; 3],
-    accumulate: bool,
+    Finish { accumulate, then }: Finish,
 ) {
     if mdim == 0 || ndim == 0 {
         return;
@@ -303,6 +351,11 @@ fn bf16_matmul(
                             let tiles = tiles.as_ref().expect("AMX configured");
                             let acc = accumulate || k0 > 0;
                             tiles.block_into(op, &mut c[i0 * ldc + j0..], ldc, acc);
+                            if let (Some(then), true) = (then, op.k_end == kp) {
+                                for r in i0..i0 + BLOCK {
+                                    then(r, j0, &mut c[r * ldc + j0..r * ldc + j0 + BLOCK]);
+                                }
+                            }
                             continue;
                         }
                         _ if k0 > 0 => continue,
@@ -325,6 +378,9 @@ fn bf16_matmul(
                             dst.iter_mut().zip(src).for_each(|(d, s)| *d += s);
                         } else {
                             dst.copy_from_slice(src);
+                        }
+                        if let Some(then) = then {
+                            then(i0 + r, j0, dst);
                         }
                     }
                 }

@@ -241,3 +241,100 @@ fn this_machine_reports_its_paths() {
         None => assert!(!MatmulPath::AmxBf16.available() && !MatmulPath::Avx512Bf16.available()),
     }
 }
+
+/// `matmul_rhs_then` equals `matmul_rhs` followed by the epilogue over C, bit for bit,
+/// and calls the epilogue exactly once on every element of C (and on nothing else).
+fn epilogue_case(path: MatmulPath, seed: u64, s: Case) -> Result<(), TestCaseError> {
+    use oswm_matmul::Finish;
+    use std::cell::RefCell;
+    let mut state = seed | 1;
+    let mut next = move || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        ((state >> 40) as f32 / (1u64 << 24) as f32) * 4.0 - 2.0
+    };
+    let (a, lda) = stored(s.m, s.k, s.a_t, s.pad, &mut next);
+    let (b, ldb) = stored(s.k, s.n, s.b_t, s.pad, &mut next);
+    let ldc = s.n + s.pad;
+    let c0: Vec<f32> = (0..s.m * ldc).map(|_| next()).collect();
+    let f = |r: usize, c: usize, v: f32| v * 1.5 - (r * 1000 + c) as f32 * 1e-3;
+    let av = View {
+        data: &a,
+        ld: lda,
+        t: s.a_t,
+    };
+    let bv = View {
+        data: &b,
+        ld: ldb,
+        t: s.b_t,
+    };
+    let rhs = path.rhs(bv, s.k, s.n);
+    let mut want = c0.clone();
+    path.matmul_rhs(&mut want, ldc, av, &rhs, s.m, s.accumulate);
+    for r in 0..s.m {
+        for c in 0..s.n {
+            want[r * ldc + c] = f(r, c, want[r * ldc + c]);
+        }
+    }
+    let visits = RefCell::new(vec![0u32; s.m * ldc]);
+    let then = |r: usize, c0: usize, v: &mut [f32]| {
+        for (j, x) in v.iter_mut().enumerate() {
+            *x = f(r, c0 + j, *x);
+            visits.borrow_mut()[r * ldc + c0 + j] += 1;
+        }
+    };
+    let mut got = c0.clone();
+    let finish = Finish {
+        accumulate: s.accumulate,
+        then: Some(&then),
+    };
+    path.matmul_rhs_then(&mut got, ldc, av, &rhs, s.m, finish);
+    for r in 0..s.m {
+        for c in 0..ldc {
+            let (i, once) = (r * ldc + c, u32::from(c < s.n));
+            prop_assert_eq!(visits.borrow()[i], once, "{:?} ({}, {}) visits", path, r, c);
+            prop_assert_eq!(
+                got[i].to_bits(),
+                want[i].to_bits(),
+                "{:?} ({}, {})",
+                path,
+                r,
+                c
+            );
+        }
+    }
+    Ok(())
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 100, ..ProptestConfig::default() })]
+
+    #[test]
+    fn an_epilogue_sees_every_finished_element_once((s, seed) in case()) {
+        for path in MatmulPath::ALL.into_iter().filter(|p| p.available()) {
+            epilogue_case(path, seed, s)?;
+        }
+    }
+}
+
+#[test]
+fn an_epilogue_sees_every_finished_element_once_over_several_amx_passes() {
+    // Depths above one AMX pass (256), with interior and edge blocks.
+    for (m, n, k) in [(70, 50, 600), (64, 96, 257), (33, 65, 512)] {
+        let s = Case {
+            m,
+            n,
+            k,
+            a_t: false,
+            b_t: true,
+            pad: 1,
+            accumulate: true,
+        };
+        for path in [MatmulPath::F32, MatmulPath::AmxBf16, MatmulPath::Avx512Bf16] {
+            if path.available() {
+                epilogue_case(path, 7, s).unwrap();
+            }
+        }
+    }
+}

@@ -17,7 +17,7 @@
 
 use oswm_infer::config::{Activation, BranchConfig, ModelConfig, TensorSpec};
 use oswm_infer::kernels::sigmoid;
-use oswm_matmul::{m, mt, MatmulPath, Rhs, View};
+use oswm_matmul::{m, mt, Finish, MatmulPath, Rhs, View};
 use rayon::prelude::*;
 
 /// Query rows per attention tile by default: the tile's scores are `[QUERY_TILE, P]` f32
@@ -350,17 +350,7 @@ fn ln_fwd(
     rstd: &mut [f32],
 ) {
     let (gw, gb) = (&p[n.0..n.0 + e], &p[n.1..n.1 + e]);
-    for (r, row) in v.chunks_exact_mut(e).enumerate() {
-        let mean = row.iter().sum::<f32>() / e as f32;
-        let var = row.iter().map(|x| (x - mean) * (x - mean)).sum::<f32>() / e as f32;
-        let rs = 1.0 / (var + eps).sqrt();
-        rstd[r] = rs;
-        for (i, x) in row.iter_mut().enumerate() {
-            let xh = (*x - mean) * rs;
-            xhat[r * e + i] = xh;
-            *x = xh * gw[i] + gb[i];
-        }
-    }
+    crate::simd::layer_norm_forward(v, gw, gb, eps, xhat, rstd);
 }
 
 /// LayerNorm backward: turns `d` (gradient of the output) into the gradient of the input.
@@ -373,25 +363,11 @@ fn ln_bwd(
     xhat: &[f32],
     rstd: &[f32],
 ) {
-    let gw = &p[n.0..n.0 + e];
-    for (r, row) in d.chunks_exact_mut(e).enumerate() {
-        let xh = &xhat[r * e..(r + 1) * e];
-        let mut mean_d = 0.0;
-        let mut mean_dx = 0.0;
-        for i in 0..e {
-            g[n.0 + i] += row[i] * xh[i];
-            g[n.1 + i] += row[i];
-            let dxh = row[i] * gw[i];
-            mean_d += dxh;
-            mean_dx += dxh * xh[i];
-        }
-        mean_d /= e as f32;
-        mean_dx /= e as f32;
-        for i in 0..e {
-            let dxh = row[i] * gw[i];
-            row[i] = rstd[r] * (dxh - mean_d - xh[i] * mean_dx);
-        }
-    }
+    // The weight's and the bias's gradients: two disjoint ranges of `g`.
+    assert!(n.0 + e <= n.1, "LayerNorm weight before its bias");
+    let (lo, hi) = g.split_at_mut(n.1);
+    let (gw, gb) = (&mut lo[n.0..n.0 + e], &mut hi[..e]);
+    crate::simd::layer_norm_backward(d, &p[n.0..n.0 + e], gw, gb, xhat, rstd);
 }
 
 /// A cursor over the tensor layout: each `take` is the next tensor's offset, which must
@@ -732,16 +708,19 @@ impl Network {
         // dh: gradient w.r.t. the layer output; becomes the gradient w.r.t. z2 = h1 + ffn.
         ln_bwd(p, g, l.norm2, dh, e, &lc.xhat2, &lc.rstd2);
         let dg = sized(s.dg, t * nf);
-        lin_bwd(
-            w,
-            g,
-            &l.linear2,
-            m(&lc.g, nf),
-            t,
-            m(dh, e),
-            Some((dg, nf, false)),
-        );
-        act_bwd(Activation::Gelu, &lc.f, dg);
+        lin_bwd(w, g, &l.linear2, m(&lc.g, nf), t, m(dh, e), None);
+        // d f = (d z2 . W2) * gelu'(f), the GELU step fused into the product, which applies
+        // it to each block of d f while the block is in cache (6 % of a paper-size bf16
+        // step as a pass of its own).
+        let gelu_bwd = |r: usize, c0: usize, v: &mut [f32]| {
+            let at = r * nf + c0;
+            crate::simd::gelu_backward(&lc.f[at..at + v.len()], v)
+        };
+        let finish = Finish {
+            accumulate: false,
+            then: Some(&gelu_bwd),
+        };
+        w.mm.matmul_rhs_then(dg, nf, m(dh, e), &w.bwd[l.linear2.id], t, finish);
         // d h1 = d z2 (residual) + linear1's input gradient.
         lin_bwd(
             w,

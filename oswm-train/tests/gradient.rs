@@ -187,3 +187,65 @@ fn a_reused_workspace_gives_what_a_fresh_one_gives() {
         );
     }
 }
+
+#[test]
+fn a_batch_gradient_is_the_sum_of_its_sequences_gradients_on_any_thread_count() {
+    use oswm_train::prior::Batch;
+    use oswm_train::train::{batch_loss, Gradients};
+    let net = Network::new(tiny(Activation::Sigmoid));
+    let p = init_params(&net, Init::NonZero, 3);
+    let (t, pos, f) = (20, 13, net.config.features());
+    // Odd sizes leave a last buffer with one sequence.
+    for size in [1, 3, 4, 5] {
+        let mut rng = Rng::new(8, &[size as u64]);
+        let mut draw = || {
+            (0..size * t * f)
+                .map(|_| rng.range_f32(-1.5, 1.5))
+                .collect()
+        };
+        let batch = Batch {
+            size,
+            seq_len: t,
+            features: f,
+            x: draw(),
+            y: draw(),
+        };
+        let scale = 1.0 / (size * (t - pos) * f) as f32;
+        // Each sequence alone, into a zeroed buffer; summed in f64.
+        let mut want = vec![0.0f64; net.n_params];
+        let mut want_loss = 0.0;
+        for b in 0..size {
+            let mut g = vec![0.0; net.n_params];
+            let seq = (batch.x(b), batch.y(b));
+            want_loss += net.sequence_loss(&net.prepare(&p), Some(&mut g), seq, t, pos, scale);
+            want.iter_mut().zip(&g).for_each(|(w, g)| *w += *g as f64);
+        }
+        let mut runs = Vec::new();
+        for threads in [1, 2, 3] {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            let mut grad = Gradients::default();
+            let loss = pool.install(|| batch_loss(&net, &p, &batch, pos, Some(&mut grad)));
+            assert!(
+                (loss - want_loss).abs() <= 1e-9 * want_loss.abs(),
+                "size {size}: loss"
+            );
+            for (j, (g, w)) in grad.total.iter().zip(&want).enumerate() {
+                assert!(
+                    (*g as f64 - w).abs() <= 1e-6 * (1.0 + w.abs()),
+                    "size {size}: grad[{j}]"
+                );
+            }
+            runs.push((
+                loss.to_bits(),
+                grad.total.iter().map(|g| g.to_bits()).collect::<Vec<_>>(),
+            ));
+        }
+        assert!(
+            runs.windows(2).all(|w| w[0] == w[1]),
+            "size {size}: thread counts differ"
+        );
+    }
+}

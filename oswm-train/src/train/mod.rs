@@ -72,15 +72,22 @@ pub fn validation_eval_pos(seq_len: usize) -> usize {
     (seq_len - 1) * 4 / 5
 }
 
-/// Gradient buffers kept across steps: one per sequence of the batch (so that their sum
-/// runs in index order, the same for any thread count) and their total. Keeping them
-/// avoids mapping and zeroing fresh pages every step.
+/// Gradient buffers kept across steps: one per [`SEQUENCES_PER_BUFFER`] sequences of the
+/// batch (each group accumulated in index order, the groups summed in index order: the
+/// same for any thread count) and their total. Keeping them avoids mapping and zeroing
+/// fresh pages every step.
 #[derive(Debug, Clone, Default)]
 pub struct Gradients {
     /// The batch gradient, after [`batch_loss`].
     pub total: Vec<f32>,
-    per_sequence: Vec<Vec<f32>>,
+    per_group: Vec<Vec<f32>>,
 }
+
+/// Sequences whose gradients accumulate into one buffer, one after the other. A buffer
+/// per sequence made every step zero and then sum `batch` copies of the gradient (8 x 64
+/// MB at the paper's size, 5 % of its bf16 step in `memset` and the sum); two a buffer
+/// halve that and still leave 4 tasks for a batch of 8.
+pub const SEQUENCES_PER_BUFFER: usize = 2;
 
 /// Mean loss of a batch at eval position `pos`; with `grad`, also its gradient in
 /// `grad.total`.
@@ -103,20 +110,27 @@ pub fn batch_loss(
             .sum(),
         Some(g) => {
             let n = net.n_params;
-            g.per_sequence.resize_with(batch.size, Vec::new);
-            let losses: Vec<f64> = g
-                .per_sequence
+            let groups = batch.size.div_ceil(SEQUENCES_PER_BUFFER);
+            g.per_group.resize_with(groups, Vec::new);
+            let losses: Vec<Vec<f64>> = g
+                .per_group
                 .par_iter_mut()
                 .enumerate()
-                .map(|(b, gb)| {
+                .map(|(j, gb)| {
                     gb.clear();
                     gb.resize(n, 0.0);
-                    net.sequence_loss(p, Some(gb), (batch.x(b), batch.y(b)), t, pos, scale)
+                    let first = j * SEQUENCES_PER_BUFFER;
+                    (first..(first + SEQUENCES_PER_BUFFER).min(batch.size))
+                        .map(|b| {
+                            let seq = (batch.x(b), batch.y(b));
+                            net.sequence_loss(p, Some(gb), seq, t, pos, scale)
+                        })
+                        .collect()
                 })
                 .collect();
             g.total.resize(n, 0.0);
             const CHUNK: usize = 1 << 14;
-            let per = &g.per_sequence;
+            let per = &g.per_group;
             g.total
                 .par_chunks_mut(CHUNK)
                 .enumerate()
@@ -129,7 +143,7 @@ pub fn batch_loss(
                             .for_each(|(a, b)| *a += b);
                     }
                 });
-            losses.iter().sum()
+            losses.iter().flatten().sum()
         }
     }
 }

@@ -157,13 +157,22 @@ impl Adam {
 }
 
 /// Scales `grad` so that its global L2 norm (summed in f64) is at most `max_norm`;
-/// returns the norm before.
+/// returns the norm before. The squares go into 8 running sums, not one: a single f64
+/// chain waits on each addition's latency (16M of them a step at the paper's size).
 pub fn clip_grad_norm<T: Float>(grad: &mut [T], max_norm: f64) -> f64 {
-    let norm = grad
+    let mut lanes = [0.0f64; 8];
+    let mut chunks = grad.chunks_exact(8);
+    for c in &mut chunks {
+        for (s, g) in lanes.iter_mut().zip(c) {
+            *s += g.to_f64() * g.to_f64();
+        }
+    }
+    let tail: f64 = chunks
+        .remainder()
         .iter()
         .map(|g| g.to_f64() * g.to_f64())
-        .sum::<f64>()
-        .sqrt();
+        .sum();
+    let norm = (lanes.iter().sum::<f64>() + tail).sqrt();
     if norm > max_norm {
         let s = T::from_f64(max_norm / (norm + 1e-6));
         grad.iter_mut().for_each(|g| *g = *g * s);

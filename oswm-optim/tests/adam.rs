@@ -105,3 +105,16 @@ fn clip_scales_to_the_norm_and_leaves_small_gradients() {
         "summed in f64: {n}"
     );
 }
+
+#[test]
+fn clip_norm_of_a_long_gradient_is_its_f64_norm() {
+    // 1,003 values: whole groups of 8 and a tail of 3.
+    let g: Vec<f32> = (0..1003)
+        .map(|i| ((i * 7919 % 2003) as f32 - 1001.0) * 1e-3)
+        .collect();
+    let want = g.iter().map(|v| (*v as f64).powi(2)).sum::<f64>().sqrt();
+    let mut h = g.clone();
+    let n = clip_grad_norm(&mut h, 1e9);
+    assert!((n - want).abs() <= 1e-12 * want, "{n} against {want}");
+    assert_eq!(h, g);
+}

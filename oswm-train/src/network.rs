@@ -236,12 +236,7 @@ fn act_bwd(act: Activation, pre: &[f32], d: &mut [f32]) {
 fn lin_fwd(w: &Prepared, l: &Lin, x: View, rows: usize, y: &mut [f32], ldy: usize) {
     w.mm.matmul_rhs(y, ldy, x, &w.fwd[l.id], rows, false);
     if let Some(b) = l.b {
-        let bias = &w.p[b..b + l.out];
-        for r in 0..rows {
-            for (v, bb) in y[r * ldy..r * ldy + l.out].iter_mut().zip(bias) {
-                *v += bb;
-            }
-        }
+        crate::simd::add_bias_rows(y, ldy, &w.p[b..b + l.out], rows);
     }
 }
 
@@ -260,12 +255,7 @@ fn lin_bwd(
     let gw = &mut g[l.w..l.w + l.out * l.inp];
     w.mm.matmul(gw, l.inp, dy_t, x, [l.out, l.inp, rows], true);
     if let Some(b) = l.b {
-        let gb = &mut g[b..b + l.out];
-        for r in 0..rows {
-            for (v, d) in gb.iter_mut().zip(&dy.data[r * dy.ld..r * dy.ld + l.out]) {
-                *v += d;
-            }
-        }
+        crate::simd::add_row_sums(&mut g[b..b + l.out], dy.data, dy.ld, rows);
     }
     if let Some((dx, lddx, acc)) = dx {
         w.mm.matmul_rhs(dx, lddx, dy, &w.bwd[l.id], rows, acc);

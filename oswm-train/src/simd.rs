@@ -107,6 +107,27 @@ fn lane_sum(a: &[f32], b: &[f32], f: impl Fn(f32, f32) -> f32) -> f32 {
 }
 
 multiversion! {
+    /// `y[r][..] += bias` for `rows` rows of `bias.len()` values, `ld` apart.
+    pub fn add_bias_rows(y: &mut [f32], ld: usize, bias: &[f32], rows: usize) {
+        for r in 0..rows {
+            let row = &mut y[r * ld..r * ld + bias.len()];
+            row.iter_mut().zip(bias).for_each(|(v, b)| *v += b);
+        }
+    }
+}
+
+multiversion! {
+    /// `sums += dy[r][..]` over `rows` rows of `sums.len()` values, `ld` apart: a bias's
+    /// gradient.
+    pub fn add_row_sums(sums: &mut [f32], dy: &[f32], ld: usize, rows: usize) {
+        for r in 0..rows {
+            let row = &dy[r * ld..r * ld + sums.len()];
+            sums.iter_mut().zip(row).for_each(|(s, d)| *s += d);
+        }
+    }
+}
+
+multiversion! {
     /// LayerNorm forward of every row of `w.len()` values of `v`, in place (biased
     /// variance, as PyTorch): keeps the normalised rows in `xhat` and each row's
     /// `1 / sqrt(var + eps)` in `rstd`.

@@ -69,7 +69,18 @@ fn reference(
     out
 }
 
-fn run(path: MatmulPath, seed: u64, s: Case) -> Result<(), TestCaseError> {
+/// A case's operands, drawn from `seed`: A and B as stored (with their leading
+/// dimensions), and C's starting values at row stride `ldc`.
+struct Operands {
+    a: Vec<f32>,
+    lda: usize,
+    b: Vec<f32>,
+    ldb: usize,
+    c0: Vec<f32>,
+    ldc: usize,
+}
+
+fn operands(seed: u64, s: Case) -> Operands {
     let mut state = seed | 1;
     let mut next = move || {
         state ^= state << 13;
@@ -81,6 +92,25 @@ fn run(path: MatmulPath, seed: u64, s: Case) -> Result<(), TestCaseError> {
     let (b, ldb) = stored(s.k, s.n, s.b_t, s.pad, &mut next);
     let ldc = s.n + s.pad;
     let c0: Vec<f32> = (0..s.m * ldc).map(|_| next()).collect();
+    Operands {
+        a,
+        lda,
+        b,
+        ldb,
+        c0,
+        ldc,
+    }
+}
+
+fn run(path: MatmulPath, seed: u64, s: Case) -> Result<(), TestCaseError> {
+    let Operands {
+        a,
+        lda,
+        b,
+        ldb,
+        c0,
+        ldc,
+    } = operands(seed, s);
     let mut c = c0.clone();
     path.matmul(
         &mut c,
@@ -247,17 +277,14 @@ fn this_machine_reports_its_paths() {
 fn epilogue_case(path: MatmulPath, seed: u64, s: Case) -> Result<(), TestCaseError> {
     use oswm_matmul::Finish;
     use std::cell::RefCell;
-    let mut state = seed | 1;
-    let mut next = move || {
-        state ^= state << 13;
-        state ^= state >> 7;
-        state ^= state << 17;
-        ((state >> 40) as f32 / (1u64 << 24) as f32) * 4.0 - 2.0
-    };
-    let (a, lda) = stored(s.m, s.k, s.a_t, s.pad, &mut next);
-    let (b, ldb) = stored(s.k, s.n, s.b_t, s.pad, &mut next);
-    let ldc = s.n + s.pad;
-    let c0: Vec<f32> = (0..s.m * ldc).map(|_| next()).collect();
+    let Operands {
+        a,
+        lda,
+        b,
+        ldb,
+        c0,
+        ldc,
+    } = operands(seed, s);
     let f = |r: usize, c: usize, v: f32| v * 1.5 - (r * 1000 + c) as f32 * 1e-3;
     let av = View {
         data: &a,

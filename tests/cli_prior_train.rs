@@ -143,5 +143,31 @@ seq_len = 31
         oswm_infer::Model::from_safetensors(&std::fs::read(run.join("model.safetensors")).unwrap())
             .unwrap();
     assert_eq!(model.config.emsize, 16);
+    // A warm start from that run's checkpoint says so; one from a missing file is a
+    // one-line error naming it, and writes nothing.
+    let text = std::fs::read_to_string(&cfg).unwrap();
+    for (name, from, ok) in [
+        ("warm", run.join("checkpoint.safetensors"), true),
+        ("cold", dir.join("missing.safetensors"), false),
+    ] {
+        let warm_cfg = dir.join(format!("{name}.toml"));
+        let line = format!("init_from = {:?}\n", from.to_str().unwrap());
+        std::fs::write(&warm_cfg, line + &text).unwrap();
+        let out = dir.join(name);
+        let (wc, wr) = (warm_cfg.to_str().unwrap(), out.to_str().unwrap());
+        let o = oswm(&["train", "--config", wc, "--out", wr, "--max-steps", "1"]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        if ok {
+            assert!(o.status.success(), "{err}");
+            assert!(err.contains("warm start: parameters from"), "{err}");
+        } else {
+            assert_eq!(o.status.code(), Some(1));
+            assert!(
+                err.contains("missing.safetensors") && err.lines().count() == 1,
+                "{err}"
+            );
+            assert!(!out.exists(), "a refused warm start writes nothing");
+        }
+    }
     std::fs::remove_dir_all(&dir).unwrap();
 }

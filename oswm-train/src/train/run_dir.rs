@@ -91,9 +91,13 @@ pub fn run(
     let run = RunDir {
         dir: out.to_path_buf(),
     };
-    std::fs::create_dir_all(out).map_err(TrainError::io(out))?;
-    run.remove_stale_temporaries();
+    let prepare = || {
+        std::fs::create_dir_all(out).map_err(TrainError::io(out))?;
+        run.remove_stale_temporaries();
+        Ok::<(), TrainError>(())
+    };
     let mut t = if resume && run.checkpoint().exists() {
+        prepare()?;
         let bytes = std::fs::read(run.checkpoint()).map_err(TrainError::io(run.checkpoint()))?;
         let t = Trainer::from_checkpoint(config, &bytes)?;
         // A kill after the checkpoint but before the export or the curves leaves those
@@ -104,7 +108,10 @@ pub fn run(
         if !resume && run.checkpoint().exists() {
             return Err(TrainError::RunExists(out.to_path_buf()));
         }
-        Trainer::new(config)?
+        // Before anything is written: a refused warm start leaves no run directory.
+        let t = Trainer::new(config)?;
+        prepare()?;
+        t
     };
     write_atomic(&run.config(), t.config.to_toml().as_bytes())
         .map_err(TrainError::io(run.config()))?;

@@ -489,9 +489,10 @@ mod x86 {
     /// `PREFETCH`, each step over the inner dimension also asks for the matching 128
     /// bytes of the panel two after these into L2: the many-row path walks the panels in
     /// order, and the weights and key/value cache of a batch-64 step live in L3, so the
-    /// first tile of a panel would otherwise wait on them (14 % of a paper-size batch-64
-    /// step, `examples/profile_step.rs`; one panel ahead gained 11 %, four 9 %). L2, not
-    /// L1: the panel in use and its 12 rows of x fill L1.
+    /// first tile of a panel would otherwise wait on them (`examples/profile_step.rs`,
+    /// paper size, batch 64: one panel ahead took 12 % off the step against none, two
+    /// ahead 3 % more, four and eight less). L2, not L1: the panel in use and its 12 rows
+    /// of x fill L1 (into L1, in-cache products lost 10 %).
     #[inline(always)]
     unsafe fn tile512<const R: usize, const P: usize, const KIND: u8, const PREFETCH: bool>(
         j: &Job,

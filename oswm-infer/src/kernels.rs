@@ -212,29 +212,26 @@ const SOFTMAX_LANES: usize = 16;
 /// Softmax of `scale * row` in place, in three passes over the row (the largest scaled
 /// value; the exponentials and their sum; the division): the portable path, and the
 /// oracle of the intrinsic ones in [`x86`] (a batched query step spends a fifth of its
-/// time in the softmax, on rows of every context key). The maximum compares with `>` (not `f32::max`, whose NaN rule does not vectorise
-/// cleanly); a NaN score then makes the row NaN, which the callers' finiteness checks
-/// report, as before.
+/// time in the softmax, on rows of every context key). The maximum compares with `>`
+/// (not `f32::max`, whose NaN rule does not vectorise cleanly); a NaN score then makes
+/// the row NaN, which the callers' finiteness checks report, as before.
 #[inline(always)]
 fn softmax_row(row: &mut [f32], scale: f32) {
     const L: usize = SOFTMAX_LANES;
+    let greater = |m: f32, s: f32| if s > m { s } else { m };
     let mut top = [f32::NEG_INFINITY; L];
     let mut it = row.chunks_exact(L);
     for c in &mut it {
         for k in 0..L {
-            let s = c[k] * scale;
-            top[k] = if s > top[k] { s } else { top[k] };
+            top[k] = greater(top[k], c[k] * scale);
         }
     }
-    let mut m = it.remainder().iter().fold(f32::NEG_INFINITY, |m, x| {
-        let s = x * scale;
-        if s > m {
-            s
-        } else {
-            m
-        }
-    });
-    m = top.iter().fold(m, |m, &t| if t > m { t } else { m });
+    let m = it
+        .remainder()
+        .iter()
+        .map(|x| x * scale)
+        .fold(f32::NEG_INFINITY, greater);
+    let m = top.into_iter().fold(m, greater);
     let mut acc = [0.0f32; L];
     let mut it = row.chunks_exact_mut(L);
     for c in &mut it {

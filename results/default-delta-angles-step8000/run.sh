@@ -9,10 +9,4 @@
 # `cargo build --release`:
 #   bash results/default-delta-angles-step8000/run.sh
 set -euo pipefail
-d=results/default-delta-angles-step8000
-./target/release/oswm experiment finetune --model "$d/model.safetensors" --sizes 1000 \
-  --ensemble 0 --finetune-steps 1 --out "$d"
-for s in 0 1 2; do
-  ./target/release/oswm solve CartPole-v0 --model "$d/model.safetensors" --seed "$s"
-done > "$d/solve_cartpole.txt.tmp"
-mv "$d/solve_cartpole.txt.tmp" "$d/solve_cartpole.txt"
+bash results/measure-checkpoint.sh results/default-delta-angles-step8000

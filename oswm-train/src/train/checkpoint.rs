@@ -56,10 +56,7 @@ impl Trainer {
     /// Restores a run from checkpoint bytes; the configuration must equal `config`.
     pub fn from_checkpoint(config: TrainConfig, bytes: &[u8]) -> Result<Self, TrainError> {
         let bad = |m: &str| TrainError::Checkpoint(m.to_string());
-        let (_, md) =
-            safetensors::SafeTensors::read_metadata(bytes).map_err(|e| bad(&e.to_string()))?;
-        let meta = md.metadata().clone().ok_or_else(|| bad("no metadata"))?;
-        let stored = TrainConfig::from_toml(meta.get("config").ok_or_else(|| bad("no config"))?)?;
+        let (stored, meta) = stored_config(bytes)?;
         let step: u64 = meta
             .get("step")
             .and_then(|s| s.parse().ok())
@@ -69,16 +66,7 @@ impl Trainer {
         }
         let mut t = Trainer::initialised(config)?;
         let st = safetensors::SafeTensors::deserialize(bytes).map_err(|e| bad(&e.to_string()))?;
-        let read = |name: &str, n: usize| -> Result<Vec<f32>, TrainError> {
-            let v = st.tensor(name).map_err(|_| bad(name))?;
-            if v.shape() != [n] || v.dtype() != safetensors::Dtype::F32 {
-                return Err(bad(name));
-            }
-            Ok(v.data()
-                .chunks_exact(4)
-                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-                .collect())
-        };
+        let read = |name: &str, n: usize| f32_tensor(&st, name, n);
         t.params = read("params", t.net.n_params)?;
         t.adam.m = read("adam_m", t.net.n_params)?;
         t.adam.v = read("adam_v", t.net.n_params)?;
@@ -134,34 +122,43 @@ impl Trainer {
     }
 }
 
-/// The parameters of the checkpoint `bytes` of another run, to start a run of `config`
-/// from (`init_from`): that run's model, with its prior's feature sizes, must be this one's.
-pub(super) fn warm_start_params(
-    config: &TrainConfig,
+/// The configuration a checkpoint was written with, and its metadata.
+fn stored_config(
     bytes: &[u8],
-) -> Result<Vec<f32>, TrainError> {
+) -> Result<(TrainConfig, std::collections::HashMap<String, String>), TrainError> {
     let bad = |m: &str| TrainError::Checkpoint(m.to_string());
     let (_, md) =
         safetensors::SafeTensors::read_metadata(bytes).map_err(|e| bad(&e.to_string()))?;
     let meta = md.metadata().clone().ok_or_else(|| bad("no metadata"))?;
     let stored = TrainConfig::from_toml(meta.get("config").ok_or_else(|| bad("no config"))?)?;
-    let mine = config.model.to_config(&config.prior)?;
-    if stored.model.to_config(&stored.prior)? != mine {
+    Ok((stored, meta))
+}
+
+/// The f32 tensor `name` of `n` values.
+fn f32_tensor(st: &safetensors::SafeTensors, name: &str, n: usize) -> Result<Vec<f32>, TrainError> {
+    let bad = || TrainError::Checkpoint(name.to_string());
+    let v = st.tensor(name).map_err(|_| bad())?;
+    if v.shape() != [n] || v.dtype() != safetensors::Dtype::F32 {
+        return Err(bad());
+    }
+    Ok(v.data()
+        .chunks_exact(4)
+        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+        .collect())
+}
+
+/// The parameters of the checkpoint `bytes` of another run, to start `t` from
+/// (`init_from`): that run's model, with its prior's feature sizes, must be `t`'s.
+pub(super) fn warm_start_params(t: &Trainer, bytes: &[u8]) -> Result<Vec<f32>, TrainError> {
+    let bad = |m: &str| TrainError::Checkpoint(m.to_string());
+    let (stored, _) = stored_config(bytes)?;
+    if stored.model.to_config(&stored.prior)? != t.net.config {
         return Err(bad(
             "init_from: its model (or its prior's feature sizes) differs from this run's",
         ));
     }
     let st = safetensors::SafeTensors::deserialize(bytes).map_err(|e| bad(&e.to_string()))?;
-    let n = Network::new(mine).n_params;
-    let v = st.tensor("params").map_err(|_| bad("params"))?;
-    if v.shape() != [n] || v.dtype() != safetensors::Dtype::F32 {
-        return Err(bad("params"));
-    }
-    let params: Vec<f32> = v
-        .data()
-        .chunks_exact(4)
-        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-        .collect();
+    let params = f32_tensor(&st, "params", t.net.n_params)?;
     if params.iter().any(|p| !p.is_finite()) {
         return Err(bad("params (not finite)"));
     }

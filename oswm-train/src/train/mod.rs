@@ -173,7 +173,7 @@ impl Trainer {
                 path: path.clone().into(),
                 source,
             })?;
-            t.params = checkpoint::warm_start_params(&t.config, &bytes).map_err(|e| match e {
+            t.params = checkpoint::warm_start_params(&t, &bytes).map_err(|e| match e {
                 TrainError::Checkpoint(m) => TrainError::Checkpoint(format!("{path}: {m}")),
                 other => other,
             })?;

@@ -309,6 +309,31 @@ fn context_size_writes_a_table_and_a_plot_per_environment() {
         // No ensemble fitted, so no fitting time (not NaN).
         assert_eq!(cells[cells.len() - 2], "-", "{row}");
     }
+    // Per term (SimpleEnv's one state dim, then the reward): their mean is the main
+    // table's OSWM cell; no ensemble row without an ensemble.
+    let main_row = md
+        .lines()
+        .find(|l| l.starts_with("| SimpleEnv | 80 |"))
+        .unwrap();
+    let oswm_cell: f64 = main_row.split('|').nth(3).unwrap().trim().parse().unwrap();
+    let terms_row = md
+        .lines()
+        .find(|l| l.starts_with("| SimpleEnv | 80 | OSWM |"))
+        .unwrap_or_else(|| panic!("no per-term row: {md}"));
+    let terms: Vec<f64> = terms_row
+        .split('|')
+        .nth(4)
+        .unwrap()
+        .split('/')
+        .map(|v| v.trim().parse().unwrap())
+        .collect();
+    assert_eq!(terms.len(), 2, "{terms_row}");
+    let mean = terms.iter().sum::<f64>() / 2.0;
+    assert!(
+        (mean - oswm_cell).abs() <= 2e-3 * oswm_cell,
+        "{terms_row} vs {main_row}"
+    );
+    assert!(!md.contains("| SimpleEnv | 80 | MLP ensemble"), "{md}");
     assert!(md.contains("oswm experiment context-size --envs SimpleEnv --sizes 20,80"));
     assert!(dir.join("context_size_SimpleEnv.png").exists());
     let o = oswm(&[

@@ -269,7 +269,11 @@ fn dt_max_lets_an_angle_move_up_to_max_velocity_times_it_a_step() {
 
 #[test]
 fn prior_options_beyond_the_paper_are_range_checked_and_round_trip() {
-    let cfg = PriorConfig::from_toml("[momentum]\np_angle_both = 0.5\ndt_max = 0.05").unwrap();
+    let cfg = PriorConfig::from_toml(
+        "p_cost_reward = 0.5\n[momentum]\np_angle_both = 0.5\ndt_max = 0.05",
+    )
+    .unwrap();
+    assert_eq!(cfg.p_cost_reward, 0.5);
     assert_eq!(cfg.momentum.p_angle_both, 0.5);
     assert_eq!(cfg.momentum.dt_max, Some(0.05));
     let text = toml::to_string(&cfg).unwrap();
@@ -277,10 +281,13 @@ fn prior_options_beyond_the_paper_are_range_checked_and_round_trip() {
     // The paper's prior serialises as before: neither key appears.
     let paper = toml::to_string(&PriorConfig::default()).unwrap();
     assert!(
-        !paper.contains("p_angle_both") && !paper.contains("dt_max"),
+        !paper.contains("p_angle_both")
+            && !paper.contains("dt_max")
+            && !paper.contains("p_cost_reward"),
         "{paper}"
     );
     for bad in [
+        "p_cost_reward = -0.1",
         "[momentum]\np_angle_both = 1.5",
         "[momentum]\np_angle_both = nan",
         "[momentum]\ndt_max = 0.001",
@@ -289,4 +296,35 @@ fn prior_options_beyond_the_paper_are_range_checked_and_round_trip() {
     ] {
         assert!(PriorConfig::from_toml(bad).is_err(), "{bad}");
     }
+}
+
+/// Cost rewards (`p_cost_reward`) are never positive and vary with the state and action;
+/// the paper's reward networks take either sign, so a prior that ignored the key fails.
+#[test]
+fn cost_rewards_are_never_positive_and_vary() {
+    let f = 14;
+    let rewards = |p_cost: f64, i: u64| -> Vec<f32> {
+        let cfg = PriorConfig {
+            p_constant_reward: 0.0,
+            p_cost_reward: p_cost,
+            seq_len: 200,
+            ..PriorConfig::default()
+        };
+        let d = sample_dataset(&cfg, &mut Rng::new(i, &[0xC057]));
+        d.y.chunks_exact(f).map(|row| row[f - 1]).collect()
+    };
+    let mut positive_net_rewards = 0;
+    for i in 0..50 {
+        let r = rewards(1.0, i);
+        assert!(r.iter().all(|v| v.is_finite() && *v <= 0.0), "dataset {i}");
+        let (lo, hi) = r
+            .iter()
+            .fold((f32::MAX, f32::MIN), |(a, b), v| (a.min(*v), b.max(*v)));
+        assert!(
+            hi - lo > 1e-3 * lo.abs().max(1e-3),
+            "dataset {i}: {lo}..{hi}"
+        );
+        positive_net_rewards += rewards(0.0, i).iter().any(|v| *v > 0.0) as usize;
+    }
+    assert!(positive_net_rewards > 10, "{positive_net_rewards} of 50");
 }

@@ -294,6 +294,21 @@ fn a_warm_start_begins_from_the_other_runs_parameters_under_its_own_prior() {
     assert_eq!(start.params, first.params);
     assert_eq!(start.step, 0);
     assert!(start.adam.m.iter().all(|m| *m == 0.0));
+    // The run's exported model file (f32) starts it from the same parameters.
+    let mut from_model = warm.clone();
+    let model_file = dir.join("a/model.safetensors");
+    from_model.init_from = Some(model_file.to_str().unwrap().into());
+    let start_model = oswm_train::train::Trainer::new(from_model.clone()).unwrap();
+    assert_eq!(start_model.params, first.params);
+    from_model.model.nhid += 8;
+    let e = oswm_train::train::Trainer::new(from_model)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(
+        e.contains("model.safetensors") && e.contains("model"),
+        "{e}"
+    );
     // A run of it trains from there and resumes like any other.
     let mut two = warm.clone();
     two.steps = 4;

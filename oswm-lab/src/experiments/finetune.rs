@@ -8,8 +8,8 @@
 //! would show.
 
 use super::proxy_loss::{
-    ensemble_predictor, least_squares, least_squares_predictor, next_state_stats, one_step_mse,
-    oswm_predictor,
+    ensemble_predictor, least_squares, least_squares_predictor, next_state_stats,
+    one_step_mse_per_term, oswm_predictor,
 };
 use crate::baselines::Ensemble;
 use crate::model_file::ModelFile;
@@ -45,7 +45,13 @@ fn fmt(v: f64) -> String {
     }
 }
 
+/// The mean of per-term errors: the one-step error of the main table.
+fn mean(terms: &[f64]) -> f64 {
+    terms.iter().sum::<f64>() / terms.len().max(1) as f64
+}
+
 /// The CPU's model name (Linux) and the engine's kernel path, for the timing columns.
+
 fn cpu_name() -> String {
     format!(
         "{} ({:?} kernels)",
@@ -108,6 +114,12 @@ pub fn run(file: &ModelFile, opts: &FinetuneExperiment, out: &Path) -> Result<St
         opts.seed,
         cpu_name()
     );
+    // Rows of the per-term table: one a model, environment and context size.
+    let mut per_term = String::from(
+        "\nThe same errors per term: each next-state dimension in the environment's order \
+         (s'1, s'2, ..), then the reward (r), so the columns differ between environments.\n\n\
+         | env | context | model | s'1 / s'2 / .. / r |\n|---|---|---|---|\n",
+    );
     let rf = file.model.config.reward_feature();
     for name in &opts.envs {
         let mut env = crate::protocol::make(name)?;
@@ -128,25 +140,28 @@ pub fn run(file: &ModelFile, opts: &FinetuneExperiment, out: &Path) -> Result<St
             let mut rng = Rng::new(opts.seed, &[0xC0_47E7, n as u64]);
             let tr = random_transitions(env.as_mut(), n, &mut rng)?;
             let ys = next_state_stats(&file.model.config, &tr);
-            let mse_of = |m: &Model| -> Result<f64> {
+            let terms_of = |m: &Model| -> Result<Vec<f64>> {
                 let ctx = Context::encode(m, &tr)?;
                 let mut p = oswm_predictor(m, &ctx);
-                one_step_mse(&ys, rf, &tests, &mut *p)
+                one_step_mse_per_term(&ys, rf, &tests, &mut *p)
             };
-            let plain = mse_of(&file.model)?;
+            let plain_terms = terms_of(&file.model)?;
+            let plain = mean(&plain_terms);
             let label = format!("{name} n={n}: ");
             let (tuned_mse, report) = match &opts.finetune {
                 Some(f) => {
                     let (bytes, report) = file.finetuned_bytes(&tr, f, &label)?;
                     let tuned = Model::from_safetensors(&bytes)?;
-                    (mse_of(&tuned)?, Some(report))
+                    (mean(&terms_of(&tuned)?), Some(report))
                 }
                 None => (f64::NAN, None),
             };
             let w = least_squares(&tr);
             let mut p = least_squares_predictor(&w);
-            let ls = one_step_mse(&ys, rf, &tests, &mut *p)?;
+            let ls_terms = one_step_mse_per_term(&ys, rf, &tests, &mut *p)?;
+            let ls = mean(&ls_terms);
             let (mut mlp, mut fit_s) = ([f64::NAN; 2], f64::NAN);
+            let mut mlp_delta_terms = vec![f64::NAN; plain_terms.len()];
             if opts.ensemble > 0 {
                 let t0 = Instant::now();
                 for (k, target) in [Target::NextState, Target::Delta].into_iter().enumerate() {
@@ -155,7 +170,11 @@ pub fn run(file: &ModelFile, opts: &FinetuneExperiment, out: &Path) -> Result<St
                         fit_s = t0.elapsed().as_secs_f64();
                     }
                     let mut p = ensemble_predictor(&e);
-                    mlp[k] = one_step_mse(&ys, rf, &tests, &mut *p)?;
+                    let terms = one_step_mse_per_term(&ys, rf, &tests, &mut *p)?;
+                    mlp[k] = mean(&terms);
+                    if target == Target::Delta {
+                        mlp_delta_terms = terms;
+                    }
                 }
             }
             for (curve, v) in curves
@@ -201,11 +220,27 @@ pub fn run(file: &ModelFile, opts: &FinetuneExperiment, out: &Path) -> Result<St
             );
             crate::errln!("{row}");
             let _ = writeln!(table, "{row}");
+            for (model, terms) in [
+                ("OSWM", &plain_terms),
+                ("least squares", &ls_terms),
+                ("MLP ensemble (delta)", &mlp_delta_terms),
+            ] {
+                if terms.iter().all(|v| v.is_nan()) {
+                    continue; // no ensemble fitted (`--ensemble 0`)
+                }
+                let cells: Vec<String> = terms.iter().map(|v| fmt(*v)).collect();
+                let _ = writeln!(
+                    per_term,
+                    "| {name} | {n} | {model} | {} |",
+                    cells.join(" / ")
+                );
+            }
         }
         let png = out.join(format!("{prefix}_{name}.png"));
         curves_png(name, &curves, &png)?;
         let _ = writeln!(table, "\n![{name}]({prefix}_{name}.png)\n");
     }
+    table.push_str(&per_term);
     let _ = writeln!(
         table,
         "\nCommand: `oswm experiment {} --envs {} --sizes {} --seed {}`.",

@@ -56,21 +56,25 @@ pub fn test_set(
 
 /// Squared error of one prediction in the context's normalised target space, summed over
 /// the next-state dims and the reward; returns the sum and the number of terms.
-fn normalised_se(
+/// Adds each term's squared normalised error (the next-state dims, then the reward) of one
+/// prediction into `sums` (`[state dims + 1]`).
+fn add_normalised_se(
     ys: &FeatureStats,
     reward_feature: usize,
-    pred: &[f32],
-    pred_r: f32,
-    ns: &[f32],
-    r: f32,
-) -> (f64, usize) {
-    let mut se = 0.0;
-    for (j, (p, t)) in pred.iter().zip(ns).enumerate() {
-        se += (ys.normalise(j, *p) as f64 - ys.normalise(j, *t) as f64).powi(2);
+    pred: (&[f32], f32),
+    truth: (&[f32], f32),
+    sums: &mut [f64],
+) {
+    let terms = pred
+        .0
+        .iter()
+        .zip(truth.0)
+        .enumerate()
+        .map(|(j, (p, t))| (j, *p, *t));
+    let reward = std::iter::once((reward_feature, pred.1, truth.1));
+    for (sum, (j, p, t)) in sums.iter_mut().zip(terms.chain(reward)) {
+        *sum += (ys.normalise(j, p) as f64 - ys.normalise(j, t) as f64).powi(2);
     }
-    se += (ys.normalise(reward_feature, pred_r) as f64 - ys.normalise(reward_feature, r) as f64)
-        .powi(2);
-    (se, pred.len() + 1)
 }
 
 /// Least squares `[s', r] ~ W [s, a, 1]` on the context (a tiny ridge keeps constant
@@ -164,23 +168,38 @@ pub fn next_state_stats(c: &ModelConfig, tr: &Transitions) -> FeatureStats {
 pub type Predictor<'a> = dyn FnMut(&[f32], &[f32]) -> Result<(Vec<f32>, f32)> + 'a;
 
 /// Mean squared one-step error of `predict` over the test sets, per term (each next-state
-/// dim and the reward), in the normalised space of `ys`.
+/// dim and the reward), in the normalised space of `ys`: the mean of
+/// [`one_step_mse_per_term`].
 pub fn one_step_mse(
     ys: &FeatureStats,
     reward_feature: usize,
     tests: &[Transitions],
     predict: &mut Predictor<'_>,
 ) -> Result<f64> {
-    let (mut total, mut n) = (0.0, 0usize);
+    let terms = one_step_mse_per_term(ys, reward_feature, tests, predict)?;
+    Ok(terms.iter().sum::<f64>() / terms.len().max(1) as f64)
+}
+
+/// Mean squared one-step error of `predict` over the test sets for each term apart: the
+/// next-state dims in order, then the reward (`[state dims + 1]`), in the normalised space
+/// of `ys`. Says where a model's error is (a velocity, the reward) where the mean cannot.
+pub fn one_step_mse_per_term(
+    ys: &FeatureStats,
+    reward_feature: usize,
+    tests: &[Transitions],
+    predict: &mut Predictor<'_>,
+) -> Result<Vec<f64>> {
+    let terms = tests.first().map_or(0, |t| t.state_dims() + 1);
+    let (mut sums, mut n) = (vec![0.0; terms], 0usize);
     for t in tests {
         for i in 0..t.len() {
             let (ns, r) = predict(t.state(i), t.action(i))?;
-            let (se, k) = normalised_se(ys, reward_feature, &ns, r, t.next_state(i), t.reward(i));
-            total += se;
-            n += k;
+            let truth = (t.next_state(i), t.reward(i));
+            add_normalised_se(ys, reward_feature, (&ns, r), truth, &mut sums);
+            n += 1;
         }
     }
-    Ok(total / n.max(1) as f64)
+    Ok(sums.into_iter().map(|s| s / n.max(1) as f64).collect())
 }
 
 /// OSWM with `ctx` as a [`Predictor`].

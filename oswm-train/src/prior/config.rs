@@ -22,6 +22,12 @@ pub struct PriorConfig {
     pub state_dims_max: usize,
     /// Probability that the reward is the constant 1.
     pub p_constant_reward: f64,
+    /// Probability that a reward that is not constant is a control cost (a weighted
+    /// squared error or distance of some state dims from a goal, plus squared actions:
+    /// `prior::cost`) instead of a random network (not in the paper's prior: 0 keeps it,
+    /// and its random streams, exact).
+    #[serde(skip_serializing_if = "is_zero")]
+    pub p_cost_reward: f64,
     /// Probability of a discrete action space.
     pub p_discrete: f64,
     /// Numbers of discrete actions to draw from.
@@ -119,6 +125,7 @@ impl Default for PriorConfig {
             state_dims_min: 3,
             state_dims_max: 11,
             p_constant_reward: 0.5,
+            p_cost_reward: 0.0,
             p_discrete: 0.5,
             discrete_actions: vec![2, 3, 4],
             discrete_value_bound: 3.0,
@@ -175,7 +182,7 @@ impl PriorConfig {
         {
             return bad("continuous_action_dims must lie in 1..=max_action_dims");
         }
-        for p in [self.p_constant_reward, self.p_discrete] {
+        for p in [self.p_constant_reward, self.p_cost_reward, self.p_discrete] {
             if !(0.0..=1.0).contains(&p) {
                 return bad("probabilities must lie in [0, 1]");
             }

@@ -5,11 +5,13 @@
 //! the same bit for bit whatever the thread count.
 
 pub mod config;
+pub mod cost;
 pub mod momentum;
 pub mod nn;
 
 pub use config::{MomentumConfig, PriorConfig};
 
+use cost::CostReward;
 use momentum::Pair;
 use nn::SmallNet;
 use oswm_infer::{FeatureStats, Target};
@@ -35,6 +37,17 @@ impl PriorActions {
     }
 }
 
+/// How a random environment rewards a transition.
+#[derive(Debug, Clone)]
+enum Reward {
+    /// The constant 1.
+    Constant,
+    /// A small random network of `[s, s', a]` (the paper's).
+    Net(SmallNet),
+    /// A control cost (`p_cost_reward`, not in the paper's prior).
+    Cost(CostReward),
+}
+
 /// One random environment of the prior.
 #[derive(Debug, Clone)]
 pub struct PriorEnv {
@@ -46,7 +59,7 @@ pub struct PriorEnv {
     /// State dims the pairs occupy.
     pub momentum_dims: usize,
     nets: Vec<SmallNet>,
-    reward_net: Option<SmallNet>,
+    reward: Reward,
     /// The action space.
     pub actions: PriorActions,
     init_offset: f32,
@@ -95,23 +108,53 @@ impl PriorEnv {
         let nets = (momentum_dims..ds)
             .map(|_| SmallNet::random(rng, ds + da, cfg.nn_width))
             .collect();
-        let reward_net = (!rng.chance(cfg.p_constant_reward))
-            .then(|| SmallNet::random(rng, 2 * ds + da, cfg.nn_width));
+        // `p_cost_reward` draws from `rng` only when set: without it every dataset is the
+        // paper prior's, bit for bit. A cost's goal is drawn below, once the dynamics are
+        // whole.
+        let constant = rng.chance(cfg.p_constant_reward);
+        let cost = !constant && cfg.p_cost_reward > 0.0 && rng.chance(cfg.p_cost_reward);
+        let reward = if constant || cost {
+            Reward::Constant
+        } else {
+            Reward::Net(SmallNet::random(rng, 2 * ds + da, cfg.nn_width))
+        };
         let init_offset = (cfg.init_offset * (rng.uniform() - 0.5)) as f32;
         let init_scales = (momentum_dims..ds)
             .map(|_| (cfg.init_scale * rng.uniform()) as f32)
             .collect();
-        PriorEnv {
+        let mut env = PriorEnv {
             state_dims: ds,
             pairs,
             momentum_dims,
             nets,
-            reward_net,
+            reward,
             actions,
             init_offset,
             init_scales,
             nn_width: cfg.nn_width,
+        };
+        if cost {
+            let goal = env.clone().state_after_one_random_step(rng);
+            env.reward = Reward::Cost(CostReward::random(rng, &goal, da));
         }
+        env
+    }
+
+    /// A state the environment reaches: one uniformly random action after a reset (the
+    /// goal of a cost reward; the NN dims' resets lie outside the range their dynamics
+    /// visit, one step brings them into it).
+    fn state_after_one_random_step(mut self, rng: &mut Rng) -> Vec<f32> {
+        let ds = self.state_dims;
+        let (mut s, mut next) = (vec![0.0; ds], vec![0.0; ds]);
+        self.reset(rng, &mut s);
+        let force = match &self.actions {
+            PriorActions::Discrete { values } => vec![values[rng.below(values.len())]],
+            PriorActions::Continuous { dims, bound } => {
+                (0..*dims).map(|_| rng.range_f32(-bound, *bound)).collect()
+            }
+        };
+        self.step(&s, &force, &mut next, &mut Vec::new());
+        next
     }
 
     /// Resets every dimension; writes the observed state into `s`.
@@ -150,13 +193,14 @@ impl PriorEnv {
             pair.observe_into(&mut next[at..]);
             at += pair.dims();
         }
-        match &self.reward_net {
-            None => 1.0,
-            Some(net) => {
+        match &self.reward {
+            Reward::Constant => 1.0,
+            Reward::Net(net) => {
                 input[ds..2 * ds].copy_from_slice(&next[..ds]);
                 input[2 * ds..].copy_from_slice(a);
                 net.eval(input, net_scratch)
             }
+            Reward::Cost(cost) => cost.reward(s, &next[..ds], a),
         }
     }
 }

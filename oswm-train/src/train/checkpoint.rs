@@ -147,18 +147,28 @@ fn f32_tensor(st: &safetensors::SafeTensors, name: &str, n: usize) -> Result<Vec
         .collect())
 }
 
-/// The parameters of the checkpoint `bytes` of another run, to start `t` from
-/// (`init_from`): that run's model, with its prior's feature sizes, must be `t`'s.
+/// The parameters to start `t` from (`init_from`): `bytes` is another run's checkpoint or
+/// a model file in the engine's format with f32 weights (an export such as
+/// `models/default/model.safetensors`, whose run kept no checkpoint at that step). Its
+/// model, with its prior's feature sizes, must be `t`'s.
 pub(super) fn warm_start_params(t: &Trainer, bytes: &[u8]) -> Result<Vec<f32>, TrainError> {
     let bad = |m: &str| TrainError::Checkpoint(m.to_string());
-    let (stored, _) = stored_config(bytes)?;
-    if stored.model.to_config(&stored.prior)? != t.net.config {
-        return Err(bad(
-            "init_from: its model (or its prior's feature sizes) differs from this run's",
-        ));
-    }
+    let differs =
+        || bad("init_from: its model (or its prior's feature sizes) differs from this run's");
     let st = safetensors::SafeTensors::deserialize(bytes).map_err(|e| bad(&e.to_string()))?;
-    let params = f32_tensor(&st, "params", t.net.n_params)?;
+    let params = if st.names().contains(&"params") {
+        let (stored, _) = stored_config(bytes)?;
+        if stored.model.to_config(&stored.prior)? != t.net.config {
+            return Err(differs());
+        }
+        f32_tensor(&st, "params", t.net.n_params)?
+    } else {
+        let (net, params) = crate::export::from_safetensors(bytes)?;
+        if net.config != t.net.config {
+            return Err(differs());
+        }
+        params
+    };
     if params.iter().any(|p| !p.is_finite()) {
         return Err(bad("params (not finite)"));
     }

@@ -171,8 +171,8 @@ pub struct TrainConfig {
     #[serde(default, skip_serializing_if = "Precision::is_auto")]
     pub matmul: Precision,
     /// A checkpoint of another run (its `checkpoint.safetensors`, a path relative to the
-    /// working directory) whose parameters start this run instead of a random
-    /// initialisation: a warm start, so that a model trained long on one prior can go on
+    /// working directory), or a model file with f32 weights (an export), whose parameters
+    /// start this run instead of a random initialisation: a warm start, so that a model trained long on one prior can go on
     /// learning under a changed one. Its model and feature sizes must be this run's; the
     /// optimiser state starts fresh (Adam's moments at zero, this run's own schedule and
     /// warm-up). Read once, when the run starts; resuming reads only this run's checkpoint.

@@ -45,7 +45,7 @@ pub(super) fn round_up(v: usize, to: usize) -> usize {
 /// The left operand, packed: `[mp, kp]` bf16, row-major.
 #[derive(Debug, Clone, Default)]
 pub struct PackedA {
-    data: Vec<u16>,
+    data: Lines,
     mp: usize,
     kp: usize,
 }
@@ -53,17 +53,45 @@ pub struct PackedA {
 /// The right operand, packed: `[np / PANEL][kp / 2][PANEL][2]` bf16.
 #[derive(Debug, Clone, Default)]
 pub struct PackedB {
-    data: Vec<u16>,
+    data: Lines,
     np: usize,
     kp: usize,
 }
 
-/// `buf` holding at least `len` values, the new ones zero; `fresh` zeroes all of it.
-fn reserve(buf: &mut Vec<u16>, len: usize, fresh: bool) {
-    if fresh {
-        buf.clear();
+/// A bf16 buffer whose first value starts a 64-byte cache line. A tile row is 64 bytes
+/// (32 bf16 or 16 f32); starting off a line, each row load or store touches two lines
+/// instead of one. (The allocator promises 16 bytes; measured on the AMX Xeon, a 1001 x
+/// 768 x 256 product ran 12-38 % slower with C 16 bytes off a line than on one.)
+#[derive(Debug, Clone, Default)]
+struct Lines {
+    raw: Vec<u16>,
+    /// Values of `raw` before the first line start.
+    start: usize,
+    len: usize,
+}
+
+impl Lines {
+    /// Holds `len` values: new ones zero, or all of them if `fresh`. Values kept from
+    /// before may move when the buffer grows; the packers write every value they use.
+    fn reserve(&mut self, len: usize, fresh: bool) {
+        if fresh {
+            self.raw.clear();
+        }
+        let room = len + 31;
+        self.raw.resize(self.raw.len().max(room), 0);
+        // At most 31 two-byte values to the next 64-byte line (`align_offset` may answer
+        // "unknown" only in const evaluation).
+        self.start = self.raw.as_ptr().align_offset(64).min(31);
+        self.len = len;
     }
-    buf.resize(buf.len().max(len), 0);
+
+    fn values(&self) -> &[u16] {
+        &self.raw[self.start..self.start + self.len]
+    }
+
+    fn values_mut(&mut self) -> &mut [u16] {
+        &mut self.raw[self.start..self.start + self.len]
+    }
 }
 
 impl PackedA {
@@ -74,18 +102,18 @@ impl PackedA {
         self.kp = round_up(k, K_STEP);
         let (mp, kp) = (self.mp, self.kp);
         let vector = vector && vector_packers_available();
-        reserve(&mut self.data, mp * kp, !vector);
+        self.data.reserve(mp * kp, !vector);
         #[cfg(target_arch = "x86_64")]
         if vector {
             // SAFETY: the features were detected; the buffer holds the padded shape, and
             // the view was bounds-checked by the caller.
-            let rows = unsafe { avx512::pack_a(&mut self.data, a, m, k, kp) };
+            let rows = unsafe { avx512::pack_a(self.data.values_mut(), a, m, k, kp) };
             // The packer writes whole groups of 16 rows, pads included; the rows past
             // them may hold an earlier product's values.
-            self.data[rows * kp..mp * kp].fill(0);
+            self.data.values_mut()[rows * kp..mp * kp].fill(0);
             return;
         }
-        pack_a(&mut self.data, a, m, k, kp);
+        pack_a(self.data.values_mut(), a, m, k, kp);
     }
 
     /// Rows padded to a multiple of [`BLOCK`].
@@ -100,7 +128,7 @@ impl PackedA {
 
     /// Rows `i0..i0 + BLOCK`.
     pub fn block(&self, i0: usize) -> &[u16] {
-        &self.data[i0 * self.kp..(i0 + BLOCK) * self.kp]
+        &self.data.values()[i0 * self.kp..(i0 + BLOCK) * self.kp]
     }
 }
 
@@ -111,15 +139,15 @@ impl PackedB {
         self.kp = round_up(k, K_STEP);
         let (np, kp) = (self.np, self.kp);
         let vector = vector && vector_packers_available();
-        reserve(&mut self.data, np * kp, !vector);
+        self.data.reserve(np * kp, !vector);
         #[cfg(target_arch = "x86_64")]
         if vector {
             // SAFETY: as in `PackedA::pack`.
-            let panels = unsafe { avx512::pack_b(&mut self.data, b, n, k, kp) };
-            self.data[panels * kp * PANEL..np * kp].fill(0);
+            let panels = unsafe { avx512::pack_b(self.data.values_mut(), b, n, k, kp) };
+            self.data.values_mut()[panels * kp * PANEL..np * kp].fill(0);
             return;
         }
-        pack_b(&mut self.data, b, n, k, kp);
+        pack_b(self.data.values_mut(), b, n, k, kp);
     }
 
     /// Columns padded to a multiple of [`BLOCK`].
@@ -135,7 +163,7 @@ impl PackedB {
     /// The panel of columns `j0..j0 + PANEL`.
     pub fn panel(&self, j0: usize) -> &[u16] {
         let len = self.kp * PANEL;
-        &self.data[(j0 / PANEL) * len..(j0 / PANEL + 1) * len]
+        &self.data.values()[(j0 / PANEL) * len..(j0 / PANEL + 1) * len]
     }
 }
 
@@ -374,6 +402,44 @@ mod tests {
         assert_eq!(from_bf16(to_bf16(f32::INFINITY)), f32::INFINITY);
         assert_eq!(from_bf16(to_bf16(f32::MAX)), f32::INFINITY);
         assert_eq!(to_bf16(-1e-40), 0x8000);
+    }
+
+    /// Every packed block and panel starts a cache line, whatever the allocator returned
+    /// and however the buffer grew (packing larger and larger products into one buffer).
+    #[test]
+    fn packed_operands_start_on_cache_lines() {
+        let data = vec![0.5f32; 300 * 300];
+        let (mut pa, mut pb) = (PackedA::default(), PackedB::default());
+        for (size, vector) in [
+            (1, false),
+            (33, true),
+            (70, false),
+            (150, true),
+            (300, false),
+        ] {
+            let v = View {
+                data: &data,
+                ld: size,
+                t: false,
+            };
+            pa.pack(v, size, size, vector);
+            pb.pack(v, size, size, vector);
+            for i0 in (0..pa.rows()).step_by(BLOCK) {
+                assert_eq!(
+                    pa.block(i0).as_ptr() as usize % 64,
+                    0,
+                    "A {size}, rows {i0}"
+                );
+            }
+            for j0 in (0..pb.cols()).step_by(PANEL) {
+                assert_eq!(
+                    pb.panel(j0).as_ptr() as usize % 64,
+                    0,
+                    "B {size}, cols {j0}"
+                );
+            }
+            assert!(pa.block(0).iter().all(|v| from_bf16(*v) == 0.5 || *v == 0));
+        }
     }
 
     #[cfg(target_arch = "x86_64")]

@@ -7,8 +7,11 @@
 //!   packed as in `pack.rs`), on AMX tiles, on AVX512-BF16's `vdpbf16ps`, or in plain
 //!   Rust as their oracle.
 
+pub mod aligned;
 mod kernels;
 pub mod pack;
+
+pub use aligned::Aligned;
 
 use kernels::BlockOperands;
 use pack::{PackedA, PackedB, BLOCK, PANEL};

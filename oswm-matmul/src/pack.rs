@@ -7,7 +7,7 @@
 //!   two values of a k-pair side by side, so one 64-byte row of a tile (or one zmm) is a
 //!   k-pair of 16 columns; `np` is `n` rounded up to [`BLOCK`].
 
-use super::View;
+use super::{Aligned, View};
 
 /// Rows and columns of C one kernel call computes (2 x 2 AMX tiles of 16 x 16).
 pub const BLOCK: usize = 32;
@@ -45,7 +45,7 @@ pub(super) fn round_up(v: usize, to: usize) -> usize {
 /// The left operand, packed: `[mp, kp]` bf16, row-major.
 #[derive(Debug, Clone, Default)]
 pub struct PackedA {
-    data: Lines,
+    data: Aligned<u16>,
     mp: usize,
     kp: usize,
 }
@@ -53,45 +53,9 @@ pub struct PackedA {
 /// The right operand, packed: `[np / PANEL][kp / 2][PANEL][2]` bf16.
 #[derive(Debug, Clone, Default)]
 pub struct PackedB {
-    data: Lines,
+    data: Aligned<u16>,
     np: usize,
     kp: usize,
-}
-
-/// A bf16 buffer whose first value starts a 64-byte cache line. A tile row is 64 bytes
-/// (32 bf16 or 16 f32); starting off a line, each row load or store touches two lines
-/// instead of one. (The allocator promises 16 bytes; measured on the AMX Xeon, a 1001 x
-/// 768 x 256 product ran 12-38 % slower with C 16 bytes off a line than on one.)
-#[derive(Debug, Clone, Default)]
-struct Lines {
-    raw: Vec<u16>,
-    /// Values of `raw` before the first line start.
-    start: usize,
-    len: usize,
-}
-
-impl Lines {
-    /// Holds `len` values: new ones zero, or all of them if `fresh`. Values kept from
-    /// before may move when the buffer grows; the packers write every value they use.
-    fn reserve(&mut self, len: usize, fresh: bool) {
-        if fresh {
-            self.raw.clear();
-        }
-        let room = len + 31;
-        self.raw.resize(self.raw.len().max(room), 0);
-        // At most 31 two-byte values to the next 64-byte line (`align_offset` may answer
-        // "unknown" only in const evaluation).
-        self.start = self.raw.as_ptr().align_offset(64).min(31);
-        self.len = len;
-    }
-
-    fn values(&self) -> &[u16] {
-        &self.raw[self.start..self.start + self.len]
-    }
-
-    fn values_mut(&mut self) -> &mut [u16] {
-        &mut self.raw[self.start..self.start + self.len]
-    }
 }
 
 impl PackedA {
@@ -102,18 +66,23 @@ impl PackedA {
         self.kp = round_up(k, K_STEP);
         let (mp, kp) = (self.mp, self.kp);
         let vector = vector && vector_packers_available();
-        self.data.reserve(mp * kp, !vector);
+        // The vector packer writes every value; the scalar one only the real ones.
+        let dst = if vector {
+            self.data.sized(mp * kp)
+        } else {
+            self.data.zeroed(mp * kp)
+        };
         #[cfg(target_arch = "x86_64")]
         if vector {
             // SAFETY: the features were detected; the buffer holds the padded shape, and
             // the view was bounds-checked by the caller.
-            let rows = unsafe { avx512::pack_a(self.data.values_mut(), a, m, k, kp) };
+            let rows = unsafe { avx512::pack_a(dst, a, m, k, kp) };
             // The packer writes whole groups of 16 rows, pads included; the rows past
             // them may hold an earlier product's values.
-            self.data.values_mut()[rows * kp..mp * kp].fill(0);
+            dst[rows * kp..mp * kp].fill(0);
             return;
         }
-        pack_a(self.data.values_mut(), a, m, k, kp);
+        pack_a(dst, a, m, k, kp);
     }
 
     /// Rows padded to a multiple of [`BLOCK`].
@@ -128,7 +97,7 @@ impl PackedA {
 
     /// Rows `i0..i0 + BLOCK`.
     pub fn block(&self, i0: usize) -> &[u16] {
-        &self.data.values()[i0 * self.kp..(i0 + BLOCK) * self.kp]
+        &self.data[i0 * self.kp..(i0 + BLOCK) * self.kp]
     }
 }
 
@@ -139,15 +108,19 @@ impl PackedB {
         self.kp = round_up(k, K_STEP);
         let (np, kp) = (self.np, self.kp);
         let vector = vector && vector_packers_available();
-        self.data.reserve(np * kp, !vector);
+        let dst = if vector {
+            self.data.sized(np * kp)
+        } else {
+            self.data.zeroed(np * kp)
+        };
         #[cfg(target_arch = "x86_64")]
         if vector {
             // SAFETY: as in `PackedA::pack`.
-            let panels = unsafe { avx512::pack_b(self.data.values_mut(), b, n, k, kp) };
-            self.data.values_mut()[panels * kp * PANEL..np * kp].fill(0);
+            let panels = unsafe { avx512::pack_b(dst, b, n, k, kp) };
+            dst[panels * kp * PANEL..np * kp].fill(0);
             return;
         }
-        pack_b(self.data.values_mut(), b, n, k, kp);
+        pack_b(dst, b, n, k, kp);
     }
 
     /// Columns padded to a multiple of [`BLOCK`].
@@ -163,7 +136,7 @@ impl PackedB {
     /// The panel of columns `j0..j0 + PANEL`.
     pub fn panel(&self, j0: usize) -> &[u16] {
         let len = self.kp * PANEL;
-        &self.data.values()[(j0 / PANEL) * len..(j0 / PANEL + 1) * len]
+        &self.data[(j0 / PANEL) * len..(j0 / PANEL + 1) * len]
     }
 }
 

@@ -20,6 +20,9 @@ use oswm_infer::kernels::sigmoid;
 use oswm_matmul::{m, mt, Finish, MatmulPath, Rhs, View};
 use rayon::prelude::*;
 
+/// An activation or gradient buffer, starting on a cache line (see `oswm_matmul::aligned`).
+type Buf = oswm_matmul::Aligned<f32>;
+
 /// Query rows per attention tile by default: the tile's scores are `[QUERY_TILE, P]` f32
 /// (400 KB at P = 800).
 pub const QUERY_TILE: usize = 128;
@@ -93,34 +96,34 @@ pub struct Network {
 #[derive(Debug, Clone, Default)]
 struct BranchCache {
     /// `[rows, width]`: the input Linear's output (the residual of every hidden block).
-    r: Vec<f32>,
+    r: Buf,
     /// Per hidden block, `[rows, width]`: its Linear's output before the activation.
-    pre: Vec<Vec<f32>>,
+    pre: Vec<Buf>,
     /// The input of each hidden block and of the output Linear, `[rows, width]` each.
-    hs: Vec<Vec<f32>>,
+    hs: Vec<Buf>,
 }
 
 #[derive(Debug, Clone, Default)]
 struct LayerCache {
     /// `[t, e]`: the layer's input.
-    h_in: Vec<f32>,
+    h_in: Buf,
     /// `[t, 3e]`: Q | K | V, heads side by side.
-    qkv: Vec<f32>,
+    qkv: Buf,
     /// `[nhead, t]`: log-sum-exp of each query row's scaled scores.
-    lse: Vec<f32>,
+    lse: Buf,
     /// `[t, e]`: attention output, heads side by side.
-    attn: Vec<f32>,
+    attn: Buf,
     /// `[t, e]`: after the first LayerNorm.
-    h1: Vec<f32>,
+    h1: Buf,
     /// `[t, e]` and `[t]`: the first LayerNorm's normalised input and 1 / std.
-    xhat1: Vec<f32>,
-    rstd1: Vec<f32>,
+    xhat1: Buf,
+    rstd1: Buf,
     /// `[t, nhid]`: feed-forward pre-activation and GELU output.
-    f: Vec<f32>,
-    g: Vec<f32>,
+    f: Buf,
+    g: Buf,
     /// `[t, e]` and `[t]`: the second LayerNorm's.
-    xhat2: Vec<f32>,
-    rstd2: Vec<f32>,
+    xhat2: Buf,
+    rstd2: Buf,
 }
 
 /// One sequence's buffers, forward and backward: allocated by a worker thread's first
@@ -134,48 +137,45 @@ pub struct Workspace {
     layers: Vec<LayerCache>,
     dec: [BranchCache; 2],
     /// `[t, e]`: the residual stream; after the forward pass, the decoders' input.
-    h: Vec<f32>,
+    h: Buf,
     /// `[t - pos, f]`: the predictions.
-    out: Vec<f32>,
+    out: Buf,
     /// `[t - pos, f]`: the loss gradient of the predictions.
-    dout: Vec<f32>,
+    dout: Buf,
     /// `[tile, pos]`: one query tile's scores, then probabilities.
-    scores: Vec<f32>,
+    scores: Buf,
     /// `[tile, pos]`: their gradient.
-    dscores: Vec<f32>,
+    dscores: Buf,
     /// `[t, e]`: a sublayer's output before its residual add.
-    tmp: Vec<f32>,
+    tmp: Buf,
     /// `[t, e]`: the gradient of the residual stream.
-    dh: Vec<f32>,
+    dh: Buf,
     /// `[t, nhid]`: the gradient of the GELU output.
-    dg: Vec<f32>,
+    dg: Buf,
     /// `[t, e]`: the gradient of the attention output.
-    dattn: Vec<f32>,
+    dattn: Buf,
     /// `[t, 3e]`: the gradient of Q | K | V.
-    dqkv: Vec<f32>,
+    dqkv: Buf,
     branch: BranchScratch,
 }
 
 /// A branch's backward scratch, `[rows, width]` each.
 #[derive(Debug, Clone, Default)]
 struct BranchScratch {
-    dh: Vec<f32>,
-    dr: Vec<f32>,
-    dpre: Vec<f32>,
+    dh: Buf,
+    dr: Buf,
+    dpre: Buf,
 }
 
 /// `buf` as `n` values, keeping what it holds (the caller overwrites all `n`): it grows
 /// only when a longer sequence than any before comes.
-fn sized(buf: &mut Vec<f32>, n: usize) -> &mut [f32] {
-    buf.resize(n, 0.0);
-    buf
+fn sized(buf: &mut Buf, n: usize) -> &mut [f32] {
+    buf.sized(n)
 }
 
 /// `buf` as `n` zeros, for buffers accumulated into or written in part.
-fn zeroed(buf: &mut Vec<f32>, n: usize) -> &mut [f32] {
-    buf.clear();
-    buf.resize(n, 0.0);
-    buf
+fn zeroed(buf: &mut Buf, n: usize) -> &mut [f32] {
+    buf.zeroed(n)
 }
 
 /// The widths a sequence's passes slice by: features `f` of x and y rows, model width
@@ -272,8 +272,8 @@ fn branch_fwd(
 ) {
     let w = br.input.out;
     let BranchCache { r, pre, hs } = c;
-    pre.resize_with(br.hidden.len(), Vec::new);
-    hs.resize_with(br.hidden.len() + 1, Vec::new);
+    pre.resize_with(br.hidden.len(), Buf::default);
+    hs.resize_with(br.hidden.len() + 1, Buf::default);
     let r = sized(r, rows * w);
     lin_fwd(p, &br.input, x, rows, r, w);
     let h0 = sized(&mut hs[0], rows * w);
@@ -562,7 +562,7 @@ impl Network {
         lc: &mut LayerCache,
         h: &mut [f32],
         Tokens { t, pos }: Tokens,
-        (scores, tmp): (&mut Vec<f32>, &mut Vec<f32>),
+        (scores, tmp): (&mut Buf, &mut Buf),
     ) {
         let c = &self.config;
         let (e, nh, d, nf) = (c.emsize, c.nhead, c.head_dim(), c.nhid);
@@ -799,15 +799,15 @@ impl Network {
 /// A layer's backward scratch, borrowed from the [`Workspace`].
 struct LayerScratch<'a> {
     /// `[t, nhid]`
-    dg: &'a mut Vec<f32>,
+    dg: &'a mut Buf,
     /// `[t, e]`
-    dattn: &'a mut Vec<f32>,
+    dattn: &'a mut Buf,
     /// `[t, 3e]`
-    dqkv: &'a mut Vec<f32>,
+    dqkv: &'a mut Buf,
     /// `[tile, pos]`
-    prob: &'a mut Vec<f32>,
+    prob: &'a mut Buf,
     /// `[tile, pos]`
-    ds: &'a mut Vec<f32>,
+    ds: &'a mut Buf,
 }
 
 impl Network {
@@ -830,7 +830,7 @@ impl Network {
             let target = &y[pos * f..t * f];
             let mut loss = 0.0f64;
             let dout = sized(&mut ws.dout, target.len());
-            for ((d, o), y) in dout.iter_mut().zip(&ws.out).zip(target) {
+            for ((d, o), y) in dout.iter_mut().zip(ws.out.iter()).zip(target) {
                 let r = o - y;
                 loss += (r as f64) * (r as f64);
                 *d = 2.0 * r * scale;

@@ -80,7 +80,9 @@ pub fn validation_eval_pos(seq_len: usize) -> usize {
 pub struct Gradients {
     /// The batch gradient, after [`batch_loss`].
     pub total: Vec<f32>,
-    per_group: Vec<Vec<f32>>,
+    /// `[groups][n_params]`: the products of the weight gradients accumulate into these,
+    /// so they start on cache lines (`oswm_matmul::aligned`).
+    per_group: Vec<oswm_matmul::Aligned<f32>>,
 }
 
 /// Sequences whose gradients accumulate into one buffer, one after the other. A buffer
@@ -111,14 +113,13 @@ pub fn batch_loss(
         Some(g) => {
             let n = net.n_params;
             let groups = batch.size.div_ceil(SEQUENCES_PER_BUFFER);
-            g.per_group.resize_with(groups, Vec::new);
+            g.per_group.resize_with(groups, Default::default);
             let losses: Vec<Vec<f64>> = g
                 .per_group
                 .par_iter_mut()
                 .enumerate()
                 .map(|(j, gb)| {
-                    gb.clear();
-                    gb.resize(n, 0.0);
+                    gb.zeroed(n);
                     let first = j * SEQUENCES_PER_BUFFER;
                     (first..(first + SEQUENCES_PER_BUFFER).min(batch.size))
                         .map(|b| {

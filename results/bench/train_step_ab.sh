@@ -7,6 +7,8 @@
 # root:
 #   bash results/bench/train_step_ab.sh BASE NEW [ROUNDS] [WORDS...]
 # e.g. the trainer changes of 2026-12-15: bash results/bench/train_step_ab.sh b06c102 4a6d8b2
+# With PAUSE=PID (a background training run), that process is stopped while the benches
+# run and continued after, so they run alone but the builds do not hold the run up.
 set -euo pipefail
 base=${1:?usage: train_step_ab.sh BASE NEW [ROUNDS] [WORDS...]}
 new=${2:?usage: train_step_ab.sh BASE NEW [ROUNDS] [WORDS...]}
@@ -21,7 +23,10 @@ cleanup() {
   done
   rm -rf "$tmp"
 }
-trap cleanup EXIT
+resume_paused() {
+  [ -n "${PAUSE:-}" ] && kill -CONT "$PAUSE" 2>/dev/null || true
+}
+trap 'resume_paused; cleanup' EXIT
 for name in base new; do
   rev=$([ "$name" = base ] && echo "$base" || echo "$new")
   git worktree add --quiet --detach "$tmp/$name" "$rev"
@@ -29,6 +34,7 @@ for name in base new; do
     --bench train_step --no-run 2>/dev/null)
   cp "$(ls -t "$tmp"/target/release/deps/train_step-* | grep -v '\.d$' | head -1)" "$tmp/bin-$name"
 done
+[ -n "${PAUSE:-}" ] && kill -STOP "$PAUSE"
 echo "# $(git rev-parse --short "$base") (base) against $(git rev-parse --short "$new") (new), ${words[*]}, $rounds rounds"
 for _ in $(seq "$rounds"); do
   for name in base new; do

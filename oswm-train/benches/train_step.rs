@@ -88,7 +88,9 @@ fn matmul_rates() {
         .collect();
     for (what, m, n, k, at, bt) in shapes {
         let mut line = format!("matmul {what}:");
-        let mut c = vec![0.0f32; m * n];
+        // C on a cache line, as the trainer's buffers are (`oswm_matmul::Aligned`).
+        let mut c_buf = oswm_matmul::Aligned::<f32>::default();
+        let c = c_buf.zeroed(m * n);
         for path in MatmulPath::ALL
             .into_iter()
             .filter(|p| p.available() && *p != MatmulPath::Bf16Portable)
@@ -106,7 +108,7 @@ fn matmul_rates() {
             let reps = 20;
             let t = Instant::now();
             for _ in 0..reps {
-                path.matmul(&mut c, n, a, b, [m, n, k], false);
+                path.matmul(c, n, a, b, [m, n, k], false);
             }
             let gflops = 2.0 * (m * n * k * reps) as f64 / t.elapsed().as_secs_f64() / 1e9;
             line.push_str(&format!(" {} {gflops:.0} GFLOP/s;", path.describe()));

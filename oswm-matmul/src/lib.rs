@@ -460,7 +460,9 @@ pub fn matmul(
     }
 }
 
-/// Defines `pub fn $name(args)` running `$body` through an AVX-512 copy where available.
+/// Defines `pub fn $name(args)` running `$body` through an AVX-512 copy where available,
+/// else an AVX2 + FMA copy, else the baseline build. Rust contracts no multiply-add into
+/// an FMA and reorders no float sums, so every copy computes the same bits.
 #[macro_export]
 macro_rules! multiversion {
     ($(#[$m:meta])* pub fn $name:ident($($arg:ident: $t:ty),*) $body:block) => {
@@ -483,6 +485,15 @@ macro_rules! multiversion {
                 {
                     // SAFETY: the features `v4` is compiled for were detected just above.
                     return unsafe { v4($($arg),*) };
+                }
+                // The AMD EPYC machines this project also gets have AVX2 and FMA only.
+                #[target_feature(enable = "avx2,fma")]
+                unsafe fn v3($($arg: $t),*) -> $ret {
+                    imp($($arg),*)
+                }
+                if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+                    // SAFETY: the features `v3` is compiled for were detected just above.
+                    return unsafe { v3($($arg),*) };
                 }
             }
             imp($($arg),*)

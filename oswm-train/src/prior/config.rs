@@ -28,6 +28,11 @@ pub struct PriorConfig {
     /// and its random streams, exact).
     #[serde(skip_serializing_if = "is_zero")]
     pub p_cost_reward: f64,
+    /// The top of a cost's squared-action weights (log-uniform from 0.001; absent: 1,
+    /// `prior::cost::ACTION_WEIGHT_MAX`). Larger values let the action terms dominate more
+    /// costs, as Reacher-v4's squared action dominates its reward.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub cost_action_weight_max: Option<f64>,
     /// Probability of a discrete action space.
     pub p_discrete: f64,
     /// Numbers of discrete actions to draw from.
@@ -126,6 +131,7 @@ impl Default for PriorConfig {
             state_dims_max: 11,
             p_constant_reward: 0.5,
             p_cost_reward: 0.0,
+            cost_action_weight_max: None,
             p_discrete: 0.5,
             discrete_actions: vec![2, 3, 4],
             discrete_value_bound: 3.0,
@@ -209,6 +215,12 @@ impl PriorConfig {
             return Err(TrainError::Config(format!(
                 "prior.discrete_actions holds {n}, more than 1024 actions"
             )));
+        }
+        if self
+            .cost_action_weight_max
+            .is_some_and(|w| !(w >= super::cost::ACTION_WEIGHT_MIN && w <= 1e3))
+        {
+            return bad("prior.cost_action_weight_max must lie in [0.001, 1000]");
         }
         let m = &self.momentum;
         if !(0.0..=1.0).contains(&m.p_angle_both) {

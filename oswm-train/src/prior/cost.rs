@@ -14,9 +14,13 @@ use oswm_rng::Rng;
 /// squared observation unit): the terms of one cost differ by up to 100x, as Pendulum's
 /// angle and velocity terms differ by 10x.
 const STATE_WEIGHT: (f64, f64) = (0.1, 10.0);
-/// Squared-action weights are log-uniform in this range (per squared force unit):
-/// Pendulum-v1 charges 0.001 a squared newton-metre, Reacher-v4 1.
-const ACTION_WEIGHT: (f64, f64) = (1e-3, 1.0);
+/// Squared-action weights are log-uniform from this to `action_weight_max` (per squared
+/// force unit): Pendulum-v1 charges 0.001 a squared newton-metre, Reacher-v4 1.
+pub const ACTION_WEIGHT_MIN: f64 = 1e-3;
+/// The default top of the squared-action weights. With it the action terms are about a
+/// twentieth of the state terms on average, where Reacher-v4's squared action is 96 % of
+/// its reward's variance under random actions (`prior.cost_action_weight_max` raises it).
+pub const ACTION_WEIGHT_MAX: f64 = 1.0;
 
 /// `r = -(D + sum_j u_j a_j^2)` with `D = sum_i w_i (x_i - g_i)^2`, or its square root
 /// (a distance), over a random non-empty subset of the state dims and a random subset of
@@ -42,7 +46,7 @@ impl CostReward {
     /// Draws a cost over `goal.len()` state dims and `action_dims` action dims; `goal` is
     /// a state the environment reaches (the caller's choice: one step after a reset), so
     /// that the costs of the visited states are not all on one side of it.
-    pub fn random(rng: &mut Rng, goal: &[f32], action_dims: usize) -> Self {
+    pub fn random(rng: &mut Rng, goal: &[f32], action_dims: usize, action_weight_max: f64) -> Self {
         let ds = goal.len();
         let mut chosen: Vec<usize> = (0..ds).filter(|_| rng.chance(0.5)).collect();
         if chosen.is_empty() {
@@ -55,7 +59,8 @@ impl CostReward {
         let mut action_terms = Vec::new();
         for j in 0..action_dims {
             if rng.chance(0.5) {
-                action_terms.push((j, log_uniform(rng, ACTION_WEIGHT)));
+                let range = (ACTION_WEIGHT_MIN, action_weight_max);
+                action_terms.push((j, log_uniform(rng, range)));
             }
         }
         CostReward {
@@ -125,7 +130,7 @@ mod tests {
         let goal = [0.3, -1.0, 2.5, 4.0];
         for i in 0..500 {
             let mut rng = Rng::new(i, &[0xC057]);
-            let c = CostReward::random(&mut rng, &goal, 3);
+            let c = CostReward::random(&mut rng, &goal, 3, ACTION_WEIGHT_MAX);
             assert!(!c.state_terms.is_empty());
             for &(d, w, g) in &c.state_terms {
                 assert_eq!(g, goal[d]);
@@ -142,5 +147,21 @@ mod tests {
             }
             assert!(c.reward(&goal, &goal, &[0.0; 3]) == 0.0);
         }
+    }
+
+    #[test]
+    fn a_larger_action_weight_top_draws_weights_up_to_it() {
+        let (mut above_one, mut top) = (0, 0.0f32);
+        for i in 0..500 {
+            let mut rng = Rng::new(i, &[0xC057]);
+            for &(_, u) in &CostReward::random(&mut rng, &[0.0; 3], 3, 30.0).action_terms {
+                above_one += (u > 1.0) as usize;
+                top = top.max(u);
+            }
+        }
+        assert!(
+            above_one > 50 && top <= 30.0 * (1.0 + 1e-6),
+            "{above_one} above 1, top {top}"
+        );
     }
 }

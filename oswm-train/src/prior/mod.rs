@@ -135,7 +135,10 @@ impl PriorEnv {
         };
         if cost {
             let goal = env.clone().state_after_one_random_step(rng);
-            env.reward = Reward::Cost(CostReward::random(rng, &goal, da));
+            let max = cfg
+                .cost_action_weight_max
+                .unwrap_or(cost::ACTION_WEIGHT_MAX);
+            env.reward = Reward::Cost(CostReward::random(rng, &goal, da, max));
         }
         env
     }

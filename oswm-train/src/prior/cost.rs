@@ -5,7 +5,7 @@
 //! distance of some observed state dims from a goal, plus a squared action (Pendulum-v1:
 //! `-(theta^2 + 0.1 thetadot^2 + 0.001 u^2)`; Reacher-v4: `-|fingertip - target| -
 //! |a|^2`). Measured with the default model on 1,000 random context transitions, the
-//! reward is 89 % of OSWM's one-step error on Pendulum-v1 and 96 % on Reacher-v4
+//! reward is 89 % of OSWM's one-step error on Pendulum-v1 and 86 % on Reacher-v4
 //! (`oswm experiment finetune`'s per-term table), so the prior draws such costs too.
 
 use oswm_rng::Rng;
@@ -17,9 +17,9 @@ const STATE_WEIGHT: (f64, f64) = (0.1, 10.0);
 /// Squared-action weights are log-uniform from this to `action_weight_max` (per squared
 /// force unit): Pendulum-v1 charges 0.001 a squared newton-metre, Reacher-v4 1.
 pub const ACTION_WEIGHT_MIN: f64 = 1e-3;
-/// The default top of the squared-action weights. With it the action terms are about a
-/// twentieth of the state terms on average, where Reacher-v4's squared action is 96 % of
-/// its reward's variance under random actions (`prior.cost_action_weight_max` raises it).
+/// The default top of the squared-action weights. With it the action terms are mostly far
+/// smaller than the state terms (weights up to 10), where Reacher-v4's squared action
+/// dominates its reward under random actions (`prior.cost_action_weight_max` raises it).
 pub const ACTION_WEIGHT_MAX: f64 = 1.0;
 
 /// `r = -(D + sum_j u_j a_j^2)` with `D = sum_i w_i (x_i - g_i)^2`, or its square root

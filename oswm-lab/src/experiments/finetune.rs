@@ -51,7 +51,6 @@ fn mean(terms: &[f64]) -> f64 {
 }
 
 /// The CPU's model name (Linux) and the engine's kernel path, for the timing columns.
-
 fn cpu_name() -> String {
     format!(
         "{} ({:?} kernels)",

@@ -218,7 +218,7 @@ impl PriorConfig {
         }
         if self
             .cost_action_weight_max
-            .is_some_and(|w| !(w >= super::cost::ACTION_WEIGHT_MIN && w <= 1e3))
+            .is_some_and(|w| !(super::cost::ACTION_WEIGHT_MIN..=1e3).contains(&w))
         {
             return bad("prior.cost_action_weight_max must lie in [0.001, 1000]");
         }

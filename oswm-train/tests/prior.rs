@@ -270,11 +270,12 @@ fn dt_max_lets_an_angle_move_up_to_max_velocity_times_it_a_step() {
 #[test]
 fn prior_options_beyond_the_paper_are_range_checked_and_round_trip() {
     let cfg = PriorConfig::from_toml(
-        "p_cost_reward = 0.5\ncost_action_weight_max = 30.0\n[momentum]\np_angle_both = 0.5\ndt_max = 0.05",
+        "p_cost_reward = 0.5\ncost_action_weight_max = 30.0\np_cost_angle = 0.5\n[momentum]\np_angle_both = 0.5\ndt_max = 0.05",
     )
     .unwrap();
     assert_eq!(cfg.p_cost_reward, 0.5);
     assert_eq!(cfg.cost_action_weight_max, Some(30.0));
+    assert_eq!(cfg.p_cost_angle, 0.5);
     assert_eq!(cfg.momentum.p_angle_both, 0.5);
     assert_eq!(cfg.momentum.dt_max, Some(0.05));
     let text = toml::to_string(&cfg).unwrap();
@@ -285,13 +286,15 @@ fn prior_options_beyond_the_paper_are_range_checked_and_round_trip() {
         !paper.contains("p_angle_both")
             && !paper.contains("dt_max")
             && !paper.contains("p_cost_reward")
-            && !paper.contains("cost_action_weight_max"),
+            && !paper.contains("cost_action_weight_max")
+            && !paper.contains("p_cost_angle"),
         "{paper}"
     );
     for bad in [
         "p_cost_reward = -0.1",
         "cost_action_weight_max = 0.0001",
         "cost_action_weight_max = nan",
+        "p_cost_angle = 2.0",
         "[momentum]\np_angle_both = 1.5",
         "[momentum]\np_angle_both = nan",
         "[momentum]\ndt_max = 0.001",
@@ -311,6 +314,7 @@ fn cost_rewards_are_never_positive_and_vary() {
         let cfg = PriorConfig {
             p_constant_reward: 0.0,
             p_cost_reward: p_cost,
+            p_cost_angle: 1.0,
             seq_len: 200,
             ..PriorConfig::default()
         };

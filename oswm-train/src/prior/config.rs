@@ -33,6 +33,11 @@ pub struct PriorConfig {
     /// costs, as Reacher-v4's squared action dominates its reward.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub cost_action_weight_max: Option<f64>,
+    /// Probability that a cost also charges each angular momentum pair's wrapped angle
+    /// from a goal angle (`w * wrap(angle - goal)^2`, as Pendulum-v1 charges `theta^2`;
+    /// 0: none, and no random numbers drawn).
+    #[serde(skip_serializing_if = "is_zero")]
+    pub p_cost_angle: f64,
     /// Probability of a discrete action space.
     pub p_discrete: f64,
     /// Numbers of discrete actions to draw from.
@@ -132,6 +137,7 @@ impl Default for PriorConfig {
             p_constant_reward: 0.5,
             p_cost_reward: 0.0,
             cost_action_weight_max: None,
+            p_cost_angle: 0.0,
             p_discrete: 0.5,
             discrete_actions: vec![2, 3, 4],
             discrete_value_bound: 3.0,
@@ -188,7 +194,12 @@ impl PriorConfig {
         {
             return bad("continuous_action_dims must lie in 1..=max_action_dims");
         }
-        for p in [self.p_constant_reward, self.p_cost_reward, self.p_discrete] {
+        for p in [
+            self.p_constant_reward,
+            self.p_cost_reward,
+            self.p_cost_angle,
+            self.p_discrete,
+        ] {
             if !(0.0..=1.0).contains(&p) {
                 return bad("probabilities must lie in [0, 1]");
             }

@@ -9,6 +9,7 @@
 //! (`oswm experiment finetune`'s per-term table), so the prior draws such costs too.
 
 use oswm_rng::Rng;
+use std::f64::consts::{PI, TAU};
 
 /// Squared-error weights of the chosen state dims are log-uniform in this range (per
 /// squared observation unit): the terms of one cost differ by up to 100x, as Pendulum's
@@ -31,6 +32,10 @@ pub struct CostReward {
     state_terms: Vec<(usize, f32, f32)>,
     /// `(action dim, weight u_j)` on the force the dynamics see; possibly none.
     action_terms: Vec<(usize, f32)>,
+    /// `(momentum pair, weight, goal angle)`: `w * wrap(angle - goal)^2` with the angle
+    /// wrapped to `[-pi, pi)`, added to `D`. Pendulum-v1's `theta^2` is of this form, and
+    /// no quadratic of the observed cosine and sine is (`p_cost_angle`; possibly none).
+    angle_terms: Vec<(usize, f32, f32)>,
     /// Whether `D` is the square root of the weighted sum (a distance, as Reacher-v4's).
     distance: bool,
     /// Whether `x` is `s'` (else `s`, as Pendulum-v1 and Reacher-v4 charge the state the
@@ -66,19 +71,46 @@ impl CostReward {
         CostReward {
             state_terms,
             action_terms,
+            angle_terms: Vec::new(),
             distance: rng.chance(0.5),
             on_next_state: rng.chance(0.5),
         }
     }
 
-    /// The reward of one transition from `s` to `next` under the force `a`.
-    pub fn reward(&self, s: &[f32], next: &[f32], a: &[f32]) -> f32 {
-        let x = if self.on_next_state { next } else { s };
+    /// Adds, with probability `p` each, a wrapped-angle term for the angular momentum
+    /// pairs `pairs` (indices into the environment's pairs), with a goal angle uniform on
+    /// the circle.
+    pub fn with_angle_terms(mut self, rng: &mut Rng, pairs: &[usize], p: f64) -> Self {
+        for &pair in pairs {
+            if rng.chance(p) {
+                let w = log_uniform(rng, STATE_WEIGHT);
+                self.angle_terms.push((pair, w, rng.range(0.0, TAU) as f32));
+            }
+        }
+        self
+    }
+
+    /// The reward of one transition.
+    pub fn reward(&self, t: Transition) -> f32 {
+        let (x, angles) = if self.on_next_state {
+            (t.next, t.positions.1)
+        } else {
+            (t.s, t.positions.0)
+        };
+        let angle_squared: f32 = self
+            .angle_terms
+            .iter()
+            .map(|&(pair, w, g)| {
+                let d = ((angles[pair] - g as f64 + PI).rem_euclid(TAU) - PI) as f32;
+                w * d * d
+            })
+            .sum();
         let squared: f32 = self
             .state_terms
             .iter()
             .map(|&(i, w, g)| w * (x[i] - g) * (x[i] - g))
-            .sum();
+            .sum::<f32>()
+            + angle_squared;
         let state_cost = if self.distance {
             squared.sqrt()
         } else {
@@ -87,10 +119,24 @@ impl CostReward {
         let action_cost: f32 = self
             .action_terms
             .iter()
-            .map(|&(j, u)| u * a[j] * a[j])
+            .map(|&(j, u)| u * t.a[j] * t.a[j])
             .sum();
         -(state_cost + action_cost)
     }
+}
+
+/// One transition as a cost sees it.
+#[derive(Debug, Clone, Copy)]
+pub struct Transition<'a> {
+    /// The observed state before the step.
+    pub s: &'a [f32],
+    /// The observed state after it.
+    pub next: &'a [f32],
+    /// The force the dynamics saw.
+    pub a: &'a [f32],
+    /// The momentum pairs' positions (angles, in radians, for the angular kinds), before
+    /// and after the step.
+    pub positions: (&'a [f64], &'a [f64]),
 }
 
 #[cfg(test)]
@@ -104,12 +150,13 @@ mod tests {
         let c = CostReward {
             state_terms: vec![(0, 1.0, 1.0), (2, 0.1, 0.0)],
             action_terms: vec![(0, 0.001)],
+            angle_terms: Vec::new(),
             distance: false,
             on_next_state: false,
         };
         let (s, next, a) = ([0.5, 9.0, 2.0], [7.0, 7.0, 7.0], [3.0]);
         let want = -(0.25 + 0.1 * 4.0 + 0.001 * 9.0);
-        assert!((c.reward(&s, &next, &a) - want).abs() < 1e-6);
+        assert!((c.reward(step(&s, &next, &a)) - want).abs() < 1e-6);
     }
 
     /// Reacher-v4's form: the distance of two dims from the goal and the squared action.
@@ -118,11 +165,51 @@ mod tests {
         let c = CostReward {
             state_terms: vec![(1, 1.0, 0.0), (2, 1.0, 1.0)],
             action_terms: vec![(0, 1.0), (1, 1.0)],
+            angle_terms: Vec::new(),
             distance: true,
             on_next_state: true,
         };
         let (s, next, a) = ([9.0, 9.0, 9.0], [0.0, 3.0, 5.0], [0.5, -0.5]);
-        assert!((c.reward(&s, &next, &a) - -(5.0 + 0.5)).abs() < 1e-6);
+        assert!((c.reward(step(&s, &next, &a)) - -(5.0 + 0.5)).abs() < 1e-6);
+    }
+
+    fn step<'a>(s: &'a [f32], next: &'a [f32], a: &'a [f32]) -> Transition<'a> {
+        Transition {
+            s,
+            next,
+            a,
+            positions: (&[], &[]),
+        }
+    }
+
+    /// Pendulum-v1's squared angle: the difference is wrapped, so an angle of 3 rad is
+    /// 0.28 rad from a goal of -3 rad, not 6, and the angle before the step is charged.
+    #[test]
+    fn an_angle_term_charges_the_wrapped_angle_from_its_goal() {
+        let c = CostReward {
+            state_terms: vec![(0, 0.0, 0.0)],
+            action_terms: Vec::new(),
+            angle_terms: vec![(1, 1.0, -3.0)],
+            distance: false,
+            on_next_state: false,
+        };
+        let t = Transition {
+            s: &[0.0],
+            next: &[0.0],
+            a: &[0.0],
+            positions: (&[0.0, 3.0], &[0.0, -3.0]),
+        };
+        let d = 6.0 - TAU;
+        assert!(
+            (c.reward(t) - -(d * d) as f32).abs() < 1e-6,
+            "{}",
+            c.reward(t)
+        );
+        let after = CostReward {
+            on_next_state: true,
+            ..c
+        };
+        assert_eq!(after.reward(t), 0.0);
     }
 
     #[test]
@@ -145,7 +232,7 @@ mod tests {
                     "{u}"
                 );
             }
-            assert!(c.reward(&goal, &goal, &[0.0; 3]) == 0.0);
+            assert!(c.reward(step(&goal, &goal, &[0.0; 3])) == 0.0);
         }
     }
 

@@ -11,7 +11,7 @@ pub mod nn;
 
 pub use config::{MomentumConfig, PriorConfig};
 
-use cost::CostReward;
+use cost::{CostReward, Transition};
 use momentum::Pair;
 use nn::SmallNet;
 use oswm_infer::{FeatureStats, Target};
@@ -65,6 +65,9 @@ pub struct PriorEnv {
     init_offset: f32,
     init_scales: Vec<f32>,
     nn_width: usize,
+    /// `[2, pairs]`: the pairs' positions before and after the current step, for a cost
+    /// with angle terms.
+    positions: Vec<f64>,
 }
 
 impl PriorEnv {
@@ -132,13 +135,22 @@ impl PriorEnv {
             init_offset,
             init_scales,
             nn_width: cfg.nn_width,
+            positions: Vec::new(),
         };
         if cost {
             let goal = env.clone().state_after_one_random_step(rng);
             let max = cfg
                 .cost_action_weight_max
                 .unwrap_or(cost::ACTION_WEIGHT_MAX);
-            env.reward = Reward::Cost(CostReward::random(rng, &goal, da, max));
+            let mut c = CostReward::random(rng, &goal, da, max);
+            if cfg.p_cost_angle > 0.0 {
+                let angular: Vec<usize> = (0..env.pairs.len())
+                    .filter(|&i| env.pairs[i].is_angle())
+                    .collect();
+                c = c.with_angle_terms(rng, &angular, cfg.p_cost_angle);
+                env.positions = vec![0.0; 2 * env.pairs.len()];
+            }
+            env.reward = Reward::Cost(c);
         }
         env
     }
@@ -190,11 +202,19 @@ impl PriorEnv {
         for (i, net) in self.nets.iter().enumerate() {
             next[k2 + i] = net.eval(&input[..ds + a.len()], net_scratch);
         }
+        let k = self.pairs.len();
+        let track = self.positions.len() == 2 * k;
         let mut at = 0;
-        for pair in &mut self.pairs {
+        for (i, pair) in self.pairs.iter_mut().enumerate() {
+            if track {
+                self.positions[i] = pair.p;
+            }
             pair.step(a);
             pair.observe_into(&mut next[at..]);
             at += pair.dims();
+            if track {
+                self.positions[k + i] = pair.p;
+            }
         }
         match &self.reward {
             Reward::Constant => 1.0,
@@ -203,7 +223,15 @@ impl PriorEnv {
                 input[2 * ds..].copy_from_slice(a);
                 net.eval(input, net_scratch)
             }
-            Reward::Cost(cost) => cost.reward(s, &next[..ds], a),
+            Reward::Cost(cost) => {
+                let (before, after) = self.positions.split_at(self.positions.len() / 2);
+                cost.reward(Transition {
+                    s,
+                    next: &next[..ds],
+                    a,
+                    positions: (before, after),
+                })
+            }
         }
     }
 }

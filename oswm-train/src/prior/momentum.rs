@@ -136,6 +136,11 @@ impl Pair {
         }
     }
 
+    /// Whether the position is an angle (the sine, cosine and wrapped kinds).
+    pub fn is_angle(&self) -> bool {
+        !matches!(self.kind, PairKind::X | PairKind::Y)
+    }
+
     /// State dims the pair is observed in: 3 for `CosSin`, else 2.
     pub fn dims(&self) -> usize {
         if self.kind == PairKind::CosSin {

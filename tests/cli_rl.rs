@@ -181,6 +181,9 @@ fn proxy_loss_trains_saves_and_reuses_an_expert() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("trained expert for GridWorld"));
     let md = std::fs::read_to_string(dir.join("a/proxy_loss.md")).unwrap();
     assert!(md.contains("| GridWorld |"), "{md}");
+    // No ensemble fitted: its cells say so, not NaN.
+    let row = md.lines().find(|l| l.starts_with("| GridWorld |")).unwrap();
+    assert!(row.contains(" / -") && !row.contains("NaN /"), "{row}");
     assert!(
         md.contains("![GridWorld](proxy_loss_GridWorld.png)"),
         "{md}"

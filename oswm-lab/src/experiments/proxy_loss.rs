@@ -77,6 +77,15 @@ fn add_normalised_se(
     }
 }
 
+/// A table cell: `-` where nothing was measured (no ensemble fitted, `--ensemble 0`).
+fn cell(v: f64) -> String {
+    if v.is_nan() {
+        "-".into()
+    } else {
+        format!("{v:.2e}")
+    }
+}
+
 /// Least squares `[s', r] ~ W [s, a, 1]` on the context (a tiny ridge keeps constant
 /// features solvable); returns the coefficient matrix `[inputs, outputs]`.
 #[allow(clippy::needless_range_loop)]
@@ -397,9 +406,9 @@ pub fn run(
                     100.0 * (o8 / o - 1.0)
                 );
                 growth.push((format!("{env} {name}"), o8 / o));
-                cells.push(format!("{o:.2e} / {o8:.2e} / {l:.2e} / {e:.2e}"));
+                cells.push(format!("{o:.2e} / {o8:.2e} / {l:.2e} / {}", cell(e)));
             } else {
-                cells.push(format!("{o:.2e} / {l:.2e} / {e:.2e}"));
+                cells.push(format!("{o:.2e} / {l:.2e} / {}", cell(e)));
             }
             for (curve, v) in curves.iter_mut().zip([o, l, e]) {
                 curve.push((k as f64, v));

@@ -167,17 +167,6 @@ struct BranchScratch {
     dpre: Buf,
 }
 
-/// `buf` as `n` values, keeping what it holds (the caller overwrites all `n`): it grows
-/// only when a longer sequence than any before comes.
-fn sized(buf: &mut Buf, n: usize) -> &mut [f32] {
-    buf.sized(n)
-}
-
-/// `buf` as `n` zeros, for buffers accumulated into or written in part.
-fn zeroed(buf: &mut Buf, n: usize) -> &mut [f32] {
-    buf.zeroed(n)
-}
-
 /// The widths a sequence's passes slice by: features `f` of x and y rows, model width
 /// `e`, an encoder's quarter `q` of it, the state slots `ms`, the reward feature `rf`.
 struct Sizes {
@@ -274,16 +263,16 @@ fn branch_fwd(
     let BranchCache { r, pre, hs } = c;
     pre.resize_with(br.hidden.len(), Buf::default);
     hs.resize_with(br.hidden.len() + 1, Buf::default);
-    let r = sized(r, rows * w);
+    let r = r.sized(rows * w);
     lin_fwd(p, &br.input, x, rows, r, w);
-    let h0 = sized(&mut hs[0], rows * w);
+    let h0 = hs[0].sized(rows * w);
     h0.copy_from_slice(r);
     act_fwd(br.act, h0);
     for (i, lin) in br.hidden.iter().enumerate() {
         let (done, next) = hs.split_at_mut(i + 1);
-        let pre = sized(&mut pre[i], rows * w);
+        let pre = pre[i].sized(rows * w);
         lin_fwd(p, lin, m(&done[i], w), rows, pre, w);
-        let h = sized(&mut next[0], rows * w);
+        let h = next[0].sized(rows * w);
         h.copy_from_slice(pre);
         act_fwd(br.act, h);
         if br.residual {
@@ -303,15 +292,15 @@ fn branch_bwd(
     s: &mut BranchScratch,
 ) {
     let w = br.input.out;
-    let dh = sized(&mut s.dh, rows * w);
+    let dh = s.dh.sized(rows * w);
     let last = &c.hs[br.hidden.len()];
     lin_bwd(p, g, &br.output, m(last, w), rows, dy, Some((dh, w, false)));
-    let dr = zeroed(&mut s.dr, rows * w);
+    let dr = s.dr.zeroed(rows * w);
     for (i, lin) in br.hidden.iter().enumerate().rev() {
         if br.residual {
             dr.iter_mut().zip(dh.iter()).for_each(|(a, b)| *a += b);
         }
-        let dpre = sized(&mut s.dpre, rows * w);
+        let dpre = s.dpre.sized(rows * w);
         dpre.copy_from_slice(dh);
         act_bwd(br.act, &c.pre[i], dpre);
         lin_bwd(
@@ -520,7 +509,7 @@ impl Network {
         let Sizes { f, e, q, ms, rf } = self.sizes();
         let tok = Tokens { t, pos };
         // Query tokens have no y encoding: those quarters of h stay zero.
-        let h = zeroed(&mut ws.h, t * e);
+        let h = ws.h.zeroed(t * e);
         let [e0, e1, e2, e3] = &mut ws.enc;
         branch_fwd(p, &self.encoders[0], m(x, f), t, (h, e), e0);
         branch_fwd(
@@ -547,7 +536,7 @@ impl Network {
         }
         let nq = t - pos;
         // The columns of the action slots are predicted by neither decoder: zero.
-        let out = zeroed(&mut ws.out, nq * f);
+        let out = ws.out.zeroed(nq * f);
         let hq = m(&h[pos * e..], e);
         let [d0, d1] = &mut ws.dec;
         branch_fwd(p, &self.decoders[0], hq, nq, (out, f), d0);
@@ -568,13 +557,13 @@ impl Network {
         let (e, nh, d, nf) = (c.emsize, c.nhead, c.head_dim(), c.nhid);
         let scale = 1.0 / (d as f32).sqrt();
         let p = w.p;
-        sized(&mut lc.h_in, t * e).copy_from_slice(h);
-        let qkv = sized(&mut lc.qkv, t * 3 * e);
+        lc.h_in.sized(t * e).copy_from_slice(h);
+        let qkv = lc.qkv.sized(t * 3 * e);
         lin_fwd(w, &l.in_proj, m(h, e), t, qkv, 3 * e);
-        let lse = sized(&mut lc.lse, nh * t);
-        let attn = sized(&mut lc.attn, t * e);
+        let lse = lc.lse.sized(nh * t);
+        let attn = lc.attn.sized(t * e);
         let tile = self.query_tile.min(t);
-        let s_all = sized(scores, tile * pos);
+        let s_all = scores.sized(tile * pos);
         for hd in 0..nh {
             // Each tile multiplies the same keys and values: prepared once per head.
             let keys_t = w.mm.rhs(mt(&qkv[e + hd * d..], 3 * e), d, pos); // K^T [d, pos]
@@ -596,19 +585,19 @@ impl Network {
                 );
             }
         }
-        let tmp = sized(tmp, t * e);
+        let tmp = tmp.sized(t * e);
         lin_fwd(w, &l.out_proj, m(attn, e), t, tmp, e);
         h.iter_mut().zip(tmp.iter()).for_each(|(a, b)| *a += b);
-        let (xhat1, rstd1) = (sized(&mut lc.xhat1, t * e), sized(&mut lc.rstd1, t));
+        let (xhat1, rstd1) = (lc.xhat1.sized(t * e), lc.rstd1.sized(t));
         ln_fwd(p, l.norm1, h, e, c.layer_norm_eps, xhat1, rstd1);
-        sized(&mut lc.h1, t * e).copy_from_slice(h);
-        let fpre = sized(&mut lc.f, t * nf);
+        lc.h1.sized(t * e).copy_from_slice(h);
+        let fpre = lc.f.sized(t * nf);
         lin_fwd(w, &l.linear1, m(h, e), t, fpre, nf);
-        let g = sized(&mut lc.g, t * nf);
+        let g = lc.g.sized(t * nf);
         crate::simd::gelu_into(fpre, g);
         lin_fwd(w, &l.linear2, m(g, nf), t, tmp, e);
         h.iter_mut().zip(tmp.iter()).for_each(|(a, b)| *a += b);
-        let (xhat2, rstd2) = (sized(&mut lc.xhat2, t * e), sized(&mut lc.rstd2, t));
+        let (xhat2, rstd2) = (lc.xhat2.sized(t * e), lc.rstd2.sized(t));
         ln_fwd(p, l.norm2, h, e, c.layer_norm_eps, xhat2, rstd2);
     }
 
@@ -626,7 +615,7 @@ impl Network {
         let Tokens { t, pos } = tok;
         let nq = t - pos;
         // The decoders read the query rows only: the context rows of dh start at zero.
-        let dh = zeroed(&mut ws.dh, t * e);
+        let dh = ws.dh.zeroed(t * e);
         let hq = m(&ws.h[pos * e..], e);
         let dout = &ws.dout[..nq * f];
         let s = &mut ws.branch;
@@ -697,7 +686,7 @@ impl Network {
         let p = w.p;
         // dh: gradient w.r.t. the layer output; becomes the gradient w.r.t. z2 = h1 + ffn.
         ln_bwd(p, g, l.norm2, dh, e, &lc.xhat2, &lc.rstd2);
-        let dg = sized(s.dg, t * nf);
+        let dg = s.dg.sized(t * nf);
         lin_bwd(w, g, &l.linear2, m(&lc.g, nf), t, m(dh, e), None);
         // d f = (d z2 . W2) * gelu'(f), the GELU step fused into the product, which applies
         // it to each block of d f while the block is in cache (6 % of a paper-size bf16
@@ -723,7 +712,7 @@ impl Network {
         );
         ln_bwd(p, g, l.norm1, dh, e, &lc.xhat1, &lc.rstd1);
         // dh is now d z1 = d h_in (residual) = d proj.
-        let dattn = sized(s.dattn, t * e);
+        let dattn = s.dattn.sized(t * e);
         lin_bwd(
             w,
             g,
@@ -734,9 +723,9 @@ impl Network {
             Some((dattn, e, false)),
         );
         // K and V of query rows get no gradient; the tiles write the rest.
-        let dqkv = zeroed(s.dqkv, t * 3 * e);
+        let dqkv = s.dqkv.zeroed(t * 3 * e);
         let tile = self.query_tile.min(t);
-        let (prob_all, ds_all) = (sized(s.prob, tile * pos), sized(s.ds, tile * pos));
+        let (prob_all, ds_all) = (s.prob.sized(tile * pos), s.ds.sized(tile * pos));
         for hd in 0..nh {
             let (qh, kh, vh) = (hd * d, e + hd * d, 2 * e + hd * d);
             let keys_t = w.mm.rhs(mt(&lc.qkv[kh..], 3 * e), d, pos); // K^T [d, pos]
@@ -829,7 +818,7 @@ impl Network {
             self.forward(p, (x, y), t, pos, ws);
             let target = &y[pos * f..t * f];
             let mut loss = 0.0f64;
-            let dout = sized(&mut ws.dout, target.len());
+            let dout = ws.dout.sized(target.len());
             for ((d, o), y) in dout.iter_mut().zip(ws.out.iter()).zip(target) {
                 let r = o - y;
                 loss += (r as f64) * (r as f64);

@@ -85,11 +85,12 @@ impl MatmulPath {
             MatmulPath::F32 | MatmulPath::Bf16Portable => true,
             #[cfg(target_arch = "x86_64")]
             MatmulPath::Avx512Bf16 => {
-                std::is_x86_feature_detected!("avx512f")
+                AVX512_BUILT
+                    && std::is_x86_feature_detected!("avx512f")
                     && std::is_x86_feature_detected!("avx512bf16")
             }
             #[cfg(target_arch = "x86_64")]
-            MatmulPath::AmxBf16 => kernels::amx::available(),
+            MatmulPath::AmxBf16 => AVX512_BUILT && kernels::amx::available(),
             #[cfg(not(target_arch = "x86_64"))]
             _ => false,
         }
@@ -246,6 +247,47 @@ pub struct Finish<'a> {
     pub accumulate: bool,
     /// Applied to C's finished values.
     pub then: Option<Epilogue<'a>>,
+}
+
+/// Whether this build holds the AVX-512 code (the `avx512` feature, on by default). Off,
+/// no AVX-512 instruction runs whatever the CPU: gemm has only its AVX2 + FMA
+/// microkernels, the bf16 paths are not [`MatmulPath::available`] and
+/// [`multiversion!`] skips its AVX-512 copy, so an AVX-512 machine runs what an AVX2-only
+/// one runs (for timing that machine's paths where none is at hand).
+pub const AVX512_BUILT: bool = cfg!(feature = "avx512");
+
+/// Whether [`multiversion!`] functions run their AVX-512 copy here: the build holds it
+/// and the CPU has AVX-512 F and VL and FMA.
+#[inline]
+pub fn avx512_copies_run() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        AVX512_BUILT
+            && std::is_x86_feature_detected!("avx512f")
+            && std::is_x86_feature_detected!("avx512vl")
+            && std::is_x86_feature_detected!("fma")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    false
+}
+
+/// What the element-wise and f32 kernels of this build run on here, for figures that must
+/// say which code gave them: "AVX-512", "AVX2 + FMA" or "baseline".
+pub fn vector_isa() -> &'static str {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if avx512_copies_run() {
+            return "AVX-512";
+        }
+        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+            return if AVX512_BUILT {
+                "AVX2 + FMA"
+            } else {
+                "AVX2 + FMA (built without AVX-512)"
+            };
+        }
+    }
+    "baseline"
 }
 
 /// The CPU's model name as Linux reports it (`/proc/cpuinfo`), for figures that must
@@ -479,10 +521,7 @@ macro_rules! multiversion {
                 unsafe fn v4($($arg: $t),*) -> $ret {
                     imp($($arg),*)
                 }
-                if std::is_x86_feature_detected!("avx512f")
-                    && std::is_x86_feature_detected!("avx512vl")
-                    && std::is_x86_feature_detected!("fma")
-                {
+                if $crate::avx512_copies_run() {
                     // SAFETY: the features `v4` is compiled for were detected just above.
                     return unsafe { v4($($arg),*) };
                 }

@@ -8,6 +8,8 @@
 //!
 //! `cargo bench -p oswm-train --bench train_step [-- WORD...]`: with words, only the
 //! lines whose configuration (`paper`, `default`) or path (`f32`, `bf16`) is among them.
+//! With `--no-default-features` the build holds no AVX-512 code, so an AVX-512 machine
+//! times what an AVX2-only one runs (`results/bench/avx2_emulation.sh`).
 
 use oswm_matmul::MatmulPath;
 use oswm_optim::{clip_grad_norm, AdamState};
@@ -21,8 +23,9 @@ fn main() {
     retain_freed_memory();
     let threads = rayon::current_num_threads();
     println!(
-        "{} ({threads} threads); bf16 path: {}",
+        "{} ({threads} threads); f32 and element-wise code: {}; bf16 path: {}",
         oswm_matmul::cpu_name(),
+        oswm_matmul::vector_isa(),
         MatmulPath::fastest_bf16().map_or("none", |p| p.describe())
     );
     let words: Vec<String> = std::env::args()

@@ -61,7 +61,11 @@ struct BranchIx {
 
 #[derive(Debug, Clone)]
 struct LayerIx {
-    in_proj: Lin,
+    /// Rows `0..e` of the in-projection: the queries, for every token.
+    q_proj: Lin,
+    /// Rows `e..3e`: keys and values, needed for the context tokens only (queries attend
+    /// to the context, never to each other), so computed for those alone.
+    kv_proj: Lin,
     out_proj: Lin,
     linear1: Lin,
     linear2: Lin,
@@ -389,6 +393,21 @@ impl LayoutWalk<'_> {
         lin
     }
 
+    /// The rows after the last Linear's of the same weight and bias tensors, as a Linear
+    /// of its own (`out` outputs), for a tensor that two products read in parts.
+    fn rest_of_last(&mut self, inp: usize, out: usize) -> Lin {
+        let last = self.linears.last().expect("a Linear before").clone();
+        let lin = Lin {
+            id: self.linears.len(),
+            w: last.w + last.out * last.inp,
+            b: last.b.map(|b| b + last.out),
+            inp,
+            out,
+        };
+        self.linears.push(lin.clone());
+        lin
+    }
+
     fn branch(&mut self, inp: usize, out: usize, b: &BranchConfig) -> BranchIx {
         use oswm_infer::config::TensorRole as R;
         BranchIx {
@@ -429,7 +448,8 @@ impl Network {
         let zeroed = (R::ZeroInitWeight, R::ZeroInitBias);
         let layers = (0..config.nlayers)
             .map(|_| LayerIx {
-                in_proj: walk.lin(e, 3 * e, true, (R::InProjWeight, R::InProjBias)),
+                q_proj: walk.lin(e, e, true, (R::InProjWeight, R::InProjBias)),
+                kv_proj: walk.rest_of_last(e, 2 * e),
                 out_proj: walk.lin(e, e, true, zeroed),
                 linear1: walk.lin(e, config.nhid, true, (R::Weight, R::Bias)),
                 linear2: walk.lin(config.nhid, e, true, zeroed),
@@ -558,8 +578,11 @@ impl Network {
         let scale = 1.0 / (d as f32).sqrt();
         let p = w.p;
         lc.h_in.sized(t * e).copy_from_slice(h);
+        // [t, 3e]: Q of every token; K and V of the context tokens only (the query rows'
+        // K and V columns are never read).
         let qkv = lc.qkv.sized(t * 3 * e);
-        lin_fwd(w, &l.in_proj, m(h, e), t, qkv, 3 * e);
+        lin_fwd(w, &l.q_proj, m(h, e), t, qkv, 3 * e);
+        lin_fwd(w, &l.kv_proj, m(h, e), pos, &mut qkv[e..], 3 * e);
         let lse = lc.lse.sized(nh * t);
         let attn = lc.attn.sized(t * e);
         let tile = self.query_tile.min(t);
@@ -722,8 +745,9 @@ impl Network {
             m(dh, e),
             Some((dattn, e, false)),
         );
-        // K and V of query rows get no gradient; the tiles write the rest.
-        let dqkv = s.dqkv.zeroed(t * 3 * e);
+        // The tiles write dQ of every row and dK, dV of the context rows (the first tile of
+        // each head overwrites, the others add); the query rows' dK, dV are never read.
+        let dqkv = s.dqkv.sized(t * 3 * e);
         let tile = self.query_tile.min(t);
         let (prob_all, ds_all) = (s.prob.sized(tile * pos), s.ds.sized(tile * pos));
         for hd in 0..nh {
@@ -776,10 +800,19 @@ impl Network {
         lin_bwd(
             w,
             g,
-            &l.in_proj,
+            &l.q_proj,
             m(&lc.h_in, e),
             t,
             m(dqkv, 3 * e),
+            Some((&mut *dh, e, true)),
+        );
+        lin_bwd(
+            w,
+            g,
+            &l.kv_proj,
+            m(&lc.h_in, e),
+            pos,
+            m(&dqkv[e..], 3 * e),
             Some((dh, e, true)),
         );
     }

@@ -9,6 +9,7 @@
 # e.g. the trainer changes of 2026-12-15: bash results/bench/train_step_ab.sh b06c102 4a6d8b2
 # With PAUSE=PID (a background training run), that process is stopped while the benches
 # run and continued after, so they run alone but the builds do not hold the run up.
+# CARGO_FLAGS go to both builds' cargo bench (e.g. --no-default-features: the AVX2 code).
 set -euo pipefail
 base=${1:?usage: train_step_ab.sh BASE NEW [ROUNDS] [WORDS...]}
 new=${2:?usage: train_step_ab.sh BASE NEW [ROUNDS] [WORDS...]}
@@ -31,7 +32,7 @@ for name in base new; do
   rev=$([ "$name" = base ] && echo "$base" || echo "$new")
   git worktree add --quiet --detach "$tmp/$name" "$rev"
   (cd "$tmp/$name" && CARGO_TARGET_DIR="$tmp/target" cargo bench -q -p oswm-train \
-    --bench train_step --no-run 2>/dev/null)
+    --bench train_step --no-run ${CARGO_FLAGS:-} 2>/dev/null)
   cp "$(ls -t "$tmp"/target/release/deps/train_step-* | grep -v '\.d$' | head -1)" "$tmp/bin-$name"
 done
 [ -n "${PAUSE:-}" ] && kill -STOP "$PAUSE"

@@ -188,6 +188,17 @@ struct Tokens {
     pos: usize,
 }
 
+/// A layer's rows: the sequence's [`Tokens`] and `live`, the first row whose output is
+/// read after the layer: 0 below the last layer, `pos` in the last, where the context
+/// rows only give keys and values (the decoders read the query rows alone), so their
+/// queries, attention, projection, FFN and norms are skipped, forward and backward.
+#[derive(Debug, Clone, Copy)]
+struct LayerRows {
+    t: usize,
+    pos: usize,
+    live: usize,
+}
+
 thread_local! {
     /// The workspace of this thread's sequences ([`Network::sequence_loss`]).
     static WORKSPACE: std::cell::RefCell<Workspace> = std::cell::RefCell::default();
@@ -551,8 +562,10 @@ impl Network {
         );
         ws.layers
             .resize_with(self.layers.len(), LayerCache::default);
-        for (l, lc) in self.layers.iter().zip(&mut ws.layers) {
-            self.layer_fwd(p, l, lc, h, tok, (&mut ws.scores, &mut ws.tmp));
+        let last = self.layers.len().saturating_sub(1);
+        for (i, (l, lc)) in self.layers.iter().zip(&mut ws.layers).enumerate() {
+            let rows = self.layer_rows(tok, i == last);
+            self.layer_fwd(p, l, lc, h, rows, (&mut ws.scores, &mut ws.tmp));
         }
         let nq = t - pos;
         // The columns of the action slots are predicted by neither decoder: zero.
@@ -564,24 +577,35 @@ impl Network {
         &ws.out
     }
 
+    fn layer_rows(&self, Tokens { t, pos }: Tokens, last: bool) -> LayerRows {
+        LayerRows {
+            t,
+            pos,
+            live: if last { pos } else { 0 },
+        }
+    }
+
     fn layer_fwd(
         &self,
         w: &Prepared,
         l: &LayerIx,
         lc: &mut LayerCache,
         h: &mut [f32],
-        Tokens { t, pos }: Tokens,
+        LayerRows { t, pos, live }: LayerRows,
         (scores, tmp): (&mut Buf, &mut Buf),
     ) {
         let c = &self.config;
         let (e, nh, d, nf) = (c.emsize, c.nhead, c.head_dim(), c.nhid);
         let scale = 1.0 / (d as f32).sqrt();
         let p = w.p;
+        // Rows below `live` keep the layer's input in `h` and stale values in the caches.
+        let n = t - live;
         lc.h_in.sized(t * e).copy_from_slice(h);
-        // [t, 3e]: Q of every token; K and V of the context tokens only (the query rows'
-        // K and V columns are never read).
+        // [t, 3e]: Q of the live rows; K and V of the context rows only (no query row's K
+        // or V is ever read).
         let qkv = lc.qkv.sized(t * 3 * e);
-        lin_fwd(w, &l.q_proj, m(h, e), t, qkv, 3 * e);
+        let hl = m(&h[live * e..], e);
+        lin_fwd(w, &l.q_proj, hl, n, &mut qkv[live * 3 * e..], 3 * e);
         lin_fwd(w, &l.kv_proj, m(h, e), pos, &mut qkv[e..], 3 * e);
         let lse = lc.lse.sized(nh * t);
         let attn = lc.attn.sized(t * e);
@@ -591,7 +615,7 @@ impl Network {
             // Each tile multiplies the same keys and values: prepared once per head.
             let keys_t = w.mm.rhs(mt(&qkv[e + hd * d..], 3 * e), d, pos); // K^T [d, pos]
             let values = w.mm.rhs(m(&qkv[2 * e + hd * d..], 3 * e), pos, d); // V [pos, d]
-            for r0 in (0..t).step_by(tile) {
+            for r0 in (live..t).step_by(tile) {
                 let rows = tile.min(t - r0);
                 let s = &mut s_all[..rows * pos];
                 let q = &qkv[r0 * 3 * e + hd * d..];
@@ -608,20 +632,38 @@ impl Network {
                 );
             }
         }
-        let tmp = tmp.sized(t * e);
-        lin_fwd(w, &l.out_proj, m(attn, e), t, tmp, e);
+        let tmp = &mut tmp.sized(t * e)[live * e..];
+        let h = &mut h[live * e..];
+        lin_fwd(w, &l.out_proj, m(&attn[live * e..], e), n, tmp, e);
         h.iter_mut().zip(tmp.iter()).for_each(|(a, b)| *a += b);
         let (xhat1, rstd1) = (lc.xhat1.sized(t * e), lc.rstd1.sized(t));
-        ln_fwd(p, l.norm1, h, e, c.layer_norm_eps, xhat1, rstd1);
-        lc.h1.sized(t * e).copy_from_slice(h);
-        let fpre = lc.f.sized(t * nf);
-        lin_fwd(w, &l.linear1, m(h, e), t, fpre, nf);
-        let g = lc.g.sized(t * nf);
+        let eps = c.layer_norm_eps;
+        ln_fwd(
+            p,
+            l.norm1,
+            h,
+            e,
+            eps,
+            &mut xhat1[live * e..],
+            &mut rstd1[live..],
+        );
+        lc.h1.sized(t * e)[live * e..].copy_from_slice(h);
+        let fpre = &mut lc.f.sized(t * nf)[live * nf..];
+        lin_fwd(w, &l.linear1, m(h, e), n, fpre, nf);
+        let g = &mut lc.g.sized(t * nf)[live * nf..];
         crate::simd::gelu_into(fpre, g);
-        lin_fwd(w, &l.linear2, m(g, nf), t, tmp, e);
+        lin_fwd(w, &l.linear2, m(g, nf), n, tmp, e);
         h.iter_mut().zip(tmp.iter()).for_each(|(a, b)| *a += b);
         let (xhat2, rstd2) = (lc.xhat2.sized(t * e), lc.rstd2.sized(t));
-        ln_fwd(p, l.norm2, h, e, c.layer_norm_eps, xhat2, rstd2);
+        ln_fwd(
+            p,
+            l.norm2,
+            h,
+            e,
+            eps,
+            &mut xhat2[live * e..],
+            &mut rstd2[live..],
+        );
     }
 
     /// Backward pass of the sequence whose forward pass `ws` holds: accumulates into
@@ -661,7 +703,9 @@ impl Network {
             Some((dq, e, true)),
             s,
         );
-        for (l, lc) in self.layers.iter().zip(&ws.layers).rev() {
+        let last = self.layers.len().saturating_sub(1);
+        for (i, (l, lc)) in self.layers.iter().zip(&ws.layers).enumerate().rev() {
+            let rows = self.layer_rows(tok, i == last);
             let scratch = LayerScratch {
                 dg: &mut ws.dg,
                 dattn: &mut ws.dattn,
@@ -669,7 +713,7 @@ impl Network {
                 prob: &mut ws.scores,
                 ds: &mut ws.dscores,
             };
-            self.layer_bwd(p, grad, (l, lc), dh, tok, scratch);
+            self.layer_bwd(p, grad, (l, lc), dh, rows, scratch);
         }
         let enc = |i: usize| (&self.encoders[i], &ws.enc[i]);
         branch_bwd(p, grad, enc(0), (m(x, f), t), m(dh, e), None, s);
@@ -700,53 +744,74 @@ impl Network {
         g: &mut [f32],
         (l, lc): (&LayerIx, &LayerCache),
         dh: &mut [f32],
-        Tokens { t, pos }: Tokens,
+        LayerRows { t, pos, live }: LayerRows,
         s: LayerScratch,
     ) {
         let c = &self.config;
         let (e, nh, d, nf) = (c.emsize, c.nhead, c.head_dim(), c.nhid);
         let scale = 1.0 / (d as f32).sqrt();
         let p = w.p;
+        let n = t - live;
+        // Rows below `live` of dh are zero (nothing after the layer read them) until the
+        // key and value projections' input gradient lands there, last.
+        let dhl = &mut dh[live * e..];
         // dh: gradient w.r.t. the layer output; becomes the gradient w.r.t. z2 = h1 + ffn.
-        ln_bwd(p, g, l.norm2, dh, e, &lc.xhat2, &lc.rstd2);
-        let dg = s.dg.sized(t * nf);
-        lin_bwd(w, g, &l.linear2, m(&lc.g, nf), t, m(dh, e), None);
+        ln_bwd(
+            p,
+            g,
+            l.norm2,
+            dhl,
+            e,
+            &lc.xhat2[live * e..],
+            &lc.rstd2[live..],
+        );
+        let dg = &mut s.dg.sized(t * nf)[live * nf..];
+        let gl = m(&lc.g[live * nf..], nf);
+        lin_bwd(w, g, &l.linear2, gl, n, m(dhl, e), None);
         // d f = (d z2 . W2) * gelu'(f), the GELU step fused into the product, which applies
         // it to each block of d f while the block is in cache (6 % of a paper-size bf16
         // step as a pass of its own).
         let gelu_bwd = |r: usize, c0: usize, v: &mut [f32]| {
-            let at = r * nf + c0;
+            let at = (live + r) * nf + c0;
             crate::simd::gelu_backward(&lc.f[at..at + v.len()], v)
         };
         let finish = Finish {
             accumulate: false,
             then: Some(&gelu_bwd),
         };
-        w.mm.matmul_rhs_then(dg, nf, m(dh, e), &w.bwd[l.linear2.id], t, finish);
+        w.mm.matmul_rhs_then(dg, nf, m(dhl, e), &w.bwd[l.linear2.id], n, finish);
         // d h1 = d z2 (residual) + linear1's input gradient.
         lin_bwd(
             w,
             g,
             &l.linear1,
-            m(&lc.h1, e),
-            t,
+            m(&lc.h1[live * e..], e),
+            n,
             m(dg, nf),
-            Some((dh, e, true)),
+            Some((&mut *dhl, e, true)),
         );
-        ln_bwd(p, g, l.norm1, dh, e, &lc.xhat1, &lc.rstd1);
+        ln_bwd(
+            p,
+            g,
+            l.norm1,
+            dhl,
+            e,
+            &lc.xhat1[live * e..],
+            &lc.rstd1[live..],
+        );
         // dh is now d z1 = d h_in (residual) = d proj.
         let dattn = s.dattn.sized(t * e);
         lin_bwd(
             w,
             g,
             &l.out_proj,
-            m(&lc.attn, e),
-            t,
-            m(dh, e),
-            Some((dattn, e, false)),
+            m(&lc.attn[live * e..], e),
+            n,
+            m(dhl, e),
+            Some((&mut dattn[live * e..], e, false)),
         );
-        // The tiles write dQ of every row and dK, dV of the context rows (the first tile of
-        // each head overwrites, the others add); the query rows' dK, dV are never read.
+        // The tiles write dQ of the live rows and dK, dV of the context rows (the first tile
+        // of each head overwrites, the others add); nothing else of dqkv is read.
         let dqkv = s.dqkv.sized(t * 3 * e);
         let tile = self.query_tile.min(t);
         let (prob_all, ds_all) = (s.prob.sized(tile * pos), s.ds.sized(tile * pos));
@@ -755,12 +820,12 @@ impl Network {
             let keys_t = w.mm.rhs(mt(&lc.qkv[kh..], 3 * e), d, pos); // K^T [d, pos]
             let values_t = w.mm.rhs(mt(&lc.qkv[vh..], 3 * e), d, pos); // V^T [d, pos]
             let keys = w.mm.rhs(m(&lc.qkv[kh..], 3 * e), pos, d); // K [pos, d]
-            for r0 in (0..t).step_by(tile) {
+            for r0 in (live..t).step_by(tile) {
                 let rows = tile.min(t - r0);
                 let (prob, ds) = (&mut prob_all[..rows * pos], &mut ds_all[..rows * pos]);
                 let q = &lc.qkv[r0 * 3 * e + qh..];
                 let dout = &dattn[r0 * e + hd * d..];
-                let first = r0 == 0;
+                let first = r0 == live;
                 // The tile's probabilities again: exp(Q K^T * scale - lse).
                 w.mm.matmul_rhs(prob, pos, m(q, 3 * e), &keys_t, rows, false);
                 let lse = &lc.lse[hd * t + r0..hd * t + r0 + rows];
@@ -801,10 +866,10 @@ impl Network {
             w,
             g,
             &l.q_proj,
-            m(&lc.h_in, e),
-            t,
-            m(dqkv, 3 * e),
-            Some((&mut *dh, e, true)),
+            m(&lc.h_in[live * e..], e),
+            n,
+            m(&dqkv[live * 3 * e..], 3 * e),
+            Some((&mut dh[live * e..], e, true)),
         );
         lin_bwd(
             w,

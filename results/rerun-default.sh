@@ -1,10 +1,12 @@
 #!/bin/bash
 # Reruns every README table measured with the shipped default model, after the default
 # changes: Table 1 (five environments; MountainCar-v0's 200k-step runs are left out, about
-# 90 minutes a seed here), the proxy-loss table, the context-size table and its CartPole
+# 90 minutes a seed here), the fine-tuning table, the proxy-loss table, the context-size
+# table and its CartPole
 # solve runs with 200 and 500 context transitions, the uncertainty table and the reward
 # maps, each into its own results/ folder. Two lanes run side by side on two cores (Table
-# 1 alone in one, about 15 minutes; the rest in the other, about 25). The MLP ensembles'
+# 1 and then the fine-tuning table in one, about 30 minutes; the rest in the other, about
+# 20; the fine-tuning table's 15 s budget buys fewer steps on a busy machine). The MLP ensembles'
 # cells do not depend on the model and are refitted anyway (deterministic on one CPU).
 # From the repository root, after `cargo build --release`:
 #   bash results/rerun-default.sh
@@ -14,6 +16,7 @@ oswm=./target/release/oswm
 table1() {
   "$oswm" experiment table1 --envs GridWorld,CartPole-v0,SimpleEnv,Pendulum-v1,Reacher-v4 \
     --out results/table1 > /dev/null
+  "$oswm" experiment finetune --out results/finetune > /dev/null
 }
 the_rest() {
   "$oswm" experiment proxy-loss --out results/proxy-loss > /dev/null
@@ -36,4 +39,4 @@ table1 & a=$!
 the_rest & b=$!
 wait "$a"
 wait "$b"
-echo "rerun with $(sha256sum models/default/model.safetensors | cut -c1-16): results/table1, proxy-loss, context-size, uncertainty, reward-map"
+echo "rerun with $(sha256sum models/default/model.safetensors | cut -c1-16): results/table1, finetune, proxy-loss, context-size, uncertainty, reward-map"

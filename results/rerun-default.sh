@@ -14,8 +14,10 @@ set -euo pipefail
 oswm=./target/release/oswm
 [ -x "$oswm" ] || { echo "build first: cargo build --release" >&2; exit 1; }
 table1() {
+  # The progress lines (evaluations every 5,000 steps, each seed's result) are the log.
   "$oswm" experiment table1 --envs GridWorld,CartPole-v0,SimpleEnv,Pendulum-v1,Reacher-v4 \
-    --out results/table1 > /dev/null
+    --out results/table1 > /dev/null 2> results/table1/log.txt.tmp
+  mv results/table1/log.txt.tmp results/table1/log.txt
   "$oswm" experiment finetune --out results/finetune > /dev/null
 }
 the_rest() {

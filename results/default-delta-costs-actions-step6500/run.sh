@@ -15,9 +15,9 @@ set -euo pipefail
 d=results/default-delta-costs-actions-step6500
 bash results/measure-checkpoint.sh "$d"
 # The shipped default's per-term errors beside them (its directory's table predates them).
-./target/release/oswm experiment finetune --model models/default/model.safetensors \
+./target/release/oswm experiment finetune --model results/default-delta-step18550/model.safetensors \
   --sizes 1000 --ensemble 0 --finetune-steps 1 --out "$d/default"
-for m in "$d/model.safetensors" models/default/model.safetensors; do
+for m in "$d/model.safetensors" results/default-delta-step18550/model.safetensors; do
   echo "# $m"
   ./target/release/oswm plan Reacher-v4 --model "$m" --objective model --episodes 3 --seed 0 2>/dev/null
 done > "$d/mpc_reacher.txt.tmp"

@@ -11,7 +11,7 @@ set -euo pipefail
 d=results/default-delta-step24750
 ./target/release/oswm experiment finetune --model "$d/model.safetensors" --sizes 1000 \
   --ensemble 0 --finetune-steps 1 --out "$d"
-./target/release/oswm experiment finetune --model models/default/model.safetensors \
+./target/release/oswm experiment finetune --model results/default-delta-step18550/model.safetensors \
   --sizes 1000 --ensemble 0 --finetune-steps 1 --out "$d/default-step18550"
 for s in 0 1 2; do
   ./target/release/oswm solve CartPole-v0 --model "$d/model.safetensors" --seed "$s"

@@ -1,6 +1,6 @@
 #!/bin/bash
 # PPO inside OSWM fine-tuned on each run's context (the Table 1 protocol, 3 seeds), with
-# and without the uncertainty options, the delta default (models/default): CartPole-v0,
+# and without the uncertainty options, the delta default of step 18,550 (results/default-delta-step18550/model.safetensors): CartPole-v0,
 # then Reacher-v4 (the continuous environment). Fine-tuning takes 150 AdamW steps (the
 # seconds budget set high so that the step count, not the machine's load, ends it). Each
 # folder gets table1.md (best and last checkpoint, each tested on 100 episodes), the
@@ -12,7 +12,7 @@ ft=(--finetune --finetune-steps 150 --finetune-seconds 600 --seeds 0,1,2)
 t1() {
   local out=$1; shift
   mkdir -p "$out"
-  ./target/release/oswm experiment table1 "${ft[@]}" "$@" --out "$out" 2> "$out/log.tmp"
+  ./target/release/oswm experiment table1 --model results/default-delta-step18550/model.safetensors "${ft[@]}" "$@" --out "$out" 2> "$out/log.tmp"
   grep -v "fine-tuning step" "$out/log.tmp" > "$out/log.txt"; rm "$out/log.tmp"
 }
 t1 "$d/cartpole" --envs CartPole-v0

@@ -8,7 +8,7 @@ out=results/mpc/mpc-energy.txt
   echo "# \`bash results/mpc/run-energy.sh\`: Pendulum-v1, known cost with the energy term, seed 0;"
   echo "# $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | xargs), $(nproc) threads (ms per control step include the machine's load)."
   for wm in oswm mlp-ensemble; do
-    ./target/release/oswm plan Pendulum-v1 --world-model "$wm" --objective known --episodes 1 --seed 0 2>/dev/null
+    ./target/release/oswm plan --model results/default-delta-step18550/model.safetensors Pendulum-v1 --world-model "$wm" --objective known --episodes 1 --seed 0 2>/dev/null
   done
 } > "$out.tmp"
 mv "$out.tmp" "$out"

@@ -9,7 +9,7 @@
 set -euo pipefail
 out=results/mpc/mpc-finetune.txt
 ft=(--finetune --finetune-steps 150 --finetune-seconds 600)
-run() { ./target/release/oswm plan "$@" "${ft[@]}" 2>/dev/null | tee -a "$out.tmp"; }
+run() { ./target/release/oswm plan --model results/default-delta-step18550/model.safetensors "$@" "${ft[@]}" 2>/dev/null | tee -a "$out.tmp"; }
 {
   echo "# MPC in fine-tuned OSWM (delta default, step 18,550): \`bash results/mpc/run-finetune.sh\`;"
   echo "# CEM H=15 P=100 I=3, fine-tuning 150 steps; $(./target/release/oswm --version 2>/dev/null || echo oswm),"

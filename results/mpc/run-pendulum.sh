@@ -10,7 +10,7 @@ out=results/mpc/mpc-pendulum.txt
   echo "# $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | xargs), $(nproc) threads (ms per control step include the machine's load)."
 } > "$out.tmp"
 for seed in 0 1 2; do
-  ./target/release/oswm plan Pendulum-v1 --objective known --episodes 1 --seed "$seed" \
+  ./target/release/oswm plan --model results/default-delta-step18550/model.safetensors Pendulum-v1 --objective known --episodes 1 --seed "$seed" \
     --finetune --finetune-steps 300 --finetune-seconds 600 2>/dev/null | tee -a "$out.tmp"
 done
 mv "$out.tmp" "$out"

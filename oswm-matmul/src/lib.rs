@@ -522,7 +522,7 @@ macro_rules! multiversion {
                     imp($($arg),*)
                 }
                 if $crate::avx512_copies_run() {
-                    // SAFETY: the features `v4` is compiled for were detected just above.
+                    // SAFETY: `avx512_copies_run` detected the features `v4` is compiled for.
                     return unsafe { v4($($arg),*) };
                 }
                 // The AMD EPYC machines this project also gets have AVX2 and FMA only.

@@ -2,7 +2,9 @@
 //! (`cargo test -p oswm-matmul --no-default-features`, which CI runs), an AVX-512 machine
 //! must run what an AVX2-only one runs, or timings taken that way measure nothing.
 
-use oswm_matmul::{avx512_copies_run, vector_isa, MatmulPath, AVX512_BUILT};
+#[cfg(not(feature = "avx512"))]
+use oswm_matmul::MatmulPath;
+use oswm_matmul::{avx512_copies_run, vector_isa, AVX512_BUILT};
 
 #[cfg(target_arch = "x86_64")]
 fn cpu_has_avx512() -> bool {
@@ -27,11 +29,10 @@ fn avx512_copies_run_only_when_built_and_present() {
     assert_eq!(vector_isa() == "AVX-512", avx512_copies_run());
 }
 
+/// Exists only in the build without the feature (CI's `--no-default-features` run).
+#[cfg(not(feature = "avx512"))]
 #[test]
 fn without_the_feature_no_bf16_hardware_path_is_offered() {
-    if AVX512_BUILT {
-        return;
-    }
     assert!(!MatmulPath::AmxBf16.available());
     assert!(!MatmulPath::Avx512Bf16.available());
     assert_eq!(MatmulPath::fastest_bf16(), None);

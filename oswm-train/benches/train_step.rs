@@ -64,13 +64,18 @@ fn main() {
                 format!(", {:.2}x our f32", t / median)
             });
             f32_time.get_or_insert(median);
+            // The brief's PyTorch figures ran AVX-512 code: no baseline for an AVX2 build.
+            let baseline = if oswm_matmul::AVX512_BUILT {
+                format!("PyTorch {pytorch} s: {:.2}x its speed", pytorch / median)
+            } else {
+                "no PyTorch baseline for AVX2 code: results/bench/avx2_emulation.sh".into()
+            };
             println!(
-                "train step {name:<8} {:<18} {} params, batch {} x {}: median {median:.2} s, min {min:.2} s (PyTorch {pytorch} s: {:.2}x its speed{vs_f32})",
+                "train step {name:<8} {:<18} {} params, batch {} x {}: median {median:.2} s, min {min:.2} s ({baseline}{vs_f32})",
                 path.describe(),
                 net.n_params,
                 cfg.batch_size,
                 cfg.prior.seq_len,
-                pytorch / median
             );
         }
     }

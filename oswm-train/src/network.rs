@@ -199,6 +199,17 @@ struct LayerRows {
     live: usize,
 }
 
+impl Tokens {
+    /// The rows of layer `i` of `nlayers`.
+    fn layer_rows(self, i: usize, nlayers: usize) -> LayerRows {
+        LayerRows {
+            t: self.t,
+            pos: self.pos,
+            live: if i + 1 == nlayers { self.pos } else { 0 },
+        }
+    }
+}
+
 thread_local! {
     /// The workspace of this thread's sequences ([`Network::sequence_loss`]).
     static WORKSPACE: std::cell::RefCell<Workspace> = std::cell::RefCell::default();
@@ -404,19 +415,27 @@ impl LayoutWalk<'_> {
         lin
     }
 
-    /// The rows after the last Linear's of the same weight and bias tensors, as a Linear
-    /// of its own (`out` outputs), for a tensor that two products read in parts.
-    fn rest_of_last(&mut self, inp: usize, out: usize) -> Lin {
-        let last = self.linears.last().expect("a Linear before").clone();
-        let lin = Lin {
+    /// One weight and bias tensor read by two products, as two Linears: its first
+    /// `outs[0]` rows, then the `outs[1]` rows after them.
+    fn split_lin(
+        &mut self,
+        inp: usize,
+        outs: [usize; 2],
+        roles: (
+            oswm_infer::config::TensorRole,
+            oswm_infer::config::TensorRole,
+        ),
+    ) -> (Lin, Lin) {
+        let first = self.lin(inp, outs[0], true, roles);
+        let rest = Lin {
             id: self.linears.len(),
-            w: last.w + last.out * last.inp,
-            b: last.b.map(|b| b + last.out),
+            w: first.w + outs[0] * inp,
+            b: first.b.map(|b| b + outs[0]),
             inp,
-            out,
+            out: outs[1],
         };
-        self.linears.push(lin.clone());
-        lin
+        self.linears.push(rest.clone());
+        (first, rest)
     }
 
     fn branch(&mut self, inp: usize, out: usize, b: &BranchConfig) -> BranchIx {
@@ -458,14 +477,18 @@ impl Network {
         let e = config.emsize;
         let zeroed = (R::ZeroInitWeight, R::ZeroInitBias);
         let layers = (0..config.nlayers)
-            .map(|_| LayerIx {
-                q_proj: walk.lin(e, e, true, (R::InProjWeight, R::InProjBias)),
-                kv_proj: walk.rest_of_last(e, 2 * e),
-                out_proj: walk.lin(e, e, true, zeroed),
-                linear1: walk.lin(e, config.nhid, true, (R::Weight, R::Bias)),
-                linear2: walk.lin(config.nhid, e, true, zeroed),
-                norm1: (walk.take(R::NormWeight), walk.take(R::NormBias)),
-                norm2: (walk.take(R::NormWeight), walk.take(R::NormBias)),
+            .map(|_| {
+                let in_proj = (R::InProjWeight, R::InProjBias);
+                let (q_proj, kv_proj) = walk.split_lin(e, [e, 2 * e], in_proj);
+                LayerIx {
+                    q_proj,
+                    kv_proj,
+                    out_proj: walk.lin(e, e, true, zeroed),
+                    linear1: walk.lin(e, config.nhid, true, (R::Weight, R::Bias)),
+                    linear2: walk.lin(config.nhid, e, true, zeroed),
+                    norm1: (walk.take(R::NormWeight), walk.take(R::NormBias)),
+                    norm2: (walk.take(R::NormWeight), walk.take(R::NormBias)),
+                }
             })
             .collect();
         let dout = config.decoder_outputs();
@@ -562,9 +585,9 @@ impl Network {
         );
         ws.layers
             .resize_with(self.layers.len(), LayerCache::default);
-        let last = self.layers.len().saturating_sub(1);
+        let nl = self.layers.len();
         for (i, (l, lc)) in self.layers.iter().zip(&mut ws.layers).enumerate() {
-            let rows = self.layer_rows(tok, i == last);
+            let rows = tok.layer_rows(i, nl);
             self.layer_fwd(p, l, lc, h, rows, (&mut ws.scores, &mut ws.tmp));
         }
         let nq = t - pos;
@@ -575,14 +598,6 @@ impl Network {
         branch_fwd(p, &self.decoders[0], hq, nq, (out, f), d0);
         branch_fwd(p, &self.decoders[1], hq, nq, (&mut out[rf..], f), d1);
         &ws.out
-    }
-
-    fn layer_rows(&self, Tokens { t, pos }: Tokens, last: bool) -> LayerRows {
-        LayerRows {
-            t,
-            pos,
-            live: if last { pos } else { 0 },
-        }
     }
 
     fn layer_fwd(
@@ -703,9 +718,9 @@ impl Network {
             Some((dq, e, true)),
             s,
         );
-        let last = self.layers.len().saturating_sub(1);
+        let nl = self.layers.len();
         for (i, (l, lc)) in self.layers.iter().zip(&ws.layers).enumerate().rev() {
-            let rows = self.layer_rows(tok, i == last);
+            let rows = tok.layer_rows(i, nl);
             let scratch = LayerScratch {
                 dg: &mut ws.dg,
                 dattn: &mut ws.dattn,

@@ -19,10 +19,9 @@ import statistics
 import time
 
 import torch
-import torch.nn.functional as F
 
 from oswm import Model, weights
-from oswm.torch_train import OSWM, _Plan
+from oswm.torch_train import OSWM, _Plan, train_step
 
 
 def main() -> None:
@@ -47,12 +46,7 @@ def main() -> None:
         t = time.perf_counter()
         x, y = plan.batch(step, "cpu")
         pos = min(args.pos, x.shape[1] - 2)
-        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=args.bf16):
-            loss = F.mse_loss(model(x, y, pos).float(), y[:, pos:])
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        torch.nn.utils.clip_grad_norm_(model.parameters(), c["clip_norm"])
-        opt.step()
+        train_step(model, model, opt, (x, y, pos), c["clip_norm"], args.bf16)
         if step > 0:
             times.append(time.perf_counter() - t)
     caps = ", ".join(f"{k}={os.environ[k]}" for k in ("ATEN_CPU_CAPABILITY", "MKL_ENABLE_INSTRUCTIONS",

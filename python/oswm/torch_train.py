@@ -35,7 +35,7 @@ from torch import nn
 
 from . import Model, _native, weights
 
-__all__ = ["OSWM", "load", "export", "predict_with_context", "train"]
+__all__ = ["OSWM", "load", "export", "predict_with_context", "train", "train_step"]
 
 _ACTIVATIONS = {"gelu": nn.GELU, "sigmoid": nn.Sigmoid, "tanh": nn.Tanh, "relu": nn.ReLU}
 
@@ -242,6 +242,21 @@ def _history_csv(history: List[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def train_step(net, model, opt, batch, clip_norm: float, bf16: bool = False):
+    """One update on ``batch = (x, y, pos)``: the PFN loss at the queries, its backward
+    pass, gradient clipping and the optimiser step (``net`` is ``model``, or its
+    DistributedDataParallel wrapper). Returns the loss tensor and the gradient norm; a
+    non-finite loss skips nothing, so the caller checks it."""
+    x, y, pos = batch
+    with torch.autocast(x.device.type, dtype=torch.bfloat16, enabled=bf16):
+        loss = F.mse_loss(net(x, y, pos).float(), y[:, pos:])
+    opt.zero_grad(set_to_none=True)
+    loss.backward()
+    norm = float(torch.nn.utils.clip_grad_norm_(model.parameters(), clip_norm))
+    opt.step()
+    return loss, norm
+
+
 def train(
     config_path: str,
     out: str,
@@ -328,14 +343,9 @@ def train(
         lr = plan.native.learning_rate(step)
         for g in opt.param_groups:
             g["lr"] = lr
-        with torch.autocast(device.split(":")[0], dtype=torch.bfloat16, enabled=bf16):
-            loss = F.mse_loss(net(x, y, pos).float(), y[:, pos:])
+        loss, norm = train_step(net, model, opt, (x, y, pos), c["clip_norm"], bf16)
         if not torch.isfinite(loss):
             raise FloatingPointError(f"step {step}: the loss is {float(loss)}")
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        norm = float(torch.nn.utils.clip_grad_norm_(model.parameters(), c["clip_norm"]))
-        opt.step()
         logged = loss.detach().clone()
         if world > 1:  # the whole batch's loss: the mean of the ranks' equal slices
             torch.distributed.all_reduce(logged)

@@ -651,38 +651,70 @@ mod x86 {
         }
     }
 
-    /// AVX2 tile: `R` rows by one panel (4 registers of 8). The last panel's tail columns
-    /// go through a bounce buffer, since AVX2 has no cheap masked load and store.
+    /// AVX2 tile: `R` rows by `C` registers of 8 columns from column `c0` of panel `b`
+    /// (`C` = 4: the whole panel; `C` = 2: one half, `c0` 0 or 16). AVX2 has 16 registers:
+    /// the many-row tile, 6 rows by one half, holds 12 accumulators, 2 weight registers and
+    /// the broadcast, so each weight loaded (and, for f16 and int8, converted) serves 6
+    /// rows; 3 rows by a whole panel would need 17 and reload weights from L1 on every
+    /// FMA. Columns past `n` in the last panel go through a bounce buffer, since AVX2 has
+    /// no cheap masked load and store. With `PREFETCH`, each step over the inner dimension
+    /// asks for the matching weights of the same half one panel ahead into L2, as the
+    /// AVX-512 tile does (the weights of a batch-64 step live in L3).
     #[inline(always)]
-    unsafe fn tile256<const R: usize, const KIND: u8>(j: &Job, r0: usize, b: usize) {
+    unsafe fn tile256<const R: usize, const C: usize, const KIND: u8, const PREFETCH: bool>(
+        j: &Job,
+        r0: usize,
+        (b, c0): (usize, usize),
+    ) {
         // SAFETY (whole body): rows and the panel lie inside the slices; the columns past
         // n are read and written only in the local bounce buffers.
         unsafe {
-            let c0 = b * PANEL;
-            let valid = (j.n - c0).min(PANEL);
+            let col = b * PANEL + c0;
+            let valid = (j.n - col).min(8 * C);
+            let full = valid == 8 * C;
             // What the sum adds to: the old output (when accumulating) plus the bias.
-            let mut init = [[0.0f32; PANEL]; R];
-            for (r, row) in init.iter_mut().enumerate() {
-                for (c, v) in row.iter_mut().enumerate().take(valid) {
+            let start = |r: usize, h: usize| -> __m256 {
+                let at = (r0 + r) * j.y_stride + col + 8 * h;
+                if full {
+                    let mut v = if j.accumulate {
+                        _mm256_loadu_ps(j.y.add(at))
+                    } else {
+                        _mm256_setzero_ps()
+                    };
+                    if !j.bias.is_null() {
+                        v = _mm256_add_ps(v, _mm256_loadu_ps(j.bias.add(col + 8 * h)));
+                    }
+                    return v;
+                }
+                let mut s = [0.0f32; 8];
+                for (c, v) in s.iter_mut().enumerate().take(valid.saturating_sub(8 * h)) {
                     if j.accumulate {
-                        *v = *j.y.add((r0 + r) * j.y_stride + c0 + c);
+                        *v = *j.y.add(at + c);
                     }
                     if !j.bias.is_null() {
-                        *v += *j.bias.add(c0 + c);
+                        *v += *j.bias.add(col + 8 * h + c);
                     }
                 }
-            }
-            let mut acc = [[_mm256_setzero_ps(); 4]; R];
+                _mm256_loadu_ps(s.as_ptr())
+            };
+            let mut acc = [[_mm256_setzero_ps(); C]; R];
             if KIND != I8 {
-                for (row, start) in acc.iter_mut().zip(&init) {
+                for (r, row) in acc.iter_mut().enumerate() {
                     for (h, a) in row.iter_mut().enumerate() {
-                        *a = _mm256_loadu_ps(start.as_ptr().add(8 * h));
+                        *a = start(r, h);
                     }
                 }
             }
+            let bytes = KIND_BYTES[KIND as usize];
             for i in 0..j.k {
-                let at = (b * j.k + i) * PANEL;
-                let mut wv = [_mm256_setzero_ps(); 4];
+                let at = (b * j.k + i) * PANEL + c0;
+                if PREFETCH {
+                    // A hint only: it never faults, so past the last panel the address
+                    // (formed with `wrapping_add`, never read) is harmless.
+                    let next = (at + j.k * PANEL) * bytes;
+                    _mm_prefetch::<_MM_HINT_T1>(j.w.wrapping_add(next).cast());
+                }
+                let mut wv = [_mm256_setzero_ps(); C];
                 for (h, v) in wv.iter_mut().enumerate() {
                     *v = match KIND {
                         F16 => _mm256_cvtph_ps(_mm_loadu_si128(
@@ -702,21 +734,22 @@ mod x86 {
                 }
             }
             for (r, row) in acc.iter().enumerate() {
-                let mut out = [0.0f32; PANEL];
                 for (h, a) in row.iter().enumerate() {
                     let v = if KIND == I8 {
-                        _mm256_fmadd_ps(
-                            *a,
-                            _mm256_loadu_ps(j.scales.add(c0 + 8 * h)),
-                            _mm256_loadu_ps(init[r].as_ptr().add(8 * h)),
-                        )
+                        _mm256_fmadd_ps(*a, _mm256_loadu_ps(j.scales.add(col + 8 * h)), start(r, h))
                     } else {
                         *a
                     };
-                    _mm256_storeu_ps(out.as_mut_ptr().add(8 * h), v);
-                }
-                for (c, v) in out.iter().enumerate().take(valid) {
-                    *j.y.add((r0 + r) * j.y_stride + c0 + c) = *v;
+                    let at = (r0 + r) * j.y_stride + col + 8 * h;
+                    if full {
+                        _mm256_storeu_ps(j.y.add(at), v);
+                    } else {
+                        let mut out = [0.0f32; 8];
+                        _mm256_storeu_ps(out.as_mut_ptr(), v);
+                        for (c, o) in out.iter().enumerate().take(valid.saturating_sub(8 * h)) {
+                            *j.y.add(at + c) = *o;
+                        }
+                    }
                 }
             }
         }
@@ -724,17 +757,38 @@ mod x86 {
 
     #[inline(always)]
     unsafe fn run256<const KIND: u8>(j: &Job, rows: usize) {
-        // SAFETY (whole body): every tile stays inside rows and panels.
+        let panels = j.n.div_ceil(PANEL);
+        // SAFETY (whole body): every tile stays inside rows and panels; a half starting
+        // at or past `n` is skipped.
         unsafe {
-            for b in 0..j.n.div_ceil(PANEL) {
-                let mut r0 = 0;
-                while r0 + 3 <= rows {
-                    tile256::<3, KIND>(j, r0, b);
-                    r0 += 3;
+            if rows < 3 {
+                // Few rows: a whole panel a row keeps four accumulators in flight, and the
+                // step streams its weights once.
+                for b in 0..panels {
+                    for r in 0..rows {
+                        tile256::<1, 4, KIND, false>(j, r, (b, 0));
+                    }
                 }
-                while r0 < rows {
-                    tile256::<1, KIND>(j, r0, b);
-                    r0 += 1;
+                return;
+            }
+            for b in 0..panels {
+                for c0 in [0, 16] {
+                    if b * PANEL + c0 >= j.n {
+                        break;
+                    }
+                    let mut r0 = 0;
+                    while r0 + 6 <= rows {
+                        tile256::<6, 2, KIND, true>(j, r0, (b, c0));
+                        r0 += 6;
+                    }
+                    match rows - r0 {
+                        5 => tile256::<5, 2, KIND, true>(j, r0, (b, c0)),
+                        4 => tile256::<4, 2, KIND, true>(j, r0, (b, c0)),
+                        3 => tile256::<3, 2, KIND, true>(j, r0, (b, c0)),
+                        2 => tile256::<2, 2, KIND, true>(j, r0, (b, c0)),
+                        1 => tile256::<1, 2, KIND, true>(j, r0, (b, c0)),
+                        _ => {}
+                    }
                 }
             }
         }

@@ -1,13 +1,13 @@
 //! World-model stepping under criterion: the cached step at batch 1, 8 and 64 and the
 //! naive full-recompute step, for the paper's size (random weights) and the shipped model.
 //! Before the criterion groups it prints the one-run report of `oswm bench` (ratios to
-//! the naive step, to the streaming time and to the matmul peak, measured in that run).
+//! the naive step, to the streaming time and to the matmul peak measured beside each step).
 //!
 //! `cargo bench --bench stepping`
 
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
 use oswm_infer::{config::ModelConfig, predict_naive, Context, Model, Workspace};
-use oswm_lab::bench::{format, matmul_peak_flops, measure, transitions, CONTEXT};
+use oswm_lab::bench::{format, measure, transitions, CONTEXT};
 use oswm_train::export::{to_safetensors, ExportDtype};
 use oswm_train::network::Network;
 use oswm_train::params::{init_params, Init};
@@ -34,9 +34,8 @@ fn models() -> Vec<(String, Model)> {
 
 fn stepping(c: &mut Criterion) {
     let models = models();
-    let peak = matmul_peak_flops();
     for (name, model) in &models {
-        print!("{}", format(&measure(name, model, 3), peak));
+        print!("{}", format(&measure(name, model, 3)));
     }
     for (name, model) in &models {
         let ctx = Context::encode(model, &transitions(CONTEXT, 1)).unwrap();

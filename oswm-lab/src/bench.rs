@@ -1,7 +1,8 @@
 //! The world-model stepping benchmark (`oswm bench`, `cargo bench --bench stepping`): on one
-//! thread, for a model, the context encoding, the cached step at batch 1, 8 and 64, the
+//! thread, for a model, the context encoding, the cached step at batch 1, 8, 64 and 256, the
 //! naive full-recompute step of the reference, and two machine limits measured in the
-//! same run: the time to stream the bytes a batch-1 step reads, and the f32 matmul peak.
+//! same run: the time to stream the bytes a batch-1 step reads, and the f32 matmul peak,
+//! each batch-64 and batch-256 step timed alternately with a peak product.
 
 use crate::Result;
 use oswm_infer::{predict_naive, ActionSpace, Context, Model, Transitions, Workspace};
@@ -79,23 +80,94 @@ pub fn stream_seconds(bytes: usize) -> f64 {
     })
 }
 
-/// This machine's single-thread f32 matmul rate (FLOP/s) on a 1024^3 product, via `gemm`.
-pub fn matmul_peak_flops() -> f64 {
-    let n = 1024;
-    let a: Vec<f32> = (0..n * n).map(|i| (i % 13) as f32 * 0.1).collect();
-    let b = a.clone();
-    let mut c = vec![0.0f32; n * n];
-    let t = median_seconds(5, || {
+/// The f32 matmul-peak probe: `gemm` on a 1024^3 product, on buffers made once, timed
+/// one product at a time so that a step's timing can alternate with it.
+pub struct PeakProbe {
+    /// `[1024, 1024]` each.
+    a: Vec<f32>,
+    b: Vec<f32>,
+    c: Vec<f32>,
+}
+
+impl PeakProbe {
+    /// Rows, columns and inner dimension of the product.
+    const N: usize = 1024;
+
+    /// The probe's buffers, with one product run (warm-up).
+    pub fn new() -> Self {
+        let n = Self::N;
+        let a: Vec<f32> = (0..n * n).map(|i| (i % 13) as f32 * 0.1).collect();
+        let mut p = PeakProbe {
+            b: a.clone(),
+            a,
+            c: vec![0.0; n * n],
+        };
+        p.seconds();
+        p
+    }
+
+    /// Seconds of one product.
+    pub fn seconds(&mut self) -> f64 {
+        let n = Self::N;
+        let s = Instant::now();
         oswm_matmul::matmul(
-            &mut c,
+            &mut self.c,
             n,
-            oswm_matmul::m(&a, n),
-            oswm_matmul::m(&b, n),
+            oswm_matmul::m(&self.a, n),
+            oswm_matmul::m(&self.b, n),
             [n, n, n],
             false,
         );
-    });
-    2.0 * (n * n * n) as f64 / t
+        std::hint::black_box(&self.c);
+        s.elapsed().as_secs_f64()
+    }
+
+    /// Floating-point operations of one product.
+    pub fn flops() -> f64 {
+        2.0 * (Self::N * Self::N * Self::N) as f64
+    }
+}
+
+impl Default for PeakProbe {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// This machine's single-thread f32 matmul rate (FLOP/s), the median of 5 products.
+pub fn matmul_peak_flops() -> f64 {
+    let mut p = PeakProbe::new();
+    let mut t: Vec<f64> = (0..5).map(|_| p.seconds()).collect();
+    t.sort_by(f64::total_cmp);
+    PeakProbe::flops() / t[2]
+}
+
+/// A rate and its share of the matmul peak measured beside it: `rounds` rounds, each
+/// one product of the probe and one call of `f` (`flops` floating-point operations);
+/// returns the median of `f`'s rates and the median of the two rates' ratio within a
+/// round. A shared host's speed drifts from minute to minute (on the AMD EPYC the peak
+/// read 36 to 54 GFLOP/s within ten minutes), so only rates measured side by side compare.
+pub fn beside_peak(
+    probe: &mut PeakProbe,
+    rounds: usize,
+    flops: f64,
+    mut f: impl FnMut(),
+) -> (f64, f64) {
+    f();
+    let (mut rates, mut shares) = (Vec::new(), Vec::new());
+    for _ in 0..rounds.max(1) {
+        let peak = PeakProbe::flops() / probe.seconds();
+        let s = Instant::now();
+        f();
+        let rate = flops / s.elapsed().as_secs_f64();
+        rates.push(rate);
+        shares.push(rate / peak);
+    }
+    let median = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    (median(&mut rates), median(&mut shares))
 }
 
 /// One model's figures.
@@ -117,6 +189,8 @@ pub struct Report {
     pub qps8: f64,
     /// Queries per second at batch 64.
     pub qps64: f64,
+    /// Queries per second at batch 256 (a planner's population of 256, or four of 64).
+    pub qps256: f64,
     /// Seconds of the naive full-recompute step.
     pub naive_s: f64,
     /// Bytes a batch-1 step reads (query-path weights plus the key/value cache).
@@ -125,6 +199,12 @@ pub struct Report {
     pub stream_s: f64,
     /// FLOP/s reached at batch 64.
     pub flops64: f64,
+    /// `flops64` over the matmul peak measured beside it ([`beside_peak`]).
+    pub peak_share64: f64,
+    /// FLOP/s reached at batch 256.
+    pub flops256: f64,
+    /// `flops256` over the matmul peak measured beside it.
+    pub peak_share256: f64,
 }
 
 /// Measures one model.
@@ -139,11 +219,12 @@ pub fn measure(name: &str, model: &Model, naive_reps: usize) -> Report {
     let snapshot_load_s = median_seconds(3, || {
         Context::from_snapshot(model, &snapshot).expect("its own snapshot");
     });
-    let q = transitions(64, 2);
-    let states: Vec<f32> = (0..64).flat_map(|i| q.state(i).to_vec()).collect();
-    let actions: Vec<f32> = (0..64).flat_map(|i| q.action(i).to_vec()).collect();
-    let mut ws = Workspace::with_capacity(model, &ctx, 64);
-    let (mut ns, mut r) = (vec![0.0; 64 * STATE_DIMS], vec![0.0; 64]);
+    const MAX_BATCH: usize = 256;
+    let q = transitions(MAX_BATCH, 2);
+    let states: Vec<f32> = (0..MAX_BATCH).flat_map(|i| q.state(i).to_vec()).collect();
+    let actions: Vec<f32> = (0..MAX_BATCH).flat_map(|i| q.action(i).to_vec()).collect();
+    let mut ws = Workspace::with_capacity(model, &ctx, MAX_BATCH);
+    let (mut ns, mut r) = (vec![0.0; MAX_BATCH * STATE_DIMS], vec![0.0; MAX_BATCH]);
     let mut step = |b: usize| {
         ws.predict(
             model,
@@ -157,7 +238,11 @@ pub fn measure(name: &str, model: &Model, naive_reps: usize) -> Report {
     };
     let step1_s = median_seconds(51, || step(1));
     let qps8 = 8.0 / median_seconds(21, || step(8));
-    let t64 = median_seconds(11, || step(64));
+    let mut probe = PeakProbe::new();
+    let flops = query_flops(model, CONTEXT);
+    let (flops64, peak_share64) = beside_peak(&mut probe, 11, 64.0 * flops, || step(64));
+    let batch = MAX_BATCH as f64;
+    let (flops256, peak_share256) = beside_peak(&mut probe, 5, batch * flops, || step(MAX_BATCH));
     let naive_s = median_seconds(naive_reps, || {
         predict_naive(
             model,
@@ -178,16 +263,20 @@ pub fn measure(name: &str, model: &Model, naive_reps: usize) -> Report {
         snapshot_bytes: snapshot.len(),
         step1_s,
         qps8,
-        qps64: 64.0 / t64,
+        qps64: flops64 / flops,
+        qps256: flops256 / flops,
         naive_s,
         step_bytes,
         stream_s: stream_seconds(step_bytes),
-        flops64: 64.0 * query_flops(model, CONTEXT) / t64,
+        flops64,
+        peak_share64,
+        flops256,
+        peak_share256,
     }
 }
 
 /// The report as text lines, with the ratios.
-pub fn format(r: &Report, peak: f64) -> String {
+pub fn format(r: &Report) -> String {
     format!(
         "{name}: {params} parameters, context {CONTEXT} transitions, 1 thread\n\
          \x20 context encoding        {enc:>10.2} ms\n\
@@ -195,9 +284,11 @@ pub fn format(r: &Report, peak: f64) -> String {
          \x20 cached step, batch 1    {s1:>10.1} us\n\
          \x20 cached, batch 8         {q8:>10.0} queries/s\n\
          \x20 cached, batch 64        {q64:>10.0} queries/s\n\
+         \x20 cached, batch 256       {q256:>10.0} queries/s\n\
          \x20 naive step (reference)  {naive:>10.1} ms   cached is {speedup:.0}x faster\n\
          \x20 batch-1 bytes read      {mb:>10.1} MB    streaming them takes {st:.1} us: step / stream = {sr:.2}\n\
-         \x20 batch-64 rate           {gf:>10.1} GFLOP/s of the {pk:.1} GFLOP/s matmul peak = {pct:.0} %\n",
+         \x20 batch-64 rate           {gf:>10.1} GFLOP/s = {pct:.0} % of the matmul peak measured beside it\n\
+         \x20 batch-256 rate          {gf256:>10.1} GFLOP/s = {pct256:.0} % of the matmul peak measured beside it\n",
         name = r.name,
         params = r.params,
         enc = r.encode_s * 1e3,
@@ -207,14 +298,16 @@ pub fn format(r: &Report, peak: f64) -> String {
         s1 = r.step1_s * 1e6,
         q8 = r.qps8,
         q64 = r.qps64,
+        q256 = r.qps256,
         naive = r.naive_s * 1e3,
         speedup = r.naive_s / r.step1_s,
         mb = r.step_bytes as f64 / 1e6,
         st = r.stream_s * 1e6,
         sr = r.step1_s / r.stream_s,
         gf = r.flops64 / 1e9,
-        pk = peak / 1e9,
-        pct = 100.0 * r.flops64 / peak,
+        pct = 100.0 * r.peak_share64,
+        gf256 = r.flops256 / 1e9,
+        pct256 = 100.0 * r.peak_share256,
     )
 }
 

@@ -27,14 +27,14 @@ pub fn run(model: &Path, no_paper: bool, encode_sizes: &[usize]) -> Result<()> {
             let f32_model = Model::from_safetensors(&to_safetensors(&net, &p, ExportDtype::F32))
                 ?;
             let r32 = measure("paper size, f32 weights (random)", &f32_model, 3);
-            crate::out!("{}", format(&r32, peak))?;
+            crate::out!("{}", format(&r32))?;
             drop(f32_model);
             // Each smaller dtype beside f32, one model in memory at a time.
             for (dtype, name) in [(ExportDtype::F16, "f16"), (ExportDtype::Int8, "int8")] {
                 let m = Model::from_safetensors(&to_safetensors(&net, &p, dtype))
                     ?;
                 let r = measure(&format!("paper size, {name} weights (random)"), &m, 3);
-                crate::out!("{}", format(&r, peak))?;
+                crate::out!("{}", format(&r))?;
                 crate::outln!(
                     "  {name} / f32: batch-1 step {:.2}, bytes read {:.2}; the {name} cached step is {:.0}x faster than the naive f32 step\n",
                     r.step1_s / r32.step1_s,
@@ -45,7 +45,7 @@ pub fn run(model: &Path, no_paper: bool, encode_sizes: &[usize]) -> Result<()> {
         }
         let m = super::load_model(model)?;
         let r = measure(&model.display().to_string(), &m, 5);
-        crate::out!("{}", format(&r, peak))?;
+        crate::out!("{}", format(&r))?;
         // What the vector kernels (and their `unsafe`) buy: the same steps on the
         // portable path.
         oswm_infer::cpu::set_ceiling(Some(oswm_infer::cpu::Isa::Portable));

@@ -1,0 +1,41 @@
+#!/bin/bash
+# Alternates `oswm bench` of two engine versions, ROUNDS times each, on this machine: the
+# engine (oswm-infer) of commit BASE against NEW's, both measured by NEW's bench code (so
+# the figures are the same kind), each built in a temporary git worktree (one target
+# directory for both). Prints each round's batch-64 and batch-256 lines. From the
+# repository root:
+#   bash results/bench/step_ab.sh BASE NEW [ROUNDS]
+# e.g. the AVX2 tile of 2026-12-20 (6439b3e; b88875a adds the bench's batch 256 and
+# alternating peak): bash results/bench/step_ab.sh ab0698b b88875a 2
+# PAUSE="PID ..." stops those processes (a negative PID: its process group) while the
+# benches run, and continues them after.
+set -euo pipefail
+base=${1:?usage: step_ab.sh BASE NEW [ROUNDS]}
+new=${2:?usage: step_ab.sh BASE NEW [ROUNDS]}
+rounds=${3:-2}
+tmp=$(mktemp -d)
+cleanup() {
+  for name in base new; do
+    [ -d "$tmp/$name" ] && git worktree remove --force "$tmp/$name"
+  done
+  rm -rf "$tmp"
+}
+resume_paused() {
+  [ -n "${PAUSE:-}" ] && kill -CONT -- $PAUSE 2>/dev/null || true
+}
+trap 'resume_paused; cleanup' EXIT
+for name in base new; do
+  git worktree add --quiet --detach "$tmp/$name" "$new"
+  [ "$name" = base ] && git -C "$tmp/$name" checkout --quiet "$base" -- oswm-infer
+  (cd "$tmp/$name" && CARGO_TARGET_DIR="$tmp/target" cargo build -q --release --bin oswm 2>/dev/null)
+  cp "$tmp/target/release/oswm" "$tmp/bin-$name"
+done
+[ -n "${PAUSE:-}" ] && kill -STOP -- $PAUSE
+echo "# oswm-infer of $(git rev-parse --short "$base") (base) against $(git rev-parse --short "$new") (new), $rounds rounds;"
+echo "# $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | xargs), one thread"
+for round in $(seq "$rounds"); do
+  for name in base new; do
+    echo "== round $round, $name"
+    (cd "$tmp/$name" && "$tmp/bin-$name" bench --encode-sizes) | grep -E '^[a-z]|batch-(64|256) rate'
+  done
+done

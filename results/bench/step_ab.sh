@@ -13,24 +13,15 @@ set -euo pipefail
 base=${1:?usage: step_ab.sh BASE NEW [ROUNDS]}
 new=${2:?usage: step_ab.sh BASE NEW [ROUNDS]}
 rounds=${3:-2}
-tmp=$(mktemp -d)
-cleanup() {
-  for name in base new; do
-    [ -d "$tmp/$name" ] && git worktree remove --force "$tmp/$name"
-  done
-  rm -rf "$tmp"
-}
-resume_paused() {
-  [ -n "${PAUSE:-}" ] && kill -CONT -- $PAUSE 2>/dev/null || true
-}
-trap 'resume_paused; cleanup' EXIT
+# shellcheck source=results/bench/ab_worktrees.sh
+source "$(dirname "$0")/ab_worktrees.sh"
 for name in base new; do
   git worktree add --quiet --detach "$tmp/$name" "$new"
   [ "$name" = base ] && git -C "$tmp/$name" checkout --quiet "$base" -- oswm-infer
   (cd "$tmp/$name" && CARGO_TARGET_DIR="$tmp/target" cargo build -q --release --bin oswm 2>/dev/null)
   cp "$tmp/target/release/oswm" "$tmp/bin-$name"
 done
-[ -n "${PAUSE:-}" ] && kill -STOP -- $PAUSE
+pause_others
 echo "# oswm-infer of $(git rev-parse --short "$base") (base) against $(git rev-parse --short "$new") (new), $rounds rounds;"
 echo "# $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | xargs), one thread"
 for round in $(seq "$rounds"); do

@@ -17,17 +17,8 @@ rounds=${3:-3}
 shift $(($# < 3 ? $# : 3))
 words=("$@")
 [ ${#words[@]} -gt 0 ] || words=(paper bf16)
-tmp=$(mktemp -d)
-cleanup() {
-  for name in base new; do
-    [ -d "$tmp/$name" ] && git worktree remove --force "$tmp/$name"
-  done
-  rm -rf "$tmp"
-}
-resume_paused() {
-  [ -n "${PAUSE:-}" ] && kill -CONT "$PAUSE" 2>/dev/null || true
-}
-trap 'resume_paused; cleanup' EXIT
+# shellcheck source=results/bench/ab_worktrees.sh
+source "$(dirname "$0")/ab_worktrees.sh"
 for name in base new; do
   rev=$([ "$name" = base ] && echo "$base" || echo "$new")
   git worktree add --quiet --detach "$tmp/$name" "$rev"
@@ -35,7 +26,7 @@ for name in base new; do
     --bench train_step --no-run ${CARGO_FLAGS:-} 2>/dev/null)
   cp "$(ls -t "$tmp"/target/release/deps/train_step-* | grep -v '\.d$' | head -1)" "$tmp/bin-$name"
 done
-[ -n "${PAUSE:-}" ] && kill -STOP "$PAUSE"
+pause_others
 echo "# $(git rev-parse --short "$base") (base) against $(git rev-parse --short "$new") (new), ${words[*]}, $rounds rounds"
 for _ in $(seq "$rounds"); do
   for name in base new; do

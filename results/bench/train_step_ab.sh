@@ -7,8 +7,8 @@
 # root:
 #   bash results/bench/train_step_ab.sh BASE NEW [ROUNDS] [WORDS...]
 # e.g. the trainer changes of 2026-12-15: bash results/bench/train_step_ab.sh b06c102 4a6d8b2
-# With PAUSE=PID (a background training run), that process is stopped while the benches
-# run and continued after, so they run alone but the builds do not hold the run up.
+# With PAUSE="PID ..." (a background training run; a negative PID: its process group),
+# those are stopped while the benches run and continued after (ab_worktrees.sh).
 # CARGO_FLAGS go to both builds' cargo bench (e.g. --no-default-features: the AVX2 code).
 set -euo pipefail
 base=${1:?usage: train_step_ab.sh BASE NEW [ROUNDS] [WORDS...]}

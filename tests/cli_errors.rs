@@ -148,6 +148,8 @@ fn bench_prints_every_figure_and_ratio() {
         "context encoding",
         "batch 1",
         "batch 64",
+        "batch 256",
+        "% of the matmul peak measured beside it",
         "naive step",
         "faster",
         "step / stream",

@@ -396,3 +396,21 @@ pub fn ensemble_lines(model: &Model, members: &[usize]) -> Result<String> {
     }
     Ok(out)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_probe_measured_beside_itself_is_its_own_peak() {
+        // The same product on both sides of every round: its share of the peak is 1
+        // but for the host's noise (a wrong FLOP count or a swapped ratio is far off).
+        let mut probe = PeakProbe::new();
+        let mut other = PeakProbe::new();
+        let (rate, share) = beside_peak(&mut probe, 5, PeakProbe::flops(), || {
+            other.seconds();
+        });
+        assert!(rate > 0.0 && rate.is_finite(), "{rate}");
+        assert!((0.33..3.0).contains(&share), "{share}");
+    }
+}

@@ -64,8 +64,9 @@ fn main() {
                 format!(", {:.2}x our f32", t / median)
             });
             f32_time.get_or_insert(median);
-            // The brief's PyTorch figures ran AVX-512 code: no baseline for an AVX2 build.
-            let baseline = if oswm_matmul::AVX512_BUILT {
+            // The brief's PyTorch figures ran AVX-512 code on the AMX Xeon: no baseline
+            // where none runs here (an AVX2 build, or an AVX2-only CPU such as the EPYC).
+            let baseline = if oswm_matmul::avx512_copies_run() {
                 format!("PyTorch {pytorch} s: {:.2}x its speed", pytorch / median)
             } else {
                 "no PyTorch baseline for AVX2 code: results/bench/avx2_emulation.sh".into()

@@ -14,18 +14,24 @@ pub const CONTEXT: usize = 1000;
 /// State and action dims of the benchmark's environment (CartPole's shape).
 const STATE_DIMS: usize = 4;
 
+/// The median of `v` (not empty; the upper one of an even count).
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
 /// Median wall time of `f` over `reps` runs after one warm-up, in seconds.
 pub fn median_seconds(reps: usize, mut f: impl FnMut()) -> f64 {
     f();
-    let mut t: Vec<f64> = (0..reps.max(1))
-        .map(|_| {
-            let s = Instant::now();
-            f();
-            s.elapsed().as_secs_f64()
-        })
-        .collect();
-    t.sort_by(f64::total_cmp);
-    t[t.len() / 2]
+    median(
+        (0..reps.max(1))
+            .map(|_| {
+                let s = Instant::now();
+                f();
+                s.elapsed().as_secs_f64()
+            })
+            .collect(),
+    )
 }
 
 /// Random transitions of a 4-dim state, 1-dim action system.
@@ -137,16 +143,15 @@ impl Default for PeakProbe {
 /// This machine's single-thread f32 matmul rate (FLOP/s), the median of 5 products.
 pub fn matmul_peak_flops() -> f64 {
     let mut p = PeakProbe::new();
-    let mut t: Vec<f64> = (0..5).map(|_| p.seconds()).collect();
-    t.sort_by(f64::total_cmp);
-    PeakProbe::flops() / t[2]
+    PeakProbe::flops() / median((0..5).map(|_| p.seconds()).collect())
 }
 
 /// A rate and its share of the matmul peak measured beside it: `rounds` rounds, each
 /// one product of the probe and one call of `f` (`flops` floating-point operations);
 /// returns the median of `f`'s rates and the median of the two rates' ratio within a
 /// round. A shared host's speed drifts from minute to minute (on the AMD EPYC the peak
-/// read 36 to 54 GFLOP/s within ten minutes), so only rates measured side by side compare.
+/// read 50.8 to 89.8 GFLOP/s within one A/B run, `results/bench/step_ab.txt`), so only
+/// rates measured side by side compare.
 pub fn beside_peak(
     probe: &mut PeakProbe,
     rounds: usize,
@@ -163,11 +168,7 @@ pub fn beside_peak(
         rates.push(rate);
         shares.push(rate / peak);
     }
-    let median = |v: &mut Vec<f64>| {
-        v.sort_by(f64::total_cmp);
-        v[v.len() / 2]
-    };
-    (median(&mut rates), median(&mut shares))
+    (median(rates), median(shares))
 }
 
 /// One model's figures.

@@ -113,6 +113,25 @@ fn every_truncation_is_an_error() {
     ));
 }
 
+#[test]
+fn a_version_1_snapshot_is_refused_with_its_cause() {
+    // Version 1 packed the key/value cache in whole panels; read as half panels its keys
+    // would be scrambled, so loading one must fail, and say why.
+    let m = model("tiny.safetensors");
+    let mut bytes = context(&m, false).to_snapshot();
+    // postcard writes the version first, right after the magic, as one varint byte.
+    assert_eq!(bytes[8], 2, "the version byte");
+    bytes[8] = 1;
+    let e = Context::from_snapshot(&m, &bytes).unwrap_err().to_string();
+    assert!(
+        e.contains("version-1") && e.contains("encode the context again"),
+        "{e}"
+    );
+    bytes[8] = 3;
+    let e = Context::from_snapshot(&m, &bytes).unwrap_err().to_string();
+    assert!(e.contains("unsupported snapshot version"), "{e}");
+}
+
 proptest! {
     #![proptest_config(ProptestConfig { cases: 3000, ..ProptestConfig::default() })]
 

@@ -1,8 +1,14 @@
 //! The engine's matrix product, `y = x W (+ bias)`, with `W` packed in panels of 32
-//! columns: panel `b` holds `W[i][32b..32b+32]` for every `i`, contiguously (the last
-//! panel zero-padded). A kernel then broadcasts one input value and multiplies it into a
+//! columns (the last one zero-padded), each stored as two halves of 16 columns: half `h`
+//! of panel `b` holds `W[i][32b+16h..32b+16h+16]` for every `i`, contiguously
+//! ([`packed_index`]). A kernel then broadcasts one input value and multiplies it into a
 //! run of outputs while reading the weights strictly in order, which the hardware
-//! prefetchers follow; a batch-1 step is a pure stream of the weights.
+//! prefetchers follow; a batch-1 step is a pure stream of the weights. Halves, not whole
+//! panels, are contiguous because AVX2's many-row tile covers one half: a whole-panel row
+//! of f32 is two cache lines, so that tile read every other line and the next-line
+//! prefetcher fetched the other half's lines for nothing (contiguous halves took 12-14 %
+//! off a paper-size f32 step at batch 64 and 256 on the AMD EPYC, weights hot in cache
+//! 15-20 %: the 2026-12-20 sitting, measured with the experiment's runtime switch).
 //!
 //! Three paths compute the same thing: portable Rust (the reference the others are tested
 //! against), AVX2+FMA, and AVX-512; [`matmul`] takes the best one [`cpu::detected`] allows.
@@ -14,12 +20,21 @@
 use crate::cpu::{self, Isa};
 use alloc::vec::Vec;
 
-/// Columns per panel.
+/// Columns per panel (the unit `n` is padded to).
 pub const PANEL: usize = 32;
+/// Columns per half panel, the run stored contiguously over the inner dimension.
+pub const HALF: usize = 16;
 
 /// Elements of a `[k, n]` matrix once packed.
 pub fn packed_len(k: usize, n: usize) -> usize {
     k * n.div_ceil(PANEL) * PANEL
+}
+
+/// Where element `(i, c)` of a packed matrix with inner dimension `k` lies: row `i` of the
+/// half panel holding column `c`.
+#[inline(always)]
+pub fn packed_index(k: usize, i: usize, c: usize) -> usize {
+    ((c / HALF) * k + i) * HALF + c % HALF
 }
 
 /// Packs `[k, n]` values given by `at(i, c)` into `dst` (of [`packed_len`] elements).
@@ -29,12 +44,11 @@ pub fn pack_into<T: Copy + Default>(
     n: usize,
     at: impl Fn(usize, usize) -> T,
 ) {
-    let panels = n.div_ceil(PANEL);
-    for b in 0..panels {
+    for h in 0..n.div_ceil(PANEL) * (PANEL / HALF) {
         for i in 0..k {
-            let row = &mut dst[(b * k + i) * PANEL..(b * k + i + 1) * PANEL];
+            let row = &mut dst[packed_index(k, i, h * HALF)..][..HALF];
             for (j, v) in row.iter_mut().enumerate() {
-                let c = b * PANEL + j;
+                let c = h * HALF + j;
                 *v = if c < n { at(i, c) } else { T::default() };
             }
         }
@@ -269,7 +283,7 @@ impl Weights<'_> {
 
     #[inline(always)]
     fn get(&self, i: usize, c: usize) -> f32 {
-        let at = |k: usize| ((c / PANEL) * k + i) * PANEL + c % PANEL;
+        let at = |k: usize| packed_index(k, i, c);
         match self {
             Weights::F32 { data, k, .. } => data[at(*k)],
             Weights::F16 { data, k, .. } => half::f16::from_bits(data[at(*k)]).to_f32(),
@@ -397,31 +411,31 @@ fn portable(x: Rows, w: Weights, bias: Option<&[f32]>, y: Out) {
             yr.iter_mut().zip(b).for_each(|(v, b)| *v += b);
         }
         let xr = &x[r * x_stride..r * x_stride + k];
-        for b in 0..n.div_ceil(PANEL) {
-            let cols = &mut yr[b * PANEL..((b + 1) * PANEL).min(n)];
+        for h in 0..n.div_ceil(HALF) {
+            let cols = &mut yr[h * HALF..((h + 1) * HALF).min(n)];
             match w {
                 Weights::F32 { data, .. } => {
                     for (i, xi) in xr.iter().enumerate() {
-                        let panel = &data[(b * k + i) * PANEL..(b * k + i) * PANEL + cols.len()];
-                        cols.iter_mut().zip(panel).for_each(|(v, p)| *v += xi * p);
+                        let run = &data[packed_index(k, i, h * HALF)..][..cols.len()];
+                        cols.iter_mut().zip(run).for_each(|(v, p)| *v += xi * p);
                     }
                 }
                 Weights::F16 { .. } => {
                     for (i, xi) in xr.iter().enumerate() {
                         for (j, v) in cols.iter_mut().enumerate() {
-                            *v += xi * w.get(i, b * PANEL + j);
+                            *v += xi * w.get(i, h * HALF + j);
                         }
                     }
                 }
                 Weights::Int8 { scales, .. } => {
-                    let mut sum = [0.0f32; PANEL];
+                    let mut sum = [0.0f32; HALF];
                     for (i, xi) in xr.iter().enumerate() {
                         for (j, s) in sum.iter_mut().enumerate().take(cols.len()) {
-                            *s += xi * w.get(i, b * PANEL + j);
+                            *s += xi * w.get(i, h * HALF + j);
                         }
                     }
                     for (j, v) in cols.iter_mut().enumerate() {
-                        *v += sum[j] * scales[b * PANEL + j];
+                        *v += sum[j] * scales[h * HALF + j];
                     }
                 }
             }
@@ -431,7 +445,7 @@ fn portable(x: Rows, w: Weights, bias: Option<&[f32]>, y: Out) {
 
 #[cfg(target_arch = "x86_64")]
 mod x86 {
-    use super::{Out, Rows, Weights, PANEL};
+    use super::{Out, Rows, Weights, HALF, PANEL};
     use core::arch::x86_64::*;
 
     /// Element kinds, as the kernels' const parameter.
@@ -448,7 +462,7 @@ mod x86 {
         w: *const u8,
         /// Per-column scales of int8 weights (padded to whole panels), else null.
         scales: *const f32,
-        /// The inner dimension (a panel holds `k` rows of `PANEL` weights).
+        /// The inner dimension (a half panel holds `k` rows of `HALF` weights).
         k: usize,
         n: usize,
         bias: *const f32,
@@ -523,21 +537,23 @@ mod x86 {
                 if PREFETCH {
                     // A hint only: it never faults, so past the last panel the address
                     // (formed with `wrapping_add`, never read) is harmless.
-                    let next = ((b0 + 2 * P) * j.k + i) * PANEL * KIND_BYTES[KIND as usize];
-                    _mm_prefetch::<_MM_HINT_T1>(j.w.wrapping_add(next).cast());
-                    _mm_prefetch::<_MM_HINT_T1>(j.w.wrapping_add(next + 64).cast());
+                    let bytes = KIND_BYTES[KIND as usize];
+                    for h in 0..2 {
+                        let next = ((2 * (b0 + 2 * P) + h) * j.k + i) * HALF * bytes;
+                        _mm_prefetch::<_MM_HINT_T1>(j.w.wrapping_add(next).cast());
+                    }
                 }
                 for (p, pw) in wv.iter_mut().enumerate() {
-                    let at = ((b0 + p) * j.k + i) * PANEL;
                     for (h, v) in pw.iter_mut().enumerate() {
+                        let at = ((2 * (b0 + p) + h) * j.k + i) * HALF;
                         *v = match KIND {
                             F16 => _mm512_cvtph_ps(_mm256_loadu_si256(
-                                j.w.cast::<u16>().add(at + 16 * h).cast(),
+                                j.w.cast::<u16>().add(at).cast(),
                             )),
                             I8 => _mm512_cvtepi32_ps(_mm512_cvtepi8_epi32(_mm_loadu_si128(
-                                j.w.cast::<i8>().add(at + 16 * h).cast(),
+                                j.w.cast::<i8>().add(at).cast(),
                             ))),
-                            _ => _mm512_loadu_ps(j.w.cast::<f32>().add(at + 16 * h)),
+                            _ => _mm512_loadu_ps(j.w.cast::<f32>().add(at)),
                         };
                     }
                 }
@@ -706,24 +722,26 @@ mod x86 {
                 }
             }
             let bytes = KIND_BYTES[KIND as usize];
+            // Register `h` covers columns `col + 8h..`: offset `8h % HALF` in row `i` of
+            // half panel `(col + 8h) / HALF`.
+            let run = |i: usize, h: usize| ((col + 8 * h) / HALF * j.k + i) * HALF + 8 * h % HALF;
             for i in 0..j.k {
-                let at = (b * j.k + i) * PANEL + c0;
                 if PREFETCH {
                     // A hint only: it never faults, so past the last panel the address
-                    // (formed with `wrapping_add`, never read) is harmless.
-                    let next = (at + j.k * PANEL) * bytes;
+                    // (formed with `wrapping_add`, never read) is harmless. The same half
+                    // of the next panel starts `k * PANEL` elements on.
+                    let next = (run(i, 0) + j.k * PANEL) * bytes;
                     _mm_prefetch::<_MM_HINT_T1>(j.w.wrapping_add(next).cast());
                 }
                 let mut wv = [_mm256_setzero_ps(); C];
                 for (h, v) in wv.iter_mut().enumerate() {
+                    let at = run(i, h);
                     *v = match KIND {
-                        F16 => _mm256_cvtph_ps(_mm_loadu_si128(
-                            j.w.cast::<u16>().add(at + 8 * h).cast(),
-                        )),
+                        F16 => _mm256_cvtph_ps(_mm_loadu_si128(j.w.cast::<u16>().add(at).cast())),
                         I8 => _mm256_cvtepi32_ps(_mm256_cvtepi8_epi32(_mm_loadl_epi64(
-                            j.w.cast::<i8>().add(at + 8 * h).cast(),
+                            j.w.cast::<i8>().add(at).cast(),
                         ))),
-                        _ => _mm256_loadu_ps(j.w.cast::<f32>().add(at + 8 * h)),
+                        _ => _mm256_loadu_ps(j.w.cast::<f32>().add(at)),
                     };
                 }
                 for (r, row) in acc.iter_mut().enumerate() {

@@ -24,10 +24,12 @@ use serde::{Deserialize, Serialize};
 
 /// The first bytes of every snapshot.
 pub const MAGIC: [u8; 8] = *b"OSWMCTX\0";
-/// The snapshot version this engine writes and reads.
-pub const SNAPSHOT_VERSION: u32 = 1;
+/// The snapshot version this engine writes and reads: 2 since the key/value cache is
+/// packed in half panels ([`crate::matmul::packed_index`]); a version-1 file holds whole
+/// panels, which this engine would misread, so it is refused.
+pub const SNAPSHOT_VERSION: u32 = 2;
 
-/// What a snapshot file holds after [`MAGIC`] (version 1).
+/// What a snapshot file holds after [`MAGIC`] (version 2).
 #[derive(Debug, Serialize, Deserialize)]
 struct Snapshot {
     version: u32,
@@ -121,6 +123,11 @@ impl Context {
             .ok_or(bad("not a context snapshot (no OSWMCTX magic)"))?;
         let s: Snapshot =
             postcard::from_bytes(body).map_err(|_| bad("malformed or truncated snapshot"))?;
+        if s.version == 1 {
+            return Err(bad(
+                "a version-1 snapshot (an older key/value layout): encode the context again",
+            ));
+        }
         if s.version != SNAPSHOT_VERSION {
             return Err(bad("unsupported snapshot version"));
         }

@@ -115,8 +115,9 @@ proptest! {
                 prop_assert!((s * 127.0 - max).abs() <= 1e-6 * max, "scale {s} for max {max}");
             }
             for i in 0..k {
-                // Panel layout: column c of row i.
-                let q = values[((c / PANEL) * k + i) * PANEL + c % PANEL];
+                // Half-panel layout, written out: column c of row i lies in row i of
+                // the 16-column run holding c.
+                let q = values[((c / 16) * k + i) * 16 + c % 16];
                 prop_assert!((-127..=127).contains(&q));
                 // Half a step, plus f32 rounding: `v / s` carries a relative error of
                 // eps/2, so near a tie it may round to the farther integer, by up to

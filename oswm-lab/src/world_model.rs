@@ -213,8 +213,13 @@ pub struct UncertaintyOptions {
     pub members: usize,
     /// λ: the reward of a step is the predicted reward minus λ times the spread.
     pub penalty: f64,
-    /// An imagined episode is truncated at a step whose spread exceeds this.
+    /// An imagined episode ends at a step whose spread exceeds this: truncated (PPO
+    /// bootstraps the value there), or, with `halt_penalty`, terminated.
     pub max_spread: f64,
+    /// κ: end such an episode as a termination with κ subtracted from that step's reward
+    /// (MOReL's absorbing HALT state), so that PPO learns to stay where the ensemble
+    /// agrees; a truncation costs it nothing, since the value is bootstrapped through it.
+    pub halt_penalty: Option<f64>,
 }
 
 /// The ensemble, its buffers and the options, for [`OswmEnv::with_uncertainty`].
@@ -352,7 +357,13 @@ impl Env for OswmEnv<'_> {
             let spread = p.spread(u.ensemble, 0) as f64;
             step.reward -= u.options.penalty * spread;
             if !step.terminated && spread > u.options.max_spread {
-                step.truncated = true;
+                match u.options.halt_penalty {
+                    Some(kappa) => {
+                        step.terminated = true;
+                        step.reward -= kappa;
+                    }
+                    None => step.truncated = true,
+                }
             }
         }
         Ok(step)

@@ -365,6 +365,10 @@ struct UncertaintyArgs {
     /// Truncate an imagined episode where the ensemble's spread exceeds this.
     #[arg(long, default_value_t = f64::INFINITY)]
     max_spread: f64,
+    /// κ: end such an episode as a termination with κ taken off that step's reward
+    /// (MOReL's HALT state) instead of truncating it; needs --max-spread.
+    #[arg(long)]
+    halt_penalty: Option<f64>,
     /// Context-ensemble members (bootstrap resamples of the context).
     #[arg(long, default_value_t = 4)]
     members: usize,
@@ -391,6 +395,18 @@ impl UncertaintyArgs {
                 self.members
             )));
         }
+        if let Some(k) = self.halt_penalty {
+            if !(k.is_finite() && k >= 0.0) {
+                return Err(CliError::usage(format!(
+                    "--halt-penalty must be 0 or more, not {k}"
+                )));
+            }
+            if self.max_spread.is_infinite() {
+                return Err(CliError::usage(
+                    "--halt-penalty needs --max-spread: it says how an episode that crosses the threshold ends".to_string(),
+                ));
+            }
+        }
         if self.penalty == 0.0 && self.max_spread.is_infinite() {
             return Ok(None);
         }
@@ -398,6 +414,7 @@ impl UncertaintyArgs {
             members: self.members,
             penalty: self.penalty,
             max_spread: self.max_spread,
+            halt_penalty: self.halt_penalty,
         }))
     }
 }

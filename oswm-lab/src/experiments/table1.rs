@@ -262,8 +262,11 @@ pub fn run(
         if let Some(u) = &opts.uncertainty {
             let _ = write!(
                 title,
-                " (penalty {}, max spread {})",
-                u.penalty, u.max_spread
+                " (penalty {}, max spread {}{})",
+                u.penalty,
+                u.max_spread,
+                u.halt_penalty
+                    .map_or(String::new(), |k| format!(", halt penalty {k}"))
             );
         }
         curves_png(&title, &oswm_runs, &png).map_err(|e| crate::Error::io(&png, e))?;
@@ -291,8 +294,13 @@ pub fn run(
         let _ = writeln!(
             table,
             "\nOSWM-PPO here trains with a context ensemble of {} bootstrap members: reward \
-             minus {} x spread, episodes truncated where the spread exceeds {}.",
-            u.members, u.penalty, u.max_spread
+             minus {} x spread, episodes {} where the spread exceeds {}.",
+            u.members,
+            u.penalty,
+            u.halt_penalty.map_or("truncated".to_string(), |k| format!(
+                "terminated with {k} more taken off the reward (MOReL's halt)"
+            )),
+            u.max_spread
         );
     }
     if opts.protocol.anneal_lr {

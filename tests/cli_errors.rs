@@ -344,3 +344,31 @@ fn ppo_sizes_beyond_the_machine_are_refused_before_allocating() {
         assert_eq!(err.trim().lines().count(), 1, "{err}");
     }
 }
+
+#[test]
+fn bad_uncertainty_options_are_one_line_errors() {
+    for (args, says) in [
+        (&["--penalty=-1"][..], "--penalty must be 0 or more"),
+        (&["--max-spread", "0"][..], "--max-spread must be positive"),
+        (&["--members", "1"][..], "--members must lie in 2..=64"),
+        (
+            &["--halt-penalty", "1"][..],
+            "--halt-penalty needs --max-spread",
+        ),
+        (
+            &["--max-spread", "0.2", "--halt-penalty=-2"][..],
+            "--halt-penalty must be 0 or more",
+        ),
+    ] {
+        let o = Command::new(env!("CARGO_BIN_EXE_oswm"))
+            .args(["solve", "CartPole-v0", "--model"])
+            .arg(fixture("tiny.safetensors"))
+            .args(args)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{args:?}: {err}");
+        assert!(err.contains(says), "{args:?}: {err}");
+        assert_eq!(err.trim().lines().count(), 1, "{err}");
+    }
+}

@@ -6,9 +6,9 @@
 //! prefetchers follow; a batch-1 step is a pure stream of the weights. Halves, not whole
 //! panels, are contiguous because AVX2's many-row tile covers one half: a whole-panel row
 //! of f32 is two cache lines, so that tile read every other line and the next-line
-//! prefetcher fetched the other half's lines for nothing (contiguous halves took 12-14 %
-//! off a paper-size f32 step at batch 64 and 256 on the AMD EPYC, weights hot in cache
-//! 15-20 %: the 2026-12-20 sitting, measured with the experiment's runtime switch).
+//! prefetcher fetched the other half's lines for nothing: on an AMD EPYC the paper-size
+//! f32 step at batch 64 went from 74-82 % to 92-93 % of the matmul peak measured beside it
+//! (`results/bench/step_ab-half-panels.txt`).
 //!
 //! Three paths compute the same thing: portable Rust (the reference the others are tested
 //! against), AVX2+FMA, and AVX-512; [`matmul`] takes the best one [`cpu::detected`] allows.

@@ -2,7 +2,7 @@
 //! portable one (and the portable one with a plain triple loop).
 
 use oswm_infer::cpu::{self, Isa};
-use oswm_infer::matmul::{matmul_with, Out, Packed, PackedData, Rows, PANEL};
+use oswm_infer::matmul::{matmul_with, Out, Packed, PackedData, Rows};
 use proptest::prelude::*;
 
 #[derive(Clone, Copy)]

@@ -6,15 +6,18 @@
 # last checkpoint, each tested on 100 episodes), the learning curves and log.txt.
 # MODEL (default: step 18,550's kept copy, results/default-delta-step18550/model.safetensors,
 # which made the folders here) and OUT (default: this folder) choose the model and where
-# the folders go; NAMEs pick runs (default: all, about two hours on two shared cores).
+# the folders go; SEEDS (default 0,1,2) which seeds; NAMEs pick runs (default: the seven in
+# `order`, about two hours on two shared cores).
 # From the repository root:
 #   bash results/finetune-rl/run.sh
 #   MODEL=models/default/model.safetensors OUT=results/finetune-rl/default \
 #     bash results/finetune-rl/run.sh reacher cartpole-penalty
+#   SEEDS=2 MODEL=models/default/model.safetensors OUT=results/finetune-rl/default/seed2 \
+#     bash results/finetune-rl/run.sh cartpole-penalty-halt0 cartpole-members8-penalty1
 set -euo pipefail
 model=${MODEL:-results/default-delta-step18550/model.safetensors}
 d=${OUT:-results/finetune-rl}
-ft=(--finetune --finetune-steps 150 --finetune-seconds 600 --seeds 0,1,2)
+ft=(--finetune --finetune-steps 150 --finetune-seconds 600 --seeds "${SEEDS:-0,1,2}")
 declare -A runs=(
   [cartpole]="--envs CartPole-v0"
   [cartpole-penalty]="--envs CartPole-v0 --penalty 1 --max-spread 0.2"
@@ -26,6 +29,15 @@ declare -A runs=(
   # Learning-rate annealing (CleanRL's default; the paper's protocol keeps it constant),
   # on the best CartPole-v0 setting above; PPO on the real environment anneals too:
   [cartpole-penalty-anneal]="--envs CartPole-v0 --penalty 1 --max-spread 0.2 --anneal-lr"
+  # Against the current default's late falls on CartPole-v0 (seed 2): more members, both
+  # strengthenings with annealing, and MOReL's halt (a termination at the threshold, which
+  # costs the future reward, in place of a truncation PPO bootstraps through):
+  [cartpole-members8-penalty1]="--envs CartPole-v0 --members 8 --penalty 1 --max-spread 0.2"
+  [cartpole-members8-penalty2-anneal]="--envs CartPole-v0 --members 8 --penalty 2 --max-spread 0.2 --anneal-lr"
+  [cartpole-penalty2-spread0.1-anneal]="--envs CartPole-v0 --penalty 2 --max-spread 0.1 --anneal-lr"
+  [cartpole-penalty-halt0]="--envs CartPole-v0 --penalty 1 --max-spread 0.2 --halt-penalty 0"
+  [cartpole-penalty1-spread0.1-halt0]="--envs CartPole-v0 --penalty 1 --max-spread 0.1 --halt-penalty 0"
+  [cartpole-spread0.1-halt0]="--envs CartPole-v0 --max-spread 0.1 --halt-penalty 0"
 )
 order=(cartpole cartpole-penalty reacher reacher-penalty0.1 cartpole-penalty2-spread0.2
   cartpole-penalty1-spread0.1 cartpole-penalty-anneal)

@@ -265,8 +265,8 @@ pub fn run(
                 " (penalty {}, max spread {}{})",
                 u.penalty,
                 u.max_spread,
-                u.halt_penalty
-                    .map_or(String::new(), |k| format!(", halt penalty {k}"))
+                // Short: the chart's title is one line of about 90 characters.
+                u.halt_penalty.map_or(String::new(), |k| format!(", halt {k}"))
             );
         }
         curves_png(&title, &oswm_runs, &png).map_err(|e| crate::Error::io(&png, e))?;

@@ -445,7 +445,7 @@ fn portable(x: Rows, w: Weights, bias: Option<&[f32]>, y: Out) {
 
 #[cfg(target_arch = "x86_64")]
 mod x86 {
-    use super::{Out, Rows, Weights, HALF, PANEL};
+    use super::{packed_index, Out, Rows, Weights, HALF, PANEL};
     use core::arch::x86_64::*;
 
     /// Element kinds, as the kernels' const parameter.
@@ -539,13 +539,14 @@ mod x86 {
                     // (formed with `wrapping_add`, never read) is harmless.
                     let bytes = KIND_BYTES[KIND as usize];
                     for h in 0..2 {
-                        let next = ((2 * (b0 + 2 * P) + h) * j.k + i) * HALF * bytes;
+                        let c = (b0 + 2 * P) * PANEL + HALF * h;
+                        let next = packed_index(j.k, i, c) * bytes;
                         _mm_prefetch::<_MM_HINT_T1>(j.w.wrapping_add(next).cast());
                     }
                 }
                 for (p, pw) in wv.iter_mut().enumerate() {
                     for (h, v) in pw.iter_mut().enumerate() {
-                        let at = ((2 * (b0 + p) + h) * j.k + i) * HALF;
+                        let at = packed_index(j.k, i, (b0 + p) * PANEL + HALF * h);
                         *v = match KIND {
                             F16 => _mm512_cvtph_ps(_mm256_loadu_si256(
                                 j.w.cast::<u16>().add(at).cast(),
@@ -722,9 +723,8 @@ mod x86 {
                 }
             }
             let bytes = KIND_BYTES[KIND as usize];
-            // Register `h` covers columns `col + 8h..`: offset `8h % HALF` in row `i` of
-            // half panel `(col + 8h) / HALF`.
-            let run = |i: usize, h: usize| ((col + 8 * h) / HALF * j.k + i) * HALF + 8 * h % HALF;
+            // Register `h` covers the 8 columns from `col + 8h`, which lie in one half.
+            let run = |i: usize, h: usize| packed_index(j.k, i, col + 8 * h);
             for i in 0..j.k {
                 if PREFETCH {
                     // A hint only: it never faults, so past the last panel the address

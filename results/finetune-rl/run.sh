@@ -2,12 +2,14 @@
 # PPO inside OSWM fine-tuned on each run's context (the Table 1 protocol, 3 seeds), with
 # and without the uncertainty options: CartPole-v0, then Reacher-v4 (the continuous
 # environment). Fine-tuning takes 150 AdamW steps (the seconds budget set high so that
-# the step count, not the machine's load, ends it). Each folder gets table1.md (best and
-# last checkpoint, each tested on 100 episodes), the learning curves and log.txt.
+# the step count, not the machine's load, ends it; 600 s until 2026-12-20, which 150
+# steps never reached). Each folder gets table1.md (best and last checkpoint, each
+# tested on 100 episodes), the learning curves and log.txt.
 # MODEL (default: step 18,550's kept copy, results/default-delta-step18550/model.safetensors,
 # which made the folders here) and OUT (default: this folder) choose the model and where
-# the folders go; SEEDS (default 0,1,2) which seeds; NAMEs pick runs (default: the seven in
-# `order`, about two hours on two shared cores).
+# the folders go; SEEDS (default 0,1,2) which seeds; FINETUNE_STEPS (default 150) how
+# many fine-tuning steps; NAMEs pick runs (default: the seven in `order`, about two hours
+# on two shared cores).
 # From the repository root:
 #   bash results/finetune-rl/run.sh
 #   MODEL=models/default/model.safetensors OUT=results/finetune-rl/default \
@@ -17,7 +19,7 @@
 set -euo pipefail
 model=${MODEL:-results/default-delta-step18550/model.safetensors}
 d=${OUT:-results/finetune-rl}
-ft=(--finetune --finetune-steps 150 --finetune-seconds 600 --seeds "${SEEDS:-0,1,2}")
+ft=(--finetune --finetune-steps "${FINETUNE_STEPS:-150}" --finetune-seconds 1800 --seeds "${SEEDS:-0,1,2}")
 declare -A runs=(
   [cartpole]="--envs CartPole-v0"
   [cartpole-penalty]="--envs CartPole-v0 --penalty 1 --max-spread 0.2"

@@ -352,6 +352,10 @@ fn bad_uncertainty_options_are_one_line_errors() {
         (&["--max-spread", "0"][..], "--max-spread must be positive"),
         (&["--members", "1"][..], "--members must lie in 2..=64"),
         (
+            &["--range-margin=-1"][..],
+            "--range-margin must be 0 or more",
+        ),
+        (
             &["--halt-penalty", "1"][..],
             "--halt-penalty needs --max-spread",
         ),

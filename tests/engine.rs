@@ -304,3 +304,30 @@ fn a_context_refuses_a_model_with_other_weights_of_the_same_shape() {
         Err(oswm_infer::Error::ContextModelMismatch)
     ));
 }
+
+#[test]
+fn state_range_is_the_contexts_lowest_and_highest_state() {
+    let model = fixture_model();
+    let mut tr = transitions(60, 3, ActionSpace::Continuous { dims: 1 }, 9);
+    // A constant dimension has the range of its one value.
+    let mut c = Transitions::new(2, ActionSpace::Discrete { n: 2 }).unwrap();
+    for i in 0..10 {
+        c.push(&[0.25, i as f32], &[1.0], &[0.25, 1.0], 0.0, i == 0)
+            .unwrap();
+    }
+    for (tr, ds) in [(&mut tr, 3), (&mut c, 2)] {
+        let ctx = Context::encode(&model, tr).unwrap();
+        for j in 0..ds {
+            let values = (0..tr.len()).map(|i| tr.state(i)[j]);
+            let lo = values.clone().fold(f32::INFINITY, f32::min);
+            let hi = values.fold(f32::NEG_INFINITY, f32::max);
+            let (l, h) = ctx.state_range(j).unwrap();
+            let tol = 1e-5 * (1.0 + lo.abs().max(hi.abs()));
+            assert!(
+                (l - lo).abs() <= tol && (h - hi).abs() <= tol,
+                "dim {j}: {l}..{h} vs {lo}..{hi}"
+            );
+        }
+        assert_eq!(ctx.state_range(ds), None);
+    }
+}

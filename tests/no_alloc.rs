@@ -191,6 +191,7 @@ fn oswm_env_step_allocates_nothing_after_the_first_call() {
         members: 3,
         penalty: 0.5,
         max_spread: 1e9,
+        range_margin: 1e9,
         halt_penalty: None,
     };
     for uncertain in [false, true] {

@@ -1,5 +1,6 @@
 //! OSWM's environment with the context ensemble's options (MOPO's penalty, the spread
-//! threshold, MOReL's halt): each option changes exactly the step it says it changes.
+//! threshold, the context's range, MOReL's halt): each option changes exactly the step
+//! it says it changes.
 
 use oswm_env::Env;
 use oswm_infer::{Context, ContextEnsemble, Model, Resample};
@@ -12,11 +13,11 @@ struct Setup {
 }
 
 fn setup() -> Setup {
-    let bytes = std::fs::read(format!(
-        "{}/fixtures/tiny.safetensors",
-        env!("CARGO_MANIFEST_DIR")
-    ))
-    .unwrap();
+    setup_with("tiny.safetensors")
+}
+
+fn setup_with(model: &str) -> Setup {
+    let bytes = std::fs::read(format!("{}/fixtures/{model}", env!("CARGO_MANIFEST_DIR"))).unwrap();
     let model = Model::from_safetensors(&bytes).unwrap();
     let mut rng = oswm_rng::Rng::new(5, &[]);
     let mut real = oswm_env::make("Pendulum-v1").unwrap();
@@ -28,12 +29,16 @@ fn setup() -> Setup {
 
 /// One imagined step from a fixed state (`None`: no options at all).
 fn step(s: &Setup, options: Option<UncertaintyOptions>) -> oswm_env::Step {
+    step_from(s, options, &[0.6, -0.8, 1.5])
+}
+
+fn step_from(s: &Setup, options: Option<UncertaintyOptions>, state: &[f64]) -> oswm_env::Step {
     let mut env = OswmEnv::new(&s.model, &s.ctx, "Pendulum-v1", Starts::RealResets).unwrap();
     if let Some(o) = options {
         env = env.with_uncertainty(&s.ens, o);
     }
     env.reset(&mut oswm_rng::Rng::new(1, &[]));
-    env.set_state(&[0.6, -0.8, 1.5], 0).unwrap();
+    env.set_state(state, 0).unwrap();
     env.step(&[1.2]).unwrap()
 }
 
@@ -42,6 +47,7 @@ fn options(penalty: f64, max_spread: f64, halt_penalty: Option<f64>) -> Uncertai
         members: 4,
         penalty,
         max_spread,
+        range_margin: f64::INFINITY,
         halt_penalty,
     }
 }
@@ -85,4 +91,28 @@ fn crossing_the_threshold_truncates_or_halts_with_the_penalty() {
     assert!(halt.terminated && !halt.truncated);
     assert_eq!(halt.reward, plain.reward - 5.0);
     assert_eq!(halt.observation, plain.observation);
+}
+
+#[test]
+fn leaving_the_contexts_range_ends_the_episode() {
+    // A delta model adds a change of a few context stds to the state, so from an angular
+    // velocity of 40 rad/s (Pendulum-v1 never passes 8, so neither does its context) the
+    // next state lies far outside the context's range.
+    let s = setup_with("tiny-delta.safetensors");
+    let far = [0.6, -0.8, 40.0];
+    let plain = step_from(&s, None, &far);
+    assert!(plain.observation[2] > 20.0, "{:?}", plain.observation);
+    let margin = |m, halt| UncertaintyOptions {
+        range_margin: m,
+        ..options(0.0, f64::INFINITY, halt)
+    };
+    let cut = step_from(&s, Some(margin(1.0, None)), &far);
+    assert!(cut.truncated && !cut.terminated);
+    assert_eq!(cut.reward, plain.reward);
+    let halt = step_from(&s, Some(margin(1.0, Some(2.0))), &far);
+    assert!(halt.terminated && !halt.truncated);
+    assert_eq!(halt.reward, plain.reward - 2.0);
+    // A margin wider than the state's distance changes nothing.
+    let wide = step_from(&s, Some(margin(1e6, Some(2.0))), &far);
+    assert!(!wide.terminated && !wide.truncated);
 }

@@ -348,6 +348,28 @@ impl Context {
         &self.y_stats
     }
 
+    /// The smallest and largest value of state dimension `dim` over the context's states,
+    /// raw units: the region the context covers, outside which a prediction extrapolates
+    /// (and bootstrap members of one context extrapolate alike). `None` for `dim` past the
+    /// environment's state dimensions.
+    pub fn state_range(&self, dim: usize) -> Option<(f32, f32)> {
+        if dim >= self.state_dims {
+            return None;
+        }
+        let f = self.config.features();
+        let (lo, hi) = self
+            .x_norm
+            .chunks_exact(f)
+            .map(|row| row[dim])
+            .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), v| {
+                (lo.min(v), hi.max(v))
+            });
+        Some((
+            self.x_stats.denormalise(dim, lo),
+            self.x_stats.denormalise(dim, hi),
+        ))
+    }
+
     /// Number of episode starts recorded in the context.
     pub fn episode_start_count(&self) -> usize {
         self.start_states.len() / self.state_dims

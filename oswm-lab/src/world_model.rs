@@ -216,6 +216,12 @@ pub struct UncertaintyOptions {
     /// An imagined episode ends at a step whose spread exceeds this: truncated (PPO
     /// bootstraps the value there), or, with `halt_penalty`, terminated.
     pub max_spread: f64,
+    /// An imagined episode also ends where a next state leaves the context's range
+    /// ([`Context::state_range`]) by more than this many of the context's standard
+    /// deviations in any dimension. Outside that range the model extrapolates, and every
+    /// bootstrap member alike (on CartPole-v0 the default model pulls the cart back to the
+    /// centre beyond it, so a drifting policy is never punished), which no spread shows.
+    pub range_margin: f64,
     /// κ: end such an episode as a termination with κ subtracted from that step's reward
     /// (MOReL's absorbing HALT state), so that PPO learns to stay where the ensemble
     /// agrees; a truncation costs it nothing, since the value is bootstrapped through it.
@@ -243,6 +249,8 @@ pub struct OswmEnv<'a> {
     starts: Starts,
     uncertain: Option<Uncertain<'a>>,
     model: &'a Model,
+    /// Per state dimension: the context's range (lowest, highest) and its std, raw units.
+    covered: Vec<(f32, f32, f32)>,
 }
 
 impl<'a> OswmEnv<'a> {
@@ -256,12 +264,19 @@ impl<'a> OswmEnv<'a> {
             round_states: real.integer_states(),
         };
         let sim = Simulator::new(model, context, term, options)?;
+        let covered = (0..context.state_dims())
+            .filter_map(|j| {
+                let (lo, hi) = context.state_range(j)?;
+                Some((lo, hi, context.x_stats().std[j]))
+            })
+            .collect();
         Ok(OswmEnv {
             sim,
             real,
             starts,
             uncertain: None,
             model,
+            covered,
         })
     }
 
@@ -356,7 +371,14 @@ impl Env for OswmEnv<'_> {
                 .map_err(simulator)?;
             let spread = p.spread(u.ensemble, 0) as f64;
             step.reward -= u.options.penalty * spread;
-            if !step.terminated && spread > u.options.max_spread {
+            let m = u.options.range_margin as f32;
+            let outside = m.is_finite()
+                && self
+                    .covered
+                    .iter()
+                    .zip(self.sim.state())
+                    .any(|(&(lo, hi, sd), v)| *v < lo - m * sd || *v > hi + m * sd);
+            if !step.terminated && (spread > u.options.max_spread || outside) {
                 match u.options.halt_penalty {
                     Some(kappa) => {
                         step.terminated = true;

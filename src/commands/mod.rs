@@ -365,8 +365,13 @@ struct UncertaintyArgs {
     /// Truncate an imagined episode where the ensemble's spread exceeds this.
     #[arg(long, default_value_t = f64::INFINITY)]
     max_spread: f64,
+    /// End an imagined episode, as --max-spread does, where a state leaves the context's
+    /// range by more than this many of the context's standard deviations.
+    #[arg(long, default_value_t = f64::INFINITY)]
+    range_margin: f64,
     /// κ: end such an episode as a termination with κ taken off that step's reward
-    /// (MOReL's HALT state) instead of truncating it; needs --max-spread.
+    /// (MOReL's HALT state) instead of truncating it; needs --max-spread or
+    /// --range-margin.
     #[arg(long)]
     halt_penalty: Option<f64>,
     /// Context-ensemble members (bootstrap resamples of the context).
@@ -401,19 +406,26 @@ impl UncertaintyArgs {
                     "--halt-penalty must be 0 or more, not {k}"
                 )));
             }
-            if self.max_spread.is_infinite() {
+            if self.max_spread.is_infinite() && self.range_margin.is_infinite() {
                 return Err(CliError::usage(
-                    "--halt-penalty needs --max-spread: it says how an episode that crosses the threshold ends".to_string(),
+                    "--halt-penalty needs --max-spread or --range-margin: it says how an episode that crosses the threshold ends".to_string(),
                 ));
             }
         }
-        if self.penalty == 0.0 && self.max_spread.is_infinite() {
+        if self.range_margin.is_nan() || self.range_margin < 0.0 {
+            return Err(CliError::usage(format!(
+                "--range-margin must be 0 or more, not {}",
+                self.range_margin
+            )));
+        }
+        if self.penalty == 0.0 && self.max_spread.is_infinite() && self.range_margin.is_infinite() {
             return Ok(None);
         }
         Ok(Some(oswm_lab::world_model::UncertaintyOptions {
             members: self.members,
             penalty: self.penalty,
             max_spread: self.max_spread,
+            range_margin: self.range_margin,
             halt_penalty: self.halt_penalty,
         }))
     }

@@ -262,11 +262,17 @@ pub fn run(
         if let Some(u) = &opts.uncertainty {
             let _ = write!(
                 title,
-                " (penalty {}, max spread {}{})",
+                " (penalty {}, max spread {}{}{})",
                 u.penalty,
                 u.max_spread,
+                if u.range_margin.is_finite() {
+                    format!(", range margin {}", u.range_margin)
+                } else {
+                    String::new()
+                },
                 // Short: the chart's title is one line of about 90 characters.
-                u.halt_penalty.map_or(String::new(), |k| format!(", halt {k}"))
+                u.halt_penalty
+                    .map_or(String::new(), |k| format!(", halt {k}"))
             );
         }
         curves_png(&title, &oswm_runs, &png).map_err(|e| crate::Error::io(&png, e))?;
@@ -294,13 +300,21 @@ pub fn run(
         let _ = writeln!(
             table,
             "\nOSWM-PPO here trains with a context ensemble of {} bootstrap members: reward \
-             minus {} x spread, episodes {} where the spread exceeds {}.",
+             minus {} x spread, episodes {} where the spread exceeds {}{}.",
             u.members,
             u.penalty,
             u.halt_penalty.map_or("truncated".to_string(), |k| format!(
                 "terminated with {k} more taken off the reward (MOReL's halt)"
             )),
-            u.max_spread
+            u.max_spread,
+            if u.range_margin.is_finite() {
+                format!(
+                    " or a state leaves the context's range by more than {} of its stds",
+                    u.range_margin
+                )
+            } else {
+                String::new()
+            }
         );
     }
     if opts.protocol.anneal_lr {

@@ -1,12 +1,13 @@
 //! What a model predicts outside its context: CartPole-v0 with the paper's context (1,000
-//! random-action transitions), the cart placed beyond the positions the context saw, and
+//! random-action transitions, the very contexts of `oswm solve --seed S` and of Table 1's
+//! seeds 0 to 2), the cart placed beyond the positions the context saw, and
 //! the one-step change of position and velocity the model predicts beside the real
 //! environment's (whose dynamics do not depend on the position at all).
 //! `cargo run --release --example extrapolation [-- MODEL]`
 use oswm_env::Env;
 use oswm_infer::{Context, Model, Workspace};
+use oswm_lab::solve::context_stream;
 use oswm_lab::world_model::paper_context;
-use oswm_rng::Rng;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let path = std::env::args()
@@ -16,7 +17,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut real = oswm_env::make("CartPole-v0")?;
     println!("{path}, CartPole-v0, push right (action 1), from v = theta = omega = 0");
     for seed in 0..3 {
-        let tr = paper_context("CartPole-v0", 1000, &mut Rng::new(seed, &[]))?;
+        let tr = paper_context("CartPole-v0", 1000, &mut context_stream(seed))?;
         let ctx = Context::encode(&model, &tr)?;
         let (lo, hi) = ctx.state_range(0).ok_or("no position dimension")?;
         println!("context seed {seed}: cart positions {lo:.2} to {hi:.2} m");

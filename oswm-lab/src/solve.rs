@@ -156,12 +156,18 @@ pub fn train_and_test(
     })
 }
 
+/// The random stream a run's context is collected with, for `seed` (so that another tool
+/// can collect the very context `solve` and `table1` use).
+pub fn context_stream(seed: u64) -> Rng {
+    Rng::new(seed, &[0xC0_47E7])
+}
+
 /// OSWM-PPO for one environment and seed.
 /// The run's context: `protocol.context` transitions of the real environment with the run's strategy,
 /// episodes cut at 50 steps and run `past_end` steps past their end.
 fn context_of(opts: &SolveOptions, expert: Option<&Policy>) -> Result<Transitions> {
     let mut real = crate::protocol::make(&opts.env)?;
-    let mut rng = Rng::new(opts.seed, &[0xC0_47E7]);
+    let mut rng = context_stream(opts.seed);
     let past_end = opts
         .protocol
         .past_end

@@ -42,8 +42,7 @@ declare -A runs=(
   [cartpole-spread0.1-halt0]="--envs CartPole-v0 --max-spread 0.1 --halt-penalty 0"
   # The context's range (the default model pulls the cart back to the centre outside it):
   [cartpole-range1-halt0]="--envs CartPole-v0 --range-margin 1 --halt-penalty 0"
-  [cartpole-penalty-range1-halt0]="--envs CartPole-v0 --penalty 1 --max-spread 0.2 --range-margin 1 --halt-penalty 0"
-  [cartpole-range0.5-halt0]="--envs CartPole-v0 --range-margin 0.5 --halt-penalty 0"
+  [cartpole-penalty-range2-halt0]="--envs CartPole-v0 --penalty 1 --max-spread 0.2 --range-margin 2 --halt-penalty 0"
 )
 order=(cartpole cartpole-penalty reacher reacher-penalty0.1 cartpole-penalty2-spread0.2
   cartpole-penalty1-spread0.1 cartpole-penalty-anneal)

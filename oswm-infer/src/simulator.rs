@@ -117,6 +117,11 @@ impl<'a, T: Termination> Simulator<'a, T> {
         &self.state
     }
 
+    /// The encoded context the simulator steps against.
+    pub fn context(&self) -> &'a Context {
+        self.context
+    }
+
     /// Steps taken in this episode.
     pub fn steps(&self) -> usize {
         self.steps

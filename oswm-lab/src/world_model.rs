@@ -240,6 +240,9 @@ struct Uncertain<'a> {
     ns_std: Vec<f32>,
     r: [f32; 1],
     r_std: [f32; 1],
+    /// Per state dimension, the context's range widened by `range_margin` of its std
+    /// (lowest, highest), raw units; empty when the margin is infinite.
+    covered: Vec<(f32, f32)>,
 }
 
 /// OSWM behind the environment trait.
@@ -249,8 +252,6 @@ pub struct OswmEnv<'a> {
     starts: Starts,
     uncertain: Option<Uncertain<'a>>,
     model: &'a Model,
-    /// Per state dimension: the context's range (lowest, highest) and its std, raw units.
-    covered: Vec<(f32, f32, f32)>,
 }
 
 impl<'a> OswmEnv<'a> {
@@ -264,30 +265,37 @@ impl<'a> OswmEnv<'a> {
             round_states: real.integer_states(),
         };
         let sim = Simulator::new(model, context, term, options)?;
-        let covered = (0..context.state_dims())
-            .filter_map(|j| {
-                let (lo, hi) = context.state_range(j)?;
-                Some((lo, hi, context.x_stats().std[j]))
-            })
-            .collect();
         Ok(OswmEnv {
             sim,
             real,
             starts,
             uncertain: None,
             model,
-            covered,
         })
     }
 
     /// The same environment whose rewards are penalised by, and whose episodes end at,
-    /// the spread of `ensemble` (encoded by `model` over resamples of the context).
+    /// the spread of `ensemble` (encoded by `model` over resamples of the context), and
+    /// whose episodes also end outside the context's range, as `options` say.
     pub fn with_uncertainty(
         mut self,
         ensemble: &'a ContextEnsemble,
         options: UncertaintyOptions,
     ) -> Self {
         let d = self.sim.state().len();
+        let ctx = self.sim.context();
+        let m = options.range_margin as f32;
+        let covered = if m.is_finite() {
+            (0..d)
+                .filter_map(|j| {
+                    let (lo, hi) = ctx.state_range(j)?;
+                    let sd = ctx.x_stats().std[j];
+                    Some((lo - m * sd, hi + m * sd))
+                })
+                .collect()
+        } else {
+            Vec::new()
+        };
         self.uncertain = Some(Uncertain {
             ensemble,
             workspace: EnsembleWorkspace::with_capacity(self.model, ensemble, 1),
@@ -297,6 +305,7 @@ impl<'a> OswmEnv<'a> {
             ns_std: vec![0.0; d],
             r: [0.0],
             r_std: [0.0],
+            covered,
         });
         self
     }
@@ -360,24 +369,27 @@ impl Env for OswmEnv<'_> {
             truncated: s.truncated,
         };
         if let Some(u) = self.uncertain.as_mut() {
-            let mut p = EnsemblePrediction {
-                next_states: &mut u.ns,
-                next_state_std: &mut u.ns_std,
-                rewards: &mut u.r,
-                reward_std: &mut u.r_std,
+            // The ensemble runs only where its spread is used (K queries a step).
+            let spread = if u.options.penalty != 0.0 || u.options.max_spread.is_finite() {
+                let mut p = EnsemblePrediction {
+                    next_states: &mut u.ns,
+                    next_state_std: &mut u.ns_std,
+                    rewards: &mut u.r,
+                    reward_std: &mut u.r_std,
+                };
+                u.workspace
+                    .predict(self.model, u.ensemble, &u.state, action, &mut p)
+                    .map_err(simulator)?;
+                p.spread(u.ensemble, 0) as f64
+            } else {
+                0.0
             };
-            u.workspace
-                .predict(self.model, u.ensemble, &u.state, action, &mut p)
-                .map_err(simulator)?;
-            let spread = p.spread(u.ensemble, 0) as f64;
             step.reward -= u.options.penalty * spread;
-            let m = u.options.range_margin as f32;
-            let outside = m.is_finite()
-                && self
-                    .covered
-                    .iter()
-                    .zip(self.sim.state())
-                    .any(|(&(lo, hi, sd), v)| *v < lo - m * sd || *v > hi + m * sd);
+            let outside = u
+                .covered
+                .iter()
+                .zip(self.sim.state())
+                .any(|(&(lo, hi), v)| *v < lo || *v > hi);
             if !step.terminated && (spread > u.options.max_spread || outside) {
                 match u.options.halt_penalty {
                     Some(kappa) => {

@@ -362,7 +362,8 @@ struct UncertaintyArgs {
     /// λ: subtract λ times the context ensemble's spread from each imagined reward.
     #[arg(long, default_value_t = 0.0)]
     penalty: f64,
-    /// Truncate an imagined episode where the ensemble's spread exceeds this.
+    /// End an imagined episode where the ensemble's spread exceeds this (truncated, or
+    /// terminated with --halt-penalty).
     #[arg(long, default_value_t = f64::INFINITY)]
     max_spread: f64,
     /// End an imagined episode, as --max-spread does, where a state leaves the context's

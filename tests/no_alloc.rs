@@ -108,6 +108,9 @@ fn check_no_alloc(file: &str) {
         horizon: 3,
         population: 8,
         iterations: 2,
+        keep_elites: 0.25,
+        momentum: 0.1,
+        noise_correlation: 0.5,
         ..Default::default()
     };
     let boxed = oswm_infer::plan::PlanActions::Box {

@@ -9,6 +9,7 @@ use oswm_infer::plan::{
 use oswm_infer::{ActionSpace, Context, Error, Model, NeverTerminates, Transitions};
 use oswm_lab::csv;
 use oswm_lab::plan::KnownCost;
+use oswm_lab::true_dynamics::TrueDynamics;
 use std::path::Path;
 
 fn fixture(name: &str) -> std::path::PathBuf {
@@ -208,6 +209,18 @@ fn bad_settings_and_mismatched_action_spaces_are_refused() {
             discount: 1.5,
             ..base
         },
+        PlanConfig {
+            keep_elites: 1.0,
+            ..base
+        },
+        PlanConfig {
+            momentum: -0.1,
+            ..base
+        },
+        PlanConfig {
+            noise_correlation: f32::NAN,
+            ..base
+        },
     ] {
         assert!(matches!(
             Planner::new(&ContextDynamics::new(&m, &ctx, 64).unwrap(), boxed(), bad),
@@ -291,93 +304,83 @@ fn the_planner_drives_a_known_system_to_its_optimum_and_refuses_other_dynamics()
     assert!(matches!(err, Error::BadPlan(_)), "{err}");
 }
 
-/// An environment itself as the dynamics: each rollout step sets the simulator to the
-/// state its observation gives (`state_of`) and steps once. Pendulum-v1's observation
-/// `(cos θ, sin θ, θ')` and MountainCar-v0's `(x, v)` are their whole states.
-struct TrueDynamics {
-    env: Box<dyn oswm_env::Env>,
-    dims: usize,
-    space: ActionSpace,
-    state_of: fn(&[f32]) -> Vec<f64>,
+/// The best return a planner finds from `s` in `Integrator` with `iterations` refits, the
+/// sampling seeded alike for every count (so the first iterations draw the same samples).
+fn planned_return(keep_elites: f32, iterations: usize, seed: u64) -> f32 {
+    let boxed = PlanActions::Box {
+        low: vec![-0.5],
+        high: vec![0.5],
+    };
+    let config = PlanConfig {
+        horizon: 6,
+        population: 12,
+        iterations,
+        keep_elites,
+        // Six elites: their mean (member 0 of the next sample) is not the best of them.
+        elite_fraction: 0.5,
+        ..PlanConfig::default()
+    };
+    let mut p = Planner::new(&Integrator, boxed, config).unwrap();
+    let mut rng = oswm_rng::Rng::new(seed, &[]);
+    let mut reward = oswm_infer::plan::PredictedReward;
+    p.plan(
+        &mut Integrator,
+        &[1.7],
+        &mut NeverTerminates,
+        &mut reward,
+        &mut rng,
+    )
+    .unwrap();
+    p.planned_return()
 }
 
-impl TrueDynamics {
-    /// Values per action: a discrete action is one index.
-    fn action_values(&self) -> usize {
-        match self.space {
-            ActionSpace::Continuous { dims } => dims,
-            ActionSpace::Discrete { .. } => 1,
-        }
+#[test]
+fn kept_elites_make_the_best_return_monotone_in_the_iterations() {
+    // Deterministic dynamics: a kept sequence earns again what it earned, so the best
+    // return can only rise from one iteration to the next. Without keeping (only the mean
+    // carries over) it falls on some seeds, so the property is the option's.
+    let mut fell_without = 0;
+    for seed in 0..20 {
+        let kept: Vec<f32> = (1..=8).map(|i| planned_return(0.25, i, seed)).collect();
+        assert!(
+            kept.windows(2).all(|w| w[1] >= w[0]),
+            "seed {seed}: {kept:?}"
+        );
+        let plain: Vec<f32> = (1..=8).map(|i| planned_return(0.0, i, seed)).collect();
+        fell_without += plain.windows(2).any(|w| w[1] < w[0]) as usize;
     }
+    assert!(
+        fell_without > 0,
+        "without kept elites the best return never fell"
+    );
 }
 
-impl TrueDynamics {
-    fn pendulum() -> Self {
-        TrueDynamics {
-            env: oswm_env::make("Pendulum-v1").unwrap(),
-            dims: 3,
-            space: ActionSpace::Continuous { dims: 1 },
-            state_of: |s| vec![(s[1] as f64).atan2(s[0] as f64), s[2] as f64],
-        }
+#[test]
+fn momentum_and_correlated_noise_still_find_the_optimum() {
+    let boxed = PlanActions::Box {
+        low: vec![-0.5],
+        high: vec![0.5],
+    };
+    let config = PlanConfig {
+        keep_elites: 0.2,
+        momentum: 0.3,
+        noise_correlation: 0.7,
+        ..config(Method::Cem)
+    };
+    let mut p = Planner::new(&Integrator, boxed, config).unwrap();
+    let mut rng = oswm_rng::Rng::new(3, &[]);
+    let mut s = 1.7f32;
+    for _ in 0..8 {
+        let plan = p.plan(
+            &mut Integrator,
+            &[s],
+            &mut NeverTerminates,
+            &mut oswm_infer::plan::PredictedReward,
+            &mut rng,
+        );
+        s += plan.unwrap()[0];
     }
-
-    /// Reacher-v4's observation `(cos q, sin q, target, q', fingertip - target)` gives
-    /// its joint angles, target and joint velocities; the target does not move.
-    fn reacher() -> Self {
-        TrueDynamics {
-            env: oswm_env::make("Reacher-v4").unwrap(),
-            dims: 11,
-            space: ActionSpace::Continuous { dims: 2 },
-            state_of: |s| {
-                let f = |i: usize| s[i] as f64;
-                vec![
-                    f(2).atan2(f(0)),
-                    f(3).atan2(f(1)),
-                    f(4),
-                    f(5),
-                    f(6),
-                    f(7),
-                    0.0,
-                    0.0,
-                ]
-            },
-        }
-    }
-
-    fn mountain_car() -> Self {
-        TrueDynamics {
-            env: oswm_env::make("MountainCar-v0").unwrap(),
-            dims: 2,
-            space: ActionSpace::Discrete { n: 3 },
-            state_of: |s| vec![s[0] as f64, s[1] as f64],
-        }
-    }
-}
-
-impl Dynamics for TrueDynamics {
-    fn state_dims(&self) -> usize {
-        self.dims
-    }
-    fn action_space(&self) -> ActionSpace {
-        self.space
-    }
-    fn step_batch(
-        &mut self,
-        states: &[f32],
-        actions: &[f32],
-        next: &mut [f32],
-        rewards: &mut [f32],
-    ) -> Result<(), Error> {
-        let (d, da) = (self.dims, self.action_values());
-        for i in 0..rewards.len() {
-            let state = (self.state_of)(&states[d * i..d * (i + 1)]);
-            self.env.set_state(&state, 0).unwrap();
-            let step = self.env.step(&actions[da * i..da * (i + 1)]).unwrap();
-            next[d * i..d * (i + 1)].copy_from_slice(&step.observation);
-            rewards[i] = step.reward as f32;
-        }
-        Ok(())
-    }
+    assert!(s.abs() < 0.05, "ended at {s}");
 }
 
 #[test]
@@ -404,7 +407,7 @@ fn the_energy_cost_drives_mountain_car_to_its_goal_in_its_true_dynamics() {
     // the known cost's energy term is what lets a short plan pump the car up. Without it
     // (the predicted reward) the same planner stays at -200.
     let run = |known: bool| {
-        let mut dynamics = TrueDynamics::mountain_car();
+        let mut dynamics = TrueDynamics::new("MountainCar-v0").unwrap();
         let config = PlanConfig {
             horizon: 15,
             population: 64,
@@ -463,7 +466,7 @@ fn pendulum_episode(
     config: PlanConfig,
     objective: &mut impl oswm_infer::plan::Objective,
 ) -> f64 {
-    let mut dynamics = TrueDynamics::pendulum();
+    let mut dynamics = TrueDynamics::new("Pendulum-v1").unwrap();
     let boxed = PlanActions::Box {
         low: vec![-2.0],
         high: vec![2.0],
@@ -528,7 +531,7 @@ fn the_known_cost_reaches_reachers_target_in_its_true_dynamics() {
     // The planner's ceiling on Reacher-v4 with a perfect model: its defaults (H=15 P=100
     // I=3) average about -5.8 over five real episodes (random actions -43, the paper's
     // PPO -4.6), so what OSWM-MPC loses below that is the model's.
-    let mut dynamics = TrueDynamics::reacher();
+    let mut dynamics = TrueDynamics::new("Reacher-v4").unwrap();
     let boxed = PlanActions::Box {
         low: vec![-1.0; 2],
         high: vec![1.0; 2],

@@ -53,6 +53,19 @@ pub struct PlanConfig {
     pub warm_start: bool,
     /// Discount of rewards within the horizon.
     pub discount: f32,
+    /// Share of the population kept from one iteration to the next: the best sequences
+    /// so far join the next sample unchanged (and, shifted by one step, the next control
+    /// step's first), so a good plan found once is not lost to resampling (iCEM's kept
+    /// elites, Pinneri et al. 2020). 0 keeps none.
+    pub keep_elites: f32,
+    /// Share of the old mean and standard deviation kept on each refit (PETS's
+    /// smoothing); 0 replaces them.
+    pub momentum: f32,
+    /// Correlation of a continuous sample's noise between consecutive horizon steps
+    /// (AR(1), marginal standard deviation unchanged): smoother sequences that explore
+    /// further in a long horizon (iCEM's coloured noise, in its simplest form). 0 draws
+    /// each step independently.
+    pub noise_correlation: f32,
 }
 
 impl Default for PlanConfig {
@@ -67,6 +80,9 @@ impl Default for PlanConfig {
             init_std: 0.5,
             warm_start: true,
             discount: 0.99,
+            keep_elites: 0.0,
+            momentum: 0.0,
+            noise_correlation: 0.0,
         }
     }
 }
@@ -193,6 +209,12 @@ pub struct Planner {
     std: Vec<f32>,
     /// `[P, H, d_a]` sampled action sequences.
     samples: Vec<f32>,
+    /// `[E, H, d_a]` the best sequences of the last iteration, kept for the next one;
+    /// the first `kept` of them are valid.
+    elites: Vec<f32>,
+    kept: usize,
+    /// `[d_a]` the previous horizon step's noise (correlated noise).
+    noise: Vec<f32>,
     /// `[P, d_s]` rollout states, `[P, d_s]` next states, `[P]` rewards.
     states: Vec<f32>,
     next: Vec<f32>,
@@ -256,6 +278,14 @@ impl Planner {
                 "elite_fraction in (0, 1], temperature and init_std positive, discount in [0, 1]",
             ));
         }
+        let shares = (0.0..1.0).contains(&c.keep_elites)
+            && (0.0..1.0).contains(&c.momentum)
+            && (0.0..1.0).contains(&c.noise_correlation);
+        if !shares {
+            return Err(Error::BadPlan(
+                "keep_elites, momentum and noise_correlation must lie in [0, 1)",
+            ));
+        }
         let (h, p, ds) = (c.horizon, c.population, dynamics.state_dims());
         let width = match &actions {
             PlanActions::Box { .. } => da,
@@ -268,6 +298,9 @@ impl Planner {
             mean: alloc::vec![0.0; h * width],
             std: alloc::vec![0.0; h * da],
             samples: alloc::vec![0.0; p * h * da],
+            elites: alloc::vec![0.0; Self::kept_count(c) * h * da],
+            kept: 0,
+            noise: alloc::vec![0.0; da],
             states: alloc::vec![0.0; p * ds],
             next: alloc::vec![0.0; p * ds],
             rewards: alloc::vec![0.0; p],
@@ -282,8 +315,15 @@ impl Planner {
         Ok(planner)
     }
 
+    /// How many sequences `keep_elites` keeps of the population (fewer than all, so
+    /// there is always a fresh sample beside them and the mean).
+    fn kept_count(c: &PlanConfig) -> usize {
+        ((c.population as f32 * c.keep_elites) as usize).min(c.population - 2)
+    }
+
     /// Forgets the previous plan (call at the start of an episode).
     pub fn reset(&mut self) {
+        self.kept = 0;
         let h = self.config.horizon;
         match &self.actions {
             PlanActions::Box { low, high } => {
@@ -299,13 +339,20 @@ impl Planner {
         }
     }
 
-    /// Shifts the plan one step forward, the last step starting afresh.
+    /// Shifts the plan (and the kept sequences) one step forward, the last step starting
+    /// afresh (a kept sequence repeats its last action).
     fn shift(&mut self) {
         let h = self.config.horizon;
         let width = self.mean.len() / h;
         self.mean.copy_within(width.., 0);
         let da = self.std.len() / h;
         self.std.copy_within(da.., 0);
+        if h >= 2 {
+            for e in self.elites[..self.kept * h * da].chunks_exact_mut(h * da) {
+                e.copy_within(da.., 0);
+                e.copy_within((h - 2) * da..(h - 1) * da, (h - 1) * da);
+            }
+        }
         match &self.actions {
             PlanActions::Box { low, high } => {
                 for j in 0..da {
@@ -327,11 +374,20 @@ impl Planner {
         match &self.actions {
             PlanActions::Box { low, high } => {
                 let da = low.len();
+                let rho = self.config.noise_correlation;
+                let fresh = libm::sqrtf(1.0 - rho * rho);
                 for i in 0..p {
                     for t in 0..h {
                         for j in 0..da {
                             let k = t * da + j;
-                            let v = self.mean[k] + self.std[k] * normal(rng);
+                            let n = normal(rng);
+                            let e = if t == 0 {
+                                n
+                            } else {
+                                rho * self.noise[j] + fresh * n
+                            };
+                            self.noise[j] = e;
+                            let v = self.mean[k] + self.std[k] * e;
                             self.samples[(i * h + t) * da + j] = v.clamp(low[j], high[j]);
                         }
                     }
@@ -358,6 +414,13 @@ impl Planner {
                 }
             }
         }
+        // The kept sequences follow the mean, replacing fresh samples.
+        let n = self.kept * h * self.actions.dims();
+        let first = match &self.actions {
+            PlanActions::Box { .. } => h * self.actions.dims(),
+            PlanActions::Discrete(_) => 0,
+        };
+        self.samples[first..first + n].copy_from_slice(&self.elites[..n]);
     }
 
     /// Rolls every sampled sequence out from `state`; fills `returns`.
@@ -434,9 +497,16 @@ impl Planner {
                 self.weights.iter_mut().for_each(|w| *w /= total);
             }
         }
+        let da = self.actions.dims();
+        let keep = Self::kept_count(&self.config);
+        for (r, &i) in self.order[..keep].iter().enumerate() {
+            let src = &self.samples[i * h * da..(i + 1) * h * da];
+            self.elites[r * h * da..(r + 1) * h * da].copy_from_slice(src);
+        }
+        self.kept = keep;
+        let old = self.config.momentum;
         match &self.actions {
             PlanActions::Box { low, high } => {
-                let da = low.len();
                 for k in 0..h * da {
                     let mut m = 0.0;
                     for i in 0..p {
@@ -448,18 +518,19 @@ impl Planner {
                         v += self.weights[i] * d * d;
                     }
                     let j = k % da;
-                    self.mean[k] = m;
+                    self.mean[k] = old * self.mean[k] + (1.0 - old) * m;
                     // A floor keeps the search alive.
-                    self.std[k] = libm::sqrtf(v).max(1e-3 * (high[j] - low[j]));
+                    let sd = old * self.std[k] + (1.0 - old) * libm::sqrtf(v);
+                    self.std[k] = sd.max(1e-3 * (high[j] - low[j]));
                 }
             }
             PlanActions::Discrete(n) => {
                 let n = *n;
                 for t in 0..h {
                     let probs = &mut self.mean[t * n..(t + 1) * n];
-                    probs.iter_mut().for_each(|q| *q = 0.0);
+                    probs.iter_mut().for_each(|q| *q *= old);
                     for i in 0..p {
-                        probs[self.samples[i * h + t] as usize] += self.weights[i];
+                        probs[self.samples[i * h + t] as usize] += (1.0 - old) * self.weights[i];
                     }
                     // Smoothing keeps every action possible.
                     for q in probs.iter_mut() {
@@ -468,6 +539,13 @@ impl Planner {
                 }
             }
         }
+    }
+
+    /// The discounted return, in the model and by the objective, of the best sequence the
+    /// last plan's final iteration sampled: what the planner expects a plan to earn over
+    /// its horizon (0 before the first plan).
+    pub fn planned_return(&self) -> f32 {
+        self.order.first().map_or(0.0, |&i| self.returns[i])
     }
 
     /// Plans from `state` in `dynamics` (the one the planner was built for) and returns
@@ -508,5 +586,97 @@ impl Planner {
             }
         }
         Ok(&self.chosen)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `[B, 1]` states that integrate their action, earning nothing.
+    struct Integrator;
+
+    impl Dynamics for Integrator {
+        fn state_dims(&self) -> usize {
+            1
+        }
+        fn action_space(&self) -> ActionSpace {
+            ActionSpace::Continuous { dims: 2 }
+        }
+        fn step_batch(
+            &mut self,
+            s: &[f32],
+            a: &[f32],
+            n: &mut [f32],
+            r: &mut [f32],
+        ) -> Result<(), Error> {
+            for i in 0..r.len() {
+                n[i] = s[i] + a[2 * i];
+                r[i] = 0.0;
+            }
+            Ok(())
+        }
+    }
+
+    /// A small xorshift generator (the engine has no RNG of its own).
+    struct XorShift(u64);
+
+    impl RngCore for XorShift {
+        fn next_u32(&mut self) -> u32 {
+            (self.next_u64() >> 32) as u32
+        }
+        fn next_u64(&mut self) -> u64 {
+            self.0 ^= self.0 << 13;
+            self.0 ^= self.0 >> 7;
+            self.0 ^= self.0 << 17;
+            self.0
+        }
+        fn fill_bytes(&mut self, dest: &mut [u8]) {
+            for b in dest {
+                *b = self.next_u32() as u8;
+            }
+        }
+        fn try_fill_bytes(&mut self, dest: &mut [u8]) -> Result<(), rand_core::Error> {
+            self.fill_bytes(dest);
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn correlated_noise_has_the_asked_lag_one_correlation_and_unit_variance() {
+        // Far inside a wide box (no clamping), the standardised noise of consecutive
+        // steps has correlation rho and variance 1; rho = 0 draws steps independently.
+        for rho in [0.0f32, 0.5, 0.9] {
+            let config = PlanConfig {
+                horizon: 20,
+                population: 4000,
+                noise_correlation: rho,
+                init_std: 0.01,
+                ..PlanConfig::default()
+            };
+            let boxed = PlanActions::Box {
+                low: alloc::vec![-100.0; 2],
+                high: alloc::vec![100.0; 2],
+            };
+            let mut p = Planner::new(&Integrator, boxed, config).unwrap();
+            p.sample(&mut XorShift(0x9E37_79B9_7F4A_7C15));
+            let (h, da) = (20, 2);
+            let z = |i: usize, t: usize, j: usize| {
+                (p.samples[(i * h + t) * da + j] - p.mean[t * da + j]) / p.std[t * da + j]
+            };
+            let (mut lag, mut var, mut n) = (0.0f64, 0.0f64, 0.0f64);
+            for i in 1..config.population {
+                for t in 1..h {
+                    for j in 0..da {
+                        lag += (z(i, t, j) * z(i, t - 1, j)) as f64;
+                        var += (z(i, t, j) * z(i, t, j)) as f64;
+                        n += 1.0;
+                    }
+                }
+            }
+            let (lag, var) = (lag / n, var / n);
+            assert!((lag - rho as f64).abs() < 0.03, "rho {rho}: lag-one {lag}");
+            assert!((var - 1.0).abs() < 0.03, "rho {rho}: variance {var}");
+        }
     }
 }

@@ -18,6 +18,7 @@ pub mod prior;
 pub mod progress;
 pub mod protocol;
 pub mod solve;
+pub mod true_dynamics;
 pub mod world_model;
 
 pub use error::{Error, Result};

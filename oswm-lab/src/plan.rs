@@ -179,6 +179,15 @@ pub fn plan(file: &ModelFile, run: &PlanRun) -> Result<PlanResult> {
             );
             control(&mut ensemble, real.as_mut(), run, &label, fit_s)
         }
+        WorldModel::TrueDynamics => {
+            if run.finetune.is_some() {
+                return Err(crate::Error::invalid(
+                    "--world-model true takes no --finetune flags",
+                ));
+            }
+            let mut dynamics = crate::true_dynamics::TrueDynamics::new(&run.env)?;
+            control(&mut dynamics, real.as_mut(), run, &label, 0.0)
+        }
     }
 }
 

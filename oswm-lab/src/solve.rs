@@ -262,6 +262,9 @@ pub enum WorldModel {
     Oswm,
     /// The MLP ensemble fitted on the context.
     MlpEnsemble,
+    /// The environment itself (planning only: the planner's ceiling; PPO in it is PPO on
+    /// the real environment).
+    TrueDynamics,
 }
 
 impl WorldModel {
@@ -270,6 +273,7 @@ impl WorldModel {
         match self {
             WorldModel::Oswm => "OSWM",
             WorldModel::MlpEnsemble => "the MLP ensemble",
+            WorldModel::TrueDynamics => "the true dynamics",
         }
     }
 }

@@ -185,6 +185,20 @@ enum Command {
         /// Refits per control step.
         #[arg(long, default_value_t = 3)]
         iterations: usize,
+        /// CEM: share of the population that refits the distribution.
+        #[arg(long, default_value_t = 0.1)]
+        elite_fraction: f32,
+        /// Share of the population's best sequences kept unchanged into the next
+        /// iteration and, shifted, the next control step (iCEM); 0 keeps none.
+        #[arg(long, default_value_t = 0.0)]
+        keep_elites: f32,
+        /// Share of the old sampling distribution kept on each refit; 0 replaces it.
+        #[arg(long, default_value_t = 0.0)]
+        momentum: f32,
+        /// Correlation of continuous action noise between consecutive plan steps, in
+        /// [0, 1).
+        #[arg(long, default_value_t = 0.0)]
+        noise_correlation: f32,
         /// Real episodes.
         #[arg(long, default_value_t = 5)]
         episodes: usize,
@@ -196,8 +210,9 @@ enum Command {
         /// Seed.
         #[arg(long, default_value_t = 0)]
         seed: u64,
-        /// The world model planned in: `oswm` (given the context), or `mlp-ensemble`
-        /// (five MLPs fitted on the same context, delta targets).
+        /// The world model planned in: `oswm` (given the context), `mlp-ensemble` (five
+        /// MLPs fitted on the same context, delta targets) or `true` (the environment
+        /// itself: the planner's ceiling on the same episodes).
         #[arg(long, default_value = "oswm")]
         world_model: String,
         #[command(flatten)]
@@ -913,6 +928,10 @@ pub fn run(cli: Cli) -> Result<()> {
             horizon,
             population,
             iterations,
+            elite_fraction,
+            keep_elites,
+            momentum,
+            noise_correlation,
             episodes,
             objective,
             seed,
@@ -948,6 +967,10 @@ pub fn run(cli: Cli) -> Result<()> {
                     horizon,
                     population,
                     iterations,
+                    elite_fraction,
+                    keep_elites,
+                    momentum,
+                    noise_correlation,
                     ..Default::default()
                 },
                 episodes,
@@ -964,8 +987,21 @@ pub fn run(cli: Cli) -> Result<()> {
             } else {
                 ""
             };
+            // The settings that differ from the defaults, so a line names what it measured.
+            let base = oswm_infer::plan::PlanConfig::default();
+            let mut extra = String::new();
+            for (name, value, default) in [
+                ("elites", elite_fraction, base.elite_fraction),
+                ("keep", keep_elites, base.keep_elites),
+                ("momentum", momentum, base.momentum),
+                ("rho", noise_correlation, base.noise_correlation),
+            ] {
+                if value != default {
+                    extra += &format!(" {name}={value}");
+                }
+            }
             crate::outln!(
-                "{env} seed {seed}: {planner} H={horizon} P={population} I={iterations} in {tuned}{}, {:?} objective: real return {m:.1} ± {sd:.1} over {episodes} episodes, {:.1} ms per control step",
+                "{env} seed {seed}: {planner} H={horizon} P={population} I={iterations}{extra} in {tuned}{}, {:?} objective: real return {m:.1} ± {sd:.1} over {episodes} episodes, {:.1} ms per control step",
                 world_model.name(),
                 run.objective,
                 r.ms_per_step
@@ -1016,13 +1052,14 @@ fn names(list: &str) -> Vec<String> {
         .collect()
 }
 
-/// `--world-model`: `oswm` or `mlp-ensemble`.
+/// `--world-model`: `oswm`, `mlp-ensemble` or `true`.
 fn world_model_named(name: &str) -> Result<lab_solve::WorldModel> {
     match name {
         "oswm" => Ok(lab_solve::WorldModel::Oswm),
         "mlp-ensemble" => Ok(lab_solve::WorldModel::MlpEnsemble),
+        "true" => Ok(lab_solve::WorldModel::TrueDynamics),
         other => Err(CliError::usage(format!(
-            "--world-model: unknown `{other}` (oswm or mlp-ensemble)"
+            "--world-model: unknown `{other}` (oswm, mlp-ensemble or true)"
         ))),
     }
 }

@@ -19,6 +19,11 @@ pub fn run(model: &Path, opts: SolveOptions, world_model: WorldModel) -> Result<
             }
             solve_in_mlp_ensemble(&opts)?.0
         }
+        WorldModel::TrueDynamics => {
+            return Err(CliError::usage(
+                "--world-model true is for `oswm plan` (PPO in the true dynamics is PPO on the real environment: table1's PPO column)",
+            ))
+        }
     };
     crate::outln!(
         "{} seed {}: best checkpoint at step {} (evaluation {:.1}); real return over 100 test episodes: {:.1} (the last checkpoint: {:.1})",

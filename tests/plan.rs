@@ -527,30 +527,46 @@ impl oswm_infer::plan::Objective for GymnasiumPendulumReward {
 }
 
 #[test]
-fn the_known_cost_reaches_reachers_target_in_its_true_dynamics() {
-    // The planner's ceiling on Reacher-v4 with a perfect model: its defaults (H=15 P=100
-    // I=3) average about -5.8 over five real episodes (random actions -43, the paper's
-    // PPO -4.6), so what OSWM-MPC loses below that is the model's.
-    let mut dynamics = TrueDynamics::new("Reacher-v4").unwrap();
-    let boxed = PlanActions::Box {
-        low: vec![-1.0; 2],
-        high: vec![1.0; 2],
-    };
-    let mut planner = Planner::new(&dynamics, boxed, PlanConfig::default()).unwrap();
-    let mut real = oswm_env::make("Reacher-v4").unwrap();
-    let mut rng = oswm_rng::Rng::new(3, &[]);
-    let mut returns = Vec::new();
-    for _ in 0..5 {
-        let obs = real.reset(&mut rng);
-        planner.reset();
-        let mut episode = Episode {
-            planner: &mut planner,
-            dynamics: &mut dynamics,
-            real: real.as_mut(),
+fn a_longer_horizon_reaches_reachers_target_better_in_its_true_dynamics() {
+    // The planner's ceiling on Reacher-v4 with a perfect model, on the same five
+    // episodes: its defaults (H=15 P=100 I=3) average about -7.5 (random actions -43, the
+    // paper's PPO -4.6). Reacher's control cost |u|^2 is paid at once and the distance it
+    // buys later, so 15 steps (0.3 s) see too little of the gain: a horizon of 25 with 10
+    // % of the population kept and noise correlated 0.5 gets about -4.8 at the same
+    // population, so what OSWM-MPC loses below that is the model's.
+    let mean_return = |config: PlanConfig| {
+        let mut dynamics = TrueDynamics::new("Reacher-v4").unwrap();
+        let boxed = PlanActions::Box {
+            low: vec![-1.0; 2],
+            high: vec![1.0; 2],
         };
-        returns.push(episode.run(obs, &mut KnownCost::Reacher, &mut rng));
-    }
-    let mean = returns.iter().sum::<f64>() / returns.len() as f64;
-    println!("Reacher-v4 in its true dynamics, CEM H=15 P=100 I=3: mean return {mean:.2} over 5 episodes");
-    assert!(mean > -7.5, "{returns:?}");
+        let mut planner = Planner::new(&dynamics, boxed, config).unwrap();
+        let mut real = oswm_env::make("Reacher-v4").unwrap();
+        let (mut episodes, mut rng) = (oswm_rng::Rng::new(3, &[]), oswm_rng::Rng::new(4, &[]));
+        let mut total = 0.0;
+        for _ in 0..5 {
+            let obs = real.reset(&mut episodes);
+            planner.reset();
+            let mut episode = Episode {
+                planner: &mut planner,
+                dynamics: &mut dynamics,
+                real: real.as_mut(),
+            };
+            total += episode.run(obs, &mut KnownCost::Reacher, &mut rng);
+        }
+        total / 5.0
+    };
+    let defaults = mean_return(PlanConfig::default());
+    let longer = mean_return(PlanConfig {
+        horizon: 25,
+        keep_elites: 0.1,
+        noise_correlation: 0.5,
+        ..PlanConfig::default()
+    });
+    println!("Reacher-v4 in its true dynamics, mean return over 5 episodes: CEM H=15 P=100 I=3 {defaults:.2}, H=25 with kept elites and correlated noise {longer:.2}");
+    assert!(defaults > -8.0, "defaults {defaults}");
+    assert!(
+        longer > -5.5 && longer > defaults + 0.5,
+        "H=25 {longer}, defaults {defaults}"
+    );
 }

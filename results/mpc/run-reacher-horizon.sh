@@ -1,0 +1,53 @@
+#!/bin/bash
+# Reacher-v4 MPC with the known cost at longer horizons: the planner's ceiling (the true
+# dynamics, `--world-model true`) and the default model fine-tuned on its context for
+# 600 AdamW steps, on the same 10 episodes of each of seeds 0-2. Two settings: a horizon
+# of 25 with the planner's population of 100, 10 % of it kept between iterations and
+# noise correlated 0.5 between plan steps (iCEM's pieces), and a horizon of 20 with a
+# population of 256 (plain CEM). From the repository root, after `cargo build --release`:
+#   bash results/mpc/run-reacher-horizon.sh   (writes results/mpc/mpc-reacher-horizon.txt;
+#   LANES runs at a time, default 2; OSWM names the binary; about an hour on the 2-core
+#   AMD EPYC)
+set -euo pipefail
+out=results/mpc/mpc-reacher-horizon.txt
+lanes=${LANES:-2}
+oswm=${OSWM:-./target/release/oswm}
+tmp=$(mktemp -d)
+trap 'rm -rf "$tmp"' EXIT
+settings=(
+  "--horizon 25 --population 100 --iterations 3 --keep-elites 0.1 --noise-correlation 0.5"
+  "--horizon 20 --population 256 --iterations 3"
+)
+run() {
+  local s=$1 seed=$2 model=$3 extra=()
+  [ "$model" = oswm ] && extra=(--finetune --finetune-steps 600 --finetune-seconds 1800)
+  # shellcheck disable=SC2086
+  "$oswm" plan Reacher-v4 --objective known --episodes 10 --seed "$seed" \
+    --world-model "$model" ${settings[$s]} "${extra[@]}" \
+    >"$tmp/$s-$seed-$model.out" 2>"$tmp/$s-$seed-$model.err"
+}
+for s in "${!settings[@]}"; do
+  for seed in 0 1 2; do
+    for model in true oswm; do
+      while [ "$(jobs -rp | wc -l)" -ge "$lanes" ]; do wait -n; done
+      run "$s" "$seed" "$model" &
+    done
+  done
+done
+wait
+for f in "$tmp"/*.out; do
+  [ -s "$f" ] || { echo "a run failed: $(cat "${f%.out}.err" | tail -1)" >&2; exit 1; }
+done
+{
+  echo "# \`bash results/mpc/run-reacher-horizon.sh\` with models/default ($(sha256sum models/default/model.safetensors | cut -c1-16)), known cost, 10 episodes a seed;"
+  echo "# $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | xargs), $(nproc) threads, $lanes runs at a time (ms per control step include the machine's load)."
+  for s in "${!settings[@]}"; do
+    for seed in 0 1 2; do
+      for model in true oswm; do
+        cat "$tmp/$s-$seed-$model.out"
+        grep -h "episode" "$tmp/$s-$seed-$model.err" | sed 's/^/#   /'
+      done
+    done
+  done
+} >"$out.tmp"
+mv "$out.tmp" "$out"

@@ -5,7 +5,11 @@
 //! calls), scores them by the objective, and refits the sampling distribution to the
 //! best (CEM) or to all, weighted by `exp(return / temperature)` (MPPI). The first action
 //! of the final mean (or the most likely action) is returned; the rest of the plan, shifted
-//! by one step, warm-starts the next call.
+//! by one step, warm-starts the next call. Three of iCEM's pieces (Pinneri et al. 2020)
+//! are options, off by default: the best sequences kept from one iteration (and control
+//! step) to the next, a momentum on the refit, and noise correlated between plan steps;
+//! on Reacher-v4 in its true dynamics they take a horizon-25 plan of population 100 from
+//! -5.6 to -4.7 (`bash results/mpc/run-reacher-planner.sh`).
 //!
 //! The objective is the model's predicted reward or a cost the caller supplies (a
 //! control engineer usually knows the cost); the known termination function ends

@@ -117,7 +117,12 @@ fn check_no_alloc(file: &str) {
         low: vec![-1.0],
         high: vec![1.0],
     };
-    let mut dynamics = oswm_infer::plan::ContextDynamics::new(&model, &ctx, 8).unwrap();
+    // Planned in corrected by the last real transition, as `oswm plan --correction`.
+    let mut dynamics = oswm_infer::plan::Corrected::new(
+        oswm_infer::plan::ContextDynamics::new(&model, &ctx, 8).unwrap(),
+        0.5,
+    )
+    .unwrap();
     let mut planner = oswm_infer::plan::Planner::new(&dynamics, boxed, plan_config).unwrap();
     let mut plan_rng = oswm_rng::Rng::new(4, &[]);
     let mut objective = oswm_infer::plan::PredictedReward;
@@ -161,6 +166,9 @@ fn check_no_alloc(file: &str) {
             )
             .unwrap()[0];
         assert!((-1.0..=1.0).contains(&a));
+        dynamics
+            .observe(&[0.1, 0.2], &[a], &[0.15, 0.25], 0.5)
+            .unwrap();
         let step = sim.step(&[0.3]).unwrap();
         assert!(step.reward.is_finite() && !step.terminated);
     }

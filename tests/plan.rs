@@ -570,3 +570,72 @@ fn a_longer_horizon_reaches_reachers_target_better_in_its_true_dynamics() {
         "H=25 {longer}, defaults {defaults}"
     );
 }
+
+/// `Integrator` with a constant error: `s' = s + a + bias`.
+struct Biased(f32);
+
+impl Dynamics for Biased {
+    fn state_dims(&self) -> usize {
+        1
+    }
+    fn action_space(&self) -> ActionSpace {
+        ActionSpace::Continuous { dims: 1 }
+    }
+    fn step_batch(
+        &mut self,
+        states: &[f32],
+        actions: &[f32],
+        next: &mut [f32],
+        rewards: &mut [f32],
+    ) -> Result<(), Error> {
+        for i in 0..states.len() {
+            next[i] = states[i] + actions[i] + self.0;
+            rewards[i] = -next[i] * next[i];
+        }
+        Ok(())
+    }
+}
+
+#[test]
+fn the_correction_removes_a_constant_model_error_after_one_real_transition() {
+    use oswm_infer::plan::Corrected;
+    // The real system is `Integrator`; the model is off by 0.3 a step. One observed real
+    // transition gives the offset: at gain 1 every later prediction is the real one, at
+    // gain 0.5 half the error is left, at gain 0 the model is untouched.
+    let predict = |c: &mut Corrected<Biased>, s: &[f32], a: &[f32]| {
+        let (mut next, mut r) = (vec![0.0; s.len()], vec![0.0; s.len()]);
+        c.step_batch(s, a, &mut next, &mut r).unwrap();
+        (next, r)
+    };
+    for (gain, left) in [(1.0f32, 0.0f32), (0.5, 0.15), (0.0, 0.3)] {
+        let mut c = Corrected::new(Biased(0.3), gain).unwrap();
+        let (real_next, real_reward) = (0.5f32 + 0.2, -(0.7f32 * 0.7));
+        c.observe(&[0.5], &[0.2], &[real_next], real_reward)
+            .unwrap();
+        let (s, a) = ([1.0f32, -2.0, 0.25], [0.1f32, 0.4, -0.3]);
+        let (next, r) = predict(&mut c, &s, &a);
+        for i in 0..3 {
+            let real = s[i] + a[i];
+            assert!(
+                (next[i] - (real + left)).abs() < 1e-6,
+                "gain {gain}: {next:?}"
+            );
+            // The reward's offset is the reward's error on the observed transition.
+            let model_reward = -(real + 0.3) * (real + 0.3);
+            let observed_error = real_reward + (0.7f32 + 0.3) * (0.7 + 0.3);
+            assert!((r[i] - (model_reward + gain * observed_error)).abs() < 1e-5);
+        }
+        c.reset();
+        let (next, _) = predict(&mut c, &s, &a);
+        assert!(
+            (next[0] - (s[0] + a[0] + 0.3)).abs() < 1e-6,
+            "reset: {next:?}"
+        );
+    }
+    assert!(matches!(
+        Corrected::new(Biased(0.0), 1.5),
+        Err(Error::BadPlan(_))
+    ));
+    let mut c = Corrected::new(Biased(0.0), 1.0).unwrap();
+    assert!(c.observe(&[0.0, 1.0], &[0.0], &[0.0], 0.0).is_err());
+}

@@ -9,7 +9,8 @@ use crate::world_model::paper_context;
 use crate::Result;
 use oswm_env::Space;
 use oswm_infer::plan::{
-    ContextDynamics, Dynamics, Objective, PlanActions, PlanConfig, Planner, PredictedReward,
+    ContextDynamics, Corrected, Dynamics, Objective, PlanActions, PlanConfig, Planner,
+    PredictedReward,
 };
 use oswm_infer::{Context, Target};
 use oswm_rng::Rng;
@@ -33,6 +34,9 @@ pub struct PlanRun {
     pub objective: PlanObjective,
     /// The world model planned in.
     pub world_model: WorldModel,
+    /// Gain of the correction by the model's error on the last real transition
+    /// ([`Corrected`]); 0 plans in the model as it is.
+    pub correction: f32,
 }
 
 /// What the planner maximises.
@@ -161,8 +165,8 @@ pub fn plan(file: &ModelFile, run: &PlanRun) -> Result<PlanResult> {
             let tuned = file.for_context(&tr, finetune.as_ref(), &label)?;
             let model = tuned.as_ref().unwrap_or(&file.model);
             let ctx = Context::encode(model, &tr)?;
-            let mut dynamics = ContextDynamics::new(model, &ctx, run.config.population)?;
-            control(&mut dynamics, real.as_mut(), run, &label, 0.0)
+            let dynamics = ContextDynamics::new(model, &ctx, run.config.population)?;
+            control(dynamics, real.as_mut(), run, &label, 0.0)
         }
         WorldModel::MlpEnsemble => {
             if run.finetune.is_some() {
@@ -171,13 +175,13 @@ pub fn plan(file: &ModelFile, run: &PlanRun) -> Result<PlanResult> {
                 ));
             }
             let started = Instant::now();
-            let mut ensemble =
+            let ensemble =
                 crate::baselines::Ensemble::fit(&tr, ENSEMBLE_MEMBERS, run.seed, Target::Delta);
             let fit_s = started.elapsed().as_secs_f64();
             crate::errln!(
                 "{label}{ENSEMBLE_MEMBERS}-MLP ensemble (delta targets) fitted in {fit_s:.1} s"
             );
-            control(&mut ensemble, real.as_mut(), run, &label, fit_s)
+            control(ensemble, real.as_mut(), run, &label, fit_s)
         }
         WorldModel::TrueDynamics => {
             if run.finetune.is_some() {
@@ -185,15 +189,16 @@ pub fn plan(file: &ModelFile, run: &PlanRun) -> Result<PlanResult> {
                     "--world-model true takes no --finetune flags",
                 ));
             }
-            let mut dynamics = crate::true_dynamics::TrueDynamics::new(&run.env)?;
-            control(&mut dynamics, real.as_mut(), run, &label, 0.0)
+            let dynamics = crate::true_dynamics::TrueDynamics::new(&run.env)?;
+            control(dynamics, real.as_mut(), run, &label, 0.0)
         }
     }
 }
 
-/// The control loop: every real step plans in `dynamics` and takes the first action.
+/// The control loop: every real step plans in `dynamics` (corrected by its error on the
+/// last real transition when `run.correction` is set) and takes the first action.
 fn control(
-    dynamics: &mut impl Dynamics,
+    dynamics: impl Dynamics,
     real: &mut dyn oswm_env::Env,
     run: &PlanRun,
     label: &str,
@@ -203,6 +208,8 @@ fn control(
         Space::Discrete(n) => PlanActions::Discrete(n),
         Space::Box { low, high } => PlanActions::Box { low, high },
     };
+    let mut dynamics = Corrected::new(dynamics, run.correction)?;
+    let dynamics = &mut dynamics;
     let mut planner = Planner::new(dynamics, actions, run.config)?;
     let judge = crate::protocol::make(&run.env)?;
     let mut term = |s: &[f32], _: usize| judge.terminates(s);
@@ -222,6 +229,7 @@ fn control(
     for ep in 0..run.episodes {
         let mut obs = real.reset(&mut episode_rng);
         planner.reset();
+        dynamics.reset();
         let mut ret = 0.0;
         loop {
             let t = Instant::now();
@@ -243,6 +251,7 @@ fn control(
             if s.terminated || s.truncated {
                 break;
             }
+            dynamics.observe(&obs, &a, &s.observation, s.reward as f32)?;
             obs = s.observation.to_vec();
         }
         crate::errln!("{label}episode {ep}: return {ret:.1}");

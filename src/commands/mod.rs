@@ -199,6 +199,11 @@ enum Command {
         /// [0, 1).
         #[arg(long, default_value_t = 0.0)]
         noise_correlation: f32,
+        /// Shift every predicted step by this share of the model's error on the last real
+        /// transition (offset-free MPC's disturbance estimate), in [0, 1]; 0 plans in the
+        /// model as it is.
+        #[arg(long, default_value_t = 0.0)]
+        correction: f32,
         /// Real episodes.
         #[arg(long, default_value_t = 5)]
         episodes: usize,
@@ -932,6 +937,7 @@ pub fn run(cli: Cli) -> Result<()> {
             keep_elites,
             momentum,
             noise_correlation,
+            correction,
             episodes,
             objective,
             seed,
@@ -978,6 +984,7 @@ pub fn run(cli: Cli) -> Result<()> {
                 finetune: finetune.checked(seed)?,
                 objective,
                 world_model,
+                correction,
             };
             let file = ModelFile::load(&model)?;
             let r = plan::plan(&file, &run)?;
@@ -995,6 +1002,7 @@ pub fn run(cli: Cli) -> Result<()> {
                 ("keep", keep_elites, base.keep_elites),
                 ("momentum", momentum, base.momentum),
                 ("rho", noise_correlation, base.noise_correlation),
+                ("correction", correction, 0.0),
             ] {
                 if value != default {
                     extra += &format!(" {name}={value}");

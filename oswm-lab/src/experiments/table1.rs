@@ -189,6 +189,7 @@ pub fn run(
                     finetune,
                     objective: PlanObjective::Model,
                     world_model,
+                    correction: 0.0,
                 };
                 let r = plan(model, &run(WorldModel::Oswm, opts.finetune))?;
                 mpc_oswm.push((mean_std(&r.returns).0, r.ms_per_step));

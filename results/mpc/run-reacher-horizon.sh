@@ -4,12 +4,17 @@
 # 600 AdamW steps, on the same 10 episodes of each of seeds 0-2. Two settings: a horizon
 # of 25 with the planner's population of 100, 10 % of it kept between iterations and
 # noise correlated 0.5 between plan steps (iCEM's pieces), and a horizon of 20 with a
-# population of 256 (plain CEM). From the repository root, after `cargo build --release`:
-#   bash results/mpc/run-reacher-horizon.sh   (writes results/mpc/mpc-reacher-horizon.txt;
-#   LANES runs at a time, default 2; OSWM names the binary; about an hour on the 2-core
+# population of 256 (plain CEM). CORRECTION=g plans in the model corrected by g times its
+# error on the last real transition (`oswm plan --correction g`; the true dynamics need
+# none). From the repository root, after `cargo build --release`:
+#   bash results/mpc/run-reacher-horizon.sh   (writes results/mpc/mpc-reacher-horizon.txt,
+#   with CORRECTION=g mpc-reacher-horizon-correction<g>.txt;
+#   LANES runs at a time, default 2; OSWM names the binary; about 25 minutes on the 2-core
 #   AMD EPYC)
 set -euo pipefail
+correction=${CORRECTION:-0}
 out=results/mpc/mpc-reacher-horizon.txt
+[ "$correction" = 0 ] || out=results/mpc/mpc-reacher-horizon-correction$correction.txt
 lanes=${LANES:-2}
 oswm=${OSWM:-./target/release/oswm}
 tmp=$(mktemp -d)
@@ -20,7 +25,8 @@ settings=(
 )
 run() {
   local s=$1 seed=$2 model=$3 extra=()
-  [ "$model" = oswm ] && extra=(--finetune --finetune-steps 600 --finetune-seconds 1800)
+  [ "$model" = oswm ] &&
+    extra=(--finetune --finetune-steps 600 --finetune-seconds 1800 --correction "$correction")
   # shellcheck disable=SC2086
   "$oswm" plan Reacher-v4 --objective known --episodes 10 --seed "$seed" \
     --world-model "$model" ${settings[$s]} "${extra[@]}" \
@@ -39,7 +45,7 @@ for f in "$tmp"/*.out; do
   [ -s "$f" ] || { echo "a run failed: $(cat "${f%.out}.err" | tail -1)" >&2; exit 1; }
 done
 {
-  echo "# \`bash results/mpc/run-reacher-horizon.sh\` with models/default ($(sha256sum models/default/model.safetensors | cut -c1-16)), known cost, 10 episodes a seed;"
+  echo "# \`CORRECTION=$correction bash results/mpc/run-reacher-horizon.sh\` with models/default ($(sha256sum models/default/model.safetensors | cut -c1-16)), known cost, 10 episodes a seed;"
   echo "# $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | xargs), $(nproc) threads, $lanes runs at a time (ms per control step include the machine's load)."
   for s in "${!settings[@]}"; do
     for seed in 0 1 2; do

@@ -5,7 +5,8 @@
 //! taken is compared with the real next observation, per group of features, against the
 //! same error on held-out random-action transitions (the context's own distribution).
 //!
-//! `cargo run --release --example reacher_mpc_trace -- [EPISODES] [SEED]`
+//! `cargo run --release --example reacher_mpc_trace -- [EPISODES] [SEED]` (its output for
+//! `-- 2 0`: results/mpc/reacher-mpc-trace.txt)
 
 use oswm_infer::plan::{ContextDynamics, PlanActions, PlanConfig, Planner};
 use oswm_infer::{Context, Model, Workspace};

@@ -376,3 +376,48 @@ fn bad_uncertainty_options_are_one_line_errors() {
         assert_eq!(err.trim().lines().count(), 1, "{err}");
     }
 }
+
+#[test]
+fn bad_planner_options_are_one_line_errors() {
+    for (args, says) in [
+        (
+            &["--keep-elites", "1"][..],
+            "keep_elites, momentum and noise_correlation must lie in [0, 1)",
+        ),
+        (
+            &["--noise-correlation=-0.5"][..],
+            "keep_elites, momentum and noise_correlation must lie in [0, 1)",
+        ),
+        (
+            &["--correction", "1.5"][..],
+            "the correction gain must lie in [0, 1]",
+        ),
+        (
+            &["--world-model", "true", "--finetune"][..],
+            "--world-model true takes no --finetune flags",
+        ),
+        (&["--world-model", "exact"][..], "--world-model: unknown"),
+    ] {
+        let o = Command::new(env!("CARGO_BIN_EXE_oswm"))
+            .args(["plan", "CartPole-v0", "--episodes", "1", "--model"])
+            .arg(fixture("tiny.safetensors"))
+            .args(args)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{args:?}: {err}");
+        assert!(err.contains(says), "{args:?}: {err}");
+        assert_eq!(err.trim().lines().count(), 1, "{err}");
+    }
+    let o = Command::new(env!("CARGO_BIN_EXE_oswm"))
+        .args(["solve", "CartPole-v0", "--world-model", "true", "--model"])
+        .arg(fixture("tiny.safetensors"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("--world-model true is for `oswm plan`"),
+        "{err}"
+    );
+}

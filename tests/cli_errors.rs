@@ -345,6 +345,21 @@ fn ppo_sizes_beyond_the_machine_are_refused_before_allocating() {
     }
 }
 
+/// Runs `oswm` with `args` and the tiny fixture model; it must fail with exit status 1
+/// and one line on stderr that contains `says`.
+fn assert_one_line_error(args: &[&str], says: &str) {
+    let o = Command::new(env!("CARGO_BIN_EXE_oswm"))
+        .args(args)
+        .arg("--model")
+        .arg(fixture("tiny.safetensors"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{args:?}: {err}");
+    assert!(err.contains(says), "{args:?}: {err}");
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+}
+
 #[test]
 fn bad_uncertainty_options_are_one_line_errors() {
     for (args, says) in [
@@ -364,16 +379,7 @@ fn bad_uncertainty_options_are_one_line_errors() {
             "--halt-penalty must be 0 or more",
         ),
     ] {
-        let o = Command::new(env!("CARGO_BIN_EXE_oswm"))
-            .args(["solve", "CartPole-v0", "--model"])
-            .arg(fixture("tiny.safetensors"))
-            .args(args)
-            .output()
-            .unwrap();
-        let err = String::from_utf8_lossy(&o.stderr);
-        assert_eq!(o.status.code(), Some(1), "{args:?}: {err}");
-        assert!(err.contains(says), "{args:?}: {err}");
-        assert_eq!(err.trim().lines().count(), 1, "{err}");
+        assert_one_line_error(&[&["solve", "CartPole-v0"][..], args].concat(), says);
     }
 }
 
@@ -398,26 +404,11 @@ fn bad_planner_options_are_one_line_errors() {
         ),
         (&["--world-model", "exact"][..], "--world-model: unknown"),
     ] {
-        let o = Command::new(env!("CARGO_BIN_EXE_oswm"))
-            .args(["plan", "CartPole-v0", "--episodes", "1", "--model"])
-            .arg(fixture("tiny.safetensors"))
-            .args(args)
-            .output()
-            .unwrap();
-        let err = String::from_utf8_lossy(&o.stderr);
-        assert_eq!(o.status.code(), Some(1), "{args:?}: {err}");
-        assert!(err.contains(says), "{args:?}: {err}");
-        assert_eq!(err.trim().lines().count(), 1, "{err}");
+        let plan = ["plan", "CartPole-v0", "--episodes", "1"];
+        assert_one_line_error(&[&plan[..], args].concat(), says);
     }
-    let o = Command::new(env!("CARGO_BIN_EXE_oswm"))
-        .args(["solve", "CartPole-v0", "--world-model", "true", "--model"])
-        .arg(fixture("tiny.safetensors"))
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(1), "{err}");
-    assert!(
-        err.contains("--world-model true is for `oswm plan`"),
-        "{err}"
+    assert_one_line_error(
+        &["solve", "CartPole-v0", "--world-model", "true"],
+        "--world-model true is for `oswm plan`",
     );
 }

@@ -242,8 +242,9 @@ fn bad_settings_and_mismatched_action_spaces_are_refused() {
     }
 }
 
-/// A known system, no model: `s' = s + a` in one dimension, reward `-(s')^2`.
-struct Integrator;
+/// A known system, no model: `s' = s + a + bias` in one dimension, reward `-(s')^2` (a
+/// bias of 0 is the real system; another, a model of it with a constant error).
+struct Integrator(f32);
 
 impl Dynamics for Integrator {
     fn state_dims(&self) -> usize {
@@ -260,7 +261,7 @@ impl Dynamics for Integrator {
         rewards: &mut [f32],
     ) -> Result<(), Error> {
         for i in 0..states.len() {
-            next[i] = states[i] + actions[i];
+            next[i] = states[i] + actions[i] + self.0;
             rewards[i] = -next[i] * next[i];
         }
         Ok(())
@@ -273,13 +274,13 @@ fn the_planner_drives_a_known_system_to_its_optimum_and_refuses_other_dynamics()
         low: vec![-0.5],
         high: vec![0.5],
     };
-    let mut p = Planner::new(&Integrator, boxed, config(Method::Cem)).unwrap();
+    let mut p = Planner::new(&Integrator(0.0), boxed, config(Method::Cem)).unwrap();
     let mut rng = oswm_rng::Rng::new(3, &[]);
     let mut s = 1.7f32;
     for _ in 0..8 {
         let a = p
             .plan(
-                &mut Integrator,
+                &mut Integrator(0.0),
                 &[s],
                 &mut NeverTerminates,
                 &mut oswm_infer::plan::PredictedReward,
@@ -320,11 +321,11 @@ fn planned_return(keep_elites: f32, iterations: usize, seed: u64) -> f32 {
         elite_fraction: 0.5,
         ..PlanConfig::default()
     };
-    let mut p = Planner::new(&Integrator, boxed, config).unwrap();
+    let mut p = Planner::new(&Integrator(0.0), boxed, config).unwrap();
     let mut rng = oswm_rng::Rng::new(seed, &[]);
     let mut reward = oswm_infer::plan::PredictedReward;
     p.plan(
-        &mut Integrator,
+        &mut Integrator(0.0),
         &[1.7],
         &mut NeverTerminates,
         &mut reward,
@@ -367,12 +368,12 @@ fn momentum_and_correlated_noise_still_find_the_optimum() {
         noise_correlation: 0.7,
         ..config(Method::Cem)
     };
-    let mut p = Planner::new(&Integrator, boxed, config).unwrap();
+    let mut p = Planner::new(&Integrator(0.0), boxed, config).unwrap();
     let mut rng = oswm_rng::Rng::new(3, &[]);
     let mut s = 1.7f32;
     for _ in 0..8 {
         let plan = p.plan(
-            &mut Integrator,
+            &mut Integrator(0.0),
             &[s],
             &mut NeverTerminates,
             &mut oswm_infer::plan::PredictedReward,
@@ -571,44 +572,20 @@ fn a_longer_horizon_reaches_reachers_target_better_in_its_true_dynamics() {
     );
 }
 
-/// `Integrator` with a constant error: `s' = s + a + bias`.
-struct Biased(f32);
-
-impl Dynamics for Biased {
-    fn state_dims(&self) -> usize {
-        1
-    }
-    fn action_space(&self) -> ActionSpace {
-        ActionSpace::Continuous { dims: 1 }
-    }
-    fn step_batch(
-        &mut self,
-        states: &[f32],
-        actions: &[f32],
-        next: &mut [f32],
-        rewards: &mut [f32],
-    ) -> Result<(), Error> {
-        for i in 0..states.len() {
-            next[i] = states[i] + actions[i] + self.0;
-            rewards[i] = -next[i] * next[i];
-        }
-        Ok(())
-    }
-}
-
 #[test]
 fn the_correction_removes_a_constant_model_error_after_one_real_transition() {
     use oswm_infer::plan::Corrected;
-    // The real system is `Integrator`; the model is off by 0.3 a step. One observed real
-    // transition gives the offset: at gain 1 every later prediction is the real one, at
-    // gain 0.5 half the error is left, at gain 0 the model is untouched.
-    let predict = |c: &mut Corrected<Biased>, s: &[f32], a: &[f32]| {
+    // The real system is `Integrator(0.0)`; the model `Integrator(0.3)` is off by 0.3 a
+    // step. One observed real transition gives the offset: at gain 1 every later
+    // prediction is the real one, at gain 0.5 half the error is left, at gain 0 the model
+    // is untouched.
+    let predict = |c: &mut Corrected<Integrator>, s: &[f32], a: &[f32]| {
         let (mut next, mut r) = (vec![0.0; s.len()], vec![0.0; s.len()]);
         c.step_batch(s, a, &mut next, &mut r).unwrap();
         (next, r)
     };
     for (gain, left) in [(1.0f32, 0.0f32), (0.5, 0.15), (0.0, 0.3)] {
-        let mut c = Corrected::new(Biased(0.3), gain).unwrap();
+        let mut c = Corrected::new(Integrator(0.3), gain).unwrap();
         let (real_next, real_reward) = (0.5f32 + 0.2, -(0.7f32 * 0.7));
         c.observe(&[0.5], &[0.2], &[real_next], real_reward)
             .unwrap();
@@ -633,9 +610,9 @@ fn the_correction_removes_a_constant_model_error_after_one_real_transition() {
         );
     }
     assert!(matches!(
-        Corrected::new(Biased(0.0), 1.5),
+        Corrected::new(Integrator(0.0), 1.5),
         Err(Error::BadPlan(_))
     ));
-    let mut c = Corrected::new(Biased(0.0), 1.0).unwrap();
+    let mut c = Corrected::new(Integrator(0.0), 1.0).unwrap();
     assert!(c.observe(&[0.0, 1.0], &[0.0], &[0.0], 0.0).is_err());
 }

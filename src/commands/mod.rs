@@ -189,10 +189,11 @@ enum Command {
         #[arg(long, default_value_t = 0.1)]
         elite_fraction: f32,
         /// Share of the population's best sequences kept unchanged into the next
-        /// iteration and, shifted, the next control step (iCEM); 0 keeps none.
+        /// iteration and, shifted, the next control step (iCEM), in [0, 1); 0 keeps none.
         #[arg(long, default_value_t = 0.0)]
         keep_elites: f32,
-        /// Share of the old sampling distribution kept on each refit; 0 replaces it.
+        /// Share of the old sampling distribution kept on each refit, in [0, 1); 0
+        /// replaces it.
         #[arg(long, default_value_t = 0.0)]
         momentum: f32,
         /// Correlation of continuous action noise between consecutive plan steps, in

@@ -64,7 +64,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     };
     let tuned: Model = file
         .for_context(&tr, Some(&finetune), "trace: ")?
-        .expect("fine-tuning was asked for");
+        .ok_or("fine-tuning returned no model")?;
     let ctx = Context::encode(&tuned, &tr)?;
     let mut ws = Workspace::new();
     let (mut next, mut reward) = (vec![0.0f32; 11], [0.0f32]);

@@ -129,7 +129,7 @@ pub trait Dynamics {
 /// disturbance estimate): every predicted step is shifted by `gain` times what the model
 /// got wrong on the transition just observed, on the assumption that its error persists
 /// from one step to the next. Along a real trajectory a model's error is mostly such a
-/// bias (on Reacher-v4 fine-tuned OSWM overestimates the elbow's speed by about 15 %
+/// bias (on Reacher-v4 fine-tuned OSWM overestimates the elbow's speed by 5 to 20 %
 /// for 25 steps on end, `examples/reacher_mpc_trace.rs`); where it is not (a joint
 /// limit hit), the offset is wrong for one control step and the next transition resets
 /// it. Setup allocates; stepping and observing allocate nothing.

@@ -57,28 +57,14 @@ impl TrueDynamics {
             "Reacher-v4" => reacher_state,
             _ => as_state,
         };
-        let dims = match sim.observation_space() {
-            oswm_env::Space::Box { low, .. } => low.len(),
-            oswm_env::Space::Discrete(_) => 1,
-        };
-        let space = match sim.action_space() {
-            oswm_env::Space::Discrete(n) => ActionSpace::Discrete { n },
-            oswm_env::Space::Box { low, .. } => ActionSpace::Continuous { dims: low.len() },
-        };
+        let dims = sim.observation_space().dims();
+        let space = crate::world_model::engine_action_space(&sim.action_space());
         Ok(TrueDynamics {
             env: sim,
             dims,
             space,
             state_of,
         })
-    }
-
-    /// Values per action: a discrete action is one index.
-    fn action_values(&self) -> usize {
-        match self.space {
-            ActionSpace::Continuous { dims } => dims,
-            ActionSpace::Discrete { .. } => 1,
-        }
     }
 }
 
@@ -96,7 +82,7 @@ impl Dynamics for TrueDynamics {
         next: &mut [f32],
         rewards: &mut [f32],
     ) -> core::result::Result<(), Error> {
-        let (d, da) = (self.dims, self.action_values());
+        let (d, da) = (self.dims, self.space.dims());
         let bad = || Error::BadPlan("the true dynamics cannot step this state or action");
         for i in 0..rewards.len() {
             let state = (self.state_of)(&states[d * i..d * (i + 1)]);

@@ -1,5 +1,5 @@
-//! Profiling aid: the engine's product alone on the shapes of a paper-size step at 64
-//! query rows (weights hot in cache, unlike in the step), f32 and f16, each rate beside
+//! Profiling aid: the engine's product alone on the shapes of a paper-size and of a
+//! default-model step at 64 query rows (weights hot in cache, unlike in the step), f32 and f16, each rate beside
 //! gemm's 1024^3 peak as `oswm bench` measures it.
 //! `cargo run --release --example matmul_shapes`
 use oswm_infer::matmul::{matmul, Out, Packed, Rows};
@@ -16,6 +16,11 @@ fn main() {
         (1024, 512, "linear2"),
         (128, 1000, "q k^T (a head)"),
         (1000, 128, "scores v (a head)"),
+        (256, 256, "default q / out"),
+        (256, 512, "default linear1"),
+        (512, 256, "default linear2"),
+        (64, 1000, "default q k^T"),
+        (1000, 64, "default scores v"),
     ];
     let mut probe = PeakProbe::new();
     for f16 in [false, true] {

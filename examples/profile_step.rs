@@ -1,5 +1,6 @@
-//! Profiling aid: repeats cached paper-size steps at a given batch size and prints the
-//! time they took; `N` sets how many (default 2,000 / batch, at least 20).
+//! Profiling aid: repeats cached steps at a given batch size and prints the time they
+//! took; `N` sets how many (default 2,000 / batch, at least 20), `MODEL` a model file
+//! (default: the paper size with random weights).
 //! `N=200 cargo run --release --example profile_step -- 64`
 use oswm_infer::{config::ModelConfig, Context, Model, Workspace};
 use oswm_train::export::{to_safetensors, ExportDtype};
@@ -11,9 +12,14 @@ fn main() {
         .nth(1)
         .and_then(|s| s.parse().ok())
         .unwrap_or(64);
-    let net = Network::new(ModelConfig::paper());
-    let p = init_params(&net, Init::NonZero, 0);
-    let model = Model::from_safetensors(&to_safetensors(&net, &p, ExportDtype::F32)).unwrap();
+    let model = match std::env::var_os("MODEL") {
+        Some(path) => Model::from_safetensors(&std::fs::read(path).unwrap()).unwrap(),
+        None => {
+            let net = Network::new(ModelConfig::paper());
+            let p = init_params(&net, Init::NonZero, 0);
+            Model::from_safetensors(&to_safetensors(&net, &p, ExportDtype::F32)).unwrap()
+        }
+    };
     let ctx = Context::encode(&model, &oswm_lab::bench::transitions(1000, 1)).unwrap();
     let q = oswm_lab::bench::transitions(b, 2);
     let s: Vec<f32> = (0..b).flat_map(|i| q.state(i).to_vec()).collect();

@@ -1,6 +1,7 @@
 //! Profiling aid: repeats cached steps at a given batch size and prints the time they
 //! took; `N` sets how many (default 2,000 / batch, at least 20), `MODEL` a model file
-//! (default: the paper size with random weights).
+//! (default: the paper size with random weights), `ISA=avx2` or `ISA=portable` a lower
+//! kernel level than this CPU's best.
 //! `N=200 cargo run --release --example profile_step -- 64`
 use oswm_infer::{config::ModelConfig, Context, Model, Workspace};
 use oswm_train::export::{to_safetensors, ExportDtype};
@@ -8,6 +9,12 @@ use oswm_train::network::Network;
 use oswm_train::params::{init_params, Init};
 
 fn main() {
+    use oswm_infer::cpu::{set_ceiling, Isa};
+    match std::env::var("ISA").as_deref() {
+        Ok("avx2") => set_ceiling(Some(Isa::Avx2)),
+        Ok("portable") => set_ceiling(Some(Isa::Portable)),
+        _ => {}
+    }
     let b: usize = std::env::args()
         .nth(1)
         .and_then(|s| s.parse().ok())

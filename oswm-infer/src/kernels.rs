@@ -72,7 +72,7 @@ pub fn sigmoid(x: f32) -> f32 {
     1.0 / (1.0 + exp(-x))
 }
 
-/// Applies an activation in place. Always inlined: called from [`activate_fast`]'s
+/// Applies an activation in place. Always inlined: called from [`activate_vectorised`]'s
 /// AVX-512 copy, it must be compiled there to vectorise 16 wide (left out of line, LLVM
 /// kept it as a baseline SSE function, 7 % of a batch-64 step).
 #[inline(always)]
@@ -200,23 +200,51 @@ macro_rules! dispatch {
 }
 
 dispatch! {
-    /// Applies an activation to every element.
-    pub fn activate_fast(act: crate::config::Activation, v: &mut [f32]) {
+    /// [`activate`] compiled for the best vector level.
+    pub fn activate_vectorised(act: crate::config::Activation, v: &mut [f32]) {
         activate(act, v)
     }
+}
+
+/// Applies an activation to every element on the best path [`crate::cpu::detected`]
+/// allows: GELU (the FFN's, a fortieth of a batched step when compiled from the portable
+/// code) on FMA intrinsics, the others as the compiler vectorises [`activate`].
+pub fn activate_fast(act: crate::config::Activation, v: &mut [f32]) {
+    activate_fast_with(crate::cpu::detected(), act, v)
+}
+
+/// [`activate_fast`] with GELU on the path of `isa` (or the best this CPU has, if lower),
+/// so that tests and benchmarks can compare the paths; the other activations take the
+/// detected level.
+pub fn activate_fast_with(isa: crate::cpu::Isa, act: crate::config::Activation, v: &mut [f32]) {
+    use crate::cpu::{probed_best, Isa};
+    #[cfg(target_arch = "x86_64")]
+    if act == crate::config::Activation::Gelu {
+        match isa.min(probed_best()) {
+            // SAFETY: AVX-512 F was detected.
+            Isa::Avx512 => return unsafe { x86::gelu_avx512(v) },
+            // SAFETY: AVX2 and FMA were detected.
+            Isa::Avx2 => return unsafe { x86::gelu_avx2(v) },
+            Isa::Portable => return activate(act, v),
+        }
+    }
+    let _ = (isa, probed_best);
+    activate_vectorised(act, v)
 }
 
 /// Lanes of the fused softmax's accumulators: one zmm register of f32.
 const SOFTMAX_LANES: usize = 16;
 
-/// Softmax of `scale * row` in place, in three passes over the row (the largest scaled
-/// value; the exponentials and their sum; the division): the portable path, and the
-/// oracle of the intrinsic ones in [`x86`] (a batched query step spends a fifth of its
-/// time in the softmax, on rows of every context key). The maximum compares with `>`
-/// (not `f32::max`, whose NaN rule does not vectorise cleanly); a NaN score then makes
-/// the row NaN, which the callers' finiteness checks report, as before.
+/// The softmax of `scale * row` in place, unnormalised, in two passes over the row (the
+/// largest scaled value; the exponentials and their sum); returns `1 / sum`, by which the
+/// caller multiplies what it makes of the row. Attention multiplies its `[rows, d]`
+/// product with the values, not the `[rows, keys]` scores: a third pass over every score
+/// saved. The portable path, and the oracle of the intrinsic ones in [`x86`] (the softmax
+/// is the largest part of a batched query step that is not a matrix product). The
+/// maximum compares with `>` (not `f32::max`, whose NaN rule does not vectorise cleanly);
+/// a NaN score then makes the row NaN, which the callers' finiteness checks report.
 #[inline(always)]
-fn softmax_row(row: &mut [f32], scale: f32) {
+fn softmax_row(row: &mut [f32], scale: f32) -> f32 {
     const L: usize = SOFTMAX_LANES;
     let greater = |m: f32, s: f32| if s > m { s } else { m };
     let mut top = [f32::NEG_INFINITY; L];
@@ -246,34 +274,44 @@ fn softmax_row(row: &mut [f32], scale: f32) {
         *x = exp(*x * scale - m);
         total += *x;
     }
-    let inv = 1.0 / total;
-    row.iter_mut().for_each(|x| *x *= inv);
+    1.0 / total
 }
 
-/// Softmax of `scale * v` for every row of `cols` values of `v` (any sign of `scale`),
-/// on the best path [`crate::cpu::detected`] allows.
-pub fn softmax_rows(v: &mut [f32], cols: usize, scale: f32) {
-    softmax_rows_with(crate::cpu::detected(), v, cols, scale);
+/// For every row of `cols` values of `v`: `exp(scale * x - max)` in place (any sign of
+/// `scale`), and the row's `1 / sum` in `inv_sums` (one per row): the softmax is each
+/// value times its row's entry. On the best path [`crate::cpu::detected`] allows.
+pub fn softmax_numerators(v: &mut [f32], cols: usize, scale: f32, inv_sums: &mut [f32]) {
+    softmax_numerators_with(crate::cpu::detected(), v, cols, scale, inv_sums);
 }
 
-/// [`softmax_rows`] on the path of `isa` (or the best this CPU has, if lower), so that
-/// tests and benchmarks can compare the paths.
-pub fn softmax_rows_with(isa: crate::cpu::Isa, v: &mut [f32], cols: usize, scale: f32) {
+/// [`softmax_numerators`] on the path of `isa` (or the best this CPU has, if lower), so
+/// that tests and benchmarks can compare the paths.
+pub fn softmax_numerators_with(
+    isa: crate::cpu::Isa,
+    v: &mut [f32],
+    cols: usize,
+    scale: f32,
+    inv_sums: &mut [f32],
+) {
     use crate::cpu::{probed_best, Isa};
     if cols == 0 {
         return;
     }
-    let rows = v.chunks_exact_mut(cols);
+    let rows = v.chunks_exact_mut(cols).zip(inv_sums.iter_mut());
     #[cfg(target_arch = "x86_64")]
     match isa.min(probed_best()) {
         // SAFETY: AVX-512 F was detected.
-        Isa::Avx512 => return rows.for_each(|r| unsafe { x86::softmax_row_avx512(r, scale) }),
+        Isa::Avx512 => {
+            return rows.for_each(|(r, i)| *i = unsafe { x86::softmax_row_avx512(r, scale) })
+        }
         // SAFETY: AVX2 and FMA were detected.
-        Isa::Avx2 => return rows.for_each(|r| unsafe { x86::softmax_row_avx2(r, scale) }),
+        Isa::Avx2 => {
+            return rows.for_each(|(r, i)| *i = unsafe { x86::softmax_row_avx2(r, scale) })
+        }
         Isa::Portable => {}
     }
     let _ = (isa, probed_best);
-    rows.for_each(|r| softmax_row(r, scale));
+    rows.for_each(|(r, i)| *i = softmax_row(r, scale));
 }
 
 dispatch! {

@@ -267,9 +267,15 @@ impl Layer {
             let scores = &mut scores[..tile * keys];
             let q_tile = Rows::new(&q.data[r0 * q.stride + head * d..], q.stride, tile);
             matmul(q_tile, kt, None, Out::write(scores, keys));
-            kernels::softmax_rows(scores, keys, 1.0 / libm::sqrtf(d as f32));
-            let out = Out::write(&mut attn[r0 * e + head * d..], e);
-            matmul(Rows::new(scores, keys, tile), vp, None, out);
+            let mut inv_sums = [0.0f32; ATTENTION_ROW_TILE];
+            let inv_sums = &mut inv_sums[..tile];
+            kernels::softmax_numerators(scores, keys, 1.0 / libm::sqrtf(d as f32), inv_sums);
+            let out = &mut attn[r0 * e + head * d..];
+            matmul(Rows::new(scores, keys, tile), vp, None, Out::write(out, e));
+            // The softmax's division, on the [tile, d] product instead of the scores.
+            for (r, inv) in inv_sums.iter().enumerate() {
+                out[r * e..r * e + d].iter_mut().for_each(|v| *v *= inv);
+            }
         }
     }
 

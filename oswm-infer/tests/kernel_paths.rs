@@ -148,15 +148,19 @@ fn this_machine_runs_a_vector_path() {
 #[test]
 fn elementwise_kernels_match_scalar_definitions() {
     use oswm_infer::kernels;
-    let v: Vec<f32> = (0..1037).map(|i| (i as f32 * 0.37).sin() * 6.0).collect();
-    let mut g = v.clone();
-    kernels::activate_fast(oswm_infer::Activation::Gelu, &mut g);
-    for (a, x) in g.iter().zip(&v) {
-        let exact = 0.5 * *x as f64 * (1.0 + libm::erf(*x as f64 / std::f64::consts::SQRT_2));
-        assert!(
-            (*a as f64 - exact).abs() < 3e-6,
-            "gelu({x}) = {a}, want {exact}"
-        );
+    // 1,037 values: every vector width's tail; beyond ±6 and near 0 of both signs too.
+    let mut v: Vec<f32> = (0..1037).map(|i| (i as f32 * 0.37).sin() * 6.0).collect();
+    v.extend([-40.0, -9.5, -1e-30, -0.0, 0.0, 1e-30, 9.5, 40.0]);
+    for isa in cpu::available() {
+        let mut g = v.clone();
+        kernels::activate_fast_with(isa, oswm_infer::Activation::Gelu, &mut g);
+        for (a, x) in g.iter().zip(&v) {
+            let exact = 0.5 * *x as f64 * (1.0 + libm::erf(*x as f64 / std::f64::consts::SQRT_2));
+            assert!(
+                (*a as f64 - exact).abs() < 3e-6,
+                "{isa:?}: gelu({x}) = {a}, want {exact}"
+            );
+        }
     }
 }
 
@@ -172,15 +176,17 @@ fn every_softmax_path_matches_the_definition() {
             for scale in [0.5f32, -0.125, 16.0] {
                 let src = &v[..(3000 / cols) * cols];
                 let mut s = src.to_vec();
-                kernels::softmax_rows_with(isa, &mut s, cols, scale);
-                for (row, src) in s.chunks(cols).zip(src.chunks(cols)) {
+                let mut inv_sums = vec![f32::NAN; src.len() / cols];
+                kernels::softmax_numerators_with(isa, &mut s, cols, scale, &mut inv_sums);
+                for ((row, src), inv) in s.chunks(cols).zip(src.chunks(cols)).zip(&inv_sums) {
                     let scaled = |x: &f32| *x as f64 * scale as f64;
                     let m = src.iter().map(scaled).fold(f64::MIN, f64::max);
                     let z: f64 = src.iter().map(|x| (scaled(x) - m).exp()).sum();
-                    for (p, x) in row.iter().zip(src) {
+                    for (e, x) in row.iter().zip(src) {
+                        let p = e * inv;
                         let want = (scaled(x) - m).exp() / z;
                         assert!(
-                            (*p as f64 - want).abs() < 1e-6,
+                            (p as f64 - want).abs() < 1e-6,
                             "{isa:?}, {cols} columns, scale {scale}: {p} against {want}"
                         );
                     }

@@ -43,11 +43,12 @@ fn reference(
 proptest! {
     #![proptest_config(ProptestConfig { cases: 300, ..ProptestConfig::default() })]
 
-    /// `k` up to 600 too, as long as the model's products (512 to 1,024, a context of
+    /// Rows up to 40: the many-row paths split them into two to four tiles of near-equal
+    /// sizes. `k` up to 600 too, as long as the model's products (512 to 1,024, a context of
     /// 1,000 keys), where a tile's weights no longer fit in L1.
     #[test]
     fn all_paths_match_the_reference(
-        rows in 1usize..14, k in prop_oneof![1usize..70, 250usize..600], n in 1usize..100,
+        rows in prop_oneof![1usize..14, 14usize..40], k in prop_oneof![1usize..70, 250usize..600], n in 1usize..100,
         xpad in 0usize..3, ypad in 0usize..3,
         acc in any::<bool>(), with_bias in any::<bool>(), dtype in 0u8..3, seed in any::<u64>(),
     ) {

@@ -411,4 +411,23 @@ fn bad_planner_options_are_one_line_errors() {
         &["solve", "CartPole-v0", "--world-model", "true"],
         "--world-model true is for `oswm plan`",
     );
+    // OSWM's model file is read for OSWM only, and a missing one is named.
+    let missing = "no/such/model.safetensors";
+    let plan = |world_model: &str| {
+        Command::new(env!("CARGO_BIN_EXE_oswm"))
+            .args(["plan", "CartPole-v0", "--episodes", "1", "--horizon", "2"])
+            .args(["--population", "8", "--iterations", "1", "--model", missing])
+            .args(["--world-model", world_model])
+            .output()
+            .unwrap()
+    };
+    let true_dynamics = plan("true");
+    let err = String::from_utf8_lossy(&true_dynamics.stderr);
+    assert!(true_dynamics.status.success(), "{err}");
+    assert!(String::from_utf8_lossy(&true_dynamics.stdout).contains("return"));
+    let oswm = plan("oswm");
+    let err = String::from_utf8_lossy(&oswm.stderr);
+    assert_eq!(oswm.status.code(), Some(1), "{err}");
+    assert!(err.contains(missing), "{err}");
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
 }

@@ -151,13 +151,16 @@ pub struct PlanResult {
     pub fit_s: f64,
 }
 
-/// Runs MPC on the real environment.
-pub fn plan(file: &ModelFile, run: &PlanRun) -> Result<PlanResult> {
+/// Runs MPC on the real environment. `file` is the OSWM model, needed only for
+/// [`WorldModel::Oswm`] (the others fit or are the environment itself).
+pub fn plan(file: Option<&ModelFile>, run: &PlanRun) -> Result<PlanResult> {
     let mut real = crate::protocol::make(&run.env)?;
     let tr = paper_context(&run.env, 1000, &mut Rng::new(run.seed, &[0xC0_47E7]))?;
     let label = format!("{} seed {}: ", run.env, run.seed);
     match run.world_model {
         WorldModel::Oswm => {
+            let file =
+                file.ok_or_else(|| crate::Error::invalid("planning in OSWM needs a model file"))?;
             let finetune = run.finetune.map(|f| FinetuneOptions {
                 seed: run.seed,
                 ..f

@@ -170,7 +170,7 @@ enum Command {
     Plan {
         /// GridWorld, SimpleEnv, CartPole-v0, MountainCar-v0, Pendulum-v1 or Reacher-v4.
         env: String,
-        /// Model file.
+        /// Model file (read only with `--world-model oswm`).
         #[arg(long, default_value = "models/default/model.safetensors")]
         model: PathBuf,
         /// cem or mppi.
@@ -987,8 +987,13 @@ pub fn run(cli: Cli) -> Result<()> {
                 world_model,
                 correction,
             };
-            let file = ModelFile::load(&model)?;
-            let r = plan::plan(&file, &run)?;
+            // Only OSWM reads the model file: the MLP ensemble and the true dynamics
+            // plan without one.
+            let file = match run.world_model {
+                lab_solve::WorldModel::Oswm => Some(ModelFile::load(&model)?),
+                _ => None,
+            };
+            let r = plan::plan(file.as_ref(), &run)?;
             let (m, sd) = oswm_lab::experiments::mean_std(&r.returns);
             let tuned = if run.finetune.is_some() {
                 "fine-tuned "

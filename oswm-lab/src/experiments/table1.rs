@@ -191,10 +191,10 @@ pub fn run(
                     world_model,
                     correction: 0.0,
                 };
-                let r = plan(model, &run(WorldModel::Oswm, opts.finetune))?;
+                let r = plan(Some(model), &run(WorldModel::Oswm, opts.finetune))?;
                 mpc_oswm.push((mean_std(&r.returns).0, r.ms_per_step));
                 if opts.mlp_ensemble {
-                    let r = plan(model, &run(WorldModel::MlpEnsemble, None))?;
+                    let r = plan(None, &run(WorldModel::MlpEnsemble, None))?;
                     mpc_mlp.push((mean_std(&r.returns).0, r.ms_per_step));
                 }
             }

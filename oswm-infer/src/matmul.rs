@@ -584,8 +584,8 @@ mod x86 {
         }
     }
 
-    /// One many-row tile, out of line: inlined into one loop, the twelve tile sizes made
-    /// LLVM keep the accumulators in memory (every product at half speed).
+    /// One many-row tile, out of line: inlined into one loop, the twelve tile sizes ran
+    /// every product at half speed (`examples/matmul_shapes.rs`, Zen 5).
     #[inline(never)]
     #[target_feature(enable = "avx512f,avx512bw,avx512vl,fma,f16c")]
     unsafe fn many_rows<const R: usize, const KIND: u8>(j: &Job, r0: usize, b: usize) {

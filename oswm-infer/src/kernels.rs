@@ -278,8 +278,9 @@ fn softmax_row(row: &mut [f32], scale: f32) -> f32 {
 }
 
 /// For every row of `cols` values of `v`: `exp(scale * x - max)` in place (any sign of
-/// `scale`), and the row's `1 / sum` in `inv_sums` (one per row): the softmax is each
-/// value times its row's entry. On the best path [`crate::cpu::detected`] allows.
+/// `scale`), and the row's `1 / sum` in `inv_sums` (one per row; `v` holds
+/// `inv_sums.len()` rows): the softmax is each value times its row's entry. On the best
+/// path [`crate::cpu::detected`] allows.
 pub fn softmax_numerators(v: &mut [f32], cols: usize, scale: f32, inv_sums: &mut [f32]) {
     softmax_numerators_with(crate::cpu::detected(), v, cols, scale, inv_sums);
 }
@@ -297,6 +298,7 @@ pub fn softmax_numerators_with(
     if cols == 0 {
         return;
     }
+    debug_assert_eq!(v.len(), cols * inv_sums.len(), "one 1 / sum per row");
     let rows = v.chunks_exact_mut(cols).zip(inv_sums.iter_mut());
     #[cfg(target_arch = "x86_64")]
     match isa.min(probed_best()) {

@@ -584,15 +584,6 @@ mod x86 {
         }
     }
 
-    /// One many-row tile, out of line: inlined into one loop, the twelve tile sizes ran
-    /// every product at half speed (`examples/matmul_shapes.rs`, Zen 5).
-    #[inline(never)]
-    #[target_feature(enable = "avx512f,avx512bw,avx512vl,fma,f16c")]
-    unsafe fn many_rows<const R: usize, const KIND: u8>(j: &Job, r0: usize, b: usize) {
-        // SAFETY: as for `tile512`, which the caller's bounds satisfy.
-        unsafe { tile512::<R, 1, KIND, true>(j, r0, b) }
-    }
-
     #[inline(always)]
     unsafe fn run512<const KIND: u8>(j: &Job, rows: usize) {
         let panels = j.n.div_ceil(PANEL);
@@ -614,28 +605,25 @@ mod x86 {
             }
             // Up to 12 rows a tile: 24 accumulators of the 32 registers, so each panel of
             // weights is read once per 12 rows, while the next one is fetched into L2.
-            // The rows are split into tiles of as equal sizes as may be (64 rows: four of
-            // 11 and two of 10, not five of 12 and one of 4).
-            let tiles = rows.div_ceil(12);
             for b in 0..panels {
                 let mut r0 = 0;
-                for t in 0..tiles {
-                    let size = rows / tiles + usize::from(t < rows % tiles);
-                    match size {
-                        12 => many_rows::<12, KIND>(j, r0, b),
-                        11 => many_rows::<11, KIND>(j, r0, b),
-                        10 => many_rows::<10, KIND>(j, r0, b),
-                        9 => many_rows::<9, KIND>(j, r0, b),
-                        8 => many_rows::<8, KIND>(j, r0, b),
-                        7 => many_rows::<7, KIND>(j, r0, b),
-                        6 => many_rows::<6, KIND>(j, r0, b),
-                        5 => many_rows::<5, KIND>(j, r0, b),
-                        4 => many_rows::<4, KIND>(j, r0, b),
-                        3 => many_rows::<3, KIND>(j, r0, b),
-                        2 => many_rows::<2, KIND>(j, r0, b),
-                        _ => many_rows::<1, KIND>(j, r0, b),
-                    }
-                    r0 += size;
+                while r0 + 12 <= rows {
+                    tile512::<12, 1, KIND, true>(j, r0, b);
+                    r0 += 12;
+                }
+                match rows - r0 {
+                    11 => tile512::<11, 1, KIND, true>(j, r0, b),
+                    10 => tile512::<10, 1, KIND, true>(j, r0, b),
+                    9 => tile512::<9, 1, KIND, true>(j, r0, b),
+                    8 => tile512::<8, 1, KIND, true>(j, r0, b),
+                    7 => tile512::<7, 1, KIND, true>(j, r0, b),
+                    6 => tile512::<6, 1, KIND, true>(j, r0, b),
+                    5 => tile512::<5, 1, KIND, true>(j, r0, b),
+                    4 => tile512::<4, 1, KIND, true>(j, r0, b),
+                    3 => tile512::<3, 1, KIND, true>(j, r0, b),
+                    2 => tile512::<2, 1, KIND, true>(j, r0, b),
+                    1 => tile512::<1, 1, KIND, true>(j, r0, b),
+                    _ => {}
                 }
             }
         }

@@ -43,8 +43,8 @@ fn reference(
 proptest! {
     #![proptest_config(ProptestConfig { cases: 300, ..ProptestConfig::default() })]
 
-    /// Rows up to 40: the many-row paths split them into two to four tiles of near-equal
-    /// sizes. `k` up to 600 too, as long as the model's products (512 to 1,024, a context of
+    /// Rows up to 40: several whole many-row tiles of both paths and every remainder
+    /// tile. `k` up to 600 too, as long as the model's products (512 to 1,024, a context of
     /// 1,000 keys), where a tile's weights no longer fit in L1.
     #[test]
     fn all_paths_match_the_reference(

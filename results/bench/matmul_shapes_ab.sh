@@ -11,15 +11,9 @@ new=${2:?usage: matmul_shapes_ab.sh BASE NEW [ROUNDS]}
 rounds=${3:-3}
 # shellcheck source=results/bench/ab_worktrees.sh
 source "$(dirname "$0")/ab_worktrees.sh"
-for name in base new; do
-  git worktree add --quiet --detach "$tmp/$name" "$new"
-  [ "$name" = base ] && git -C "$tmp/$name" checkout --quiet "$base" -- oswm-infer
-  (cd "$tmp/$name" && CARGO_TARGET_DIR="$tmp/target" cargo build -q --release --example matmul_shapes 2>/dev/null)
-  cp "$tmp/target/release/examples/matmul_shapes" "$tmp/bin-$name"
-done
+engine_pair "$base" "$new" examples/matmul_shapes --example matmul_shapes
 pause_others
-echo "# oswm-infer of $(git rev-parse --short "$base") (base) against $(git rev-parse --short "$new") (new), $rounds rounds;"
-echo "# $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | xargs), one thread"
+ab_header "$base" "$new" "$rounds"
 for round in $(seq "$rounds"); do
   for name in base new; do
     echo "== round $round, $name"

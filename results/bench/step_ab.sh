@@ -15,15 +15,9 @@ new=${2:?usage: step_ab.sh BASE NEW [ROUNDS]}
 rounds=${3:-2}
 # shellcheck source=results/bench/ab_worktrees.sh
 source "$(dirname "$0")/ab_worktrees.sh"
-for name in base new; do
-  git worktree add --quiet --detach "$tmp/$name" "$new"
-  [ "$name" = base ] && git -C "$tmp/$name" checkout --quiet "$base" -- oswm-infer
-  (cd "$tmp/$name" && CARGO_TARGET_DIR="$tmp/target" cargo build -q --release --bin oswm 2>/dev/null)
-  cp "$tmp/target/release/oswm" "$tmp/bin-$name"
-done
+engine_pair "$base" "$new" oswm --bin oswm
 pause_others
-echo "# oswm-infer of $(git rev-parse --short "$base") (base) against $(git rev-parse --short "$new") (new), $rounds rounds;"
-echo "# $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | xargs), one thread"
+ab_header "$base" "$new" "$rounds"
 for round in $(seq "$rounds"); do
   for name in base new; do
     echo "== round $round, $name"

@@ -48,8 +48,8 @@ fn exp16(x: __m512) -> __m512 {
 #[target_feature(enable = "avx512f")]
 pub(super) unsafe fn softmax_row_avx512(row: &mut [f32], scale: f32) -> f32 {
     /// Vectors in flight per step of both passes: four independent chains hide the
-    /// latency of the maximum, of the sum and of the exponential's polynomial (one chain
-    /// ran the exponential pass at about 14 cycles a vector, `perf` on Zen 5).
+    /// latency of the maximum, of the sum and of the exponential's polynomial (with one
+    /// running maximum and one running sum, each vector waited on the one before).
     const U: usize = 4;
     let n = row.len();
     let p = row.as_mut_ptr();

@@ -38,6 +38,7 @@ fn tiny(target: Target) -> ModelConfig {
             residual: true,
         },
         target,
+        baseline: oswm_infer::BaselineMode::None,
     }
 }
 

@@ -63,6 +63,7 @@ fn random_model_bytes(dtype: oswm_train::export::ExportDtype) -> Vec<u8> {
         encoder: branch(72, 2, Activation::Gelu, true),
         decoder: branch(40, 2, Activation::Sigmoid, false),
         target: Target::Delta,
+        baseline: oswm_infer::BaselineMode::None,
     };
     let net = Network::new(config);
     let p = init_params(&net, Init::NonZero, 5);

@@ -33,6 +33,7 @@ fn small(target: Target) -> ModelConfig {
             residual: true,
         },
         target,
+        baseline: oswm_infer::BaselineMode::None,
     }
 }
 

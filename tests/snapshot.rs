@@ -120,14 +120,14 @@ fn a_version_1_snapshot_is_refused_with_its_cause() {
     let m = model("tiny.safetensors");
     let mut bytes = context(&m, false).to_snapshot();
     // postcard writes the version first, right after the magic, as one varint byte.
-    assert_eq!(bytes[8], 2, "the version byte");
+    assert_eq!(bytes[8], 3, "the version byte");
     bytes[8] = 1;
     let e = Context::from_snapshot(&m, &bytes).unwrap_err().to_string();
     assert!(
         e.contains("version-1") && e.contains("encode the context again"),
         "{e}"
     );
-    bytes[8] = 3;
+    bytes[8] = 4;
     let e = Context::from_snapshot(&m, &bytes).unwrap_err().to_string();
     assert!(e.contains("unsupported snapshot version"), "{e}");
 }

@@ -4,6 +4,7 @@
 //! reads exactly the names and shapes listed by [`ModelConfig::tensor_layout`], and the
 //! configuration travels in the safetensors metadata under the keys of [`ModelConfig::to_metadata`].
 
+use crate::baseline::BaselineMode;
 use crate::error::Error;
 use alloc::format;
 use alloc::string::{String, ToString};
@@ -147,6 +148,9 @@ pub struct ModelConfig {
     pub decoder: BranchConfig,
     /// What the state outputs predict: next state or state change.
     pub target: Target,
+    /// The closed-form baseline the model was trained with, and so the one a context is
+    /// encoded with unless the caller says otherwise (metadata `oswm.baseline`).
+    pub baseline: BaselineMode,
 }
 
 /// One tensor of the format: name, PyTorch-style shape (`[out, in]` for a Linear weight,
@@ -257,6 +261,7 @@ impl ModelConfig {
                 residual: true,
             },
             target: Target::NextState,
+            baseline: BaselineMode::None,
         }
     }
 
@@ -417,6 +422,9 @@ impl ModelConfig {
             put(&format!("oswm.{p}_residual"), b.residual.to_string());
         }
         put("oswm.target", self.target.name().to_string());
+        if self.baseline != BaselineMode::None {
+            put("oswm.baseline", self.baseline.name().to_string());
+        }
         m
     }
 
@@ -500,6 +508,13 @@ impl ModelConfig {
                 }
                 (_, Some(v)) => Target::from_name(v).ok_or(Error::BadMetadata {
                     key: "oswm.target",
+                    value: v.to_string(),
+                })?,
+            },
+            baseline: match get("oswm.baseline") {
+                None => BaselineMode::None,
+                Some(v) => BaselineMode::from_name(v).ok_or(Error::BadMetadata {
+                    key: "oswm.baseline",
                     value: v.to_string(),
                 })?,
             },

@@ -1,6 +1,7 @@
 //! The context: real transitions of one environment, their normalisation, and every
-//! layer's keys and values, computed once (SPEC §2, §3, §6).
+//! layer's keys and values, computed once, with the closed-form baseline of the targets.
 
+use crate::baseline::{Baseline, BaselineMode, Basis, SlotLayout};
 use crate::config::ModelConfig;
 use crate::error::Error;
 use crate::kv_cache::{head_keys_len, head_values_len, KvCache, KvSlices};
@@ -215,8 +216,9 @@ pub fn layout_y(
     out[config.reward_feature()] = reward;
 }
 
-/// An encoded context: normalisation statistics, the normalised rows, and the keys and
-/// values of every layer. Encoding costs one forward over the context; every query after
+/// An encoded context: normalisation statistics, the closed-form baseline, the normalised
+/// rows (inputs, and the targets' residuals after the baseline), and the keys and values
+/// of every layer. Encoding costs one forward over the context; every query after
 /// that costs only its own path.
 #[derive(Debug, Clone)]
 pub struct Context {
@@ -234,11 +236,119 @@ pub struct Context {
     pub(crate) cache: KvCache,
     pub(crate) len: usize,
     pub(crate) start_states: Vec<f32>,
+    /// The closed-form fit of the targets; `y_norm` and `y_stats` are of its residuals.
+    pub(crate) baseline: Baseline,
 }
 
+fn sq(v: f64) -> f64 {
+    v * v
+}
+
+/// The fewest transitions [`BaselineMode::Auto`] chooses a basis for; a smaller context
+/// is encoded with `none` (a held-out fifth of fewer than two rows judges nothing).
+pub const AUTO_MIN_ROWS: usize = 10;
+
 impl Context {
-    /// Normalises the transitions and runs them through every layer once.
+    /// Normalises the transitions and runs them through every layer once, with the
+    /// baseline the model's metadata names ([`ModelConfig::baseline`]).
     pub fn encode(model: &Model, transitions: &Transitions) -> Result<Context, Error> {
+        Self::encode_with(model, transitions, model.config.baseline)
+    }
+
+    /// [`Context::encode`] with the baseline `mode` in place of the model's.
+    ///
+    /// [`BaselineMode::Auto`] holds out every fifth row of the context (rows 4, 9, ...),
+    /// encodes the rest once per basis (none, linear, quadratic), predicts the held-out
+    /// rows and keeps the basis with the least error (each output's squared error over
+    /// the held-out rows' variance of it, summed; a tie goes to the simpler basis), then
+    /// encodes the whole context with it: about three more encodings of 80 % of the rows.
+    /// Contexts of fewer than [`AUTO_MIN_ROWS`] rows get `none`.
+    pub fn encode_with(
+        model: &Model,
+        transitions: &Transitions,
+        mode: BaselineMode,
+    ) -> Result<Context, Error> {
+        let basis = match mode.fixed() {
+            Some(b) => b,
+            None => Self::choose_basis(model, transitions)?,
+        };
+        Self::encode_basis(model, transitions, basis)
+    }
+
+    /// The basis [`BaselineMode::Auto`] picks for `transitions` (see [`Context::encode_with`]).
+    pub fn choose_basis(model: &Model, transitions: &Transitions) -> Result<Basis, Error> {
+        let n = transitions.len();
+        if n < AUTO_MIN_ROWS {
+            Self::check_dims(model, transitions)?;
+            return Ok(Basis::None);
+        }
+        let ds = transitions.state_dims();
+        let da = transitions.action_space().dims();
+        let mut fit = Transitions::new(ds, transitions.action_space())?;
+        let held: Vec<usize> = (0..n).filter(|i| i % 5 == 4).collect();
+        for i in (0..n).filter(|i| i % 5 != 4) {
+            let start = fit.is_empty() || transitions.episode_starts().contains(&i);
+            fit.push(
+                transitions.state(i),
+                transitions.action(i),
+                transitions.next_state(i),
+                transitions.reward(i),
+                start,
+            )?;
+        }
+        let h = held.len();
+        let mut states = Vec::with_capacity(h * ds);
+        let mut actions = Vec::with_capacity(h * da);
+        for &i in &held {
+            states.extend_from_slice(transitions.state(i));
+            actions.extend_from_slice(transitions.action(i));
+        }
+        // Each output's variance over the held-out rows: the unit its error is counted in.
+        let truth = |i: usize, j: usize| {
+            if j < ds {
+                transitions.next_state(i)[j] as f64
+            } else {
+                transitions.reward(i) as f64
+            }
+        };
+        let scale: Vec<f64> = (0..=ds)
+            .map(|j| {
+                let m = held.iter().map(|&i| truth(i, j)).sum::<f64>() / h as f64;
+                let v = held.iter().map(|&i| sq(truth(i, j) - m)).sum::<f64>() / h as f64;
+                if v > 0.0 {
+                    1.0 / v
+                } else {
+                    1.0
+                }
+            })
+            .collect();
+        let mut ws = crate::query::Workspace::new();
+        let mut next = alloc::vec![0.0; h * ds];
+        let mut rewards = alloc::vec![0.0; h];
+        let mut best = (f64::INFINITY, Basis::None);
+        for basis in Basis::ALL {
+            let ctx = Self::encode_basis(model, &fit, basis)?;
+            if ws
+                .predict(model, &ctx, &states, &actions, &mut next, &mut rewards)
+                .is_err()
+            {
+                continue;
+            }
+            let mut err = 0.0;
+            for (q, &i) in held.iter().enumerate() {
+                for j in 0..=ds {
+                    let p = if j < ds { next[q * ds + j] } else { rewards[q] } as f64;
+                    err += sq(p - truth(i, j)) * scale[j];
+                }
+            }
+            if err < best.0 {
+                best = (err, basis);
+            }
+        }
+        Ok(best.1)
+    }
+
+    fn check_dims(model: &Model, transitions: &Transitions) -> Result<(), Error> {
         let c = model.config;
         let n = transitions.len();
         if n < 2 {
@@ -260,6 +370,19 @@ impl Context {
                 max: c.max_action_dims,
             });
         }
+        Ok(())
+    }
+
+    /// Encodes with a fixed basis.
+    fn encode_basis(
+        model: &Model,
+        transitions: &Transitions,
+        basis: Basis,
+    ) -> Result<Context, Error> {
+        Self::check_dims(model, transitions)?;
+        let c = model.config;
+        let n = transitions.len();
+        let ds = transitions.state_dims();
         let f = c.features();
         let mut x = alloc::vec![0.0; n * f];
         let mut y = alloc::vec![0.0; n * f];
@@ -279,8 +402,19 @@ impl Context {
             );
         }
         let x_stats = FeatureStats::from_rows(&x, n, f);
-        let y_stats = FeatureStats::from_rows(&y, n, f);
         x_stats.normalise_rows(&mut x);
+        let layout = SlotLayout::new(&c, ds, transitions.action_space());
+        let baseline = Baseline::fit(basis, &layout, &x_stats, (&x, &y, n));
+        let y_stats = if basis == Basis::None {
+            FeatureStats::from_rows(&y, n, f)
+        } else {
+            let target_stats = FeatureStats::from_rows(&y, n, f);
+            let mut terms = alloc::vec![0.0; baseline.terms()];
+            for (zr, yr) in x.chunks_exact(f).zip(y.chunks_exact_mut(f)) {
+                baseline.subtract_from(zr, &mut terms, yr);
+            }
+            FeatureStats::from_residual_rows(&y, n, f, &target_stats)
+        };
         y_stats.normalise_rows(&mut y);
 
         let e = c.emsize;
@@ -315,7 +449,13 @@ impl Context {
             cache: KvCache::from_f32(keys, values, model.half_cache),
             len: n,
             start_states,
+            baseline,
         })
+    }
+
+    /// The closed-form baseline the context was encoded with.
+    pub fn baseline(&self) -> &Baseline {
+        &self.baseline
     }
 
     /// Number of context transitions.

@@ -5,6 +5,10 @@
 //! computed once. Queries ([`Workspace::predict`]) and the [`Simulator`] then pay only
 //! for their own tokens, and allocate nothing after their first call.
 //!
+//! With a closed-form baseline ([`BaselineMode`], OSWM-R), encoding first fits a ridge
+//! regression of the targets on the context's standardised inputs; the transformer reads
+//! what that fit leaves, and every query adds the fit back ([`baseline`]).
+//!
 //! A context survives save and load as a snapshot ([`Context::to_snapshot`],
 //! [`Context::from_snapshot`]), so a device steps without encoding; [`budget()`] gives the
 //! heap bytes of a model, a context and a workspace from the configuration alone.
@@ -16,6 +20,7 @@
 
 extern crate alloc;
 
+pub mod baseline;
 pub mod budget;
 pub mod config;
 pub mod context;
@@ -36,6 +41,7 @@ pub mod query;
 pub mod simulator;
 pub mod snapshot;
 
+pub use baseline::{Baseline, BaselineMode, Basis};
 pub use budget::{budget, MemoryBudget};
 pub use config::{Activation, BranchConfig, ModelConfig, Target, FORMAT_VERSION};
 pub use context::{ActionSpace, Context, Transitions};

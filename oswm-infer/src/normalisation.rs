@@ -1,4 +1,4 @@
-//! Per-feature z-scoring of a dataset (SPEC §2), shared by the trainer and the engine.
+//! Per-feature z-scoring of a dataset, shared by the trainer and the engine.
 //!
 //! The reference maps a zero-std feature through `nan_to_num`, which turns any value that
 //! differs from the mean into ±3.4e38. Here a feature whose std is below
@@ -24,24 +24,7 @@ impl FeatureStats {
     /// Statistics of `rows` rows of `cols` features, row-major. Needs `rows >= 2`
     /// (callers check; with fewer every feature is reported constant).
     pub fn from_rows(data: &[f32], rows: usize, cols: usize) -> Self {
-        let mut mean = alloc::vec![0.0f64; cols];
-        for r in 0..rows {
-            for (m, v) in mean.iter_mut().zip(&data[r * cols..(r + 1) * cols]) {
-                *m += *v as f64;
-            }
-        }
-        mean.iter_mut().for_each(|m| *m /= rows.max(1) as f64);
-        let mut var = alloc::vec![0.0f64; cols];
-        for r in 0..rows {
-            for ((s, m), v) in var
-                .iter_mut()
-                .zip(&mean)
-                .zip(&data[r * cols..(r + 1) * cols])
-            {
-                let d = *v as f64 - m;
-                *s += d * d;
-            }
-        }
+        let (mean, var) = Self::sums(data, rows, cols);
         let std = var
             .iter()
             .zip(&mean)
@@ -62,6 +45,67 @@ impl FeatureStats {
             mean: mean.iter().map(|m| *m as f32).collect(),
             std,
         }
+    }
+
+    /// Statistics of residuals (a target less its closed-form baseline), `rows` rows of
+    /// `cols` features: the mean and std of each, where a residual counts as constant only
+    /// if its std is below [`ZERO_STD_EPS`] times the std of the target it is left from
+    /// (`target`), so that a good fit's small residual stays visible to the model in any
+    /// units, and a constant target's residual stays constant.
+    pub fn from_residual_rows(
+        data: &[f32],
+        rows: usize,
+        cols: usize,
+        target: &FeatureStats,
+    ) -> Self {
+        let mut s = Self::from_rows_unthresholded(data, rows, cols);
+        for (sd, t) in s.std.iter_mut().zip(&target.std) {
+            if (*sd as f64) < ZERO_STD_EPS * *t as f64 || *t == 0.0 {
+                *sd = 0.0;
+            }
+        }
+        s
+    }
+
+    fn from_rows_unthresholded(data: &[f32], rows: usize, cols: usize) -> Self {
+        let (mean, var) = Self::sums(data, rows, cols);
+        let std = var
+            .iter()
+            .map(|s| {
+                if rows < 2 {
+                    0.0
+                } else {
+                    libm::sqrt(s / (rows - 1) as f64) as f32
+                }
+            })
+            .collect();
+        FeatureStats {
+            mean: mean.iter().map(|m| *m as f32).collect(),
+            std,
+        }
+    }
+
+    /// Per-feature means and sums of squared deviations, in f64.
+    fn sums(data: &[f32], rows: usize, cols: usize) -> (Vec<f64>, Vec<f64>) {
+        let mut mean = alloc::vec![0.0f64; cols];
+        for r in 0..rows {
+            for (m, v) in mean.iter_mut().zip(&data[r * cols..(r + 1) * cols]) {
+                *m += *v as f64;
+            }
+        }
+        mean.iter_mut().for_each(|m| *m /= rows.max(1) as f64);
+        let mut var = alloc::vec![0.0f64; cols];
+        for r in 0..rows {
+            for ((s, m), v) in var
+                .iter_mut()
+                .zip(&mean)
+                .zip(&data[r * cols..(r + 1) * cols])
+            {
+                let d = *v as f64 - m;
+                *s += d * d;
+            }
+        }
+        (mean, var)
     }
 
     /// Normalised value of feature `i`.

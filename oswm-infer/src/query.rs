@@ -17,6 +17,8 @@ pub struct Workspace {
     x: Vec<f32>,
     h: Vec<f32>,
     out: Vec<f32>,
+    /// The closed-form baseline's terms of one query.
+    terms: Vec<f64>,
     branch: BranchScratch,
     layer: LayerScratch,
 }
@@ -104,26 +106,31 @@ fn check_finite(ds: usize, next_states: &[f32], rewards: &[f32]) -> Result<(), E
     Ok(())
 }
 
-/// Maps `b` normalised predictions back to raw next states and rewards; `states` are the
-/// queries' raw states, which a delta model's prediction is added to.
+/// Maps `b` normalised predictions (`out`, overwritten) back to raw next states and
+/// rewards: de-normalised, the baseline of each query's normalised input `x` added back,
+/// and decoded; `states` are the queries' raw states, which a delta model's prediction is
+/// added to. `terms` is the baseline's scratch.
 fn denormalised_outputs(
     ctx: &Context,
-    out: &[f32],
+    (x, out): (&[f32], &mut [f32]),
     states: &[f32],
-    next_states: &mut [f32],
-    rewards: &mut [f32],
+    terms: &mut [f64],
+    (next_states, rewards): (&mut [f32], &mut [f32]),
 ) {
     let c = &ctx.config;
     let f = c.features();
     let ds = ctx.state_dims;
     let rf = c.reward_feature();
     for (i, r) in rewards.iter_mut().enumerate() {
-        let row = &out[i * f..(i + 1) * f];
-        for j in 0..ds {
-            let v = ctx.y_stats.denormalise(j, row[j]);
-            next_states[i * ds + j] = c.target.decode(states[i * ds + j], v);
+        let row = &mut out[i * f..(i + 1) * f];
+        for j in (0..ds).chain(core::iter::once(rf)) {
+            row[j] = ctx.y_stats.denormalise(j, row[j]);
         }
-        *r = ctx.y_stats.denormalise(rf, row[rf]);
+        ctx.baseline.add_to(&x[i * f..(i + 1) * f], terms, row);
+        for j in 0..ds {
+            next_states[i * ds + j] = c.target.decode(states[i * ds + j], row[j]);
+        }
+        *r = row[rf];
     }
 }
 
@@ -151,6 +158,10 @@ impl Workspace {
         grow(&mut self.x, b * c.features());
         grow(&mut self.out, b * c.features());
         grow(&mut self.h, b * c.emsize);
+        let t = ctx.baseline.terms();
+        if self.terms.len() < t {
+            self.terms.resize(t, 0.0);
+        }
         self.branch.reserve(b, model.max_branch_width());
         self.layer.reserve(c, b, ctx.len, false);
     }
@@ -180,7 +191,13 @@ impl Workspace {
         }
         let out = &mut self.out[..b * f];
         model.decode(h, b, out, &mut self.branch);
-        denormalised_outputs(ctx, out, states, next_states, rewards);
+        denormalised_outputs(
+            ctx,
+            (x, out),
+            states,
+            &mut self.terms,
+            (next_states, rewards),
+        );
         check_finite(ctx.state_dims, next_states, rewards)
     }
 }
@@ -215,6 +232,13 @@ pub fn predict_naive(
     }
     let mut out = alloc::vec![0.0; b * f];
     model.decode(&h[n * e..], b, &mut out, &mut bs);
-    denormalised_outputs(ctx, &out, states, next_states, rewards);
+    let mut terms = alloc::vec![0.0; ctx.baseline.terms()];
+    denormalised_outputs(
+        ctx,
+        (&xq, &mut out),
+        states,
+        &mut terms,
+        (next_states, rewards),
+    );
     check_finite(ctx.state_dims, next_states, rewards)
 }

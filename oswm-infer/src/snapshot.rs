@@ -2,7 +2,8 @@
 //! model without paying the encoding (one forward over every context transition).
 //!
 //! Layout: the 8 magic bytes `OSWMCTX\0`, then one postcard-encoded `Snapshot` (serde,
-//! both `default-features = false`). Version 1 holds the fingerprint of the model that
+//! both `default-features = false`) and, from version 3, the postcard-encoded closed-form
+//! baseline; nothing may follow. The body holds the fingerprint of the model that
 //! encoded it, the dimensions and action space, the normalisation statistics, the
 //! normalised rows (the naive oracle re-reads them), the episode starts, and every
 //! layer's keys and values in the model's cache dtype (f32, or f16 as bits).
@@ -14,6 +15,7 @@
 //! allocate more than the snapshot's own size suggests (postcard's sequences preallocate
 //! cautiously).
 
+use crate::baseline::{Baseline, SlotLayout};
 use crate::context::{ActionSpace, Context};
 use crate::error::Error;
 use crate::kv_cache::{cache_lens, KvCache};
@@ -24,12 +26,15 @@ use serde::{Deserialize, Serialize};
 
 /// The first bytes of every snapshot.
 pub const MAGIC: [u8; 8] = *b"OSWMCTX\0";
-/// The snapshot version this engine writes and reads: 2 since the key/value cache is
-/// packed in half panels ([`crate::matmul::packed_index`]); a version-1 file holds whole
-/// panels, which this engine would misread, so it is refused.
-pub const SNAPSHOT_VERSION: u32 = 2;
+/// The snapshot version this engine writes: 3 since a context carries its closed-form
+/// baseline ([`crate::Baseline`]), postcard-encoded after the version-2 body. A version-2
+/// file (no baseline: it was encoded before there was one) loads as `none`, which is
+/// what encoded it. A version-1 file holds the key/value cache in whole panels, which this
+/// engine would misread, so it is refused.
+pub const SNAPSHOT_VERSION: u32 = 3;
 
-/// What a snapshot file holds after [`MAGIC`] (version 2).
+/// What a snapshot file holds after [`MAGIC`]: this body (the whole of a version-2 file),
+/// then, from version 3, the [`Baseline`].
 #[derive(Debug, Serialize, Deserialize)]
 struct Snapshot {
     version: u32,
@@ -112,6 +117,9 @@ impl Context {
         let mut out = Vec::from(MAGIC);
         let body = postcard::to_allocvec(&s).expect("postcard writes any Snapshot to a Vec");
         out.extend_from_slice(&body);
+        let baseline =
+            postcard::to_allocvec(&self.baseline).expect("postcard writes any Baseline to a Vec");
+        out.extend_from_slice(&baseline);
         out
     }
 
@@ -121,16 +129,30 @@ impl Context {
         let body = bytes
             .strip_prefix(&MAGIC[..])
             .ok_or(bad("not a context snapshot (no OSWMCTX magic)"))?;
-        let s: Snapshot =
-            postcard::from_bytes(body).map_err(|_| bad("malformed or truncated snapshot"))?;
+        let (s, rest): (Snapshot, &[u8]) =
+            postcard::take_from_bytes(body).map_err(|_| bad("malformed or truncated snapshot"))?;
         if s.version == 1 {
             return Err(bad(
                 "a version-1 snapshot (an older key/value layout): encode the context again",
             ));
         }
-        if s.version != SNAPSHOT_VERSION {
-            return Err(bad("unsupported snapshot version"));
-        }
+        let baseline = match s.version {
+            2 => {
+                if !rest.is_empty() {
+                    return Err(bad("trailing bytes after the snapshot"));
+                }
+                Baseline::none()
+            }
+            SNAPSHOT_VERSION => {
+                let (b, tail): (Baseline, &[u8]) = postcard::take_from_bytes(rest)
+                    .map_err(|_| bad("malformed or truncated baseline"))?;
+                if !tail.is_empty() {
+                    return Err(bad("trailing bytes after the snapshot"));
+                }
+                b
+            }
+            _ => return Err(bad("unsupported snapshot version")),
+        };
         if s.model_fingerprint != model.fingerprint {
             return Err(Error::ContextModelMismatch);
         }
@@ -207,6 +229,9 @@ impl Context {
             }
             _ => return Err(bad("cache dtype differs from the model's")),
         };
+        baseline
+            .validate(&SlotLayout::new(&c, ds, action_space))
+            .map_err(bad)?;
         Ok(Context {
             config: c,
             model_fingerprint: model.fingerprint,
@@ -225,6 +250,7 @@ impl Context {
             cache,
             len: n,
             start_states: s.start_states,
+            baseline,
         })
     }
 }

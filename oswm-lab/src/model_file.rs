@@ -2,7 +2,7 @@
 //! and the `--finetune` of `solve` and the experiments.
 
 use crate::{Error, Result};
-use oswm_infer::{Model, Transitions};
+use oswm_infer::{BaselineMode, Model, Transitions};
 use oswm_train::export::{from_safetensors, to_safetensors_with, ExportDtype};
 use oswm_train::finetune::{finetune, FinetuneOptions, FinetuneReport, FinetuneRow};
 use oswm_train::network::Network;
@@ -27,6 +27,14 @@ impl ModelFile {
         let (net, params) = from_safetensors(&bytes)
             .map_err(|e| Error::Malformed(format!("{}: {e}", path.display())))?;
         Ok(ModelFile { model, net, params })
+    }
+
+    /// This model with contexts encoded under `mode` in place of the file's
+    /// `oswm.baseline`; fine-tuned and quantised copies inherit it.
+    pub fn with_baseline(mut self, mode: BaselineMode) -> Self {
+        self.model.config.baseline = mode;
+        self.net.config.baseline = mode;
+        self
     }
 
     /// The bytes of this model fine-tuned on `tr` (f32, metadata saying how), and the

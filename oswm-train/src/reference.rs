@@ -105,6 +105,7 @@ fn infer_config(
         encoder: branch("encoder_x.state", Activation::Gelu)?,
         decoder: branch("decoder.state", Activation::Sigmoid)?,
         target: Target::NextState,
+        baseline: oswm_infer::BaselineMode::None,
     })
 }
 

@@ -29,6 +29,7 @@ fn tiny() -> ModelConfig {
         encoder: branch(12, Activation::Gelu, true),
         decoder: branch(8, Activation::Sigmoid, false),
         target: Target::NextState,
+        baseline: oswm_infer::BaselineMode::None,
     }
 }
 

@@ -36,6 +36,7 @@ fn tiny(act: Activation) -> ModelConfig {
             residual: true,
         },
         target: oswm_infer::Target::NextState,
+        baseline: oswm_infer::BaselineMode::None,
     }
 }
 

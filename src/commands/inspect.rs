@@ -55,6 +55,11 @@ pub fn run(path: &Path, context: usize, batch: usize) -> Result<()> {
             b.residual
         )?;
     }
+    crate::outln!(
+        "  target / baseline   {} / {}",
+        c.target.name(),
+        c.baseline.name()
+    )?;
     crate::outln!("  parameters          {}", c.parameter_count())?;
     let b = oswm_infer::budget(c, model.weight_dtype, context, batch);
     let mb = |v: usize| format!("{:>12} bytes  {:>9.3} MB", v, v as f64 / 1e6);

@@ -22,8 +22,49 @@ use std::path::PathBuf;
 #[derive(Debug, Parser)]
 #[command(name = "oswm", version, about)]
 pub struct Cli {
+    /// The closed-form baseline every context is encoded with (OSWM-R: a ridge fit of the
+    /// targets, the transformer on what it leaves) [default: the model's `oswm.baseline`]
+    #[arg(long, global = true, value_enum)]
+    baseline: Option<BaselineArg>,
     #[command(subcommand)]
     command: Command,
+}
+
+/// `--baseline`: the engine's [`oswm_infer::BaselineMode`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum BaselineArg {
+    /// No baseline: the transformer predicts the whole target (the paper).
+    None,
+    /// A linear fit `[z, 1]`.
+    Linear,
+    /// A quadratic fit `[z, z_i z_j, 1]`.
+    Quadratic,
+    /// Per context, the basis that predicts held-out context rows best.
+    Auto,
+}
+
+impl From<BaselineArg> for oswm_infer::BaselineMode {
+    fn from(b: BaselineArg) -> Self {
+        use oswm_infer::BaselineMode as M;
+        match b {
+            BaselineArg::None => M::None,
+            BaselineArg::Linear => M::Linear,
+            BaselineArg::Quadratic => M::Quadratic,
+            BaselineArg::Auto => M::Auto,
+        }
+    }
+}
+
+/// The `--baseline` of this run, set once before the command runs.
+static BASELINE: std::sync::OnceLock<oswm_infer::BaselineMode> = std::sync::OnceLock::new();
+
+/// Loads a model file for the engine and for fine-tuning, with `--baseline` applied.
+pub(crate) fn load_model_file(path: &std::path::Path) -> Result<ModelFile> {
+    let file = ModelFile::load(path)?;
+    Ok(match BASELINE.get() {
+        Some(&mode) => file.with_baseline(mode),
+        None => file,
+    })
 }
 
 #[derive(Debug, Subcommand)]
@@ -518,7 +559,7 @@ impl ExperimentArgs {
             .out
             .clone()
             .unwrap_or_else(|| PathBuf::from("results").join(experiment));
-        Ok((ModelFile::load(&self.model)?, out))
+        Ok((load_model_file(&self.model)?, out))
     }
 }
 
@@ -674,6 +715,10 @@ fn context_sizes(sizes: &str) -> Result<Vec<usize>> {
 }
 
 pub fn run(cli: Cli) -> Result<()> {
+    if let Some(b) = cli.baseline {
+        // The only setter, before any model is loaded.
+        let _ = BASELINE.set(b.into());
+    }
     match cli.command {
         Command::Inspect {
             model,
@@ -990,7 +1035,7 @@ pub fn run(cli: Cli) -> Result<()> {
             // Only OSWM reads the model file: the MLP ensemble and the true dynamics
             // plan without one.
             let file = match run.world_model {
-                lab_solve::WorldModel::Oswm => Some(ModelFile::load(&model)?),
+                lab_solve::WorldModel::Oswm => Some(load_model_file(&model)?),
                 _ => None,
             };
             let r = plan::plan(file.as_ref(), &run)?;
@@ -1034,7 +1079,7 @@ pub fn run(cli: Cli) -> Result<()> {
             seed,
         } => {
             let opts = finetune_options(steps, seconds, lr, l2, &trainable, seed)?;
-            let file = ModelFile::load(&model)?;
+            let file = load_model_file(&model)?;
             let tr = predict::read_context(&context, discrete)?;
             let (bytes, _) = file.finetuned_bytes(&tr, &opts, "")?;
             oswm_lab::error::write_atomic(&out, &bytes)?;
@@ -1080,6 +1125,10 @@ fn world_model_named(name: &str) -> Result<lab_solve::WorldModel> {
 
 /// Loads a model file, naming it in the error.
 pub(crate) fn load_model(path: &std::path::Path) -> Result<oswm_infer::Model> {
-    oswm_infer::Model::from_safetensors(&oswm_lab::error::read(path)?)
-        .map_err(|e| CliError::model_file(path, e))
+    let mut model = oswm_infer::Model::from_safetensors(&oswm_lab::error::read(path)?)
+        .map_err(|e| CliError::model_file(path, e))?;
+    if let Some(&mode) = BASELINE.get() {
+        model.config.baseline = mode;
+    }
+    Ok(model)
 }

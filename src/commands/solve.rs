@@ -2,7 +2,6 @@
 //! printing the best checkpoint's real return.
 
 use crate::error::{CliError, Result};
-use oswm_lab::model_file::ModelFile;
 use oswm_lab::solve::{solve, solve_in_mlp_ensemble, SolveOptions, WorldModel};
 use std::path::Path;
 
@@ -10,7 +9,7 @@ use std::path::Path;
 pub fn run(model: &Path, opts: SolveOptions, world_model: WorldModel) -> Result<()> {
     oswm_lab::protocol::make(&opts.env)?;
     let r = match world_model {
-        WorldModel::Oswm => solve(&ModelFile::load(model)?, &opts, None)?,
+        WorldModel::Oswm => solve(&super::load_model_file(model)?, &opts, None)?,
         WorldModel::MlpEnsemble => {
             if opts.finetune.is_some() || opts.uncertainty.is_some() || opts.context_starts {
                 return Err(CliError::usage(

@@ -74,6 +74,7 @@ impl ModelSpec {
                     self.target
                 ))
             })?,
+            baseline: oswm_infer::BaselineMode::None,
         };
         c.validate()
             .map_err(|e| TrainError::Config(format!("model: {e}")))?;

@@ -108,11 +108,12 @@ fn the_memory_budget_is_what_the_allocator_measures() {
         let kept = oswm_lab::memory::live_bytes() - before;
         assert_eq!(ctx.cache_bytes(), budget.cache, "the cache is exact");
         // The context's rows and statistics are exact; its episode starts take at most
-        // the room the budget sets aside for them.
+        // the room the budget sets aside for them. The harness's own thread may free a
+        // little meanwhile (a run once measured 73 bytes fewer than that).
         let room_for_starts = 4 * n * model.config.max_state_dims;
         let bound = budget.cache + budget.context_rest;
         assert!(
-            kept <= bound && bound - kept <= room_for_starts,
+            kept <= bound && bound - kept <= room_for_starts + (1 << 10),
             "the context kept {kept} bytes, the budget says {bound}"
         );
         // The peak adds the encoding's scratch; the harness's thread may allocate a
@@ -128,6 +129,68 @@ fn the_memory_budget_is_what_the_allocator_measures() {
             oswm_lab::memory::live_bytes() - before,
             budget.workspace,
             "half {half}"
+        );
+        drop(ws);
+    }
+}
+
+#[test]
+fn the_memory_budget_bounds_an_encoding_with_a_closed_form_baseline() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    use oswm_infer::BaselineMode;
+    let n = 400;
+    let mut tr = Transitions::new(4, ActionSpace::Continuous { dims: 2 }).unwrap();
+    for i in 0..n {
+        let s = [
+            (i as f32 * 0.3).sin(),
+            (i as f32 * 0.7).cos(),
+            (i as f32 * 0.13).sin(),
+            i as f32 / n as f32,
+        ];
+        let a = [(i as f32 * 0.9).sin(), (i as f32 * 1.3).cos()];
+        let ns = [s[0] + 0.01 * a[0], s[1] * 0.99, s[2] * s[2], s[3] + a[1]];
+        tr.push(&s, &a, &ns, s[0] * a[1], i % 40 == 0).unwrap();
+    }
+    for mode in [
+        BaselineMode::Linear,
+        BaselineMode::Quadratic,
+        BaselineMode::Auto,
+    ] {
+        let mut model =
+            Model::from_safetensors(&random_model_bytes(oswm_train::export::ExportDtype::F32))
+                .unwrap();
+        model.config.baseline = mode;
+        let budget = oswm_infer::budget(&model.config, model.weight_dtype, n, 3);
+        let none = oswm_infer::budget(
+            &oswm_infer::ModelConfig {
+                baseline: BaselineMode::None,
+                ..model.config
+            },
+            model.weight_dtype,
+            n,
+            3,
+        );
+        assert!(budget.context_rest > none.context_rest && budget.workspace > none.workspace);
+        let before = oswm_lab::memory::live_bytes();
+        let (ctx, peak) = peak_bytes_of(|| Context::encode(&model, &tr).unwrap());
+        let kept = oswm_lab::memory::live_bytes() - before;
+        let bound = budget.cache + budget.context_rest;
+        assert!(
+            kept <= bound,
+            "{mode:?}: the context kept {kept} bytes, the budget says {bound}"
+        );
+        let peak_bound = bound + budget.encode_scratch;
+        assert!(
+            peak <= peak_bound + (16 << 10),
+            "{mode:?}: the encoding peaked at {peak} bytes, the budget says {peak_bound}"
+        );
+        let before = oswm_lab::memory::live_bytes();
+        let ws = oswm_infer::Workspace::with_capacity(&model, &ctx, 3);
+        let used = oswm_lab::memory::live_bytes() - before;
+        assert!(
+            used <= budget.workspace,
+            "{mode:?}: workspace {used} > {}",
+            budget.workspace
         );
         drop(ws);
     }

@@ -89,14 +89,22 @@ fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
 }
 
 fn check(c: Case) {
-    check_target(&c, Target::NextState);
-    check_target(&c, Target::Delta);
+    for baseline in oswm_infer::BaselineMode::ALL {
+        check_target(&c, Target::NextState, baseline);
+        check_target(&c, Target::Delta, baseline);
+    }
 }
 
-fn check_target(c: &Case, target: Target) {
-    let net = Network::new(small(target));
+/// The engine's cached and naive paths against the trainer's forward, for a model whose
+/// file names `baseline` (so that export, the metadata and the fit are all in the loop).
+fn check_target(c: &Case, target: Target, baseline: oswm_infer::BaselineMode) {
+    let net = Network::new(ModelConfig {
+        baseline,
+        ..small(target)
+    });
     let p = init_params(&net, Init::NonZero, 21);
     let model = Model::from_safetensors(&to_safetensors(&net, &p, ExportDtype::F32)).unwrap();
+    assert_eq!(model.config.baseline, baseline);
     let ctx = Context::encode(&model, &c.transitions).unwrap();
     let nq = c.qs.len() / c.ds;
     let (mut ns, mut r) = (vec![0.0; nq * c.ds], vec![0.0; nq]);

@@ -19,7 +19,9 @@
 //!   eigendecomposition of the centred Gram matrix, in f64 (nalgebra);
 //! - off the context: the quadratic terms read each continuous input clipped to the
 //!   context's range widened by [`CLIP_MARGIN`] of it, so a planner's query far outside
-//!   the data sees the linear part's growth, never the square's.
+//!   the data sees the linear part's growth, never a square's (the linear terms are not
+//!   clipped: a linear system extrapolates exactly, with either basis; clipping them too
+//!   measured worse on Reacher-v4 at 500 rows, selection seed 100: 0.15 against 0.0098).
 //!
 //! [`BaselineMode::Auto`] chooses the basis, `none` included, by what predicts held-out
 //! rows of the context best with the transformer on top (see [`crate::Context::encode_with`]).
@@ -336,19 +338,19 @@ impl Baseline {
         }
         let phi_mean: Vec<f64> = (0..p).map(|k| phi.column(k).mean()).collect();
         let y_mean: Vec<f64> = (0..o).map(|j| targets.column(j).mean()).collect();
-        for k in 0..p {
-            phi.column_mut(k).add_scalar_mut(-phi_mean[k]);
+        for (k, m) in phi_mean.iter().enumerate() {
+            phi.column_mut(k).add_scalar_mut(-m);
         }
-        for j in 0..o {
-            targets.column_mut(j).add_scalar_mut(-y_mean[j]);
+        for (j, m) in y_mean.iter().enumerate() {
+            targets.column_mut(j).add_scalar_mut(-m);
         }
         let fit = RidgePath::new(&phi, &targets);
         b.coefficients = alloc::vec![0.0; o * p];
-        for j in 0..o {
+        for (j, m) in y_mean.iter().enumerate() {
             let (lambda, beta) = fit.best(j, n);
             b.coefficients[j * p..(j + 1) * p].copy_from_slice(&beta);
             b.intercepts
-                .push(y_mean[j] - beta.iter().zip(&phi_mean).map(|(c, m)| c * m).sum::<f64>());
+                .push(m - beta.iter().zip(&phi_mean).map(|(c, m)| c * m).sum::<f64>());
             b.lambdas.push(lambda);
         }
         b
@@ -389,6 +391,29 @@ impl Baseline {
                 }
             }
         }
+    }
+
+    /// Replaces the raw targets `y` (`[rows, features]`) by their residuals after this
+    /// baseline on the normalised inputs `z`, and returns the statistics the residuals
+    /// are normalised with ([`FeatureStats::from_residual_rows`]); for `none`, `y` stays
+    /// and its own statistics are returned. The one place the engine (a context), the
+    /// prior (a training sequence) and fine-tuning make the model's targets.
+    pub fn residuals(
+        &self,
+        z: &[f32],
+        y: &mut [f32],
+        rows: usize,
+        features: usize,
+    ) -> FeatureStats {
+        let target_stats = FeatureStats::from_rows(y, rows, features);
+        if self.basis == Basis::None {
+            return target_stats;
+        }
+        let mut terms = alloc::vec![0.0; self.terms()];
+        for (zr, yr) in z.chunks_exact(features).zip(y.chunks_exact_mut(features)) {
+            self.subtract_from(zr, &mut terms, yr);
+        }
+        FeatureStats::from_residual_rows(y, rows, features, &target_stats)
     }
 
     /// Adds the baseline's prediction for one normalised input row `z` to the raw target
@@ -455,13 +480,15 @@ impl Baseline {
                     && s < layout.action_offset + layout.action_space.dims())
         };
         for c in &self.continuous {
-            if !x_slot_ok(c.slot) || !(c.lo.is_finite() && c.hi.is_finite() && c.lo <= c.hi) {
+            if !(x_slot_ok(c.slot) && c.lo.is_finite() && c.hi.is_finite() && c.lo <= c.hi) {
                 return Err("a baseline input is out of range");
             }
         }
         for i in &self.indicators {
-            if !x_slot_ok(i.slot)
-                || !(i.action.is_finite() && i.mean.is_finite() && i.std.is_finite())
+            if !(x_slot_ok(i.slot)
+                && i.action.is_finite()
+                && i.mean.is_finite()
+                && i.std.is_finite())
             {
                 return Err("a baseline indicator is out of range");
             }
@@ -523,16 +550,16 @@ impl RidgePath {
 
     /// The leave-one-out sum of squared errors of output `j` at penalty `lambda`.
     pub(crate) fn loo_error(&self, j: usize, lambda: f64) -> f64 {
-        let (n, p) = self.u.shape();
+        let n = self.u.nrows();
         let w: Vec<f64> = self.d.iter().map(|d| 1.0 / (d + lambda)).collect();
         let mut sse = 0.0;
         for i in 0..n {
             let mut fitted = 0.0;
             let mut h = 1.0 / n as f64;
-            for k in 0..p {
+            for (k, wk) in w.iter().enumerate() {
                 let uik = self.u[(i, k)];
-                fitted += uik * w[k] * self.uty[(k, j)];
-                h += uik * uik * w[k];
+                fitted += uik * wk * self.uty[(k, j)];
+                h += uik * uik * wk;
             }
             let e = (self.y[(i, j)] - fitted) / (1.0 - h).max(1e-12);
             sse += e * e;
@@ -568,6 +595,8 @@ impl RidgePath {
     }
 }
 
+// The reference solver and the fixtures read clearest by index.
+#[allow(clippy::needless_range_loop)]
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -753,9 +782,10 @@ mod tests {
         );
         let inside = b.predict(&[0.5, 0.0, 0.0, 0.0, 0.0, 0.0], 6)[0];
         assert!((inside - 0.25).abs() < 1e-3, "{inside}");
-        // The context's inputs lie in [-1, 1]; 1e6 there would give 1e12 without the clip.
+        // The context's inputs lie in [-1, 1]; 1e6 there would give 1e12 without the clip:
+        // what is left is the linear part's growth.
         let far = b.predict(&[1e6, 0.0, 0.0, 0.0, 0.0, 0.0], 6)[0];
-        assert!(far.is_finite() && far.abs() < 10.0, "{far}");
+        assert!(far.is_finite() && far.abs() < 1e6, "{far}");
     }
 
     #[test]

@@ -60,6 +60,54 @@ fn layer_scratch(c: &ModelConfig, rows: usize, keys: usize, full: bool) -> usize
     LayerScratch::lens(c, rows, keys, full).iter().sum()
 }
 
+/// What the closed-form baseline adds, in bytes: at most, for the basis the model's
+/// [`crate::BaselineMode`] can pick (every input slot continuous, or the most indicators).
+struct BaselineBytes {
+    /// The fitted baseline a context keeps.
+    kept: usize,
+    /// A workspace's scratch of one query's terms.
+    workspace: usize,
+    /// The fit's peak while encoding (the design matrix and its rotation `Φ V`, the targets
+    /// and their fit, the Gram matrix and its eigendecomposition's copies), or for `auto`
+    /// the folds' encodings of 80 % of the rows with the copy of those rows: it comes
+    /// before the transformer's scratch, so the encoding peak is the larger of the two.
+    scratch: usize,
+}
+
+fn baseline_bytes(c: &ModelConfig, n: usize) -> BaselineBytes {
+    use crate::baseline::{max_terms, Basis};
+    let basis = match c.baseline.fixed() {
+        Some(b) => b,
+        None => Basis::Quadratic,
+    };
+    if basis == Basis::None {
+        return BaselineBytes {
+            kept: 0,
+            workspace: 0,
+            scratch: 0,
+        };
+    }
+    let p = max_terms(c, basis);
+    let o = c.max_state_dims + 1;
+    let inputs = c.features() * 16 + crate::baseline::MAX_INDICATORS * 16;
+    let fit = 8 * (2 * n * p + 4 * p * p + 3 * n * o + p * o + 6 * p);
+    let folds = if c.baseline == crate::BaselineMode::Auto {
+        let rows = n - n / crate::context::AUTO_FOLDS;
+        let width = c.encoder.width.max(c.decoder.width);
+        let kv = c.nlayers * c.nhead * (head_keys_len(c, rows) + head_values_len(c, rows));
+        4 * (rows * (3 * c.features() + 1) + 2 * rows * c.features() + kv)
+            + 4 * (rows * c.emsize + 3 * rows * width + layer_scratch(c, rows, rows, true))
+            + 4 * kv
+    } else {
+        0
+    };
+    BaselineBytes {
+        kept: 8 * (o * p + 2 * o) + 4 * o + inputs,
+        workspace: 8 * p,
+        scratch: fit.max(folds),
+    }
+}
+
 /// The budget of `config` with weight matrices in `dtype` (the cache is f16 unless the
 /// weights are f32, as the loader sets it) for a context of `context` transitions and
 /// query batches of up to `batch`.
@@ -118,13 +166,14 @@ pub fn budget(
     // The statistics' f64 sums (mean and variance, x and y) are freed before the peak.
     let encode_scratch = 4 * (n * e + 3 * n * width + layer_scratch(c, n, n, true))
         + if half { 4 * kv_elems } else { 0 };
+    let fit = baseline_bytes(c, n);
     MemoryBudget {
         weights,
         weight_dtype: dtype,
         weights_packed,
         cache: kv_elems * cache_elem,
-        context_rest: 4 * (2 * n * f + 4 * f + n * c.max_state_dims),
-        workspace,
-        encode_scratch,
+        context_rest: 4 * (2 * n * f + 4 * f + n * c.max_state_dims) + fit.kept,
+        workspace: workspace + fit.workspace,
+        encode_scratch: encode_scratch.max(fit.scratch),
     }
 }

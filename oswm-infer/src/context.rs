@@ -188,6 +188,38 @@ impl Transitions {
     pub fn episode_starts(&self) -> &[usize] {
         &self.episode_starts
     }
+
+    /// The transitions of `rows`, in that order; a row starts an episode where `start`
+    /// marks it or where it does not follow the row before it.
+    pub(crate) fn subset(
+        &self,
+        rows: impl Iterator<Item = usize>,
+        start: &[bool],
+    ) -> Result<Transitions, Error> {
+        let mut out = Transitions::new(self.state_dims, self.action_space)?;
+        let mut previous = None;
+        for i in rows {
+            let first = start[i] || previous.is_none_or(|p: usize| p + 1 != i);
+            out.push(
+                self.state(i),
+                self.action(i),
+                self.next_state(i),
+                self.reward(i),
+                first,
+            )?;
+            previous = Some(i);
+        }
+        Ok(out)
+    }
+
+    /// The states and actions of `rows`, as query batches.
+    pub(crate) fn inputs(&self, rows: core::ops::Range<usize>) -> (Vec<f32>, Vec<f32>) {
+        let (ds, da) = (self.state_dims, self.action_space.dims());
+        (
+            self.states[rows.start * ds..rows.end * ds].to_vec(),
+            self.actions[rows.start * da..rows.end * da].to_vec(),
+        )
+    }
 }
 
 /// Writes the model input `x = [s, 0.., a, 0..]` (state in slots `0..d_s`, action in
@@ -248,6 +280,102 @@ fn sq(v: f64) -> f64 {
 /// is encoded with `none` (a held-out fifth of fewer than two rows judges nothing).
 pub const AUTO_MIN_ROWS: usize = 10;
 
+/// One held-out block of [`BaselineMode::Auto`]'s cross-validation.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FoldScore {
+    /// The rows the block was predicted from.
+    pub rows: usize,
+    /// Each basis's mean squared error over the block, in [`Basis::ALL`] order, each
+    /// output in units of its variance over the context (infinite where a prediction was
+    /// not finite).
+    pub errors: [f64; 3],
+}
+
+/// What [`BaselineMode::Auto`] chooses by ([`Context::basis_scores`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct BasisScores {
+    /// One score a held-out block; none for a context of fewer than [`AUTO_MIN_ROWS`].
+    pub folds: Vec<FoldScore>,
+    /// The terms of each basis (the most over the blocks).
+    pub terms: [usize; 3],
+}
+
+impl BasisScores {
+    /// The basis [`BaselineMode::Auto`] takes: from `none`, `linear` where its median
+    /// error over the blocks is under [`AUTO_LINEAR_RATIO`] of `none`'s, then `quadratic`
+    /// where its median is under [`AUTO_QUADRATIC_RATIO`] of the basis kept so far and
+    /// the blocks number at least [`AUTO_QUADRATIC_MIN_FOLDS`]; `none` without blocks.
+    ///
+    /// Why so: the rule was chosen on the one-step table of selection seeds 100-103 (120
+    /// cells: six environments, five context sizes) against the plain least mean. A
+    /// wrongly chosen quadratic fit costs up to 300x (Pendulum-v1 and Reacher-v4 at 100
+    /// rows, two episodes: judged on one episode it extrapolates to the next), a wrongly
+    /// chosen linear one 2x; the median is not swayed by one block of states the others
+    /// do not cover. Worst cell 8.3x the best fixed basis (294x with the least mean), the
+    /// cells' geometric mean 1.07x (1.31x).
+    pub fn choice(&self) -> Basis {
+        if self.folds.is_empty() {
+            return Basis::None;
+        }
+        let median = |k: usize| {
+            let mut v: Vec<f64> = self.folds.iter().map(|f| f.errors[k]).collect();
+            v.sort_by(f64::total_cmp);
+            let m = v.len() / 2;
+            if v.len() % 2 == 1 {
+                v[m]
+            } else {
+                (v[m - 1] + v[m]) / 2.0
+            }
+        };
+        let (mut basis, mut err) = (Basis::None, median(0));
+        if median(1) < AUTO_LINEAR_RATIO * err {
+            (basis, err) = (Basis::Linear, median(1));
+        }
+        if self.folds.len() >= AUTO_QUADRATIC_MIN_FOLDS && median(2) < AUTO_QUADRATIC_RATIO * err {
+            basis = Basis::Quadratic;
+        }
+        basis
+    }
+}
+
+/// How much better than `none` (its median cross-validated error, as a fraction of
+/// `none`'s) the linear basis must be for [`BaselineMode::Auto`] to take it.
+pub const AUTO_LINEAR_RATIO: f64 = 0.8;
+
+/// How much better than the basis kept so far the quadratic one must be.
+pub const AUTO_QUADRATIC_RATIO: f64 = 0.5;
+
+/// The fewest held-out blocks on which [`BaselineMode::Auto`] judges a quadratic basis:
+/// with two episodes, each is judged by a fit to the other alone.
+pub const AUTO_QUADRATIC_MIN_FOLDS: usize = 3;
+
+/// The most blocks [`BaselineMode::Auto`] cross-validates over.
+pub const AUTO_FOLDS: usize = 5;
+
+/// The held-out blocks of [`BaselineMode::Auto`] over `n` rows: whole episodes where the
+/// context has two or more (up to [`AUTO_FOLDS`] blocks of consecutive episodes, as even
+/// in episodes as they divide), else [`AUTO_FOLDS`] blocks of consecutive rows.
+fn auto_folds(n: usize, starts: &[usize]) -> Vec<core::ops::Range<usize>> {
+    let mut bounds: Vec<usize> = starts.iter().copied().filter(|&s| s > 0 && s < n).collect();
+    bounds.sort_unstable();
+    bounds.dedup();
+    let episodes = bounds.len() + 1;
+    if episodes < 2 {
+        return (0..AUTO_FOLDS)
+            .map(|k| k * n / AUTO_FOLDS..(k + 1) * n / AUTO_FOLDS)
+            .collect();
+    }
+    // Episode e spans edges[e]..edges[e + 1].
+    let edges: Vec<usize> = core::iter::once(0)
+        .chain(bounds)
+        .chain(core::iter::once(n))
+        .collect();
+    let k = episodes.min(AUTO_FOLDS);
+    (0..k)
+        .map(|f| edges[f * episodes / k]..edges[(f + 1) * episodes / k])
+        .collect()
+}
+
 impl Context {
     /// Normalises the transitions and runs them through every layer once, with the
     /// baseline the model's metadata names ([`ModelConfig::baseline`]).
@@ -257,12 +385,16 @@ impl Context {
 
     /// [`Context::encode`] with the baseline `mode` in place of the model's.
     ///
-    /// [`BaselineMode::Auto`] holds out every fifth row of the context (rows 4, 9, ...),
-    /// encodes the rest once per basis (none, linear, quadratic), predicts the held-out
-    /// rows and keeps the basis with the least error (each output's squared error over
-    /// the held-out rows' variance of it, summed; a tie goes to the simpler basis), then
-    /// encodes the whole context with it: about three more encodings of 80 % of the rows.
-    /// Contexts of fewer than [`AUTO_MIN_ROWS`] rows get `none`.
+    /// [`BaselineMode::Auto`] cross-validates the basis (none, linear, quadratic) over
+    /// blocks of whole episodes (up to [`AUTO_FOLDS`]; blocks of rows for a context of one
+    /// episode): each block is held out in turn, the rest encoded once per basis, the
+    /// block predicted (each output's squared error over its variance in the context);
+    /// [`BasisScores::choice`] picks from the blocks' errors, and that basis encodes the
+    /// whole context. Episodes, not scattered rows: a row's neighbours in time say almost
+    /// what it says, so scattered held-out rows reward a basis that fits the episodes
+    /// seen, where a query (a planner's, an agent's) brings states of new episodes. It
+    /// costs `3 · AUTO_FOLDS` encodings of about 80 % of the rows. Contexts of fewer than
+    /// [`AUTO_MIN_ROWS`] rows get `none`.
     pub fn encode_with(
         model: &Model,
         transitions: &Transitions,
@@ -277,33 +409,21 @@ impl Context {
 
     /// The basis [`BaselineMode::Auto`] picks for `transitions` (see [`Context::encode_with`]).
     pub fn choose_basis(model: &Model, transitions: &Transitions) -> Result<Basis, Error> {
+        Ok(Self::basis_scores(model, transitions)?.choice())
+    }
+
+    /// What [`BaselineMode::Auto`] judges by: each basis's error on each held-out block.
+    pub fn basis_scores(model: &Model, transitions: &Transitions) -> Result<BasisScores, Error> {
         let n = transitions.len();
+        Self::check_dims(model, transitions)?;
+        let mut scores = BasisScores {
+            folds: Vec::new(),
+            terms: [0; 3],
+        };
         if n < AUTO_MIN_ROWS {
-            Self::check_dims(model, transitions)?;
-            return Ok(Basis::None);
+            return Ok(scores);
         }
         let ds = transitions.state_dims();
-        let da = transitions.action_space().dims();
-        let mut fit = Transitions::new(ds, transitions.action_space())?;
-        let held: Vec<usize> = (0..n).filter(|i| i % 5 == 4).collect();
-        for i in (0..n).filter(|i| i % 5 != 4) {
-            let start = fit.is_empty() || transitions.episode_starts().contains(&i);
-            fit.push(
-                transitions.state(i),
-                transitions.action(i),
-                transitions.next_state(i),
-                transitions.reward(i),
-                start,
-            )?;
-        }
-        let h = held.len();
-        let mut states = Vec::with_capacity(h * ds);
-        let mut actions = Vec::with_capacity(h * da);
-        for &i in &held {
-            states.extend_from_slice(transitions.state(i));
-            actions.extend_from_slice(transitions.action(i));
-        }
-        // Each output's variance over the held-out rows: the unit its error is counted in.
         let truth = |i: usize, j: usize| {
             if j < ds {
                 transitions.next_state(i)[j] as f64
@@ -311,10 +431,11 @@ impl Context {
                 transitions.reward(i) as f64
             }
         };
-        let scale: Vec<f64> = (0..=ds)
+        // Each output's variance over the context: the unit its error is counted in.
+        let weight: Vec<f64> = (0..=ds)
             .map(|j| {
-                let m = held.iter().map(|&i| truth(i, j)).sum::<f64>() / h as f64;
-                let v = held.iter().map(|&i| sq(truth(i, j) - m)).sum::<f64>() / h as f64;
+                let m = (0..n).map(|i| truth(i, j)).sum::<f64>() / n as f64;
+                let v = (0..n).map(|i| sq(truth(i, j) - m)).sum::<f64>() / n as f64;
                 if v > 0.0 {
                     1.0 / v
                 } else {
@@ -322,30 +443,44 @@ impl Context {
                 }
             })
             .collect();
-        let mut ws = crate::query::Workspace::new();
-        let mut next = alloc::vec![0.0; h * ds];
-        let mut rewards = alloc::vec![0.0; h];
-        let mut best = (f64::INFINITY, Basis::None);
-        for basis in Basis::ALL {
-            let ctx = Self::encode_basis(model, &fit, basis)?;
-            if ws
-                .predict(model, &ctx, &states, &actions, &mut next, &mut rewards)
-                .is_err()
-            {
-                continue;
-            }
-            let mut err = 0.0;
-            for (q, &i) in held.iter().enumerate() {
-                for j in 0..=ds {
-                    let p = if j < ds { next[q * ds + j] } else { rewards[q] } as f64;
-                    err += sq(p - truth(i, j)) * scale[j];
-                }
-            }
-            if err < best.0 {
-                best = (err, basis);
-            }
+        let mut start = alloc::vec![false; n];
+        for &i in transitions.episode_starts() {
+            start[i] = true;
         }
-        Ok(best.1)
+        let mut ws = crate::query::Workspace::new();
+        for held in auto_folds(n, transitions.episode_starts()) {
+            let rows = (0..held.start).chain(held.end..n);
+            let fit = transitions.subset(rows, &start)?;
+            let (states, actions) = transitions.inputs(held.clone());
+            let h = held.len();
+            let mut next = alloc::vec![0.0; h * ds];
+            let mut rewards = alloc::vec![0.0; h];
+            let mut fold = FoldScore {
+                rows: fit.len(),
+                errors: [0.0; 3],
+            };
+            for (k, basis) in Basis::ALL.into_iter().enumerate() {
+                let ctx = Self::encode_basis(model, &fit, basis)?;
+                scores.terms[k] = scores.terms[k].max(ctx.baseline.terms());
+                if ws
+                    .predict(model, &ctx, &states, &actions, &mut next, &mut rewards)
+                    .is_err()
+                {
+                    fold.errors[k] = f64::INFINITY;
+                    continue;
+                }
+                let mut err = 0.0;
+                for (q, i) in held.clone().enumerate() {
+                    for (j, w) in weight.iter().enumerate() {
+                        let p = if j < ds { next[q * ds + j] } else { rewards[q] } as f64;
+                        err += sq(p - truth(i, j)) * w;
+                    }
+                }
+                fold.errors[k] = err / (h * (ds + 1)) as f64;
+            }
+            scores.folds.push(fold);
+        }
+        Ok(scores)
     }
 
     fn check_dims(model: &Model, transitions: &Transitions) -> Result<(), Error> {
@@ -405,16 +540,7 @@ impl Context {
         x_stats.normalise_rows(&mut x);
         let layout = SlotLayout::new(&c, ds, transitions.action_space());
         let baseline = Baseline::fit(basis, &layout, &x_stats, (&x, &y, n));
-        let y_stats = if basis == Basis::None {
-            FeatureStats::from_rows(&y, n, f)
-        } else {
-            let target_stats = FeatureStats::from_rows(&y, n, f);
-            let mut terms = alloc::vec![0.0; baseline.terms()];
-            for (zr, yr) in x.chunks_exact(f).zip(y.chunks_exact_mut(f)) {
-                baseline.subtract_from(zr, &mut terms, yr);
-            }
-            FeatureStats::from_residual_rows(&y, n, f, &target_stats)
-        };
+        let y_stats = baseline.residuals(&x, &mut y, n, f);
         y_stats.normalise_rows(&mut y);
 
         let e = c.emsize;

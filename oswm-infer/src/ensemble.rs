@@ -6,6 +6,7 @@
 //! Setup allocates (K encodings); [`EnsembleWorkspace::predict`] allocates nothing once
 //! its workspace has seen the batch size.
 
+use crate::baseline::BaselineMode;
 use crate::context::{Context, Transitions};
 use crate::error::Error;
 use crate::model::Model;
@@ -47,6 +48,22 @@ impl ContextEnsemble {
         resample: Resample,
         rng: &mut impl RngCore,
     ) -> Result<Self, Error> {
+        Self::encode_with(
+            model,
+            transitions,
+            (k, resample, model.config.baseline),
+            rng,
+        )
+    }
+
+    /// [`ContextEnsemble::encode`] with `k` members drawn by `resample`, every member
+    /// encoded with the baseline `mode` in place of the model's.
+    pub fn encode_with(
+        model: &Model,
+        transitions: &Transitions,
+        (k, resample, mode): (usize, Resample, BaselineMode),
+        rng: &mut impl RngCore,
+    ) -> Result<Self, Error> {
         let n = transitions.len();
         if k == 0 || k > 64 {
             return Err(Error::EnsembleSize(k));
@@ -57,6 +74,12 @@ impl ContextEnsemble {
                 order.swap(i, below(rng, i + 1));
             }
         }
+        // One basis for every member: `auto` is decided once, on the whole set, so the
+        // members differ by their transitions alone (and it costs its folds once).
+        let basis = match mode.fixed() {
+            Some(b) => b,
+            None => Context::choose_basis(model, transitions)?,
+        };
         let mut members = Vec::with_capacity(k);
         for m in 0..k {
             let rows: Vec<usize> = match resample {
@@ -74,7 +97,7 @@ impl ContextEnsemble {
                     start,
                 )?;
             }
-            members.push(Context::encode(model, &sub)?);
+            members.push(Context::encode_with(model, &sub, basis.into())?);
         }
         let ds = transitions.state_dims();
         let mut out = Vec::with_capacity(n * (ds + 1));

@@ -44,7 +44,7 @@ pub mod snapshot;
 pub use baseline::{Baseline, BaselineMode, Basis};
 pub use budget::{budget, MemoryBudget};
 pub use config::{Activation, BranchConfig, ModelConfig, Target, FORMAT_VERSION};
-pub use context::{ActionSpace, Context, Transitions};
+pub use context::{ActionSpace, BasisScores, Context, FoldScore, Transitions};
 pub use ensemble::{ContextEnsemble, EnsemblePrediction, EnsembleWorkspace, Resample};
 pub use error::Error;
 pub use matmul::WeightDtype;

@@ -15,9 +15,10 @@ use crate::network::Network;
 use crate::optim::sample_eval_pos;
 use crate::prior::Batch;
 use crate::train::{batch_loss, Gradients};
+use oswm_infer::baseline::SlotLayout;
 use oswm_infer::config::TensorModule;
 use oswm_infer::context::{layout_x, layout_y};
-use oswm_infer::{FeatureStats, Transitions};
+use oswm_infer::{Baseline, FeatureStats, Transitions};
 use oswm_optim::{clip_grad_norm, Adam, AdamState};
 use oswm_rng::Rng;
 use std::time::Instant;
@@ -200,8 +201,14 @@ impl FinetuneReport {
 }
 
 /// The transitions laid out as the engine lays out a context (`x`, `y` rows, `[n, f]`),
-/// normalised with the statistics of all of them.
-fn normalised_rows(net: &Network, tr: &Transitions) -> (Vec<f32>, Vec<f32>) {
+/// normalised with the statistics of all of them; with a closed-form baseline the targets
+/// are the residuals of its fit on all of them, as the engine encodes that context (for
+/// `auto`, the basis the engine chooses for it with the starting parameters).
+fn normalised_rows(
+    net: &Network,
+    start: &[f32],
+    tr: &Transitions,
+) -> Result<(Vec<f32>, Vec<f32>), TrainError> {
     let c = net.config;
     let (n, f) = (tr.len(), c.features());
     let mut x = vec![0.0; n * f];
@@ -211,9 +218,23 @@ fn normalised_rows(net: &Network, tr: &Transitions) -> (Vec<f32>, Vec<f32>) {
         let yr = &mut y[i * f..(i + 1) * f];
         layout_y(&c, tr.state(i), tr.next_state(i), tr.reward(i), yr);
     }
-    FeatureStats::from_rows(&x, n, f).normalise_rows(&mut x);
-    FeatureStats::from_rows(&y, n, f).normalise_rows(&mut y);
-    (x, y)
+    let xs = FeatureStats::from_rows(&x, n, f);
+    xs.normalise_rows(&mut x);
+    let basis = match c.baseline.fixed() {
+        Some(b) => b,
+        None => {
+            let bytes = crate::export::to_safetensors(net, start, crate::export::ExportDtype::F32);
+            let model = oswm_infer::Model::from_safetensors(&bytes)
+                .map_err(|e| TrainError::Config(format!("the model to fine-tune: {e}")))?;
+            oswm_infer::Context::choose_basis(&model, tr)
+                .map_err(|e| TrainError::Config(format!("the context to fine-tune on: {e}")))?
+        }
+    };
+    let layout = SlotLayout::new(&c, tr.state_dims(), tr.action_space());
+    let fit = Baseline::fit(basis, &layout, &xs, (&x, &y, n));
+    let ys = fit.residuals(&x, &mut y, n, f);
+    ys.normalise_rows(&mut y);
+    Ok((x, y))
 }
 
 /// A batch of sequences, each the rows `order[k]` of `x`, `y` in that order.
@@ -255,7 +276,7 @@ pub fn finetune(
         )));
     }
     let f = net.config.features();
-    let (x, y) = normalised_rows(net, tr);
+    let (x, y) = normalised_rows(net, start, tr)?;
     let mut split = Rng::new(opts.seed, &[0]).permutation(n);
     let holdout: Vec<usize> = split.split_off(n - held_out);
     let train = split;

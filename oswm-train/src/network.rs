@@ -991,20 +991,39 @@ impl Network {
             );
         }
         let xs = oswm_infer::FeatureStats::from_rows(&x[..n * f], n, f);
-        let ys = oswm_infer::FeatureStats::from_rows(&y[..n * f], n, f);
         xs.normalise_rows(&mut x);
+        // The closed-form baseline as the engine fits it (for `auto`, the basis the
+        // engine chooses with these parameters): the model reads the residuals.
+        let basis = match cfg.baseline.fixed() {
+            Some(b) => b,
+            None => {
+                let bytes = crate::export::to_safetensors(self, p, crate::export::ExportDtype::F32);
+                oswm_infer::Model::from_safetensors(&bytes)
+                    .and_then(|m| oswm_infer::Context::choose_basis(&m, context))
+                    .unwrap_or(oswm_infer::Basis::None)
+            }
+        };
+        let layout = oswm_infer::baseline::SlotLayout::new(&cfg, ds, context.action_space());
+        let fit = oswm_infer::Baseline::fit(basis, &layout, &xs, (&x[..n * f], &y[..n * f], n));
+        let ys = fit.residuals(&x[..n * f], &mut y[..n * f], n, f);
         ys.normalise_rows(&mut y[..n * f]);
         let mut ws = Workspace::default();
         let out = self.forward(&self.prepare(p), (&x, &y), t, n, &mut ws);
         let rf = cfg.reward_feature();
         let mut ns = vec![0.0; nq * ds];
         let mut r = vec![0.0; nq];
+        let mut row = vec![0.0; f];
         for q in 0..nq {
-            for j in 0..ds {
-                let v = ys.denormalise(j, out[q * f + j]);
-                ns[q * ds + j] = cfg.target.decode(states[q * ds + j], v);
+            row.iter_mut().for_each(|v| *v = 0.0);
+            for j in (0..ds).chain(std::iter::once(rf)) {
+                row[j] = ys.denormalise(j, out[q * f + j]);
             }
-            r[q] = ys.denormalise(rf, out[q * f + rf]);
+            let z = &x[(n + q) * f..(n + q + 1) * f];
+            let base = fit.predict(z, f);
+            for j in 0..ds {
+                ns[q * ds + j] = cfg.target.decode(states[q * ds + j], row[j] + base[j]);
+            }
+            r[q] = row[rf] + base[rf];
         }
         (ns, r)
     }

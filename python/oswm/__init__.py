@@ -193,6 +193,15 @@ class _Queries:
         return arr[0] if arr.ndim > 1 else float(arr[0])
 
 
+_BASELINES = ("none", "linear", "quadratic", "auto")
+
+
+def _baseline(baseline: Optional[str]) -> Optional[str]:
+    if baseline is not None and baseline not in _BASELINES:
+        raise ValueError(f"baseline: expected one of {', '.join(_BASELINES)} or None, got {baseline!r}")
+    return baseline
+
+
 class _Encoded:
     """What a context and a context ensemble share: the model that encoded them, their
     dims, and the episode starts of the transitions they were given."""
@@ -233,7 +242,10 @@ class Context(_Encoded):
     ``states``, ``next_states``: ``[n, d_s]``; ``actions``: ``[n, d_a]`` (``[n]`` for one
     action dimension); ``rewards``: ``[n]``; ``episode_starts``: ``[n]`` booleans, true
     where the row's state starts an episode (default: the first row only);
-    ``discrete``: the number of actions when the single action column holds an index.
+    ``discrete``: the number of actions when the single action column holds an index;
+    ``baseline``: the closed-form baseline (``"none"``, ``"linear"``, ``"quadratic"`` or
+    ``"auto"``) fitted to the targets before the model reads what it leaves (default: the
+    model's own, ``model.config["baseline"]``).
     """
 
     def __init__(
@@ -245,9 +257,11 @@ class Context(_Encoded):
         rewards,
         episode_starts=None,
         discrete: Optional[int] = None,
+        *,
+        baseline: Optional[str] = None,
     ):
         tr = self._encode(model, (states, actions, next_states, rewards, episode_starts), discrete)
-        self._native = _native.Context(model._native, tr)
+        self._native = _native.Context(model._native, tr, _baseline(baseline))
 
     def predict(self, states, actions):
         """Next states ``[b, d_s]`` and rewards ``[b]`` for ``b`` queries (a single query
@@ -260,6 +274,12 @@ class Context(_Encoded):
     def cache_bytes(self) -> int:
         """Bytes of the key/value cache: what each query reads besides the weights."""
         return self._native.cache_bytes
+
+    @property
+    def baseline(self) -> str:
+        """The basis of the closed-form baseline this context was encoded with (what
+        ``"auto"`` chose): ``"none"``, ``"linear"`` or ``"quadratic"``."""
+        return self._native.baseline
 
     def __repr__(self) -> str:
         return f"oswm.Context(transitions={len(self)}, state_dims={self.state_dims}, action_dims={self.action_dims})"
@@ -282,7 +302,8 @@ class ContextEnsemble(_Encoded):
 
     ``resample``: ``"bootstrap"`` (each member draws n rows with replacement) or
     ``"split"`` (disjoint parts of about n / members); ``seed`` fixes the draws. The other
-    arguments are :class:`Context`'s.
+    arguments are :class:`Context`'s; with ``"auto"`` the basis is chosen once, on all the
+    transitions, for every member.
     """
 
     def __init__(
@@ -298,13 +319,16 @@ class ContextEnsemble(_Encoded):
         members: int = 8,
         resample: str = "bootstrap",
         seed: int = 0,
+        baseline: Optional[str] = None,
     ):
         tr = self._encode(model, (states, actions, next_states, rewards, episode_starts), discrete)
         if not 1 <= members <= 64:
             raise ValueError(f"members: expected 1..=64, got {members}")
         if seed < 0:
             raise ValueError(f"seed: expected a non-negative int, got {seed}")
-        self._native = _native.ContextEnsemble(model._native, tr, members, resample, seed)
+        self._native = _native.ContextEnsemble(
+            model._native, tr, members, resample, seed, _baseline(baseline)
+        )
 
     def predict(self, states, actions) -> EnsemblePrediction:
         """Every member's prediction of ``b`` queries, reduced to mean, std and spread."""

@@ -9,8 +9,8 @@
 
 use oswm_infer::config::ModelConfig;
 use oswm_infer::{
-    ActionSpace, BranchConfig, Context, ContextEnsemble, EnsemblePrediction, EnsembleWorkspace,
-    Model, Resample, Target, Transitions, Workspace,
+    ActionSpace, BaselineMode, BranchConfig, Context, ContextEnsemble, EnsemblePrediction,
+    EnsembleWorkspace, Model, Resample, Target, Transitions, Workspace,
 };
 use oswm_rng::Rng;
 use oswm_train::export::{to_safetensors, ExportDtype};
@@ -100,6 +100,7 @@ impl PyModel {
         d.set_item("encoder", branch_dict(py, &c.encoder)?)?;
         d.set_item("decoder", branch_dict(py, &c.decoder)?)?;
         d.set_item("target", c.target.name())?;
+        d.set_item("baseline", c.baseline.name())?;
         Ok(d)
     }
 
@@ -210,6 +211,19 @@ fn starts<'py>(py: Python<'py>, ctx: &Context) -> PyResult<(Bound<'py, PyByteArr
     Ok((bytearray(py, &v)?, k))
 }
 
+/// The baseline a context is encoded with: `name` (`none`, `linear`, `quadratic`,
+/// `auto`), or the model's own where it is `None`.
+fn baseline_mode(name: Option<&str>, model: &Model) -> PyResult<BaselineMode> {
+    match name {
+        None => Ok(model.config.baseline),
+        Some(n) => BaselineMode::from_name(n).ok_or_else(|| {
+            value_error(format!(
+                "baseline: unknown `{n}` (none, linear, quadratic or auto)"
+            ))
+        }),
+    }
+}
+
 /// An encoded context with its query workspace (`oswm.Context` wraps it).
 #[pyclass(name = "Context", module = "oswm._native")]
 struct PyContext {
@@ -220,13 +234,21 @@ struct PyContext {
 
 #[pymethods]
 impl PyContext {
-    /// Encodes `transitions` with `model`: every layer's keys and values, once.
+    /// Encodes `transitions` with `model`: the closed-form baseline (`baseline`, or the
+    /// model's `oswm.baseline`), then every layer's keys and values, once.
     #[new]
-    fn new(py: Python<'_>, model: &PyModel, transitions: &PyTransitions) -> PyResult<Self> {
+    #[pyo3(signature = (model, transitions, baseline=None))]
+    fn new(
+        py: Python<'_>,
+        model: &PyModel,
+        transitions: &PyTransitions,
+        baseline: Option<&str>,
+    ) -> PyResult<Self> {
+        let mode = baseline_mode(baseline, &model.model)?;
         let model = model.model.clone();
         let tr = &transitions.inner;
         let ctx = py
-            .detach(|| Context::encode(&model, tr))
+            .detach(|| Context::encode_with(&model, tr, mode))
             .map_err(value_error)?;
         Ok(PyContext {
             model,
@@ -278,6 +300,12 @@ impl PyContext {
         self.ctx.cache_bytes()
     }
 
+    /// The basis of the closed-form baseline the context was encoded with.
+    #[getter]
+    fn baseline(&self) -> &'static str {
+        self.ctx.baseline().basis().name()
+    }
+
     /// The states that start the context's episodes: `[k, d_s]` f32 bytes and `k`.
     fn episode_starts<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyByteArray>, usize)> {
         starts(py, &self.ctx)
@@ -307,6 +335,7 @@ impl PyContextEnsemble {
     /// `members` contexts (1..=64) over `resample` (`"bootstrap"` or `"split"`) draws of
     /// `transitions`, the draws seeded by `seed`.
     #[new]
+    #[pyo3(signature = (model, transitions, members, resample, seed, baseline=None))]
     fn new(
         py: Python<'_>,
         model: &PyModel,
@@ -314,7 +343,9 @@ impl PyContextEnsemble {
         members: usize,
         resample: &str,
         seed: u64,
+        baseline: Option<&str>,
     ) -> PyResult<Self> {
+        let mode = baseline_mode(baseline, &model.model)?;
         let resample = match resample {
             "bootstrap" => Resample::Bootstrap,
             "split" => Resample::DisjointSplit,
@@ -329,7 +360,7 @@ impl PyContextEnsemble {
         let ensemble = py
             .detach(|| {
                 let mut rng = Rng::new(seed, &[]);
-                ContextEnsemble::encode(&model, tr, members, resample, &mut rng)
+                ContextEnsemble::encode_with(&model, tr, (members, resample, mode), &mut rng)
             })
             .map_err(value_error)?;
         Ok(PyContextEnsemble {

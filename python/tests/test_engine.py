@@ -28,6 +28,36 @@ def test_predictions_equal_the_cli(cli, name, fixture_context, fixture_queries):
     np.testing.assert_allclose(r, want[:, 3], rtol=0, atol=1e-6)
 
 
+@pytest.mark.parametrize("baseline", ["none", "linear", "quadratic", "auto"])
+def test_a_baseline_predicts_what_the_cli_predicts_with_it(cli, baseline, fixture_context, fixture_queries):
+    model_path = FIXTURES / "tiny.safetensors"
+    out = cli(
+        "predict", "--baseline", baseline, "--model", str(model_path),
+        "--context", str(FIXTURES / "context.csv"),
+        "--queries", str(FIXTURES / "queries.csv"),
+    )
+    want = np.loadtxt(io.StringIO(out), delimiter=",", skiprows=1, dtype=np.float32)
+    model = oswm.Model.load(model_path)
+    assert model.config["baseline"] == "none"
+    ctx = oswm.Context(model, *fixture_context, baseline=baseline)
+    assert ctx.baseline in ("none", "linear", "quadratic")
+    if baseline != "auto":
+        assert ctx.baseline == baseline
+    ns, r = ctx.predict(*fixture_queries)
+    np.testing.assert_allclose(ns, want[:, :3], rtol=0, atol=1e-6)
+    np.testing.assert_allclose(r, want[:, 3], rtol=0, atol=1e-6)
+    ens = oswm.ContextEnsemble(model, *fixture_context, members=1, resample="split", baseline=baseline)
+    np.testing.assert_allclose(ens.predict(*fixture_queries).next_states, ns, rtol=0, atol=1e-6)
+
+
+def test_an_unknown_baseline_raises(fixture_context):
+    model = oswm.Model.load(FIXTURES / "tiny.safetensors")
+    with pytest.raises(ValueError, match="baseline"):
+        oswm.Context(model, *fixture_context, baseline="cubic")
+    with pytest.raises(ValueError, match="baseline"):
+        oswm.ContextEnsemble(model, *fixture_context, baseline="Linear")
+
+
 @pytest.mark.parametrize("name,golden", [("tiny", "expected"), ("tiny-delta", "expected-delta")])
 def test_predictions_equal_the_independent_golden_outputs(name, golden, fixture_context, fixture_queries):
     # expected*.csv hold the trainer's forward (oswm-train), the model's second

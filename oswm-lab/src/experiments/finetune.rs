@@ -109,7 +109,8 @@ pub fn run(file: &ModelFile, opts: &FinetuneExperiment, out: &Path) -> Result<St
          actions, episodes cut at 50 steps; seed {}. {how} Times in seconds on {}.\n\n\
          | env | context | OSWM | fine-tuned OSWM | least squares | MLP ensemble (next state) \
          | MLP ensemble (delta) | fine-tune s (steps) | held-out loss before -> after | \
-         ensemble fit s |\n|---|---|---|---|---|---|---|---|---|---|\n",
+         ensemble fit s | OSWM's baseline (for auto: the linear and quadratic terms; each \
+         held-out block's rows fitted and errors of none / linear / quadratic) |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
         opts.seed,
         cpu_name()
     );
@@ -139,19 +140,38 @@ pub fn run(file: &ModelFile, opts: &FinetuneExperiment, out: &Path) -> Result<St
             let mut rng = Rng::new(opts.seed, &[0xC0_47E7, n as u64]);
             let tr = random_transitions(env.as_mut(), n, &mut rng)?;
             let ys = next_state_stats(&file.model.config, &tr);
-            let terms_of = |m: &Model| -> Result<Vec<f64>> {
-                let ctx = Context::encode(m, &tr)?;
+            // The basis the OSWM column used, and for `auto` the cross-validated errors it
+            // chose by.
+            let (basis, scores) = match file.model.config.baseline.fixed() {
+                Some(b) => (b, String::new()),
+                None => {
+                    let sc = Context::basis_scores(&file.model, &tr)?;
+                    let folds: Vec<String> = sc
+                        .folds
+                        .iter()
+                        .map(|f| {
+                            let e: Vec<String> = f.errors.iter().map(|v| fmt(*v)).collect();
+                            format!("{}: {}", f.rows, e.join(" / "))
+                        })
+                        .collect();
+                    let t = sc.terms;
+                    let how = format!(" (terms {} / {}; {})", t[1], t[2], folds.join("; "));
+                    (sc.choice(), how)
+                }
+            };
+            let terms_of_basis = |m: &Model| -> Result<Vec<f64>> {
+                let ctx = Context::encode_with(m, &tr, basis.into())?;
                 let mut p = oswm_predictor(m, &ctx);
                 one_step_mse_per_term(&ys, rf, &tests, &mut *p)
             };
-            let plain_terms = terms_of(&file.model)?;
+            let plain_terms = terms_of_basis(&file.model)?;
             let plain = mean(&plain_terms);
             let label = format!("{name} n={n}: ");
             let (tuned_mse, report) = match &opts.finetune {
                 Some(f) => {
                     let (bytes, report) = file.finetuned_bytes(&tr, f, &label)?;
                     let tuned = Model::from_safetensors(&bytes)?;
-                    (mean(&terms_of(&tuned)?), Some(report))
+                    (mean(&terms_of_basis(&tuned)?), Some(report))
                 }
                 None => (f64::NAN, None),
             };
@@ -210,12 +230,13 @@ pub fn run(file: &ModelFile, opts: &FinetuneExperiment, out: &Path) -> Result<St
                 format!("{fit_s:.1}")
             };
             let row = format!(
-                "| {name} | {n} | {} | {} | {} | {} | {} | {tuning} | {fit} |",
+                "| {name} | {n} | {} | {} | {} | {} | {} | {tuning} | {fit} | {}{scores} |",
                 fmt(plain),
                 fmt(tuned_mse),
                 fmt(ls),
                 fmt(mlp[0]),
                 fmt(mlp[1]),
+                basis.name(),
             );
             crate::errln!("{row}");
             let _ = writeln!(table, "{row}");
@@ -242,8 +263,9 @@ pub fn run(file: &ModelFile, opts: &FinetuneExperiment, out: &Path) -> Result<St
     table.push_str(&per_term);
     let _ = writeln!(
         table,
-        "\nCommand: `oswm experiment {} --envs {} --sizes {} --seed {}`.",
+        "\nCommand: `oswm experiment {} --baseline {} --envs {} --sizes {} --seed {}`.",
         prefix.replace('_', "-"),
+        file.model.config.baseline.name(),
         opts.envs.join(","),
         opts.sizes
             .iter()

@@ -14,7 +14,8 @@ pub use config::{MomentumConfig, PriorConfig};
 use cost::{CostReward, Transition};
 use momentum::Pair;
 use nn::SmallNet;
-use oswm_infer::{FeatureStats, Target};
+use oswm_infer::baseline::SlotLayout;
+use oswm_infer::{ActionSpace, Baseline, BaselineMode, Basis, FeatureStats, Target};
 use oswm_rng::Rng;
 use rayon::prelude::*;
 
@@ -370,20 +371,49 @@ pub fn target_rows(cfg: &PriorConfig, target: Target, d: &Dataset) -> Vec<f32> {
     y
 }
 
-/// Sets the dataset's targets (next state or delta), normalises (SPEC §2, with the
-/// zero-std rule) and time-shuffles it.
+/// How a sequence's targets are made: what the state slots hold, and the closed-form
+/// baseline whose residual they become (fitted on the sequence's context part, its first
+/// `context_rows` rows after the shuffle, as the engine fits a context).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Targets {
+    /// Next state or state change.
+    pub target: Target,
+    /// The baseline; [`BaselineMode::Auto`] draws one of the three bases per sequence,
+    /// so that a model trained with it has seen the residuals of each.
+    pub baseline: BaselineMode,
+    /// The rows the baseline is fitted on: the step's eval position.
+    pub context_rows: usize,
+}
+
+impl Targets {
+    /// `target` with no baseline (the paper's targets).
+    pub fn plain(target: Target) -> Self {
+        Targets {
+            target,
+            baseline: BaselineMode::None,
+            context_rows: 0,
+        }
+    }
+}
+
+/// Sets the dataset's targets (next state or delta), normalises (with the zero-std rule)
+/// and time-shuffles it; with a baseline, the targets are the residuals of its fit on the
+/// context rows, queries likewise, normalised by the residuals' statistics.
 pub fn training_sequence(
     cfg: &PriorConfig,
-    target: Target,
+    targets: Targets,
     d: &Dataset,
     rng: &mut Rng,
 ) -> (Vec<f32>, Vec<f32>) {
     let f = cfg.max_state_dims + cfg.max_action_dims;
     let t = cfg.seq_len;
-    let raw_y = target_rows(cfg, target, d);
+    let raw_y = target_rows(cfg, targets.target, d);
     let xs = FeatureStats::from_rows(&d.x, t, f);
-    let ys = FeatureStats::from_rows(&raw_y, t, f);
     let order = rng.permutation(t);
+    let basis = match targets.baseline.fixed() {
+        Some(b) => b,
+        None => Basis::ALL[rng.below(Basis::ALL.len())],
+    };
     let mut x = vec![0.0; t * f];
     let mut y = vec![0.0; t * f];
     for (dst, &src) in order.iter().enumerate() {
@@ -391,15 +421,43 @@ pub fn training_sequence(
         y[dst * f..(dst + 1) * f].copy_from_slice(&raw_y[src * f..(src + 1) * f]);
     }
     xs.normalise_rows(&mut x);
+    // `none` keeps the statistics of the unshuffled rows: the batches of before, bit for bit.
+    let ys = if basis == Basis::None {
+        FeatureStats::from_rows(&raw_y, t, f)
+    } else {
+        let layout = SlotLayout {
+            features: f,
+            action_offset: cfg.max_state_dims,
+            state_dims: cfg.max_state_dims,
+            action_space: ActionSpace::Continuous {
+                dims: cfg.max_action_dims,
+            },
+            reward_slot: f - 1,
+        };
+        let n = targets.context_rows.clamp(2, t);
+        let fit = Baseline::fit(basis, &layout, &xs, (&x[..n * f], &y[..n * f], n));
+        fit.residuals(&x, &mut y, t, f)
+    };
     ys.normalise_rows(&mut y);
     (x, y)
 }
 
-/// Samples `size` sequences with `target`'s targets, in parallel; sequence `i` draws from
-/// `Rng::new(seed, path + [i])` (the same environments for either target).
+/// [`sample_batch_with`] with the plain targets of `target`.
 pub fn sample_batch(
     cfg: &PriorConfig,
     target: Target,
+    seed: u64,
+    path: &[u64],
+    size: usize,
+) -> Batch {
+    sample_batch_with(cfg, Targets::plain(target), seed, path, size)
+}
+
+/// Samples `size` sequences with `targets`, in parallel; sequence `i` draws from
+/// `Rng::new(seed, path + [i])` (the same environments for any targets).
+pub fn sample_batch_with(
+    cfg: &PriorConfig,
+    targets: Targets,
     seed: u64,
     path: &[u64],
     size: usize,
@@ -411,7 +469,7 @@ pub fn sample_batch(
             p.push(i as u64);
             let mut rng = Rng::new(seed, &p);
             let d = sample_dataset(cfg, &mut rng);
-            training_sequence(cfg, target, &d, &mut rng)
+            training_sequence(cfg, targets, &d, &mut rng)
         })
         .collect();
     let f = cfg.max_state_dims + cfg.max_action_dims;

@@ -38,6 +38,15 @@ pub struct ModelSpec {
     /// What the state outputs predict: `next_state` (the paper) or `delta` (`s' - s`).
     #[serde(default = "d_target")]
     pub target: String,
+    /// The closed-form baseline whose residuals the model learns: `none` (the paper),
+    /// `linear`, `quadratic`, or `auto` (each sequence one of the three, drawn); the
+    /// exported model names it (`oswm.baseline`), so contexts are encoded with it.
+    #[serde(default = "d_baseline")]
+    pub baseline: String,
+}
+
+fn d_baseline() -> String {
+    BaselineMode::None.name().to_string()
 }
 
 fn d_target() -> String {
@@ -74,7 +83,12 @@ impl ModelSpec {
                     self.target
                 ))
             })?,
-            baseline: oswm_infer::BaselineMode::None,
+            baseline: BaselineMode::from_name(&self.baseline).ok_or_else(|| {
+                TrainError::Config(format!(
+                    "model.baseline: unknown baseline `{}` (none, linear, quadratic or auto)",
+                    self.baseline
+                ))
+            })?,
         };
         c.validate()
             .map_err(|e| TrainError::Config(format!("model: {e}")))?;
@@ -103,6 +117,7 @@ impl ModelSpec {
                 residual: true,
             },
             target: d_target(),
+            baseline: d_baseline(),
         }
     }
 }
@@ -413,8 +428,22 @@ impl TrainConfig {
 
     /// The prior batch that update `step` (0-based) trains on: the same for any trainer
     /// of this configuration (the PyTorch one in `python/` draws it through here too).
+    ///
+    /// With a baseline, each sequence's targets are the residuals of its fit on the
+    /// sequence's first [`TrainConfig::eval_pos`] rows: the step's context part.
     pub fn training_batch(&self, target: Target, step: u64) -> Batch {
-        sample_batch(&self.prior, target, self.seed, &[step], self.batch_size)
+        let targets = self.targets(target, self.eval_pos(step));
+        sample_batch_with(&self.prior, targets, self.seed, &[step], self.batch_size)
+    }
+
+    /// The targets of a batch whose context part is its first `context_rows` rows.
+    fn targets(&self, target: Target, context_rows: usize) -> Targets {
+        Targets {
+            target,
+            // Checked when the configuration is read (`ModelSpec::to_config`).
+            baseline: BaselineMode::from_name(&self.model.baseline).unwrap_or_default(),
+            context_rows,
+        }
     }
 
     /// The eval position of update `step`: where its sequences split into context and
@@ -428,9 +457,10 @@ impl TrainConfig {
 
     /// The fixed held-out prior batch of the validation loss (at [`validation_eval_pos`]).
     pub fn validation_batch(&self, target: Target) -> Batch {
-        sample_batch(
+        let targets = self.targets(target, validation_eval_pos(self.prior.seq_len));
+        sample_batch_with(
             &self.prior,
-            target,
+            targets,
             self.seed,
             &[VAL_STREAM],
             self.val_batch_size,

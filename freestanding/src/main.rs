@@ -1,9 +1,10 @@
 //! The engine with no operating-system services but two system calls: no libc, no C
-//! runtime, a fixed static arena as the only heap. It loads the fixture model and the
-//! fixture context snapshot embedded in the executable, predicts the fixture queries one
-//! by one and compares them with the golden outputs (`fixtures/expected.csv`, the
-//! trainer's forward), steps the simulator, and prints the heap it needed and the
-//! allocations its step loop made (none). Exit status 0 only when every check holds.
+//! runtime, a fixed static arena as the only heap. It loads the fixture model and two
+//! fixture context snapshots embedded in the executable (the context without and with the
+//! closed-form linear baseline), predicts the fixture queries one by one against each and
+//! compares them with the golden outputs (`fixtures/expected.csv`, `expected-linear.csv`:
+//! the trainer's forward), steps the simulator, and prints the heap it needed and the
+//! allocations its step loops made (none). Exit status 0 only when every check holds.
 #![no_std]
 #![no_main]
 // This crate defines `memcpy` and friends: LLVM must not turn their loops into calls
@@ -23,6 +24,10 @@ static MODEL: &[u8] = include_bytes!("../../fixtures/tiny.safetensors");
 static SNAPSHOT: &[u8] = include_bytes!("../../fixtures/tiny-context.snapshot");
 static QUERIES: &str = include_str!("../../fixtures/queries.csv");
 static EXPECTED: &str = include_str!("../../fixtures/expected.csv");
+/// The same context encoded with the closed-form baseline (linear), and the trainer's
+/// forward with that fit.
+static SNAPSHOT_LINEAR: &[u8] = include_bytes!("../../fixtures/tiny-context-linear.snapshot");
+static EXPECTED_LINEAR: &str = include_str!("../../fixtures/expected-linear.csv");
 
 /// Bytes of the arena: the smallest multiple of 8 KiB this run works in (144 KiB runs
 /// out; the live bytes peak at about 113 KB, talc needs the rest for its bookkeeping and
@@ -271,7 +276,27 @@ extern "C" fn run() -> ! {
             exit(1)
         }
     };
-    let ctx = match Context::from_snapshot(&model, SNAPSHOT) {
+    let mut ok = true;
+    for (name, snapshot, expected) in [
+        ("no baseline", SNAPSHOT, EXPECTED),
+        ("linear baseline", SNAPSHOT_LINEAR, EXPECTED_LINEAR),
+    ] {
+        ok &= check(&model, name, snapshot, expected);
+    }
+    say!(
+        "heap: peak {} bytes live of the {ARENA_BYTES}-byte arena, {} allocations in all\n",
+        PEAK.load(Ordering::Relaxed),
+        ALLOCATIONS.load(Ordering::Relaxed)
+    );
+    say!("{}\n", if ok { "ok" } else { "FAILED" });
+    exit(if ok { 0 } else { 1 })
+}
+
+/// Loads `snapshot`, predicts the fixture queries one by one against `expected`, steps
+/// the simulator and counts its allocations; whether every check held.
+fn check(model: &Model, name: &str, snapshot: &[u8], expected: &str) -> bool {
+    say!("{name}:\n");
+    let ctx = match Context::from_snapshot(model, snapshot) {
         Ok(c) => c,
         Err(e) => {
             say!("snapshot: {e}\n");
@@ -279,18 +304,18 @@ extern "C" fn run() -> ! {
         }
     };
     let ds = ctx.state_dims();
-    let mut ws = Workspace::with_capacity(&model, &ctx, 1);
+    let mut ws = Workspace::with_capacity(model, &ctx, 1);
     let (mut q, mut want) = ([0.0f32; 8], [0.0f32; 8]);
     let (mut worst, mut rows) = (0.0f32, 0usize);
     say!("ns0,ns1,ns2,r\n");
     while row(QUERIES, rows, &mut q) == ds + 1 {
         let (mut ns, mut r) = ([0.0f32; 3], [0.0f32; 1]);
-        if let Err(e) = ws.predict(&model, &ctx, &q[..ds], &q[ds..ds + 1], &mut ns, &mut r) {
+        if let Err(e) = ws.predict(model, &ctx, &q[..ds], &q[ds..ds + 1], &mut ns, &mut r) {
             say!("query {rows}: {e}\n");
             exit(1)
         }
         say!("{},{},{},{}\n", ns[0], ns[1], ns[2], r[0]);
-        if row(EXPECTED, rows, &mut want) != 4 {
+        if row(expected, rows, &mut want) != 4 {
             say!("expected.csv has no row {rows}\n");
             exit(1)
         }
@@ -310,7 +335,7 @@ extern "C" fn run() -> ! {
         max_steps: STEPS,
         round_states: false,
     };
-    let mut sim = match Simulator::new(&model, &ctx, NeverTerminates, options) {
+    let mut sim = match Simulator::new(model, &ctx, NeverTerminates, options) {
         Ok(s) => s,
         Err(e) => {
             say!("simulator: {e}\n");
@@ -347,12 +372,5 @@ extern "C" fn run() -> ! {
         "simulator: {} steps, reward sum {reward_sum}, allocations in the step loop: {in_loop}\n",
         STEPS - 1
     );
-    say!(
-        "heap: peak {} bytes live of the {ARENA_BYTES}-byte arena, {} allocations in all\n",
-        PEAK.load(Ordering::Relaxed),
-        ALLOCATIONS.load(Ordering::Relaxed)
-    );
-    let ok = rows == EXPECTED.lines().count() - 1 && worst <= TOLERANCE && in_loop == 0 && finite;
-    say!("{}\n", if ok { "ok" } else { "FAILED" });
-    exit(if ok { 0 } else { 1 })
+    rows == expected.lines().count() - 1 && worst <= TOLERANCE && in_loop == 0 && finite
 }

@@ -34,7 +34,7 @@ use nalgebra::{DMatrix, SymmetricEigen};
 use serde::{Deserialize, Serialize};
 
 /// The basis the targets are regressed on.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
 pub enum Basis {
     /// No baseline: the transformer predicts the whole target (the paper's OSWM).
     None,
@@ -180,12 +180,16 @@ impl SlotLayout {
     }
 }
 
-/// A fitted baseline: the basis, its inputs, and per output the coefficients, the
-/// intercept and the chosen penalty. Evaluated on normalised inputs, it returns targets in
+/// A fitted baseline: the basis, its inputs, and per output its own basis (`none`, or
+/// one no richer than the baseline's), the coefficients, the intercept and the chosen
+/// penalty. Evaluated on normalised inputs, it returns targets in
 /// raw units (the target space of the model: next state or state change, and reward).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Baseline {
+    /// The richest of the outputs' bases: the terms evaluated.
     pub(crate) basis: Basis,
+    /// Each output's basis; its coefficients past that basis's terms are 0.
+    pub(crate) bases: Vec<Basis>,
     pub(crate) continuous: Vec<Continuous>,
     pub(crate) indicators: Vec<Indicator>,
     /// Slots of `y` written, in order.
@@ -206,6 +210,11 @@ pub fn term_count(basis: Basis, m: usize, k: usize) -> usize {
     }
 }
 
+/// The terms of `basis` over the inputs of `b`.
+fn term_count_of(basis: Basis, b: &Baseline) -> usize {
+    term_count(basis, b.continuous.len(), b.indicators.len())
+}
+
 /// The most indicators a discrete action gets: an action space of more than
 /// `MAX_INDICATORS + 1` actions enters as its index, a continuous input, instead.
 pub const MAX_INDICATORS: usize = 15;
@@ -222,6 +231,7 @@ impl Baseline {
     pub fn none() -> Self {
         Baseline {
             basis: Basis::None,
+            bases: Vec::new(),
             continuous: Vec::new(),
             indicators: Vec::new(),
             outputs: Vec::new(),
@@ -231,9 +241,28 @@ impl Baseline {
         }
     }
 
-    /// The basis.
+    /// The richest basis of the outputs (`none` when no output has one).
     pub fn basis(&self) -> Basis {
         self.basis
+    }
+
+    /// Each output's basis, the state dimensions then the reward; empty for `none`.
+    pub fn bases(&self) -> &[Basis] {
+        &self.bases
+    }
+
+    /// The bases as a name: the basis where every output has the same (or `none`), else
+    /// each output's, comma-separated (states, then the reward).
+    pub fn name(&self) -> alloc::string::String {
+        use alloc::string::ToString;
+        match self.bases.first() {
+            None => Basis::None.name().to_string(),
+            Some(first) if self.bases.iter().all(|b| b == first) => first.name().to_string(),
+            Some(_) => {
+                let names: Vec<&str> = self.bases.iter().map(|b| b.name()).collect();
+                names.join(",")
+            }
+        }
     }
 
     /// Number of basis terms (the intercept not counted).
@@ -250,25 +279,39 @@ impl Baseline {
     pub fn bytes(&self) -> usize {
         self.continuous.len() * core::mem::size_of::<Continuous>()
             + self.indicators.len() * core::mem::size_of::<Indicator>()
-            + 4 * self.outputs.len()
+            + 5 * self.outputs.len()
             + 8 * (self.coefficients.len() + self.intercepts.len() + self.lambdas.len())
     }
 
     /// Fits `basis` to `rows` rows of normalised inputs `z` (`[rows, features]`, as
-    /// `x_stats` normalised them) and raw targets `y` (`[rows, features]`).
+    /// `x_stats` normalised them) and raw targets `y` (`[rows, features]`), every output.
     pub fn fit(
         basis: Basis,
         layout: &SlotLayout,
         x_stats: &FeatureStats,
         rows: (&[f32], &[f32], usize),
     ) -> Self {
+        let bases = alloc::vec![basis; layout.outputs().count()];
+        Self::fit_each(&bases, layout, x_stats, rows)
+    }
+
+    /// [`Baseline::fit`] with a basis for each output (`bases`: the state dimensions,
+    /// then the reward): an output's ridge fit reads its basis's terms alone.
+    pub fn fit_each(
+        bases: &[Basis],
+        layout: &SlotLayout,
+        x_stats: &FeatureStats,
+        rows: (&[f32], &[f32], usize),
+    ) -> Self {
         let (z, y, n) = rows;
-        if basis == Basis::None || n < 2 {
+        let basis = bases.iter().copied().max().unwrap_or(Basis::None);
+        if basis == Basis::None || n < 2 || bases.len() != layout.outputs().count() {
             return Self::none();
         }
         let f = layout.features;
         let mut b = Baseline {
             basis,
+            bases: bases.to_vec(),
             continuous: Vec::new(),
             indicators: Vec::new(),
             outputs: layout.outputs().map(|s| s as u32).collect(),
@@ -344,11 +387,29 @@ impl Baseline {
         for (j, m) in y_mean.iter().enumerate() {
             targets.column_mut(j).add_scalar_mut(-m);
         }
-        let fit = RidgePath::new(&phi, &targets);
+        // One ridge path per basis in use: the linear terms are the first columns.
+        let linear = term_count(Basis::Linear, b.continuous.len(), b.indicators.len());
+        let path = |terms: usize| {
+            let used = b.bases.iter().any(|&x| x != Basis::None && term_count_of(x, &b) == terms);
+            used.then(|| RidgePath::new(&phi.columns(0, terms).into_owned(), &targets))
+        };
+        let paths = [path(linear), if linear == p { None } else { path(p) }];
         b.coefficients = alloc::vec![0.0; o * p];
         for (j, m) in y_mean.iter().enumerate() {
+            let terms = term_count_of(b.bases[j], &b);
+            let fit = paths
+                .iter()
+                .flatten()
+                .find(|path| path.terms() == terms)
+                .filter(|_| terms > 0);
+            let Some(fit) = fit else {
+                // `none` for this output: it reads its target whole.
+                b.intercepts.push(0.0);
+                b.lambdas.push(0.0);
+                continue;
+            };
             let (lambda, beta) = fit.best(j, n);
-            b.coefficients[j * p..(j + 1) * p].copy_from_slice(&beta);
+            b.coefficients[j * p..j * p + terms].copy_from_slice(&beta);
             b.intercepts
                 .push(m - beta.iter().zip(&phi_mean).map(|(c, m)| c * m).sum::<f64>());
             b.lambdas.push(lambda);
@@ -458,7 +519,8 @@ impl Baseline {
     pub(crate) fn validate(&self, layout: &SlotLayout) -> Result<(), &'static str> {
         let f = layout.features;
         if self.basis == Basis::None {
-            let empty = self.continuous.is_empty()
+            let empty = self.bases.is_empty()
+                && self.continuous.is_empty()
                 && self.indicators.is_empty()
                 && self.outputs.is_empty()
                 && self.coefficients.is_empty()
@@ -497,6 +559,11 @@ impl Baseline {
         if self.outputs != expected {
             return Err("baseline outputs differ from the context's");
         }
+        if self.bases.len() != self.outputs.len()
+            || self.bases.iter().copied().max() != Some(self.basis)
+        {
+            return Err("baseline bases differ from its outputs");
+        }
         let p = self.terms();
         let o = self.outputs.len();
         if Some(self.coefficients.len()) != o.checked_mul(p)
@@ -533,6 +600,11 @@ pub(crate) struct RidgePath {
 }
 
 impl RidgePath {
+    /// The number of terms (columns of the design).
+    pub(crate) fn terms(&self) -> usize {
+        self.d.len()
+    }
+
     pub(crate) fn new(phi: &DMatrix<f64>, y: &DMatrix<f64>) -> Self {
         let gram = phi.transpose() * phi;
         let eig = SymmetricEigen::new(gram);

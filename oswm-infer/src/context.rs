@@ -285,10 +285,23 @@ pub const AUTO_MIN_ROWS: usize = 10;
 pub struct FoldScore {
     /// The rows the block was predicted from.
     pub rows: usize,
-    /// Each basis's mean squared error over the block, in [`Basis::ALL`] order, each
-    /// output in units of its variance over the context (infinite where a prediction was
-    /// not finite).
-    pub errors: [f64; 3],
+    /// Per output (the state dimensions, then the reward), each basis's mean squared
+    /// error over the block in [`Basis::ALL`] order, in units of the output's variance
+    /// over the context (infinite where a prediction was not finite).
+    pub errors: Vec<[f64; 3]>,
+}
+
+impl FoldScore {
+    /// Each basis's error averaged over the outputs.
+    pub fn mean(&self) -> [f64; 3] {
+        let mut m = [0.0; 3];
+        for e in &self.errors {
+            for (a, v) in m.iter_mut().zip(e) {
+                *a += v / self.errors.len() as f64;
+            }
+        }
+        m
+    }
 }
 
 /// What [`BaselineMode::Auto`] chooses by ([`Context::basis_scores`]).
@@ -296,29 +309,38 @@ pub struct FoldScore {
 pub struct BasisScores {
     /// One score a held-out block; none for a context of fewer than [`AUTO_MIN_ROWS`].
     pub folds: Vec<FoldScore>,
+    /// The outputs: the state dimensions and the reward.
+    pub outputs: usize,
     /// The terms of each basis (the most over the blocks).
     pub terms: [usize; 3],
 }
 
 impl BasisScores {
-    /// The basis [`BaselineMode::Auto`] takes: from `none`, `linear` where its median
-    /// error over the blocks is under [`AUTO_LINEAR_RATIO`] of `none`'s, then `quadratic`
-    /// where its median is under [`AUTO_QUADRATIC_RATIO`] of the basis kept so far and
-    /// the blocks number at least [`AUTO_QUADRATIC_MIN_FOLDS`]; `none` without blocks.
+    /// The basis [`BaselineMode::Auto`] takes for each output (the state dimensions, then
+    /// the reward): from `none`, `linear` where its median error over the blocks is under
+    /// [`AUTO_LINEAR_RATIO`] of `none`'s, then `quadratic` where its median is under
+    /// [`AUTO_QUADRATIC_RATIO`] of the basis kept so far and the blocks number at least
+    /// [`AUTO_QUADRATIC_MIN_FOLDS`]; `none` without blocks.
     ///
-    /// Why so: the rule was chosen on the one-step table of selection seeds 100-103 (120
-    /// cells: six environments, five context sizes) against the plain least mean. A
-    /// wrongly chosen quadratic fit costs up to 300x (Pendulum-v1 and Reacher-v4 at 100
-    /// rows, two episodes: judged on one episode it extrapolates to the next), a wrongly
-    /// chosen linear one 2x; the median is not swayed by one block of states the others
-    /// do not cover. Worst cell 8.3x the best fixed basis (294x with the least mean), the
-    /// cells' geometric mean 1.07x (1.31x).
-    pub fn choice(&self) -> Basis {
+    /// Per output, since one output may want a fit where another does not: CartPole-v0's
+    /// reward steps from 1 to 0 where the pole falls, which no linear fit helps, while its
+    /// states are linear to 1e-7. The blocks are scored with every output under one
+    /// basis, so a mixture is judged output by output, not as a whole.
+    ///
+    /// Why the ratios and the median: the rule was chosen on the one-step table of
+    /// selection seeds 100-103 (120 cells: six environments, five context sizes), first
+    /// with one basis for all outputs, against the plain least mean. A wrongly chosen
+    /// quadratic fit costs up to 300x (Pendulum-v1 and Reacher-v4 at 100 rows, two
+    /// episodes: judged on one episode it extrapolates to the next), a wrongly chosen
+    /// linear one 2x; the median is not swayed by one block of states the others do not
+    /// cover. Worst cell 8.3x the best fixed basis (294x with the least mean), the cells'
+    /// geometric mean 1.07x (1.31x).
+    pub fn choice(&self) -> Vec<Basis> {
         if self.folds.is_empty() {
-            return Basis::None;
+            return alloc::vec![Basis::None; self.outputs];
         }
-        let median = |k: usize| {
-            let mut v: Vec<f64> = self.folds.iter().map(|f| f.errors[k]).collect();
+        let median = |j: usize, k: usize| {
+            let mut v: Vec<f64> = self.folds.iter().map(|f| f.errors[j][k]).collect();
             v.sort_by(f64::total_cmp);
             let m = v.len() / 2;
             if v.len() % 2 == 1 {
@@ -327,14 +349,20 @@ impl BasisScores {
                 (v[m - 1] + v[m]) / 2.0
             }
         };
-        let (mut basis, mut err) = (Basis::None, median(0));
-        if median(1) < AUTO_LINEAR_RATIO * err {
-            (basis, err) = (Basis::Linear, median(1));
-        }
-        if self.folds.len() >= AUTO_QUADRATIC_MIN_FOLDS && median(2) < AUTO_QUADRATIC_RATIO * err {
-            basis = Basis::Quadratic;
-        }
-        basis
+        (0..self.outputs)
+            .map(|j| {
+                let (mut basis, mut err) = (Basis::None, median(j, 0));
+                if median(j, 1) < AUTO_LINEAR_RATIO * err {
+                    (basis, err) = (Basis::Linear, median(j, 1));
+                }
+                if self.folds.len() >= AUTO_QUADRATIC_MIN_FOLDS
+                    && median(j, 2) < AUTO_QUADRATIC_RATIO * err
+                {
+                    basis = Basis::Quadratic;
+                }
+                basis
+            })
+            .collect()
     }
 }
 
@@ -400,15 +428,16 @@ impl Context {
         transitions: &Transitions,
         mode: BaselineMode,
     ) -> Result<Context, Error> {
-        let basis = match mode.fixed() {
-            Some(b) => b,
-            None => Self::choose_basis(model, transitions)?,
+        let bases = match mode.fixed() {
+            Some(b) => alloc::vec![b; transitions.state_dims() + 1],
+            None => Self::choose_bases(model, transitions)?,
         };
-        Self::encode_basis(model, transitions, basis)
+        Self::encode_bases(model, transitions, &bases)
     }
 
-    /// The basis [`BaselineMode::Auto`] picks for `transitions` (see [`Context::encode_with`]).
-    pub fn choose_basis(model: &Model, transitions: &Transitions) -> Result<Basis, Error> {
+    /// The bases [`BaselineMode::Auto`] picks for `transitions`, one an output (the state
+    /// dimensions, then the reward; see [`Context::encode_with`]).
+    pub fn choose_bases(model: &Model, transitions: &Transitions) -> Result<Vec<Basis>, Error> {
         Ok(Self::basis_scores(model, transitions)?.choice())
     }
 
@@ -418,6 +447,7 @@ impl Context {
         Self::check_dims(model, transitions)?;
         let mut scores = BasisScores {
             folds: Vec::new(),
+            outputs: transitions.state_dims() + 1,
             terms: [0; 3],
         };
         if n < AUTO_MIN_ROWS {
@@ -457,26 +487,26 @@ impl Context {
             let mut rewards = alloc::vec![0.0; h];
             let mut fold = FoldScore {
                 rows: fit.len(),
-                errors: [0.0; 3],
+                errors: alloc::vec![[0.0; 3]; ds + 1],
             };
             for (k, basis) in Basis::ALL.into_iter().enumerate() {
-                let ctx = Self::encode_basis(model, &fit, basis)?;
+                let ctx = Self::encode_bases(model, &fit, &alloc::vec![basis; ds + 1])?;
                 scores.terms[k] = scores.terms[k].max(ctx.baseline.terms());
                 if ws
                     .predict(model, &ctx, &states, &actions, &mut next, &mut rewards)
                     .is_err()
                 {
-                    fold.errors[k] = f64::INFINITY;
+                    fold.errors.iter_mut().for_each(|e| e[k] = f64::INFINITY);
                     continue;
                 }
-                let mut err = 0.0;
-                for (q, i) in held.clone().enumerate() {
-                    for (j, w) in weight.iter().enumerate() {
+                for (j, w) in weight.iter().enumerate() {
+                    let mut err = 0.0;
+                    for (q, i) in held.clone().enumerate() {
                         let p = if j < ds { next[q * ds + j] } else { rewards[q] } as f64;
                         err += sq(p - truth(i, j)) * w;
                     }
+                    fold.errors[j][k] = err / h as f64;
                 }
-                fold.errors[k] = err / (h * (ds + 1)) as f64;
             }
             scores.folds.push(fold);
         }
@@ -508,13 +538,21 @@ impl Context {
         Ok(())
     }
 
-    /// Encodes with a fixed basis.
-    fn encode_basis(
+    /// Encodes with a basis for each output (`bases`: the state dimensions, then the
+    /// reward; for [`BaselineMode::Auto`]'s choice made once for several contexts, as a
+    /// [`crate::ContextEnsemble`] does).
+    pub fn encode_bases(
         model: &Model,
         transitions: &Transitions,
-        basis: Basis,
+        bases: &[Basis],
     ) -> Result<Context, Error> {
         Self::check_dims(model, transitions)?;
+        if bases.len() != transitions.state_dims() + 1 {
+            return Err(Error::BaselineBases {
+                expected: transitions.state_dims() + 1,
+                found: bases.len(),
+            });
+        }
         let c = model.config;
         let n = transitions.len();
         let ds = transitions.state_dims();
@@ -539,7 +577,7 @@ impl Context {
         let x_stats = FeatureStats::from_rows(&x, n, f);
         x_stats.normalise_rows(&mut x);
         let layout = SlotLayout::new(&c, ds, transitions.action_space());
-        let baseline = Baseline::fit(basis, &layout, &x_stats, (&x, &y, n));
+        let baseline = Baseline::fit_each(bases, &layout, &x_stats, (&x, &y, n));
         let y_stats = baseline.residuals(&x, &mut y, n, f);
         y_stats.normalise_rows(&mut y);
 

@@ -76,9 +76,9 @@ impl ContextEnsemble {
         }
         // One basis for every member: `auto` is decided once, on the whole set, so the
         // members differ by their transitions alone (and it costs its folds once).
-        let basis = match mode.fixed() {
-            Some(b) => b,
-            None => Context::choose_basis(model, transitions)?,
+        let bases = match mode.fixed() {
+            Some(b) => alloc::vec![b; transitions.state_dims() + 1],
+            None => Context::choose_bases(model, transitions)?,
         };
         let mut members = Vec::with_capacity(k);
         for m in 0..k {
@@ -97,7 +97,7 @@ impl ContextEnsemble {
                     start,
                 )?;
             }
-            members.push(Context::encode_with(model, &sub, basis.into())?);
+            members.push(Context::encode_bases(model, &sub, &bases)?);
         }
         let ds = transitions.state_dims();
         let mut out = Vec::with_capacity(n * (ds + 1));

@@ -65,6 +65,8 @@ pub enum Error {
     BadPlan(&'static str),
     /// A context snapshot is malformed or does not fit the model (the message says how).
     Snapshot(&'static str),
+    /// Bases for a closed-form baseline, one an output, of the wrong count.
+    BaselineBases { expected: usize, found: usize },
 }
 
 impl fmt::Display for Error {
@@ -132,6 +134,10 @@ impl fmt::Display for Error {
             Error::NoEpisodeStarts => write!(f, "context holds no episode start"),
             Error::BadPlan(m) => write!(f, "planner: {m}"),
             Error::Snapshot(m) => write!(f, "context snapshot: {m}"),
+            Error::BaselineBases { expected, found } => write!(
+                f,
+                "{found} bases for the closed-form baseline, expected {expected} (one a state dimension, and the reward)"
+            ),
             Error::EnsembleSize(k) => {
                 write!(f, "a context ensemble needs 1 to 64 members, not {k}")
             }

@@ -113,20 +113,21 @@ fn worst_error(model: &Model, ctx: &Context, step: Step) -> f32 {
 
 #[test]
 fn none_encodes_bit_for_bit_what_the_engine_wrote_before_the_baseline() {
-    // `fixtures/tiny-context.snapshot` is a version-2 snapshot the engine wrote before
-    // the baseline existed (examples/regenerate_fixtures.rs). Its statistics and
+    // `fixtures/tiny-context-v2.snapshot` is a version-2 snapshot the engine wrote before
+    // the baseline existed (the regeneration example wrote it then; it is kept, not
+    // regenerated). Its statistics and
     // normalised rows must be what `none` computes now, bit for bit: the naive oracle
     // reads only those (it recomputes every key and value with today's kernels), so its
     // predictions on the two contexts must be equal. The cached keys and values were
     // computed by the kernels of that day, so the cached path agrees to rounding.
     let m = model("tiny.safetensors");
-    let old = std::fs::read(fixture("tiny-context.snapshot")).unwrap();
+    let old = std::fs::read(fixture("tiny-context-v2.snapshot")).unwrap();
     assert_eq!(old[8], 2, "the fixture is a version-2 snapshot");
     let fresh = Context::encode_with(&m, &fixture_context(), BaselineMode::None).unwrap();
     let new = fresh.to_snapshot();
-    assert_eq!((new[8], new.len()), (3, old.len() + 7));
-    // postcard writes a `none` baseline as its variant and six empty sequences.
-    assert_eq!(&new[new.len() - 7..], &[0u8; 7]);
+    assert_eq!((new[8], new.len()), (3, old.len() + 8));
+    // postcard writes a `none` baseline as its variant and seven empty sequences.
+    assert_eq!(&new[new.len() - 8..], &[0u8; 8]);
     let loaded = Context::from_snapshot(&m, &old).unwrap();
     assert_eq!(loaded.baseline().basis(), Basis::None);
     assert_eq!(loaded.x_stats(), fresh.x_stats());
@@ -169,12 +170,12 @@ fn an_exactly_linear_system_is_predicted_to_float_precision() {
 #[test]
 fn auto_picks_a_fit_for_a_fitted_system_and_none_for_a_tiny_context() {
     let m = model("tiny.safetensors");
-    let lin = Context::choose_basis(&m, &transitions(linear_step, 200, 2)).unwrap();
-    assert_ne!(lin, Basis::None);
-    let quad = Context::choose_basis(&m, &transitions(quadratic_step, 300, 3)).unwrap();
-    assert_eq!(quad, Basis::Quadratic);
-    let small = Context::choose_basis(&m, &transitions(linear_step, 9, 4)).unwrap();
-    assert_eq!(small, Basis::None);
+    let lin = Context::choose_bases(&m, &transitions(linear_step, 200, 2)).unwrap();
+    assert!(lin.iter().all(|b| *b != Basis::None), "{lin:?}");
+    let quad = Context::choose_bases(&m, &transitions(quadratic_step, 300, 3)).unwrap();
+    assert_eq!(quad, [Basis::Quadratic; 4]);
+    let small = Context::choose_bases(&m, &transitions(linear_step, 9, 4)).unwrap();
+    assert_eq!(small, [Basis::None; 4]);
     let auto =
         Context::encode_with(&m, &transitions(quadratic_step, 300, 3), BaselineMode::Auto).unwrap();
     assert_eq!(auto.baseline().basis(), Basis::Quadratic);
@@ -296,8 +297,8 @@ fn the_metadata_names_the_baseline_contexts_are_encoded_with() {
         match mode.fixed() {
             Some(b) => assert_eq!(ctx.baseline().basis(), b),
             None => assert_eq!(
-                ctx.baseline().basis(),
-                Context::choose_basis(&m, &tr).unwrap()
+                ctx.baseline().bases(),
+                Context::choose_bases(&m, &tr).unwrap()
             ),
         }
     }
@@ -312,4 +313,71 @@ fn the_metadata_names_the_baseline_contexts_are_encoded_with() {
         ),
         "{e}"
     );
+}
+
+#[test]
+fn a_linear_baseline_reproduces_the_trainers_forward_with_it() {
+    // `fixtures/expected-linear.csv`: oswm-train's own forward over the fixture context
+    // with the linear fit (examples/regenerate_fixtures.rs), the model's second
+    // implementation beside the engine.
+    let m = model("tiny.safetensors");
+    let ctx = Context::encode_with(&m, &fixture_context(), BaselineMode::Linear).unwrap();
+    let q = std::fs::read_to_string(fixture("queries.csv")).unwrap();
+    let want = std::fs::read_to_string(fixture("expected-linear.csv")).unwrap();
+    let rows = |t: &str| -> Vec<Vec<f32>> {
+        t.lines()
+            .skip(1)
+            .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+            .collect()
+    };
+    let (q, want) = (rows(&q), rows(&want));
+    assert_eq!(q.len(), want.len());
+    let s: Vec<f32> = q.iter().flat_map(|r| r[..3].to_vec()).collect();
+    let a: Vec<f32> = q.iter().map(|r| r[3]).collect();
+    let (ns, r) = predict(&m, &ctx, &s, &a);
+    let (mut ns2, mut r2) = (vec![0.0; ns.len()], vec![0.0; r.len()]);
+    predict_naive(&m, &ctx, &s, &a, &mut ns2, &mut r2).unwrap();
+    for (i, w) in want.iter().enumerate() {
+        for (path, (ns, r)) in [("cached", (&ns, &r)), ("naive", (&ns2, &r2))] {
+            let got = [ns[3 * i], ns[3 * i + 1], ns[3 * i + 2], r[i]];
+            for (g, e) in got.iter().zip(w) {
+                assert!((g - e).abs() < 1e-5, "{path} row {i}: {g} vs {e}");
+            }
+        }
+    }
+}
+
+#[test]
+fn each_output_takes_its_own_basis() {
+    // States linear in the inputs, a reward that steps where s0 crosses 0: the states
+    // take a fit, the reward reads its target whole.
+    let m = model("tiny.safetensors");
+    let step: Step = |s, a| (linear_step(s, a).0, if s[0] > 0.0 { 1.0 } else { 0.0 });
+    let tr = transitions(step, 300, 12);
+    let mixed = [Basis::Linear, Basis::Linear, Basis::Linear, Basis::None];
+    let ctx = Context::encode_bases(&m, &tr, &mixed).unwrap();
+    assert_eq!(ctx.baseline().bases(), mixed);
+    assert_eq!(ctx.baseline().name(), "linear,linear,linear,none");
+    let all_linear = Context::encode_with(&m, &tr, BaselineMode::Linear).unwrap();
+    let (s, a) = queries(40, 13);
+    let (ns_mixed, _) = predict(&m, &ctx, &s, &a);
+    let (ns_linear, _) = predict(&m, &all_linear, &s, &a);
+    // The states as the all-linear fit has them (the transformer reads every output's
+    // target jointly, so only near)...
+    for (x, y) in ns_mixed.iter().zip(&ns_linear) {
+        assert!((x - y).abs() < 1e-3, "{x} vs {y}");
+    }
+    // ... and the fit leaves the reward (the last slot) alone: no term, no intercept.
+    let f = m.config.features();
+    let mut z = vec![0.0f32; f];
+    z[..3].copy_from_slice(&[0.5, -0.5, 0.25]);
+    let fitted = ctx.baseline().predict(&z, f);
+    assert_eq!(fitted[f - 1], 0.0);
+    assert!(fitted[0] != 0.0);
+    assert!(all_linear.baseline().predict(&z, f)[f - 1] != 0.0);
+    let bad = Context::encode_bases(&m, &tr, &[Basis::Linear; 3]).unwrap_err();
+    assert_eq!(bad, Error::BaselineBases { expected: 4, found: 3 });
+    // A snapshot keeps the bases.
+    let back = Context::from_snapshot(&m, &ctx.to_snapshot()).unwrap();
+    assert_eq!(back.baseline(), ctx.baseline());
 }

@@ -338,6 +338,86 @@ pub fn encode_lines(model: &Model, sizes: &[usize]) -> Result<String> {
     Ok(out)
 }
 
+/// What the closed-form baseline costs on one thread, for contexts of [`CONTEXT`]
+/// transitions of an environment with every state and action slot of the model in use
+/// (the most basis terms: 119 quadratic for the paper's 11 + 3) and of the benchmark's
+/// 4 + 1: the encoding under each basis and under `auto` (its cross-validation
+/// included), and the batch-1 step under each basis against `none`'s, the bases timed in
+/// alternating rounds and each round's median kept.
+pub fn baseline_lines(model: &Model) -> Result<String> {
+    use oswm_infer::{BaselineMode, Basis};
+    let c = model.config;
+    let mut out = String::from(
+        "closed-form baseline (1 thread; step = batch-1 median of 5 rounds alternating the bases):\n",
+    );
+    let full = wide_transitions(CONTEXT, c.max_state_dims, c.max_action_dims, 5);
+    for (label, tr) in [("4 + 1 dims", transitions(CONTEXT, 5)), ("all slots", full)] {
+        let engine = |e| crate::Error::Engine {
+            context: format!("baseline bench ({label}): "),
+            source: e,
+        };
+        let mut encode = Vec::new();
+        let mut ctxs = Vec::new();
+        for basis in Basis::ALL {
+            let s = Instant::now();
+            ctxs.push(Context::encode_with(model, &tr, basis.into()).map_err(engine)?);
+            encode.push(s.elapsed().as_secs_f64());
+        }
+        let s = Instant::now();
+        let auto = Context::encode_with(model, &tr, BaselineMode::Auto).map_err(engine)?;
+        let auto_s = s.elapsed().as_secs_f64();
+        let (ds, da) = (tr.state_dims(), tr.action_space().dims());
+        let (qs, qa) = (tr.state(3).to_vec(), tr.action(3).to_vec());
+        let mut ws = Workspace::with_capacity(model, &ctxs[2], 1);
+        let (mut ns, mut r) = (vec![0.0; ds], vec![0.0; 1]);
+        let mut rounds = vec![Vec::new(); 3];
+        for _ in 0..5 {
+            for (k, ctx) in ctxs.iter().enumerate() {
+                rounds[k].push(median_seconds(20, || {
+                    ws.predict(model, ctx, &qs, &qa, &mut ns, &mut r)
+                        .expect("a context row is a valid query");
+                }));
+            }
+        }
+        let step: Vec<f64> = rounds.into_iter().map(median).collect();
+        out.push_str(&format!(
+            "  {label} ({ds} + {da}): terms linear {} quadratic {}; encoding none {:.3} s, linear {:.3} s, quadratic {:.3} s, auto {:.3} s (chose {}); \
+             batch-1 step none {:.3} ms, linear {:.3} ms ({:+.1} %), quadratic {:.3} ms ({:+.1} %)\n",
+            ctxs[1].baseline().terms(),
+            ctxs[2].baseline().terms(),
+            encode[0],
+            encode[1],
+            encode[2],
+            auto_s,
+            auto.baseline().name(),
+            step[0] * 1e3,
+            step[1] * 1e3,
+            100.0 * (step[1] / step[0] - 1.0),
+            step[2] * 1e3,
+            100.0 * (step[2] / step[0] - 1.0),
+        ));
+    }
+    Ok(out)
+}
+
+/// Random transitions of a smooth system of `ds` states and `da` actions.
+fn wide_transitions(n: usize, ds: usize, da: usize, seed: u64) -> Transitions {
+    let mut rng = Rng::new(seed, &[]);
+    let mut tr = Transitions::new(ds, ActionSpace::Continuous { dims: da }).expect("valid dims");
+    for i in 0..n {
+        let s: Vec<f32> = (0..ds).map(|_| rng.range_f32(-1.0, 1.0)).collect();
+        let a: Vec<f32> = (0..da).map(|_| rng.range_f32(-1.0, 1.0)).collect();
+        let ns: Vec<f32> = s
+            .iter()
+            .enumerate()
+            .map(|(j, v)| 0.9 * v + 0.1 * a[j % da] + 0.05 * s[(j + 1) % ds] * v)
+            .collect();
+        tr.push(&s, &a, &ns, -s[0] * s[0], i % 50 == 0)
+            .expect("finite rows");
+    }
+    tr
+}
+
 /// The context ensemble's cost on one thread: for each member count, the encoding time,
 /// the key/value bytes and the batch-1 and batch-64 query times (every member queried).
 pub fn ensemble_lines(model: &Model, members: &[usize]) -> Result<String> {

@@ -168,6 +168,12 @@ pub fn plan(file: Option<&ModelFile>, run: &PlanRun) -> Result<PlanResult> {
             let tuned = file.for_context(&tr, finetune.as_ref(), &label)?;
             let model = tuned.as_ref().unwrap_or(&file.model);
             let ctx = Context::encode(model, &tr)?;
+            crate::errln!(
+                "{label}context of {} transitions encoded with the {} baseline ({})",
+                tr.len(),
+                ctx.baseline().name(),
+                model.config.baseline.name()
+            );
             let dynamics = ContextDynamics::new(model, &ctx, run.config.population)?;
             control(dynamics, real.as_mut(), run, &label, 0.0)
         }

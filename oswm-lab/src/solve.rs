@@ -224,6 +224,12 @@ pub fn solve(
     let tuned = file.for_context(&tr, finetune.as_ref(), &label)?;
     let model = tuned.as_ref().unwrap_or(&file.model);
     let ctx = Context::encode(model, &tr)?;
+    crate::errln!(
+        "{label}context of {} transitions encoded with the {} baseline ({})",
+        tr.len(),
+        ctx.baseline().name(),
+        model.config.baseline.name()
+    );
     let starts = if opts.context_starts {
         Starts::Context
     } else {

@@ -220,18 +220,18 @@ fn normalised_rows(
     }
     let xs = FeatureStats::from_rows(&x, n, f);
     xs.normalise_rows(&mut x);
-    let basis = match c.baseline.fixed() {
-        Some(b) => b,
+    let bases = match c.baseline.fixed() {
+        Some(b) => vec![b; tr.state_dims() + 1],
         None => {
             let bytes = crate::export::to_safetensors(net, start, crate::export::ExportDtype::F32);
             let model = oswm_infer::Model::from_safetensors(&bytes)
                 .map_err(|e| TrainError::Config(format!("the model to fine-tune: {e}")))?;
-            oswm_infer::Context::choose_basis(&model, tr)
+            oswm_infer::Context::choose_bases(&model, tr)
                 .map_err(|e| TrainError::Config(format!("the context to fine-tune on: {e}")))?
         }
     };
     let layout = SlotLayout::new(&c, tr.state_dims(), tr.action_space());
-    let fit = Baseline::fit(basis, &layout, &xs, (&x, &y, n));
+    let fit = Baseline::fit_each(&bases, &layout, &xs, (&x, &y, n));
     let ys = fit.residuals(&x, &mut y, n, f);
     ys.normalise_rows(&mut y);
     Ok((x, y))

@@ -994,17 +994,18 @@ impl Network {
         xs.normalise_rows(&mut x);
         // The closed-form baseline as the engine fits it (for `auto`, the basis the
         // engine chooses with these parameters): the model reads the residuals.
-        let basis = match cfg.baseline.fixed() {
-            Some(b) => b,
+        let bases = match cfg.baseline.fixed() {
+            Some(b) => vec![b; ds + 1],
             None => {
                 let bytes = crate::export::to_safetensors(self, p, crate::export::ExportDtype::F32);
                 oswm_infer::Model::from_safetensors(&bytes)
-                    .and_then(|m| oswm_infer::Context::choose_basis(&m, context))
-                    .unwrap_or(oswm_infer::Basis::None)
+                    .and_then(|m| oswm_infer::Context::choose_bases(&m, context))
+                    .unwrap_or_else(|_| vec![oswm_infer::Basis::None; ds + 1])
             }
         };
         let layout = oswm_infer::baseline::SlotLayout::new(&cfg, ds, context.action_space());
-        let fit = oswm_infer::Baseline::fit(basis, &layout, &xs, (&x[..n * f], &y[..n * f], n));
+        let fit =
+            oswm_infer::Baseline::fit_each(&bases, &layout, &xs, (&x[..n * f], &y[..n * f], n));
         let ys = fit.residuals(&x[..n * f], &mut y[..n * f], n, f);
         ys.normalise_rows(&mut y[..n * f]);
         let mut ws = Workspace::default();

@@ -277,8 +277,9 @@ class Context(_Encoded):
 
     @property
     def baseline(self) -> str:
-        """The basis of the closed-form baseline this context was encoded with (what
-        ``"auto"`` chose): ``"none"``, ``"linear"`` or ``"quadratic"``."""
+        """The closed-form baseline this context was encoded with (what ``"auto"``
+        chose): ``"none"``, ``"linear"`` or ``"quadratic"``, or where the outputs differ
+        each output's basis, comma-separated (the state dimensions, then the reward)."""
         return self._native.baseline
 
     def __repr__(self) -> str:

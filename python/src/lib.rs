@@ -300,10 +300,10 @@ impl PyContext {
         self.ctx.cache_bytes()
     }
 
-    /// The basis of the closed-form baseline the context was encoded with.
+    /// The closed-form baseline the context was encoded with: a basis, or one an output.
     #[getter]
-    fn baseline(&self) -> &'static str {
-        self.ctx.baseline().basis().name()
+    fn baseline(&self) -> String {
+        self.ctx.baseline().name()
     }
 
     /// The states that start the context's episodes: `[k, d_s]` f32 bytes and `k`.

@@ -40,7 +40,7 @@ def test_a_baseline_predicts_what_the_cli_predicts_with_it(cli, baseline, fixtur
     model = oswm.Model.load(model_path)
     assert model.config["baseline"] == "none"
     ctx = oswm.Context(model, *fixture_context, baseline=baseline)
-    assert ctx.baseline in ("none", "linear", "quadratic")
+    assert set(ctx.baseline.split(",")) <= {"none", "linear", "quadratic"}
     if baseline != "auto":
         assert ctx.baseline == baseline
     ns, r = ctx.predict(*fixture_queries)

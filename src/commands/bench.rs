@@ -58,6 +58,7 @@ pub fn run(model: &Path, no_paper: bool, encode_sizes: &[usize]) -> Result<()> {
             p.encode_s / r.encode_s
         )?;
         crate::out!("\n{}", oswm_lab::bench::ensemble_lines(&m, &[1, 4, 8])?)?;
+        crate::out!("\n{}", oswm_lab::bench::baseline_lines(&m)?)?;
         if !encode_sizes.is_empty() {
             crate::out!("\n{}", oswm_lab::bench::encode_lines(&m, encode_sizes)?)?;
         }

@@ -45,6 +45,14 @@ fn fmt(v: f64) -> String {
     }
 }
 
+/// One basis's name where every output has it, else each output's, comma-separated.
+fn bases_name(bases: &[oswm_infer::Basis]) -> String {
+    match bases.first() {
+        Some(b) if bases.iter().all(|x| x == b) => b.name().to_string(),
+        _ => bases.iter().map(|b| b.name()).collect::<Vec<_>>().join(","),
+    }
+}
+
 /// The mean of per-term errors: the one-step error of the main table.
 fn mean(terms: &[f64]) -> f64 {
     terms.iter().sum::<f64>() / terms.len().max(1) as f64
@@ -110,7 +118,8 @@ pub fn run(file: &ModelFile, opts: &FinetuneExperiment, out: &Path) -> Result<St
          | env | context | OSWM | fine-tuned OSWM | least squares | MLP ensemble (next state) \
          | MLP ensemble (delta) | fine-tune s (steps) | held-out loss before -> after | \
          ensemble fit s | OSWM's baseline (for auto: the linear and quadratic terms; each \
-         held-out block's rows fitted and errors of none / linear / quadratic) |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
+         held-out block's rows fitted and errors of none / linear / quadratic, averaged over the \
+         outputs) |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
         opts.seed,
         cpu_name()
     );
@@ -142,15 +151,15 @@ pub fn run(file: &ModelFile, opts: &FinetuneExperiment, out: &Path) -> Result<St
             let ys = next_state_stats(&file.model.config, &tr);
             // The basis the OSWM column used, and for `auto` the cross-validated errors it
             // chose by.
-            let (basis, scores) = match file.model.config.baseline.fixed() {
-                Some(b) => (b, String::new()),
+            let (bases, scores) = match file.model.config.baseline.fixed() {
+                Some(b) => (vec![b; tr.state_dims() + 1], String::new()),
                 None => {
                     let sc = Context::basis_scores(&file.model, &tr)?;
                     let folds: Vec<String> = sc
                         .folds
                         .iter()
                         .map(|f| {
-                            let e: Vec<String> = f.errors.iter().map(|v| fmt(*v)).collect();
+                            let e: Vec<String> = f.mean().iter().map(|v| fmt(*v)).collect();
                             format!("{}: {}", f.rows, e.join(" / "))
                         })
                         .collect();
@@ -160,7 +169,7 @@ pub fn run(file: &ModelFile, opts: &FinetuneExperiment, out: &Path) -> Result<St
                 }
             };
             let terms_of_basis = |m: &Model| -> Result<Vec<f64>> {
-                let ctx = Context::encode_with(m, &tr, basis.into())?;
+                let ctx = Context::encode_bases(m, &tr, &bases)?;
                 let mut p = oswm_predictor(m, &ctx);
                 one_step_mse_per_term(&ys, rf, &tests, &mut *p)
             };
@@ -236,7 +245,7 @@ pub fn run(file: &ModelFile, opts: &FinetuneExperiment, out: &Path) -> Result<St
                 fmt(ls),
                 fmt(mlp[0]),
                 fmt(mlp[1]),
-                basis.name(),
+                bases_name(&bases),
             );
             crate::errln!("{row}");
             let _ = writeln!(table, "{row}");

@@ -106,7 +106,16 @@ fn main() {
         qs.extend(q);
         qa.push(a);
     }
-    for (net, file) in [(&net, "expected.csv"), (&delta, "expected-delta.csv")] {
+    // With the closed-form baseline (linear) too: the trainer's forward with its fit.
+    let linear = Network::new(ModelConfig {
+        baseline: oswm_infer::BaselineMode::Linear,
+        ..tiny(Target::NextState)
+    });
+    for (net, file) in [
+        (&net, "expected.csv"),
+        (&delta, "expected-delta.csv"),
+        (&linear, "expected-linear.csv"),
+    ] {
         let (ns, r) = net.predict_raw(&params, &tr, &qs, &qa);
         let mut expected = String::from("ns0,ns1,ns2,r\n");
         for i in 0..12 {
@@ -128,25 +137,8 @@ fn main() {
             .unwrap();
     let encoded = oswm_infer::Context::encode(&engine, &tr).unwrap();
     write_atomic(&dir.join("tiny-context.snapshot"), &encoded.to_snapshot()).unwrap();
-    // The closed-form baseline (linear): the trainer's forward with its fit as the golden
-    // outputs, and the engine's snapshot of the context encoded with it (the freestanding
-    // run checks the one against the other).
-    let linear = Network::new(ModelConfig {
-        baseline: oswm_infer::BaselineMode::Linear,
-        ..tiny(Target::NextState)
-    });
-    let (ns, r) = linear.predict_raw(&params, &tr, &qs, &qa);
-    let mut expected = String::from("ns0,ns1,ns2,r\n");
-    for i in 0..12 {
-        expected.push_str(&format!(
-            "{},{},{},{}\n",
-            ns[3 * i],
-            ns[3 * i + 1],
-            ns[3 * i + 2],
-            r[i]
-        ));
-    }
-    write_atomic(&dir.join("expected-linear.csv"), expected.as_bytes()).unwrap();
+    // The context encoded with the linear baseline, which the freestanding run checks
+    // against expected-linear.csv.
     let encoded =
         oswm_infer::Context::encode_with(&engine, &tr, oswm_infer::BaselineMode::Linear).unwrap();
     write_atomic(

@@ -60,11 +60,15 @@ fn queries_and_steps_allocate_nothing_after_the_first_call() {
         "tiny-delta.safetensors",
         "tiny-int8.safetensors",
     ] {
-        check_no_alloc(file);
+        for baseline in oswm_infer::BaselineMode::ALL {
+            check_no_alloc(file, baseline);
+        }
     }
 }
 
-fn check_no_alloc(file: &str) {
+/// Queries and simulator steps of `file`'s model against a context encoded with
+/// `baseline` (whose terms' scratch the workspace holds).
+fn check_no_alloc(file: &str, baseline: oswm_infer::BaselineMode) {
     let path = format!("{}/fixtures/{file}", env!("CARGO_MANIFEST_DIR"));
     let bytes = std::fs::read(path).unwrap();
     let model = Model::from_safetensors(&bytes).unwrap();
@@ -80,7 +84,7 @@ fn check_no_alloc(file: &str) {
         )
         .unwrap();
     }
-    let ctx = Context::encode(&model, &tr).unwrap();
+    let ctx = Context::encode_with(&model, &tr, baseline).unwrap();
     let mut ws = Workspace::new();
     let states = [0.1f32, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8];
     let actions = [0.5f32, -0.5, 1.0, 0.0];
@@ -176,7 +180,7 @@ fn check_no_alloc(file: &str) {
     assert_eq!(
         after - before,
         0,
-        "{file}: the step path allocated {} times",
+        "{file} ({baseline:?}): the step path allocated {} times",
         after - before
     );
     assert!(before > 0, "the counter counts");

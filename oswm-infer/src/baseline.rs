@@ -390,7 +390,10 @@ impl Baseline {
         // One ridge path per basis in use: the linear terms are the first columns.
         let linear = term_count(Basis::Linear, b.continuous.len(), b.indicators.len());
         let path = |terms: usize| {
-            let used = b.bases.iter().any(|&x| x != Basis::None && term_count_of(x, &b) == terms);
+            let used = b
+                .bases
+                .iter()
+                .any(|&x| x != Basis::None && term_count_of(x, &b) == terms);
             used.then(|| RidgePath::new(&phi.columns(0, terms).into_owned(), &targets))
         };
         let paths = [path(linear), if linear == p { None } else { path(p) }];

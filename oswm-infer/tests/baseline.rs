@@ -376,7 +376,13 @@ fn each_output_takes_its_own_basis() {
     assert!(fitted[0] != 0.0);
     assert!(all_linear.baseline().predict(&z, f)[f - 1] != 0.0);
     let bad = Context::encode_bases(&m, &tr, &[Basis::Linear; 3]).unwrap_err();
-    assert_eq!(bad, Error::BaselineBases { expected: 4, found: 3 });
+    assert_eq!(
+        bad,
+        Error::BaselineBases {
+            expected: 4,
+            found: 3
+        }
+    );
     // A snapshot keeps the bases.
     let back = Context::from_snapshot(&m, &ctx.to_snapshot()).unwrap();
     assert_eq!(back.baseline(), ctx.baseline());

@@ -348,10 +348,13 @@ pub fn baseline_lines(model: &Model) -> Result<String> {
     use oswm_infer::{BaselineMode, Basis};
     let c = model.config;
     let mut out = String::from(
-        "closed-form baseline (1 thread; step = batch-1 median of 5 rounds alternating the bases):\n",
+        "closed-form baseline (1 thread; step = batch-1 median of 6 rounds alternating the bases, each round's order the last one's reversed):\n",
     );
     let full = wide_transitions(CONTEXT, c.max_state_dims, c.max_action_dims, 5);
-    for (label, tr) in [("4 + 1 dims", transitions(CONTEXT, 5)), ("all slots", full)] {
+    for (label, tr) in [
+        ("benchmark system", transitions(CONTEXT, 5)),
+        ("every slot", full),
+    ] {
         let engine = |e| crate::Error::Engine {
             context: format!("baseline bench ({label}): "),
             source: e,
@@ -371,8 +374,15 @@ pub fn baseline_lines(model: &Model) -> Result<String> {
         let mut ws = Workspace::with_capacity(model, &ctxs[2], 1);
         let (mut ns, mut r) = (vec![0.0; ds], vec![0.0; 1]);
         let mut rounds = vec![Vec::new(); 3];
-        for _ in 0..5 {
-            for (k, ctx) in ctxs.iter().enumerate() {
+        for round in 0..6 {
+            // Each round in the other order, so that no basis always runs first.
+            let order: Vec<usize> = if round % 2 == 0 {
+                vec![0, 1, 2]
+            } else {
+                vec![2, 1, 0]
+            };
+            for k in order {
+                let ctx = &ctxs[k];
                 rounds[k].push(median_seconds(20, || {
                     ws.predict(model, ctx, &qs, &qa, &mut ns, &mut r)
                         .expect("a context row is a valid query");

@@ -309,8 +309,10 @@ fn context_size_writes_a_table_and_a_plot_per_environment() {
             "{row}"
         );
         assert_eq!(cells[4], "-", "{row}");
-        // No ensemble fitted, so no fitting time (not NaN).
-        assert_eq!(cells[cells.len() - 2], "-", "{row}");
+        // No ensemble fitted, so no fitting time (not NaN); the fixture model has no
+        // baseline, and the last column says so.
+        assert_eq!(cells[10], "-", "{row}");
+        assert_eq!(cells[11], "none", "{row}");
     }
     // Per term (SimpleEnv's one state dim, then the reward): their mean is the main
     // table's OSWM cell; no ensemble row without an ensemble.
@@ -337,7 +339,9 @@ fn context_size_writes_a_table_and_a_plot_per_environment() {
         "{terms_row} vs {main_row}"
     );
     assert!(!md.contains("| SimpleEnv | 80 | MLP ensemble"), "{md}");
-    assert!(md.contains("oswm experiment context-size --envs SimpleEnv --sizes 20,80"));
+    assert!(
+        md.contains("oswm experiment context-size --baseline none --envs SimpleEnv --sizes 20,80")
+    );
     assert!(dir.join("context_size_SimpleEnv.png").exists());
     let o = oswm(&[
         "experiment",

@@ -168,14 +168,15 @@ pub fn plan(file: Option<&ModelFile>, run: &PlanRun) -> Result<PlanResult> {
             let tuned = file.for_context(&tr, finetune.as_ref(), &label)?;
             let model = tuned.as_ref().unwrap_or(&file.model);
             let ctx = Context::encode(model, &tr)?;
+            let dynamics = ContextDynamics::new(model, &ctx, run.config.population)?;
+            let r = control(dynamics, real.as_mut(), run, &label, 0.0)?;
             crate::errln!(
-                "{label}context of {} transitions encoded with the {} baseline ({})",
+                "{label}the context of {} transitions was encoded with the {} baseline ({})",
                 tr.len(),
                 ctx.baseline().name(),
                 model.config.baseline.name()
             );
-            let dynamics = ContextDynamics::new(model, &ctx, run.config.population)?;
-            control(dynamics, real.as_mut(), run, &label, 0.0)
+            Ok(r)
         }
         WorldModel::MlpEnsemble => {
             if run.finetune.is_some() {

@@ -224,12 +224,6 @@ pub fn solve(
     let tuned = file.for_context(&tr, finetune.as_ref(), &label)?;
     let model = tuned.as_ref().unwrap_or(&file.model);
     let ctx = Context::encode(model, &tr)?;
-    crate::errln!(
-        "{label}context of {} transitions encoded with the {} baseline ({})",
-        tr.len(),
-        ctx.baseline().name(),
-        model.config.baseline.name()
-    );
     let starts = if opts.context_starts {
         Starts::Context
     } else {
@@ -253,12 +247,19 @@ pub fn solve(
         inner: wm,
         k: action_repeat(&opts.env),
     };
-    train_and_test(
+    let r = train_and_test(
         &mut train_env,
         &opts.env,
         opts,
         &format!("OSWM-PPO {} seed {}", opts.env, opts.seed),
-    )
+    )?;
+    crate::errln!(
+        "{label}the context of {} transitions was encoded with the {} baseline ({})",
+        tr.len(),
+        ctx.baseline().name(),
+        model.config.baseline.name()
+    );
+    Ok(r)
 }
 
 /// Which world model PPO trains inside.

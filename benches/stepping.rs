@@ -38,7 +38,12 @@ fn stepping(c: &mut Criterion) {
         print!("{}", format(&measure(name, model, 3)));
     }
     for (name, model) in &models {
-        let ctx = Context::encode(model, &transitions(CONTEXT, 1)).unwrap();
+        let ctx = Context::encode_with(
+            model,
+            &transitions(CONTEXT, 1),
+            oswm_infer::BaselineMode::None,
+        )
+        .unwrap();
         let q = transitions(64, 2);
         let states: Vec<f32> = (0..64).flat_map(|i| q.state(i).to_vec()).collect();
         let actions: Vec<f32> = (0..64).flat_map(|i| q.action(i).to_vec()).collect();

@@ -1,5 +1,6 @@
 //! The world-model stepping benchmark (`oswm bench`, `cargo bench --bench stepping`): on one
-//! thread, for a model, the context encoding, the cached step at batch 1, 8, 64 and 256, the
+//! thread, for a model (its contexts encoded without the closed-form baseline, whose cost
+//! [`baseline_lines`] reports apart), the context encoding, the cached step at batch 1, 8, 64 and 256, the
 //! naive full-recompute step of the reference, and two machine limits measured in the
 //! same run: the time to stream the bytes a batch-1 step reads, and the f32 matmul peak,
 //! each batch-64 and batch-256 step timed alternately with a peak product.
@@ -208,12 +209,16 @@ pub struct Report {
     pub peak_share256: f64,
 }
 
-/// Measures one model.
+/// Measures one model, its contexts encoded without the closed-form baseline (the
+/// transformer's own cost; [`baseline_lines`] gives what each baseline adds).
 pub fn measure(name: &str, model: &Model, naive_reps: usize) -> Report {
     let tr = transitions(CONTEXT, 1);
     let mut ctx = None;
     let encode_s = median_seconds(3, || {
-        ctx = Some(Context::encode(model, &tr).expect("valid context"))
+        ctx = Some(
+            Context::encode_with(model, &tr, oswm_infer::BaselineMode::None)
+                .expect("valid context"),
+        )
     });
     let ctx = ctx.expect("encoded");
     let snapshot = ctx.to_snapshot();
@@ -322,7 +327,9 @@ pub fn encode_lines(model: &Model, sizes: &[usize]) -> Result<String> {
     for &n in sizes {
         let tr = transitions(n, 11);
         let start = Instant::now();
-        let (ctx, peak) = crate::memory::peak_bytes_of(|| Context::encode(model, &tr));
+        let (ctx, peak) = crate::memory::peak_bytes_of(|| {
+            Context::encode_with(model, &tr, oswm_infer::BaselineMode::None)
+        });
         let seconds = start.elapsed().as_secs_f64();
         let ctx = ctx.map_err(|source| crate::Error::Engine {
             context: format!("encoding {n} transitions: "),
@@ -440,11 +447,10 @@ pub fn ensemble_lines(model: &Model, members: &[usize]) -> Result<String> {
         let mut ens = None;
         let encode_s = median_seconds(1, || {
             let mut rng = Rng::new(1, &[k as u64]);
-            ens = Some(ContextEnsemble::encode(
+            ens = Some(ContextEnsemble::encode_with(
                 model,
                 &tr,
-                k,
-                Resample::Bootstrap,
+                (k, Resample::Bootstrap, oswm_infer::BaselineMode::None),
                 &mut rng,
             ));
         });

@@ -168,6 +168,12 @@ def predict_with_context(model: OSWM, context, states, actions) -> Tuple[np.ndar
     one forward with the queries after the context, mapped back. Returns next states and
     rewards of the queries."""
     c = model.config
+    if c.get("baseline", "none") != "none":
+        # This check path has no closed-form baseline of its own: the engine's
+        # (oswm.Context) fits it.
+        raise ValueError(
+            f"predict_with_context: a model with baseline {c['baseline']!r}; use oswm.Context"
+        )
     ds_max, f = c["max_state_dims"], c["max_state_dims"] + c["max_action_dims"]
     cs, ca, cns, cr = (np.asarray(v, dtype=np.float32) for v in context)
     ca, qa = ca.reshape(len(cs), -1), np.asarray(actions, dtype=np.float32).reshape(len(states), -1)

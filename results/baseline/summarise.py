@@ -7,8 +7,8 @@ contexts and test sets: `oswm experiment context-size`, seed 0). Standard librar
 Usage: python3 results/baseline/summarise.py
 """
 
-import math
 import pathlib
+import re
 import statistics
 
 HERE = pathlib.Path(__file__).resolve().parent
@@ -44,6 +44,39 @@ def oswm(root):
             if mode == "auto" and len(c) > 11:
                 bases[key] = c[11].split(" (")[0]
     return errors, bases
+
+
+def loops():
+    """The solve and plan sections, from results/baseline/solve-*.txt and plan-*.txt."""
+    out = ["", "## oswm solve CartPole-v0 (`bash results/baseline/run-solve.sh`)", "",
+           "| baseline | seeds | best checkpoint | mean ± sd | last checkpoint | mean ± sd |",
+           "|---|---|---|---|---|---|"]
+    for path in sorted(HERE.glob("solve-cartpole-*.txt")):
+        rows = [re.search(r"seed (\d+):.*episodes: ([-\d.]+) \(the last checkpoint: ([-\d.]+)\)", l)
+                for l in path.read_text().splitlines()]
+        rows = [r.groups() for r in rows if r]
+        best, last = [float(r[1]) for r in rows], [float(r[2]) for r in rows]
+        sd = lambda v: statistics.stdev(v) if len(v) > 1 else 0.0
+        out.append(f"| {path.stem[len('solve-cartpole-'):]} | {rows[0][0]}-{rows[-1][0]} | "
+                   + " / ".join(f"{v:.1f}" for v in best) + f" | {statistics.mean(best):.1f} ± {sd(best):.1f} | "
+                   + " / ".join(f"{v:.1f}" for v in last) + f" | {statistics.mean(last):.1f} ± {sd(last):.1f} |")
+    out += ["", "## oswm plan ENV, one episode on each seed (`bash results/baseline/run-plan.sh ENV BASELINE`)", "",
+            "| env | baseline | objective | seeds | real return | mean | ms a control step (shared host) |",
+            "|---|---|---|---|---|---|---|"]
+    for path in sorted(HERE.glob("plan-*.txt")):
+        env, baseline = path.stem[len("plan-"):].rsplit("-", 1)
+        by = {}
+        for line in path.read_text().splitlines():
+            m = re.search(r"objective (\w+): \S+ seed (\d+):.*real return ([-\d.]+) .* ([\d.]+) ms per", line)
+            if m:
+                by.setdefault(m.group(1), []).append((m.group(2), float(m.group(3)), float(m.group(4))))
+        for objective, runs in by.items():
+            returns = [r[1] for r in runs]
+            ms = statistics.mean(r[2] for r in runs)
+            out.append(f"| {env} | {baseline} | {objective} | {runs[0][0]}-{runs[-1][0]} | "
+                       + " / ".join(f"{v:.1f}" for v in returns)
+                       + f" | {statistics.mean(returns):.1f} | {ms:.0f} |")
+    return out
 
 
 def main():
@@ -107,6 +140,7 @@ def main():
         if ratios:
             out.append(f"| {root.name[5:]} | {len(ratios)} | {statistics.geometric_mean(ratios):.2f} "
                        f"| {max(ratios):.1f} | {sum(r > 1.1 for r in ratios)} |")
+    out += loops()
     (HERE / "summary.md").write_text("\n".join(out) + "\n")
     print("\n".join(out))
 

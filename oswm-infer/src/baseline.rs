@@ -19,9 +19,10 @@
 //!   eigendecomposition of the centred Gram matrix, in f64 (nalgebra);
 //! - off the context: the quadratic terms read each continuous input clipped to the
 //!   context's range widened by [`CLIP_MARGIN`] of it, so a planner's query far outside
-//!   the data sees the linear part's growth, never a square's (the linear terms are not
-//!   clipped: a linear system extrapolates exactly, with either basis; clipping them too
-//!   measured worse on Reacher-v4 at 500 rows, selection seed 100: 0.15 against 0.0098).
+//!   the data sees the linear part's growth, never a square's (clipping the linear terms
+//!   as tightly measured worse on Reacher-v4 at 500 rows, selection seed 100: 0.15 against
+//!   0.0098); the linear terms only at [`LINEAR_CLIP_MARGIN`] times the range, so a linear
+//!   system extrapolates exactly well past the data and the fit stays bounded.
 //!
 //! [`BaselineMode::Auto`] chooses the basis, `none` included, by what predicts held-out
 //! rows of the context best with the transformer on top (see [`crate::Context::encode_with`]).
@@ -120,6 +121,25 @@ impl From<Basis> for BaselineMode {
 /// How far past the context's range (as a fraction of it, each side) the quadratic terms
 /// follow their inputs before they are clipped.
 pub const CLIP_MARGIN: f32 = 0.25;
+
+/// How far past the context's range (as a multiple of it, each side) the linear terms
+/// follow their inputs before they are clipped: far enough that a query a planner or an
+/// agent makes from a real state is never clipped, near enough that the baseline stays
+/// bounded, so a model rollout that runs away (PPO inside OSWM on Reacher-v4 once drove a
+/// state until its prediction overflowed) cannot be carried to infinity by the fit.
+pub const LINEAR_CLIP_MARGIN: f32 = 10.0;
+
+impl Continuous {
+    /// The input as the linear terms read it: clipped to the context's range widened by
+    /// [`LINEAR_CLIP_MARGIN`] of it each side (`lo`, `hi` hold the range widened by
+    /// [`CLIP_MARGIN`]).
+    fn linear(&self, v: f32) -> f32 {
+        let centre = 0.5 * (self.lo + self.hi);
+        let range = (self.hi - self.lo) / (1.0 + 2.0 * CLIP_MARGIN);
+        let half = range * (0.5 + LINEAR_CLIP_MARGIN);
+        v.clamp(centre - half, centre + half)
+    }
+}
 
 /// The ridge penalties tried for every output: `n · 10^k`, `k` in `LAMBDA_EXPONENTS`. With
 /// standardised inputs the Gram matrix's diagonal is about `n`, so the grid runs from
@@ -426,7 +446,7 @@ impl Baseline {
         let m = self.continuous.len();
         let mut k = 0;
         for c in &self.continuous {
-            out[k] = z[c.slot as usize] as f64;
+            out[k] = c.linear(z[c.slot as usize]) as f64;
             k += 1;
         }
         for ind in &self.indicators {
@@ -821,10 +841,11 @@ mod tests {
         let l = layout(2, ActionSpace::Continuous { dims: 1 });
         for basis in [Basis::Linear, Basis::Quadratic] {
             let b = Baseline::fit(basis, &l, &stats, (&z, &y, 50));
-            // Far outside the context too: the linear part extrapolates exactly.
+            // Far outside the context too (its inputs lie in [-1, 1]; the linear terms
+            // are clipped past 21): the linear part extrapolates exactly.
             for q in [
                 [0.3f32, -0.2, 0.0, 0.0, 0.7, 0.0],
-                [40.0, -30.0, 0.0, 0.0, 25.0, 0.0],
+                [15.0, -12.0, 0.0, 0.0, 10.0, 0.0],
             ] {
                 let p = b.predict(&q, 6);
                 let want = [
@@ -857,10 +878,11 @@ mod tests {
         );
         let inside = b.predict(&[0.5, 0.0, 0.0, 0.0, 0.0, 0.0], 6)[0];
         assert!((inside - 0.25).abs() < 1e-3, "{inside}");
-        // The context's inputs lie in [-1, 1]; 1e6 there would give 1e12 without the clip:
-        // what is left is the linear part's growth.
+        // The context's inputs lie in [-1, 1]; 1e6 there would give 1e12 without the clip,
+        // and past the linear terms' clip every input gives the value at its edge.
         let far = b.predict(&[1e6, 0.0, 0.0, 0.0, 0.0, 0.0], 6)[0];
-        assert!(far.is_finite() && far.abs() < 1e6, "{far}");
+        assert!(far.is_finite() && far.abs() < 1e2, "{far}");
+        assert_eq!(far, b.predict(&[1e30, 0.0, 0.0, 0.0, 0.0, 0.0], 6)[0]);
     }
 
     #[test]

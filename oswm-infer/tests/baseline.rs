@@ -387,3 +387,27 @@ fn each_output_takes_its_own_basis() {
     let back = Context::from_snapshot(&m, &ctx.to_snapshot()).unwrap();
     assert_eq!(back.baseline(), ctx.baseline());
 }
+
+#[test]
+fn a_rollout_of_an_unstable_fit_stays_finite() {
+    // s' = 1.5 s: the linear fit is exact, and a rollout inside the model would reach
+    // 1.5^500 ≈ 1e88 (past f32) without the linear terms' clip far off the context.
+    let m = model("tiny.safetensors");
+    let unstable: Step = |s, a| ([1.5 * s[0], 1.5 * s[1] + 0.1 * a, 1.5 * s[2]], s[0]);
+    let ctx = Context::encode_with(&m, &transitions(unstable, 200, 14), BaselineMode::Linear)
+        .unwrap();
+    let options = SimulatorOptions {
+        max_steps: 500,
+        round_states: false,
+    };
+    let mut sim = Simulator::new(&m, &ctx, NeverTerminates, options).unwrap();
+    sim.reset(&[0.5, -0.5, 0.25]).unwrap();
+    let mut largest = 0.0f32;
+    for t in 0..499 {
+        let step = sim.step(&[0.5]).unwrap_or_else(|e| panic!("step {t}: {e}"));
+        assert!(step.reward.is_finite());
+        largest = sim.state().iter().fold(largest, |a, v| a.max(v.abs()));
+    }
+    // Bounded by the fit at the clip's edge (about 1.5 x 21 times the context's range).
+    assert!(largest < 1e3, "{largest}");
+}

@@ -394,8 +394,8 @@ fn a_rollout_of_an_unstable_fit_stays_finite() {
     // 1.5^500 ≈ 1e88 (past f32) without the linear terms' clip far off the context.
     let m = model("tiny.safetensors");
     let unstable: Step = |s, a| ([1.5 * s[0], 1.5 * s[1] + 0.1 * a, 1.5 * s[2]], s[0]);
-    let ctx = Context::encode_with(&m, &transitions(unstable, 200, 14), BaselineMode::Linear)
-        .unwrap();
+    let ctx =
+        Context::encode_with(&m, &transitions(unstable, 200, 14), BaselineMode::Linear).unwrap();
     let options = SimulatorOptions {
         max_steps: 500,
         round_states: false,

@@ -68,7 +68,7 @@ fn the_angles_run_warm_starts_the_long_runs_model_under_the_extended_prior() {
     assert_eq!(angles.model, long.model);
     assert_eq!(
         angles.init_from.as_deref(),
-        Some("runs/default-delta/checkpoint.safetensors")
+        Some("runs/default-delta/model.safetensors")
     );
     assert_eq!(angles.prior.momentum.p_angle_both, 0.5);
     assert_eq!(angles.prior.momentum.dt_max, Some(0.05));

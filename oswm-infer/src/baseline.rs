@@ -295,14 +295,6 @@ impl Baseline {
         &self.lambdas
     }
 
-    /// Heap bytes this baseline holds.
-    pub fn bytes(&self) -> usize {
-        self.continuous.len() * core::mem::size_of::<Continuous>()
-            + self.indicators.len() * core::mem::size_of::<Indicator>()
-            + 5 * self.outputs.len()
-            + 8 * (self.coefficients.len() + self.intercepts.len() + self.lambdas.len())
-    }
-
     /// Fits `basis` to `rows` rows of normalised inputs `z` (`[rows, features]`, as
     /// `x_stats` normalised them) and raw targets `y` (`[rows, features]`), every output.
     pub fn fit(

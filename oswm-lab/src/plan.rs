@@ -170,12 +170,7 @@ pub fn plan(file: Option<&ModelFile>, run: &PlanRun) -> Result<PlanResult> {
             let ctx = Context::encode(model, &tr)?;
             let dynamics = ContextDynamics::new(model, &ctx, run.config.population)?;
             let r = control(dynamics, real.as_mut(), run, &label, 0.0)?;
-            crate::errln!(
-                "{label}the context of {} transitions was encoded with the {} baseline ({})",
-                tr.len(),
-                ctx.baseline().name(),
-                model.config.baseline.name()
-            );
+            crate::progress::context_baseline(&label, model, &ctx);
             Ok(r)
         }
         WorldModel::MlpEnsemble => {

@@ -22,3 +22,14 @@ macro_rules! errln {
 macro_rules! err {
     ($($t:tt)*) => { $crate::progress::stderr(&format!($($t)*)) };
 }
+
+/// The line a run closes with on stderr: which closed-form baseline encoded its context
+/// (what `auto` chose) and the model's setting, after `label`.
+pub fn context_baseline(label: &str, model: &oswm_infer::Model, ctx: &oswm_infer::Context) {
+    crate::errln!(
+        "{label}the context of {} transitions was encoded with the {} baseline ({})",
+        ctx.len(),
+        ctx.baseline().name(),
+        model.config.baseline.name()
+    );
+}

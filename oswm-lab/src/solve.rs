@@ -253,12 +253,7 @@ pub fn solve(
         opts,
         &format!("OSWM-PPO {} seed {}", opts.env, opts.seed),
     )?;
-    crate::errln!(
-        "{label}the context of {} transitions was encoded with the {} baseline ({})",
-        tr.len(),
-        ctx.baseline().name(),
-        model.config.baseline.name()
-    );
+    crate::progress::context_baseline(&label, model, &ctx);
     Ok(r)
 }
 

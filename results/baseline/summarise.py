@@ -132,14 +132,24 @@ def main():
                 f"{statistics.geometric_mean(ratios):.2f}x, worst {max(ratios):.1f}x; more "
                 f"than 10 % worse in {len(over)} of {len(ratios)} cells: " + (", ".join(over) or "none") + "."]
     out += ["", "## Selection seeds (where auto's rule was chosen)", "",
-            "| seed | cells | auto / best fixed: geometric mean | worst | cells over 1.1x |",
-            "|---|---|---|---|---|"]
+            "Each baseline's error over the best fixed basis of the cell: geometric mean over "
+            "the cells (worst cell).", "",
+            "| seed | cells | none | linear | quadratic | auto | auto's cells over 1.1x |",
+            "|---|---|---|---|---|---|---|"]
+    pooled = {m: [] for m in MODES}
     for root in sorted((HERE / "selection").glob("seed-*")):
         e, _ = oswm(root)
-        ratios = [v["auto"] / min(v[m] for m in MODES[:3]) for v in e.values() if len(v) == 4]
-        if ratios:
-            out.append(f"| {root.name[5:]} | {len(ratios)} | {statistics.geometric_mean(ratios):.2f} "
-                       f"| {max(ratios):.1f} | {sum(r > 1.1 for r in ratios)} |")
+        full = [v for v in e.values() if len(v) == 4]
+        if not full:
+            continue
+        ratios = {m: [v[m] / min(v[k] for k in MODES[:3]) for v in full] for m in MODES}
+        for m in MODES:
+            pooled[m] += ratios[m]
+        cells = " | ".join(f"{statistics.geometric_mean(r):.2f} ({max(r):.1f})" for r in ratios.values())
+        out.append(f"| {root.name[5:]} | {len(full)} | {cells} | {sum(r > 1.1 for r in ratios['auto'])} |")
+    if pooled["auto"]:
+        cells = " | ".join(f"{statistics.geometric_mean(r):.2f} ({max(r):.1f})" for r in pooled.values())
+        out.append(f"| all | {len(pooled['auto'])} | {cells} | {sum(r > 1.1 for r in pooled['auto'])} |")
     out += loops()
     (HERE / "summary.md").write_text("\n".join(out) + "\n")
     print("\n".join(out))

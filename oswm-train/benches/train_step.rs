@@ -9,7 +9,7 @@
 //! `cargo bench -p oswm-train --bench train_step [-- WORD...]`: with words, only the
 //! lines whose configuration (`paper`, `default`) or path (`f32`, `bf16`) is among them.
 //! With `--no-default-features` the build holds no AVX-512 code, so an AVX-512 machine
-//! times what an AVX2-only one runs (`results/bench/avx2_emulation.sh`).
+//! times what an AVX2-only one runs (`tools/experiments/bench/avx2_emulation.sh`).
 
 use oswm_matmul::MatmulPath;
 use oswm_optim::{clip_grad_norm, AdamState};
@@ -69,7 +69,7 @@ fn main() {
             let baseline = if oswm_matmul::avx512_copies_run() {
                 format!("PyTorch {pytorch} s: {:.2}x its speed", pytorch / median)
             } else {
-                "no PyTorch baseline for AVX2 code: results/bench/avx2_emulation.sh".into()
+                "no PyTorch baseline for AVX2 code: tools/experiments/bench/avx2_emulation.sh".into()
             };
             println!(
                 "train step {name:<8} {:<18} {} params, batch {} x {}: median {median:.2} s, min {min:.2} s ({baseline}{vs_f32})",

@@ -16,6 +16,15 @@ pub fn learning_rate(peak: f64, step: u64, total: u64, warmup: u64) -> f64 {
 /// Draws the eval position for sequences of `seq_len` tokens: from `[lo, hi)` with
 /// `lo = (seq_len - 1) / 2` and `hi = seq_len - 1` (500..1000 for 1001 tokens), position
 /// `lo + i` with weight `1 / (hi - lo - i)^0.4`, which favours large contexts.
+/// Draws an eval position log-uniform in `[min, seq_len - 1)`: contexts of every order of
+/// magnitude from `min` rows, for a model that must also predict from short contexts.
+pub fn sample_log_uniform_eval_pos(min: usize, seq_len: usize, rng: &mut Rng) -> usize {
+    let hi = seq_len - 1;
+    let (lo, span) = ((min as f64).ln(), (hi as f64).ln() - (min as f64).ln());
+    let pos = (lo + rng.uniform() * span).exp().floor() as usize;
+    pos.clamp(min, hi - 1)
+}
+
 pub fn sample_eval_pos(seq_len: usize, rng: &mut Rng) -> usize {
     let lo = (seq_len - 1) / 2;
     let hi = seq_len - 1;

@@ -78,3 +78,23 @@ fn the_angles_run_warm_starts_the_long_runs_model_under_the_extended_prior() {
     rest.momentum.dt_max = None;
     assert_eq!(rest, PriorConfig::default());
 }
+
+#[test]
+fn the_small_model_trains_short_and_long_contexts_for_the_baseline() {
+    let small = TrainConfig::from_toml(&read("small.toml")).unwrap();
+    assert_eq!(small.model.baseline, "auto");
+    assert_eq!(small.min_context_rows, Some(20));
+    let positions: Vec<usize> = (0..2000).map(|s| small.eval_pos(s)).collect();
+    assert!(positions.iter().all(|&p| (20..1000).contains(&p)));
+    // Log-uniform over 20..1000: about 41 % below 100 rows and 18 % above 500, where the
+    // paper's positions are never below 500.
+    let below_100 = positions.iter().filter(|&&p| p < 100).count();
+    let above_500 = positions.iter().filter(|&&p| p >= 500).count();
+    assert!((700..950).contains(&below_100), "{below_100} of 2000 below 100");
+    assert!((250..480).contains(&above_500), "{above_500} of 2000 from 500");
+    let paper = TrainConfig::from_toml(&read("paper.toml")).unwrap();
+    assert!((0..200).all(|s| paper.eval_pos(s) >= 500));
+    let bad = read("small.toml").replace("min_context_rows = 20", "min_context_rows = 1000");
+    let err = TrainConfig::from_toml(&bad).unwrap_err().to_string();
+    assert!(err.contains("min_context_rows"), "{err}");
+}

@@ -194,6 +194,13 @@ pub struct TrainConfig {
     /// warm-up). Read once, when the run starts; resuming reads only this run's checkpoint.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub init_from: Option<String>,
+    /// The shortest context a training sequence may have. Absent: the paper's eval
+    /// positions, from half the sequence to its end (contexts of 500-999 rows for 1,001
+    /// tokens), so short contexts are never trained. Set: each step's eval position is
+    /// drawn log-uniform from this many rows to the sequence's end, so that a context of
+    /// 20 rows is trained about as often as one of 200 or 1,000.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub min_context_rows: Option<usize>,
     /// The model.
     pub model: ModelSpec,
     /// The prior.
@@ -300,6 +307,11 @@ impl TrainConfig {
         }
         if c.prior.seq_len < 3 {
             return bad("prior.seq_len must be at least 3");
+        }
+        if let Some(m) = c.min_context_rows {
+            if m == 0 || m >= c.prior.seq_len - 1 {
+                return bad("min_context_rows must lie between 1 and prior.seq_len - 2");
+            }
         }
         c.check_ranges()?;
         if c.schedule == Schedule::Constant {
@@ -449,10 +461,11 @@ impl TrainConfig {
     /// The eval position of update `step`: where its sequences split into context and
     /// queries ([`sample_eval_pos`] on the step's own random stream).
     pub fn eval_pos(&self, step: u64) -> usize {
-        sample_eval_pos(
-            self.prior.seq_len,
-            &mut Rng::new(self.seed, &[POS_STREAM, step]),
-        )
+        let mut rng = Rng::new(self.seed, &[POS_STREAM, step]);
+        match self.min_context_rows {
+            None => sample_eval_pos(self.prior.seq_len, &mut rng),
+            Some(min) => sample_log_uniform_eval_pos(min, self.prior.seq_len, &mut rng),
+        }
     }
 
     /// The fixed held-out prior batch of the validation loss (at [`validation_eval_pos`]).

@@ -10,7 +10,7 @@
 use crate::error::TrainError;
 use crate::export::{export, ExportDtype};
 use crate::network::Network;
-use crate::optim::{learning_rate, sample_eval_pos};
+use crate::optim::{learning_rate, sample_eval_pos, sample_log_uniform_eval_pos};
 use crate::params::{init_params, Init};
 use crate::prior::{sample_batch_with, Batch, PriorConfig, Targets};
 use oswm_files::write_atomic;

@@ -3,11 +3,11 @@
 # random-action transitions) with the shipped default model under each closed-form
 # baseline. The MLP ensembles' and least squares' columns do not depend on the baseline:
 # they come from the same command without --ensemble 0 (results/context-size/ for seed 0).
-# Usage: bash results/baseline/run-context-size.sh SEED [MODES]
+# Usage: bash tools/experiments/baseline/run-context-size.sh SEED [MODES]
 #   SEED 0 is the reported table (results/baseline/context-size-MODE/); seeds 100 and up
 #   are selection seeds (results/baseline/selection/seed-SEED/context-size-MODE/).
 set -euo pipefail
-cd "$(dirname "$0")/../.."
+cd "$(dirname "$0")/../../.."
 seed=${1:?seed}
 if [ "$seed" -ge 100 ]; then dir="results/baseline/selection/seed-$seed"; else dir="results/baseline"; fi
 cargo build --release -q

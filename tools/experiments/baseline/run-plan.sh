@@ -2,11 +2,11 @@
 # `oswm plan ENV` (CEM, the defaults) with the shipped default model under a baseline, on
 # seeds 0-2, one episode each, with the known cost and with the model's own reward, into
 # results/baseline/plan-ENV-BASELINE.txt.
-# Usage: bash results/baseline/run-plan.sh ENV [BASELINES] [SEEDS] [OBJECTIVES]
+# Usage: bash tools/experiments/baseline/run-plan.sh ENV [BASELINES] [SEEDS] [OBJECTIVES]
 # (OBJECTIVES: default "known model"; GridWorld and SimpleEnv have no known cost, so
 # "model" alone there).
 set -euo pipefail
-cd "$(dirname "$0")/../.."
+cd "$(dirname "$0")/../../.."
 env=${1:?env}
 cargo build --release -q
 for b in ${2:-auto}; do

@@ -3,10 +3,10 @@
 # the given baselines (default: auto none), one line a run, into
 # results/baseline/solve-cartpole-BASELINE.txt. Each line gives the best checkpoint's and
 # the last checkpoint's real return over 100 test episodes.
-# Usage: bash results/baseline/run-solve.sh [BASELINES] [SEEDS]; seeds of 100 and up are
+# Usage: bash tools/experiments/baseline/run-solve.sh [BASELINES] [SEEDS]; seeds of 100 and up are
 # selection seeds, written to results/baseline/selection/ instead.
 set -euo pipefail
-cd "$(dirname "$0")/../.."
+cd "$(dirname "$0")/../../.."
 cargo build --release -q
 for b in ${1:-auto none}; do
   seeds="${2:-0 1 2 3 4 5 6 7 8 9}"

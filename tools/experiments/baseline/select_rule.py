@@ -1,9 +1,9 @@
 """How auto's rule was chosen: replays candidate rules (one basis for every output) on the
 selection seeds' tables, from the cross-validated block errors that the auto tables
-record (`bash results/baseline/run-context-size.sh SEED`, seeds 100-103) and each fixed
+record (`bash tools/experiments/baseline/run-context-size.sh SEED`, seeds 100-103) and each fixed
 basis's test error. Prints, per rule, the cells more than 10 % worse than the best fixed
 basis, the worst cell's ratio and the geometric mean ratio. Standard library only.
-Usage: python3 results/baseline/select_rule.py
+Usage: python3 tools/experiments/baseline/select_rule.py
 """
 
 import math
@@ -11,7 +11,7 @@ import pathlib
 import re
 import statistics
 
-HERE = pathlib.Path(__file__).resolve().parent
+HERE = pathlib.Path(__file__).resolve().parents[3] / "results" / "baseline"
 MODES = ["none", "linear", "quadratic"]
 
 

@@ -1,17 +1,17 @@
 """Summarises the closed-form baseline's one-step tables into results/baseline/summary.md.
 
-Reads the tables of `bash results/baseline/run-context-size.sh SEED` (the OSWM column
+Reads the tables of `bash tools/experiments/baseline/run-context-size.sh SEED` (the OSWM column
 under each of --baseline none / linear / quadratic / auto) and, for seed 0, the least
 squares and MLP ensemble columns of results/context-size/context_size.md (the same
 contexts and test sets: `oswm experiment context-size`, seed 0). Standard library only.
-Usage: python3 results/baseline/summarise.py
+Usage: python3 tools/experiments/baseline/summarise.py
 """
 
 import pathlib
 import re
 import statistics
 
-HERE = pathlib.Path(__file__).resolve().parent
+HERE = pathlib.Path(__file__).resolve().parents[3] / "results" / "baseline"
 MODES = ["none", "linear", "quadratic", "auto"]
 
 
@@ -48,7 +48,7 @@ def oswm(root):
 
 def loops():
     """The solve and plan sections, from results/baseline/solve-*.txt and plan-*.txt."""
-    out = ["", "## oswm solve CartPole-v0 (`bash results/baseline/run-solve.sh`)", "",
+    out = ["", "## oswm solve CartPole-v0 (`bash tools/experiments/baseline/run-solve.sh`)", "",
            "| baseline | seeds | best checkpoint | mean ± sd | last checkpoint | mean ± sd |",
            "|---|---|---|---|---|---|"]
     for path in sorted(HERE.glob("solve-cartpole-*.txt")):
@@ -60,7 +60,7 @@ def loops():
         out.append(f"| {path.stem[len('solve-cartpole-'):]} | {rows[0][0]}-{rows[-1][0]} | "
                    + " / ".join(f"{v:.1f}" for v in best) + f" | {statistics.mean(best):.1f} ± {sd(best):.1f} | "
                    + " / ".join(f"{v:.1f}" for v in last) + f" | {statistics.mean(last):.1f} ± {sd(last):.1f} |")
-    out += ["", "## oswm plan ENV, one episode on each seed (`bash results/baseline/run-plan.sh ENV BASELINE`)", "",
+    out += ["", "## oswm plan ENV, one episode on each seed (`bash tools/experiments/baseline/run-plan.sh ENV BASELINE`)", "",
             "| env | baseline | objective | seeds | real return | mean | ms a control step (shared host) |",
             "|---|---|---|---|---|---|---|"]
     for path in sorted(HERE.glob("plan-*.txt")):
@@ -87,7 +87,7 @@ def main():
         "Normalised one-step MSE on 500 random-action test transitions, contexts of random "
         "actions (episodes cut at 50 steps), seed 0: the reported seed, run once after "
         "auto's rule was chosen on seeds 100-103. OSWM columns from "
-        "`bash results/baseline/run-context-size.sh 0`; least squares and the 5-MLP "
+        "`bash tools/experiments/baseline/run-context-size.sh 0`; least squares and the 5-MLP "
         "ensembles from `oswm experiment context-size` (results/context-size/). Bold: the "
         "best of the row. `auto` names the bases it chose (one per output where they "
         "differ: the state dimensions, then the reward).",

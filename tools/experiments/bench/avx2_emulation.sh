@@ -10,7 +10,7 @@
 #
 # From the repository root, with a Python that has torch and the oswm package
 # (`pip install torch ./python`):
-#   PYTHON=/path/to/python bash results/bench/avx2_emulation.sh > results/bench/avx2_emulation.txt
+#   PYTHON=/path/to/python bash tools/experiments/bench/avx2_emulation.sh > results/bench/avx2_emulation.txt
 # With PAUSE=PID (a background training run), that process is stopped while the timings
 # run and continued after.
 set -euo pipefail

@@ -3,13 +3,13 @@
 # each rate beside gemm) for the engine (oswm-infer) of commit BASE against NEW's, ROUNDS
 # times each, both built from NEW's example in temporary git worktrees, as step_ab.sh
 # does for `oswm bench`. From the repository root:
-#   bash results/bench/matmul_shapes_ab.sh BASE NEW [ROUNDS]
-# e.g. the AVX-512 near-equal tiles of 2026-12-21: bash results/bench/matmul_shapes_ab.sh e007049 22316c1 3
+#   bash tools/experiments/bench/matmul_shapes_ab.sh BASE NEW [ROUNDS]
+# e.g. the AVX-512 near-equal tiles of 2026-12-21: bash tools/experiments/bench/matmul_shapes_ab.sh e007049 22316c1 3
 set -euo pipefail
 base=${1:?usage: matmul_shapes_ab.sh BASE NEW [ROUNDS]}
 new=${2:?usage: matmul_shapes_ab.sh BASE NEW [ROUNDS]}
 rounds=${3:-3}
-# shellcheck source=results/bench/ab_worktrees.sh
+# shellcheck source=tools/experiments/bench/ab_worktrees.sh
 source "$(dirname "$0")/ab_worktrees.sh"
 engine_pair "$base" "$new" examples/matmul_shapes --example matmul_shapes
 pause_others

@@ -5,8 +5,8 @@
 # there (one target directory for both); WORDS select the bench lines as `cargo bench -p
 # oswm-train --bench train_step -- WORDS` does (default: paper bf16). From the repository
 # root:
-#   bash results/bench/train_step_ab.sh BASE NEW [ROUNDS] [WORDS...]
-# e.g. the trainer changes of 2026-12-15: bash results/bench/train_step_ab.sh b06c102 4a6d8b2
+#   bash tools/experiments/bench/train_step_ab.sh BASE NEW [ROUNDS] [WORDS...]
+# e.g. the trainer changes of 2026-12-15: bash tools/experiments/bench/train_step_ab.sh b06c102 4a6d8b2
 # With PAUSE="PID ..." (a background training run; a negative PID: its process group),
 # those are stopped while the benches run and continued after (ab_worktrees.sh).
 # CARGO_FLAGS go to both builds' cargo bench (e.g. --no-default-features: the AVX2 code).
@@ -17,7 +17,7 @@ rounds=${3:-3}
 shift $(($# < 3 ? $# : 3))
 words=("$@")
 [ ${#words[@]} -gt 0 ] || words=(paper bf16)
-# shellcheck source=results/bench/ab_worktrees.sh
+# shellcheck source=tools/experiments/bench/ab_worktrees.sh
 source "$(dirname "$0")/ab_worktrees.sh"
 for name in base new; do
   rev=$([ "$name" = base ] && echo "$base" || echo "$new")

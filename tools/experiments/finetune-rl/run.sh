@@ -11,11 +11,11 @@
 # many fine-tuning steps; NAMEs pick runs (default: the seven in `order`, about two hours
 # on two shared cores).
 # From the repository root:
-#   bash results/finetune-rl/run.sh
+#   bash tools/experiments/finetune-rl/run.sh
 #   MODEL=models/default/model.safetensors OUT=results/finetune-rl/default \
-#     bash results/finetune-rl/run.sh reacher cartpole-penalty
+#     bash tools/experiments/finetune-rl/run.sh reacher cartpole-penalty
 #   SEEDS=2 MODEL=models/default/model.safetensors OUT=results/finetune-rl/default/seed2 \
-#     bash results/finetune-rl/run.sh cartpole-penalty-halt0 cartpole-members8-penalty1
+#     bash tools/experiments/finetune-rl/run.sh cartpole-penalty-halt0 cartpole-members8-penalty1
 set -euo pipefail
 model=${MODEL:-results/default-delta-step18550/model.safetensors}
 d=${OUT:-results/finetune-rl}

@@ -1,12 +1,12 @@
 #!/bin/bash
 # The default model's known-cost rows of the README's planning table with the model
 # corrected by its error on the last real transition (`oswm plan --correction 1`), CEM
-# P=100 I=3: fine-tuned (as results/mpc/run-finetune-default.sh, 150 AdamW steps)
+# P=100 I=3: fine-tuned (as tools/experiments/mpc/run-finetune-default.sh, 150 AdamW steps)
 # Pendulum-v1 at horizon 8 on seeds 0-2 (one 200-step episode each), MountainCar-v0 (one
 # episode) and CartPole-v0 (three), seed 0; then plain, no gradient step (as
-# results/mpc/run-default.sh), the same and Reacher-v4 (three episodes). From the
+# tools/experiments/mpc/run-default.sh), the same and Reacher-v4 (three episodes). From the
 # repository root, after `cargo build --release`:
-#   bash results/mpc/run-correction.sh   (writes results/mpc/mpc-correction.txt; about 15
+#   bash tools/experiments/mpc/run-correction.sh   (writes results/mpc/mpc-correction.txt; about 15
 #   minutes on one core of the 2-core AMD EPYC)
 set -euo pipefail
 out=results/mpc/mpc-correction.txt
@@ -14,7 +14,7 @@ oswm=${OSWM:-./target/release/oswm}
 ft=(--finetune --finetune-steps 150 --finetune-seconds 600)
 plan() { "$oswm" plan "$@" --correction 1 --objective known 2>/dev/null | tee -a "$out.tmp"; }
 {
-  echo "# \`bash results/mpc/run-correction.sh\` with models/default ($(sha256sum models/default/model.safetensors | cut -c1-16)); CEM P=100 I=3, correction 1, fine-tuned 150 steps then plain;"
+  echo "# \`bash tools/experiments/mpc/run-correction.sh\` with models/default ($(sha256sum models/default/model.safetensors | cut -c1-16)); CEM P=100 I=3, correction 1, fine-tuned 150 steps then plain;"
   echo "# $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | xargs), $(nproc) threads (ms per control step include the machine's load)."
 } >"$out.tmp"
 for tuned in yes no; do

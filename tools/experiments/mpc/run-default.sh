@@ -5,7 +5,7 @@
 # the known cost at horizon 8 (seeds 0-2, one 200-step episode each); CEM P=100 I=3,
 # horizon 15 unless said. Two lanes side by side on two cores (about 20 minutes). From
 # the repository root, after `cargo build --release`:
-#   bash results/mpc/run-default.sh    (writes results/mpc/mpc-default.txt)
+#   bash tools/experiments/mpc/run-default.sh    (writes results/mpc/mpc-default.txt)
 set -euo pipefail
 out=results/mpc/mpc-default.txt
 plan() { ./target/release/oswm plan "$@" 2>/dev/null; }
@@ -26,7 +26,7 @@ lane2 > "$out.2.tmp" & b=$!
 wait "$a"
 wait "$b"
 {
-  echo "# \`bash results/mpc/run-default.sh\` with models/default ($(sha256sum models/default/model.safetensors | cut -c1-16)); CEM P=100 I=3;"
+  echo "# \`bash tools/experiments/mpc/run-default.sh\` with models/default ($(sha256sum models/default/model.safetensors | cut -c1-16)); CEM P=100 I=3;"
   echo "# $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | xargs), two lanes on $(nproc) threads (ms per control step include that load)."
   cat "$out.1.tmp" "$out.2.tmp"
 } > "$out.tmp"

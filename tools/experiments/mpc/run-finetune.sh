@@ -4,14 +4,14 @@
 # reward on seed 0, Reacher-v4 and Pendulum-v1 and MountainCar-v0 with both, seed 0.
 # CEM H=15 P=100 I=3 (the planner's defaults). Fine-tuning takes 150 AdamW steps
 # (the seconds budget set high so that the step count, not the machine's load, ends it).
-# From the repository root: `bash results/mpc/run-finetune.sh` (writes
+# From the repository root: `bash tools/experiments/mpc/run-finetune.sh` (writes
 # results/mpc/mpc-finetune.txt; about an hour on two shared cores).
 set -euo pipefail
 out=results/mpc/mpc-finetune.txt
 ft=(--finetune --finetune-steps 150 --finetune-seconds 600)
 run() { ./target/release/oswm plan --model results/default-delta-step18550/model.safetensors "$@" "${ft[@]}" 2>/dev/null | tee -a "$out.tmp"; }
 {
-  echo "# MPC in fine-tuned OSWM (delta default, step 18,550): \`bash results/mpc/run-finetune.sh\`;"
+  echo "# MPC in fine-tuned OSWM (delta default, step 18,550): \`bash tools/experiments/mpc/run-finetune.sh\`;"
   echo "# CEM H=15 P=100 I=3, fine-tuning 150 steps; $(./target/release/oswm --version 2>/dev/null || echo oswm),"
   echo "# $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | xargs), $(nproc) threads (ms per control step include the machine's load)."
 } > "$out.tmp"

@@ -2,12 +2,12 @@
 # Pendulum-v1 MPC with the known cost at horizon 8 (CEM P=100 I=3), seeds 0-2, one
 # 200-step episode each: OSWM fine-tuned on its context (150 AdamW steps), plain OSWM
 # (the delta default) and the MLP ensemble. From the repository root:
-# `bash results/mpc/run-pendulum-h8.sh` (writes results/mpc/mpc-pendulum-h8.txt; about
+# `bash tools/experiments/mpc/run-pendulum-h8.sh` (writes results/mpc/mpc-pendulum-h8.txt; about
 # 40 minutes one run at a time on two shared cores).
 set -euo pipefail
 out=results/mpc/mpc-pendulum-h8.txt
 {
-  echo "# \`bash results/mpc/run-pendulum-h8.sh\`: Pendulum-v1, known cost, CEM H=8 P=100 I=3;"
+  echo "# \`bash tools/experiments/mpc/run-pendulum-h8.sh\`: Pendulum-v1, known cost, CEM H=8 P=100 I=3;"
   echo "# $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | xargs), $(nproc) threads (ms per control step include the machine's load)."
   for seed in 0 1 2; do
     ./target/release/oswm plan --model results/default-delta-step18550/model.safetensors Pendulum-v1 --objective known --episodes 1 --seed "$seed" \

@@ -9,7 +9,7 @@
 # the model's own reward (the environment's in the true dynamics); CORRECTION=g plans in
 # the model corrected by g times its error on the last real transition (`oswm plan
 # --correction g`). From the repository root, after `cargo build --release`:
-#   bash results/mpc/run-reacher-horizon.sh   (writes results/mpc/mpc-reacher-horizon.txt;
+#   bash tools/experiments/mpc/run-reacher-horizon.sh   (writes results/mpc/mpc-reacher-horizon.txt;
 #   a WORLD_MODEL, OBJECTIVE or CORRECTION other than the default adds -mlp-ensemble,
 #   -model or -correction<g> to the name; LANES runs at a time, default 2; OSWM names the
 #   binary; about 25 minutes on the 2-core AMD EPYC)
@@ -52,7 +52,7 @@ for f in "$tmp"/*.out; do
   [ -s "$f" ] || { echo "a run failed: $(tail -1 "${f%.out}.err")" >&2; exit 1; }
 done
 {
-  echo "# \`WORLD_MODEL=$world_model OBJECTIVE=$objective CORRECTION=$correction bash results/mpc/run-reacher-horizon.sh\` with models/default ($(sha256sum models/default/model.safetensors | cut -c1-16)), 10 episodes a seed;"
+  echo "# \`WORLD_MODEL=$world_model OBJECTIVE=$objective CORRECTION=$correction bash tools/experiments/mpc/run-reacher-horizon.sh\` with models/default ($(sha256sum models/default/model.safetensors | cut -c1-16)), 10 episodes a seed;"
   echo "# $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | xargs), $(nproc) threads, $lanes runs at a time (ms per control step include the machine's load)."
   for s in "${!settings[@]}"; do
     for seed in 0 1 2; do

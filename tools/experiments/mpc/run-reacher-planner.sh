@@ -3,7 +3,7 @@
 # known cost), 10 episodes on each of seeds 0-2 (the episodes OSWM is planned on): the
 # horizon, the population and iCEM's pieces (kept elites, correlated noise, momentum).
 # From the repository root, after `cargo build --release`:
-#   bash results/mpc/run-reacher-planner.sh   (writes results/mpc/mpc-reacher-planner.txt;
+#   bash tools/experiments/mpc/run-reacher-planner.sh   (writes results/mpc/mpc-reacher-planner.txt;
 #   about 2 minutes on one core)
 set -euo pipefail
 out=results/mpc/mpc-reacher-planner.txt
@@ -26,7 +26,7 @@ settings=(
   "--planner mppi --population 256 --iterations 5"
 )
 {
-  echo "# \`bash results/mpc/run-reacher-planner.sh\`: CEM (MPPI where said) in Reacher-v4's true dynamics, known cost;"
+  echo "# \`bash tools/experiments/mpc/run-reacher-planner.sh\`: CEM (MPPI where said) in Reacher-v4's true dynamics, known cost;"
   echo "# each line: the mean return over 10 episodes on seeds 0 / 1 / 2, their mean, then the settings (the planner's defaults: H=15 P=100 I=3)."
   for s in "${settings[@]}"; do
     line=""

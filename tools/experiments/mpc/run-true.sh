@@ -5,12 +5,12 @@
 # three episodes of CartPole-v0 and Reacher-v4, one of Pendulum-v1 and MountainCar-v0,
 # Pendulum-v1 at horizon 8 on seeds 0-2). "model" is the environment's own reward here.
 # From the repository root, after `cargo build --release`:
-#   bash results/mpc/run-true.sh   (writes results/mpc/mpc-true.txt; about 10 seconds)
+#   bash tools/experiments/mpc/run-true.sh   (writes results/mpc/mpc-true.txt; about 10 seconds)
 set -euo pipefail
 out=results/mpc/mpc-true.txt
 plan() { ./target/release/oswm plan "$@" --world-model true 2>/dev/null; }
 {
-  echo "# \`bash results/mpc/run-true.sh\`: the planner in the true dynamics, seed 0 unless said;"
+  echo "# \`bash tools/experiments/mpc/run-true.sh\`: the planner in the true dynamics, seed 0 unless said;"
   echo "# $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | xargs) (the returns do not depend on the CPU)."
   for objective in model known; do
     plan CartPole-v0 --episodes 3 --objective "$objective"

@@ -1,7 +1,7 @@
 #!/bin/bash
 # MPC on the real environments, OSWM (shipped model) vs the MLP ensemble fitted on the
 # same 1,000 random transitions, with the model's reward and with the known cost.
-# `bash results/mpc/run.sh` from the repository root; writes results/mpc/mpc.txt.
+# `bash tools/experiments/mpc/run.sh` from the repository root; writes results/mpc/mpc.txt.
 set -euo pipefail
 out=results/mpc/mpc.txt
 : > "$out.tmp"

@@ -334,7 +334,7 @@ impl BasisScores {
     /// episodes: judged on one episode it extrapolates to the next), a wrongly chosen
     /// linear one 2x; the median is not swayed by one block of states the others do not
     /// cover. Worst cell 8.3x the best fixed basis (294x with the least mean), the cells'
-    /// geometric mean 1.07x (1.31x): `python3 results/baseline/select_rule.py` replays it.
+    /// geometric mean 1.07x (1.31x): `python3 tools/experiments/baseline/select_rule.py` replays it.
     pub fn choice(&self) -> Vec<Basis> {
         if self.folds.is_empty() {
             return alloc::vec![Basis::None; self.outputs];

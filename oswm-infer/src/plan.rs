@@ -9,7 +9,7 @@
 //! are options, off by default: the best sequences kept from one iteration (and control
 //! step) to the next, a momentum on the refit, and noise correlated between plan steps;
 //! on Reacher-v4 in its true dynamics they take a horizon-25 plan of population 100 from
-//! -5.6 to -4.7 (`bash results/mpc/run-reacher-planner.sh`).
+//! -5.6 to -4.7 (`bash tools/experiments/mpc/run-reacher-planner.sh`).
 //!
 //! The objective is the model's predicted reward or a cost the caller supplies (a
 //! control engineer usually knows the cost); the known termination function ends

@@ -1,7 +1,7 @@
 //! Buffers whose first value starts a 64-byte cache line, for the products' operands and
 //! results. An AMX tile row is 64 bytes (32 bf16 or 16 f32); a row that starts off a line
 //! touches two lines instead of one, and the allocator promises only 16 bytes. Measured
-//! on the 2-core AMX Xeon (`PAUSE=PID bash results/bench/train_step_ab.sh 20206bf c600fd8`,
+//! on the 2-core AMX Xeon (`PAUSE=PID bash tools/experiments/bench/train_step_ab.sh 20206bf c600fd8`,
 //! `results/bench/train_step_ab.txt`): with the packed operands, the trainer's activations
 //! and its weight gradients on lines, the paper-size bf16 training step went from about
 //! 2.0 s to about 1.4 s.

@@ -8,7 +8,7 @@ Needs torch. From the repository root:
     python python/examples/torch_step_time.py --config configs/default.toml [--bf16]
 
 To time what PyTorch runs on an AVX2-only CPU on one with AVX-512, cap its three kernel
-libraries (`results/bench/avx2_emulation.sh` does): ATEN_CPU_CAPABILITY=avx2 (ATen's
+libraries (`tools/experiments/bench/avx2_emulation.sh` does): ATEN_CPU_CAPABILITY=avx2 (ATen's
 own kernels), MKL_ENABLE_INSTRUCTIONS=AVX2 (its f32 products) and
 ONEDNN_MAX_CPU_ISA=AVX2 (oneDNN, which bf16 autocast uses).
 """

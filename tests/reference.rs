@@ -6,7 +6,7 @@ use safetensors::Dtype;
 use std::path::Path;
 use std::process::Command;
 
-/// The reference's name for one of ours, written from SPEC §9 independently of the
+/// The reference's name for one of ours, written from docs/design.md §9 independently of the
 /// converter.
 fn reference_name(ours: &str) -> String {
     if let Some(rest) = ours.strip_prefix("transformer.layers.") {

@@ -1,4 +1,4 @@
-"""An OSWM forward written from SPEC sections 2 and 3 in numpy (float64), sharing no code
+"""An OSWM forward written from docs/design.md §2 and §3 in numpy (float64), sharing no code
 with the engine or the trainer: it reads a model file, a context CSV and a queries CSV
 and writes the predictions, so the golden fixtures check both Rust implementations
 against a third one.

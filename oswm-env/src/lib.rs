@@ -1,4 +1,4 @@
-//! The environments of the paper (SPEC §7) behind one gymnasium-like trait, `no_std`.
+//! The environments of the paper (docs/design.md §7) behind one gymnasium-like trait, `no_std`.
 //!
 //! CartPole-v0, MountainCar-v0 and Pendulum-v1 follow gymnasium 1.x to the constant and to
 //! the float precision of each operation (their physics runs in f64, observations are

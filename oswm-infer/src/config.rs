@@ -23,7 +23,7 @@ pub const INT8_FORMAT_VERSION: u32 = 3;
 /// Format versions this crate reads.
 const READABLE_VERSIONS: [&str; 3] = ["1", "2", "3"];
 
-/// What the state slots of `y` hold, and so what the model predicts there (SPEC §10).
+/// What the state slots of `y` hold, and so what the model predicts there (docs/design.md §10).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Target {
     /// The next state `s'` (the paper's choice).
@@ -108,7 +108,7 @@ impl Activation {
     }
 }
 
-/// Shape of one encoder or decoder branch (SPEC §3, "cat" type):
+/// Shape of one encoder or decoder branch (docs/design.md §3, "cat" type):
 /// `r = Linear(in, width)(v); h = act(r)`, then `depth` times `h = act(Linear(width, width)(h)) (+ r)`,
 /// then `Linear(width, out)`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -125,7 +125,7 @@ pub struct BranchConfig {
     pub residual: bool,
 }
 
-/// Every hyperparameter that shapes an OSWM (SPEC §3).
+/// Every hyperparameter that shapes an OSWM (docs/design.md §3).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ModelConfig {
     /// Maximum state dimensions (state slots of `x` and `y`); 11 in the paper.
@@ -171,7 +171,7 @@ pub struct TensorSpec {
     pub cols: usize,
 }
 
-/// The module of the model a tensor belongs to (SPEC §3).
+/// The module of the model a tensor belongs to (docs/design.md §3).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum TensorModule {
     /// An encoder branch.
@@ -182,7 +182,7 @@ pub enum TensorModule {
     Decoder,
 }
 
-/// The part a tensor plays (SPEC §3), which decides its initialisation.
+/// The part a tensor plays (docs/design.md §3), which decides its initialisation.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum TensorRole {
     /// A Linear layer's weight (encoder and decoder branches, `linear1`).
@@ -236,7 +236,7 @@ pub const ENCODER_BRANCHES: [&str; 4] = [
 pub const DECODER_BRANCHES: [&str; 2] = ["decoder.state", "decoder.reward"];
 
 impl ModelConfig {
-    /// The configuration of the paper's trained model (SPEC §3).
+    /// The configuration of the paper's trained model (docs/design.md §3).
     pub fn paper() -> Self {
         ModelConfig {
             max_state_dims: 11,

@@ -13,7 +13,7 @@
 //! [`Context::from_snapshot`]), so a device steps without encoding; [`budget()`] gives the
 //! heap bytes of a model, a context and a workspace from the configuration alone.
 //!
-//! The weight format is defined in [`config`]; the architecture is SPEC §3 of the project.
+//! The weight format is defined in [`config`]; the architecture is docs/design.md §3 of the project.
 #![no_std]
 #![deny(unsafe_code)]
 #![deny(unsafe_op_in_unsafe_fn)]

@@ -1,4 +1,4 @@
-//! The frozen model: weights grouped into the modules of SPEC §3, stored input-major for
+//! The frozen model: weights grouped into the modules of docs/design.md §3, stored input-major for
 //! the kernels of [`crate::matmul`], in f32 or (for f16 files) f16.
 
 use crate::config::{Activation, BranchConfig, ModelConfig};
@@ -56,7 +56,7 @@ impl BranchScratch {
     }
 }
 
-/// One encoder or decoder branch (SPEC §3, "cat" type).
+/// One encoder or decoder branch (docs/design.md §3, "cat" type).
 #[derive(Debug, Clone)]
 pub struct Branch {
     /// `Linear(in, width)`; its output `r` is the residual of every hidden block.

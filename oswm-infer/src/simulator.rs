@@ -1,5 +1,5 @@
 //! OSWM as a simulator: reset to a start state, then step with actions; termination is
-//! known, not learned (SPEC §6), so the caller supplies it.
+//! known, not learned (docs/design.md §6), so the caller supplies it.
 
 use crate::context::{check_state, Context};
 use crate::error::Error;

@@ -10,7 +10,7 @@ use oswm_infer::{predict_naive, ActionSpace, Context, Model, Transitions, Worksp
 use oswm_rng::Rng;
 use std::time::Instant;
 
-/// Context transitions of the benchmark (SPEC §6: 1,000).
+/// Context transitions of the benchmark (docs/design.md §6: 1,000).
 pub const CONTEXT: usize = 1000;
 /// State and action dims of the benchmark's environment (CartPole's shape).
 const STATE_DIMS: usize = 4;

@@ -15,7 +15,7 @@ pub struct EnvProtocol {
     /// of 4, whose context then holds states beyond the termination thresholds with
     /// gymnasium's reward of 0 there; 0 elsewhere.
     pub past_end: usize,
-    /// The paper's Table 1 (SPEC §8): OSWM-PPO, PPO, random as (mean, std).
+    /// The paper's Table 1 (docs/design.md §8): OSWM-PPO, PPO, random as (mean, std).
     pub paper_table1: [(f64, f64); 3],
     /// The paper's Table 3 (raw MSE, so comparable only in ranking): random, repeat,
     /// expert, p-expert, mixture context strategies; NaN where the paper has none.

@@ -1,5 +1,5 @@
 //! OSWM as an environment: a context of real transitions, collected by one of the paper's
-//! strategies (SPEC §6, §8), encoded once; then steps of the engine's simulator behind the
+//! strategies (docs/design.md §6, §8), encoded once; then steps of the engine's simulator behind the
 //! `oswm_env::Env` trait, with the real environment's known termination function.
 
 use crate::Result;

@@ -1,5 +1,5 @@
 //! `oswm-optim`: the one Adam update and the one global gradient-norm clip of oswm, in
-//! f32 for the trainer (AdamW, SPEC §4) and the MLP baselines, in f64 for PPO (as
+//! f32 for the trainer (AdamW, docs/design.md §4) and the MLP baselines, in f64 for PPO (as
 //! stable-baselines3's torch Adam). One formula for all:
 //!
 //! `m = b1 m + (1 - b1) g`, `v = b2 v + (1 - b2) g^2`,

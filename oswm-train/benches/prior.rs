@@ -1,6 +1,6 @@
 //! Time to sample one training batch of the prior (8 x 1001 transitions), on all cores
 //! and on one. The reference's Python prior took 3.06 s for this batch on the project's
-//! 2-core machine (382 us a transition; SPEC and the brief), which is the baseline the
+//! 2-core machine (382 us a transition, measured when the project started), which is the baseline the
 //! ratio is printed against; the reference itself cannot run here.
 //!
 //! `cargo bench -p oswm-train --bench prior`

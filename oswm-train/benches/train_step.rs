@@ -69,7 +69,8 @@ fn main() {
             let baseline = if oswm_matmul::avx512_copies_run() {
                 format!("PyTorch {pytorch} s: {:.2}x its speed", pytorch / median)
             } else {
-                "no PyTorch baseline for AVX2 code: tools/experiments/bench/avx2_emulation.sh".into()
+                "no PyTorch baseline for AVX2 code: tools/experiments/bench/avx2_emulation.sh"
+                    .into()
             };
             println!(
                 "train step {name:<8} {:<18} {} params, batch {} x {}: median {median:.2} s, min {min:.2} s ({baseline}{vs_f32})",

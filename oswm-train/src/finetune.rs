@@ -3,7 +3,7 @@
 //! at hand, and a pull back towards the pretrained weights.
 //!
 //! Every step splits the training transitions at random into a context part and a query
-//! part (the eval-position sampler of SPEC §4 on the transitions' count), normalised with
+//! part (the eval-position sampler of docs/design.md §4 on the transitions' count), normalised with
 //! the statistics of the whole context as the engine normalises at inference, and
 //! minimises the query part's MSE. A fixed share of the transitions is held out of every
 //! split: its loss, with all training transitions as context, shows overfitting (it rises

@@ -1,4 +1,4 @@
-//! The OSWM of SPEC §3 in the training layout, with hand-written forward and backward
+//! The OSWM of docs/design.md §3 in the training layout, with hand-written forward and backward
 //! passes (llm.c style) over one flat parameter vector.
 //!
 //! A sequence of `T` tokens is cut at the eval position `P`: tokens `0..P` are the context

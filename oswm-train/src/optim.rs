@@ -1,4 +1,4 @@
-//! The learning-rate schedule and the eval-position sampler of SPEC §4 (AdamW and the
+//! The learning-rate schedule and the eval-position sampler of docs/design.md §4 (AdamW and the
 //! gradient-norm clip are `oswm-optim`'s, shared with PPO and the baselines).
 
 use oswm_rng::Rng;

@@ -1,4 +1,4 @@
-//! Parameter initialisation (SPEC §3): PyTorch's defaults, then the reference's override.
+//! Parameter initialisation (docs/design.md §3): PyTorch's defaults, then the reference's override.
 
 use crate::network::Network;
 use oswm_infer::config::TensorRole as R;

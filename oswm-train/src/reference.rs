@@ -1,6 +1,6 @@
 //! Importing checkpoints of the reference implementation (automl/oswm, PyTorch): its
 //! state dict, saved as safetensors (`tools/reference_to_safetensors.py`), renamed onto
-//! this project's tensors (SPEC §9: same shapes, no transposes) with the configuration
+//! this project's tensors (docs/design.md §9: same shapes, no transposes) with the configuration
 //! read off the shapes, and written in the engine's format.
 
 use crate::error::TrainError;

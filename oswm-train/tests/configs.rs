@@ -90,8 +90,14 @@ fn the_small_model_trains_short_and_long_contexts_for_the_baseline() {
     // paper's positions are never below 500.
     let below_100 = positions.iter().filter(|&&p| p < 100).count();
     let above_500 = positions.iter().filter(|&&p| p >= 500).count();
-    assert!((700..950).contains(&below_100), "{below_100} of 2000 below 100");
-    assert!((250..480).contains(&above_500), "{above_500} of 2000 from 500");
+    assert!(
+        (700..950).contains(&below_100),
+        "{below_100} of 2000 below 100"
+    );
+    assert!(
+        (250..480).contains(&above_500),
+        "{above_500} of 2000 from 500"
+    );
     let paper = TrainConfig::from_toml(&read("paper.toml")).unwrap();
     assert!((0..200).all(|s| paper.eval_pos(s) >= 500));
     let bad = read("small.toml").replace("min_context_rows = 20", "min_context_rows = 1000");

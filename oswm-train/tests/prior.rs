@@ -1,4 +1,4 @@
-//! Invariants of the synthetic prior (SPEC §5).
+//! Invariants of the synthetic prior (docs/design.md §5).
 
 use oswm_infer::Target;
 use oswm_rng::Rng;

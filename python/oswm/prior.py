@@ -1,4 +1,4 @@
-"""The synthetic prior of random environments (SPEC §5), sampled by the Rust prior.
+"""The synthetic prior of random environments (docs/design.md §5), sampled by the Rust prior.
 
 :func:`sample` gives a training batch in the layout the trainers read, equal bit for bit
 to ``oswm prior sample`` with the same configuration, seed, batch size and target.

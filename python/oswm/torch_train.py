@@ -1,8 +1,8 @@
 """The OSWM model in PyTorch and a trainer for GPUs, exporting oswm's weight format.
 
-For those who want a bigger model than a CPU trains. The model is SPEC §3 (the engine's
+For those who want a bigger model than a CPU trains. The model is docs/design.md §3 (the engine's
 architecture, parameter for parameter and with its tensor names, so a state dict *is* a
-weight file); the training is SPEC §4 on exactly what ``oswm train`` draws for the same
+weight file); the training is docs/design.md §4 on exactly what ``oswm train`` draws for the same
 configuration (:class:`oswm._native.TrainPlan`: the prior batch of every step, its eval
 position, the learning rate, the validation batch and, by default, the initial weights),
 so the two trainers differ only in their arithmetic. One GPU::
@@ -68,7 +68,7 @@ class Branch(nn.Module):
 
 class Layer(nn.Module):
     """A post-norm transformer layer with PyTorch's parameter names, in which every token
-    attends to the context tokens only (SPEC §3's mask, computed as attention over the
+    attends to the context tokens only (docs/design.md §3's mask, computed as attention over the
     context's keys: cost grows with tokens x context, not tokens squared)."""
 
     def __init__(self, c: dict):
@@ -88,7 +88,7 @@ class Layer(nn.Module):
 
 
 class OSWM(nn.Module):
-    """SPEC §3's model for a configuration dict shaped like :attr:`oswm.Model.config`.
+    """docs/design.md §3's model for a configuration dict shaped like :attr:`oswm.Model.config`.
 
     ``forward(x, y, pos)``: ``x``, ``y`` ``[B, T, F]`` normalised; positions ``< pos`` are
     the context (``x`` and ``y``), the rest queries (``x`` only). Returns the predicted
@@ -124,7 +124,7 @@ class OSWM(nn.Module):
 
 
 def init_reference_(model: OSWM) -> None:
-    """The reference's initialisation (SPEC §3): PyTorch's defaults (which the modules
+    """The reference's initialisation (docs/design.md §3): PyTorch's defaults (which the modules
     already hold), then the attention out-projection and ``linear2`` set to zero."""
     with torch.no_grad():
         for layer in model.transformer.layers:

@@ -1,4 +1,4 @@
-//! The prior's configuration (SPEC §5), read from TOML. [`PriorConfig::default`] is the
+//! The prior's configuration (docs/design.md §5), read from TOML. [`PriorConfig::default`] is the
 //! reference's BO-tuned configuration; [`PriorConfig::nn_only`] the paper's Table 2 prior.
 
 use crate::error::TrainError;

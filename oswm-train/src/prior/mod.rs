@@ -1,4 +1,4 @@
-//! The synthetic prior (SPEC §5): random environments, rolled out under random actions,
+//! The synthetic prior (docs/design.md §5): random environments, rolled out under random actions,
 //! laid out as OSWM training sequences.
 //!
 //! Every dataset draws from its own stream `Rng::new(seed, [path.., index])`, so a batch is

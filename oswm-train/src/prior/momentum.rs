@@ -1,4 +1,4 @@
-//! The momentum prior (SPEC §5): position/velocity pairs driven by one action dimension,
+//! The momentum prior (docs/design.md §5): position/velocity pairs driven by one action dimension,
 //! with gravity, damping, bounces and clamping. Implements the intent where the
 //! reference's code is wrong (it zeroes the velocity in one branch and takes a cosine for
 //! `rad`).

@@ -1,4 +1,4 @@
-//! The NN prior's small random networks (SPEC §5): `Linear(in, w, no bias)`, activation,
+//! The NN prior's small random networks (docs/design.md §5): `Linear(in, w, no bias)`, activation,
 //! one block `Linear(w, w) -> LayerNorm(w) -> activation` plus the first linear's output,
 //! then `Linear(w, 1)`. Activations are drawn per layer from {sin, tanh}; weights from
 //! PyTorch's default Linear init, `U(±1/sqrt(fan_in))`.

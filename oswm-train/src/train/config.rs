@@ -95,7 +95,7 @@ impl ModelSpec {
         Ok(c)
     }
 
-    /// SPEC §3's sizes.
+    /// docs/design.md §3's sizes.
     pub fn paper() -> Self {
         ModelSpec {
             emsize: 512,
@@ -256,7 +256,7 @@ impl Precision {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Schedule {
-    /// Warm-up then cosine decay, per restart cycle (SPEC §4).
+    /// Warm-up then cosine decay, per restart cycle (docs/design.md §4).
     #[default]
     Cosine,
     /// Warm-up, a constant phase, and a cosine decay over the last `decay_steps`.

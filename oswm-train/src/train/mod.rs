@@ -1,4 +1,4 @@
-//! PFN-style training (SPEC §4): every step samples a fresh prior batch and an eval
+//! PFN-style training (docs/design.md §4): every step samples a fresh prior batch and an eval
 //! position, and minimises the MSE of the query tokens. Checkpoints hold everything a
 //! resumed run needs to continue bit for bit: the parameters, both Adam moments, the step
 //! and the loss history; the random state is a pure function of the seed and the step.

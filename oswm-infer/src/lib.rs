@@ -41,6 +41,11 @@ pub mod query;
 pub mod simulator;
 pub mod snapshot;
 
+/// The README's Rust quick start, compiled and run as a doctest.
+#[cfg(doctest)]
+#[doc = include_str!("../../README.md")]
+pub struct ReadmeQuickStart;
+
 pub use baseline::{Baseline, BaselineMode, Basis};
 pub use budget::{budget, MemoryBudget};
 pub use config::{Activation, BranchConfig, ModelConfig, Target, FORMAT_VERSION};

@@ -1,5 +1,5 @@
-"""The README's Python examples run as written (blocks that need torch are left out:
-CI installs no torch)."""
+"""The Python examples of the README and of docs/python.md run as written (blocks that
+need torch are left out: CI installs no torch)."""
 
 import re
 
@@ -7,18 +7,24 @@ import pytest
 
 from conftest import ROOT
 
-
-def readme_blocks():
-    text = (ROOT / "README.md").read_text(encoding="utf-8")
-    blocks = re.findall(r"```python\n(.*?)```", text, re.S)
-    return [b for b in blocks if "torch" not in b and "stable_baselines3" not in b]
+PAGES = ["README.md", "docs/python.md"]
 
 
-def test_the_readme_has_python_examples():
-    assert len(readme_blocks()) >= 2
+def blocks(page):
+    text = (ROOT / page).read_text(encoding="utf-8")
+    found = re.findall(r"```python\n(.*?)```", text, re.S)
+    return [b for b in found if "torch" not in b and "stable_baselines3" not in b]
 
 
-@pytest.mark.parametrize("i", range(len(readme_blocks())))
-def test_readme_example_runs(i, monkeypatch, capsys):
+EXAMPLES = [(page, i) for page in PAGES for i in range(len(blocks(page)))]
+
+
+def test_the_readme_and_the_python_page_have_examples():
+    assert len(blocks("README.md")) >= 1
+    assert len(blocks("docs/python.md")) >= 2
+
+
+@pytest.mark.parametrize("page,i", EXAMPLES)
+def test_example_runs(page, i, monkeypatch, capsys):
     monkeypatch.chdir(ROOT)
-    exec(compile(readme_blocks()[i], f"README.md python block {i}", "exec"), {})
+    exec(compile(blocks(page)[i], f"{page} python block {i}", "exec"), {})

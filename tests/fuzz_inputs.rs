@@ -1,5 +1,5 @@
 //! Fuzzing the two text parsers of the command line (the weights have theirs in
-//! `tests/format.rs`): the context/query CSV reader and `env replay`'s JSON lines. Every
+//! `oswm-infer/tests/format.rs`): the context/query CSV reader and `env replay`'s JSON lines. Every
 //! input either parses into something consistent or is an error; none panics, and no
 //! answer holds a non-finite number. 4,000 CSV and 6,000 JSON inputs per run.
 

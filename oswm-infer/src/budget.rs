@@ -2,7 +2,7 @@
 //! the encoding itself need, computed from the configuration alone, so a device can set
 //! aside its arena before it loads anything. Every figure follows the allocations the
 //! engine makes (`Packed::new`, `Context::encode`, `Workspace::with_capacity`, the
-//! scratch `reserve`s); `tests/memory.rs` checks them against a counting allocator.
+//! scratch `reserve`s); `oswm-lab/tests/memory.rs` checks them against a counting allocator.
 
 use crate::config::ModelConfig;
 use crate::kv_cache::{head_keys_len, head_values_len};

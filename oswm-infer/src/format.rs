@@ -11,7 +11,7 @@
 //! half of the cache bytes.
 //!
 //! Every check runs before any arithmetic, and every failure is an [`Error`]: the loader
-//! never panics, whatever the bytes (see the property tests of `tests/format.rs`).
+//! never panics, whatever the bytes (see the property tests of `oswm-infer/tests/format.rs`).
 
 use crate::config::{ModelConfig, TensorSpec, INT8_FORMAT_VERSION};
 use crate::error::Error;

@@ -1,6 +1,6 @@
 //! Heap accounting: a global allocator that forwards every call to the system's and
 //! counts the bytes live and their peak. The `oswm` binary installs it, so `oswm bench`
-//! reports what context encoding holds at its peak; `tests/memory.rs` bounds the same
+//! reports what context encoding holds at its peak; `oswm-lab/tests/memory.rs` bounds the same
 //! figure. Two relaxed atomic updates per allocation: the step path allocates nothing, so
 //! it costs nothing there.
 

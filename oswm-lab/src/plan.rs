@@ -104,7 +104,7 @@ impl KnownCost {
 const PENDULUM_GRAVITY: f32 = 15.0;
 /// Weight of the squared energy gap in Pendulum-v1's cost, the gap measured in units of
 /// the whole swing (hanging at rest to upright at rest, `2 PENDULUM_GRAVITY`). Below about
-/// 10 the 15-step plan from hanging down still does not pump (`tests/plan.rs`); 20 to 50
+/// 10 the 15-step plan from hanging down still does not pump (`oswm-lab/tests/plan.rs`); 20 to 50
 /// gave the same returns there.
 const PENDULUM_ENERGY_WEIGHT: f32 = 20.0;
 

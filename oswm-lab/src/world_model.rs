@@ -355,7 +355,7 @@ impl Env for OswmEnv<'_> {
             },
         }
     }
-    /// Allocates nothing after the first call (`tests/no_alloc.rs`).
+    /// Allocates nothing after the first call (`oswm-lab/tests/no_alloc.rs`).
     fn step(&mut self, action: &[f32]) -> Result<Step, EnvError> {
         let simulator = |e: oswm_infer::Error| EnvError::Simulator(e.to_string());
         if let Some(u) = self.uncertain.as_mut() {

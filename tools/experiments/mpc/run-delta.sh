@@ -15,7 +15,7 @@ out=results/mpc/mpc-delta.txt
     ./target/release/oswm plan --model results/default-delta-step18550/model.safetensors MountainCar-v0 --world-model "$wm" --objective known --episodes 3 --seed 0 2>/dev/null
   done
   echo
-  echo "# The same planner in MountainCar-v0's true dynamics (tests/plan.rs, \`cargo test --release --test plan the_energy -- --nocapture\`):"
+  echo "# The same planner in MountainCar-v0's true dynamics (oswm-lab/tests/plan.rs, \`cargo test --release -p oswm-lab --test plan the_energy -- --nocapture\`):"
   cargo test --release --test plan the_energy -- --nocapture 2>/dev/null | grep "MountainCar-v0 in its true"
 } > "$out.tmp"
 mv "$out.tmp" "$out"

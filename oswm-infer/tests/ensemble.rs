@@ -6,11 +6,12 @@ use oswm_infer::{
     ActionSpace, Context, ContextEnsemble, EnsemblePrediction, EnsembleWorkspace, Error, Model,
     Resample, Transitions, Workspace,
 };
-use oswm_lab::csv;
+mod support;
 use std::path::Path;
+use support::csv;
 
 fn fixture(name: &str) -> std::path::PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
+    Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
         .join("fixtures")
         .join(name)
 }

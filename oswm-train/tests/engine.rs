@@ -13,7 +13,7 @@ use oswm_train::params::{init_params, Init};
 fn fixture_model() -> Model {
     Model::from_safetensors(
         &std::fs::read(concat!(
-            env!("CARGO_MANIFEST_DIR"),
+            concat!(env!("CARGO_MANIFEST_DIR"), "/.."),
             "/fixtures/tiny.safetensors"
         ))
         .unwrap(),
@@ -276,7 +276,10 @@ fn a_paper_size_model_loads_and_runs() {
 /// typed error, not silently wrong predictions.
 #[test]
 fn a_context_refuses_a_model_with_other_weights_of_the_same_shape() {
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/fixtures/tiny.safetensors");
+    let path = concat!(
+        concat!(env!("CARGO_MANIFEST_DIR"), "/.."),
+        "/fixtures/tiny.safetensors"
+    );
     let bytes = std::fs::read(path).unwrap();
     let a = oswm_infer::Model::from_safetensors(&bytes).unwrap();
     let mut other = bytes.clone();

@@ -5,17 +5,11 @@ use oswm_files::safetensors_bytes;
 use oswm_infer::{
     predict_naive, ActionSpace, Context, Error, Model, Transitions, WeightDtype, Workspace,
 };
-use oswm_train::export::{from_safetensors, to_safetensors, ExportDtype};
 use proptest::prelude::*;
-use safetensors::Dtype;
-use std::path::{Path, PathBuf};
-use std::process::Command;
 
-fn fixture(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("fixtures")
-        .join(name)
-}
+mod support;
+use safetensors::Dtype;
+use support::{csv, fixture, parts_of, Parts};
 
 fn load_fixture(name: &str) -> Model {
     Model::from_safetensors(&std::fs::read(fixture(name)).unwrap()).unwrap()
@@ -23,7 +17,7 @@ fn load_fixture(name: &str) -> Model {
 
 /// The fixture context (rows `s0 s1 s2 a ns0 ns1 ns2 r`).
 fn context() -> Transitions {
-    let t = oswm_lab::csv::read(&fixture("context.csv")).unwrap();
+    let t = csv::read(&fixture("context.csv")).unwrap();
     let mut tr = Transitions::new(3, ActionSpace::Continuous { dims: 1 }).unwrap();
     for r in &t.rows {
         tr.push(&r[0..3], &r[3..4], &r[4..7], r[7], false).unwrap();
@@ -34,7 +28,7 @@ fn context() -> Transitions {
 /// Next states and rewards of the fixture queries, on the cached or the naive path.
 fn predict(model: &Model, naive: bool) -> Vec<f32> {
     let ctx = Context::encode(model, &context()).unwrap();
-    let rows = oswm_lab::csv::read(&fixture("queries.csv")).unwrap().rows;
+    let rows = csv::read(&fixture("queries.csv")).unwrap().rows;
     let qs: Vec<f32> = rows.iter().flat_map(|r| r[0..3].to_vec()).collect();
     let qa: Vec<f32> = rows.iter().map(|r| r[3]).collect();
     let (mut ns, mut r) = (vec![0.0; qs.len()], vec![0.0; qa.len()]);
@@ -68,20 +62,6 @@ fn the_int8_fixture_loads_as_int8_with_an_f16_cache() {
 }
 
 #[test]
-fn int8_weights_compute_what_their_dequantised_f32_copy_computes() {
-    // The dequantised weights (value * scale) exported as f32 are the same function; with
-    // the int8 model's cache in f32 too, only the order of the multiplications differs.
-    let bytes = std::fs::read(fixture("tiny-int8.safetensors")).unwrap();
-    let mut int8 = Model::from_safetensors(&bytes).unwrap();
-    int8.half_cache = false;
-    let (net, params) = from_safetensors(&bytes).unwrap();
-    let dequantised =
-        Model::from_safetensors(&to_safetensors(&net, &params, ExportDtype::F32)).unwrap();
-    let err = max_err(&predict(&int8, false), &predict(&dequantised, false));
-    assert!(err <= 2e-5, "max abs error {err}");
-}
-
-#[test]
 fn int8_cached_equals_naive_and_stays_near_f32() {
     let m = load_fixture("tiny-int8.safetensors");
     let (cached, naive) = (predict(&m, false), predict(&m, true));
@@ -95,16 +75,6 @@ fn int8_cached_equals_naive_and_stays_near_f32() {
         "an int8 copy equal to f32 means it was not rounded"
     );
 }
-
-#[test]
-fn quantising_an_int8_file_again_keeps_every_tensor() {
-    let bytes = std::fs::read(fixture("tiny-int8.safetensors")).unwrap();
-    let (net, params) = from_safetensors(&bytes).unwrap();
-    assert_eq!(to_safetensors(&net, &params, ExportDtype::Int8), bytes);
-}
-
-mod support;
-use support::{parts_of, Parts};
 
 /// The int8 fixture's tensors and metadata, to rebuild altered files from.
 fn parts() -> Parts {
@@ -219,53 +189,4 @@ proptest! {
         }
         let _ = Model::from_safetensors(&b);
     }
-}
-
-fn oswm() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_oswm"))
-}
-
-#[test]
-fn the_cli_quantises_and_refuses_what_is_not_a_model() {
-    let dir = std::env::temp_dir().join(format!("oswm-int8-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let out = dir.join("m8.safetensors");
-    let st = oswm()
-        .args(["quantize", "--in"])
-        .arg(fixture("tiny.safetensors"))
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
-    assert!(
-        st.status.success(),
-        "{}",
-        String::from_utf8_lossy(&st.stderr)
-    );
-    let written = Model::from_safetensors(&std::fs::read(&out).unwrap()).unwrap();
-    assert_eq!(written.weight_dtype, WeightDtype::Int8);
-    // The same tensors as the fixture; the metadata adds where they came from.
-    let fx = load_fixture("tiny-int8.safetensors");
-    assert_eq!(predict(&written, false), predict(&fx, false));
-    let bad = dir.join("bad.safetensors");
-    std::fs::write(&bad, b"not a model").unwrap();
-    let keep = dir.join("keep.safetensors");
-    std::fs::write(&keep, b"old").unwrap();
-    let st = oswm()
-        .args(["quantize", "--in"])
-        .arg(&bad)
-        .arg("--out")
-        .arg(&keep)
-        .output()
-        .unwrap();
-    assert_eq!(st.status.code(), Some(1));
-    let err = String::from_utf8_lossy(&st.stderr);
-    assert_eq!(err.trim().lines().count(), 1, "{err}");
-    assert!(err.contains("bad.safetensors"), "{err}");
-    assert_eq!(
-        std::fs::read(&keep).unwrap(),
-        b"old",
-        "a failed run clobbered --out"
-    );
-    std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -4,16 +4,10 @@
 
 use oswm_infer::snapshot::MAGIC;
 use oswm_infer::{predict_naive, ActionSpace, Context, Error, Model, Transitions, Workspace};
-use oswm_lab::csv;
 use proptest::prelude::*;
-use std::path::Path;
-use std::process::Command;
 
-fn fixture(name: &str) -> std::path::PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("fixtures")
-        .join(name)
-}
+mod support;
+use support::{csv, fixture};
 
 fn model(name: &str) -> Model {
     Model::from_safetensors(&std::fs::read(fixture(name)).unwrap()).unwrap()
@@ -156,56 +150,4 @@ proptest! {
             }
         }
     }
-}
-
-#[test]
-fn the_cli_encodes_and_predicts_from_a_snapshot() {
-    let dir = std::env::temp_dir().join(format!("oswm-snapshot-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let snap = dir.join("c.snapshot");
-    let oswm = |args: &[&str]| {
-        Command::new(env!("CARGO_BIN_EXE_oswm"))
-            .args(args)
-            .output()
-            .unwrap()
-    };
-    let (m, c, q) = (
-        fixture("tiny-f16.safetensors"),
-        fixture("context.csv"),
-        fixture("queries.csv"),
-    );
-    let (m, c, q, s) = (
-        m.to_str().unwrap(),
-        c.to_str().unwrap(),
-        q.to_str().unwrap(),
-        snap.to_str().unwrap(),
-    );
-    let o = oswm(&["encode", "--model", m, "--context", c, "--out", s]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let fresh = oswm(&["predict", "--model", m, "--context", c, "--queries", q]);
-    let loaded = oswm(&["predict", "--model", m, "--snapshot", s, "--queries", q]);
-    assert!(
-        loaded.status.success(),
-        "{}",
-        String::from_utf8_lossy(&loaded.stderr)
-    );
-    assert_eq!(fresh.stdout, loaded.stdout);
-    let other = fixture("tiny.safetensors");
-    let o = oswm(&[
-        "predict",
-        "--model",
-        other.to_str().unwrap(),
-        "--snapshot",
-        s,
-        "--queries",
-        q,
-    ]);
-    assert_eq!(o.status.code(), Some(1));
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert!(
-        err.contains("c.snapshot") && err.contains("different model"),
-        "{err}"
-    );
-    assert_eq!(err.lines().count(), 1);
-    std::fs::remove_dir_all(&dir).unwrap();
 }

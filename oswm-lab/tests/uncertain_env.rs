@@ -17,7 +17,11 @@ fn setup() -> Setup {
 }
 
 fn setup_with(model: &str) -> Setup {
-    let bytes = std::fs::read(format!("{}/fixtures/{model}", env!("CARGO_MANIFEST_DIR"))).unwrap();
+    let bytes = std::fs::read(format!(
+        "{}/fixtures/{model}",
+        concat!(env!("CARGO_MANIFEST_DIR"), "/..")
+    ))
+    .unwrap();
     let model = Model::from_safetensors(&bytes).unwrap();
     let mut rng = oswm_rng::Rng::new(5, &[]);
     let mut real = oswm_env::make("Pendulum-v1").unwrap();

@@ -4,10 +4,9 @@ use oswm_files::safetensors_bytes;
 use oswm_infer::{Error, Model};
 use proptest::prelude::*;
 use safetensors::Dtype;
-use std::path::Path;
 
 fn fixture_bytes() -> Vec<u8> {
-    std::fs::read(Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/tiny.safetensors")).unwrap()
+    std::fs::read(support::fixture("tiny.safetensors")).unwrap()
 }
 
 mod support;

@@ -5,14 +5,9 @@
 //! implementations share (the layout of `x` and `y`, the normalisation) shows.
 
 use oswm_infer::{predict_naive, ActionSpace, Context, Model, Transitions, Workspace};
-use oswm_lab::csv;
-use std::path::Path;
 
-fn fixture(name: &str) -> std::path::PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("fixtures")
-        .join(name)
-}
+mod support;
+use support::{csv, fixture};
 
 fn context() -> Transitions {
     let t = csv::read(&fixture("context.csv")).unwrap();
@@ -133,29 +128,6 @@ fn f16_copy_agrees_within_1e2() {
         err > 0.0,
         "an f16 copy that equals f32 exactly means it was not rounded"
     );
-}
-
-#[test]
-fn predict_command_writes_the_expected_csv() {
-    let dir = std::env::temp_dir().join(format!("oswm-golden-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let out = dir.join("out.csv");
-    let st = std::process::Command::new(env!("CARGO_BIN_EXE_oswm"))
-        .args(["predict", "--model"])
-        .arg(fixture("tiny.safetensors"))
-        .arg("--context")
-        .arg(fixture("context.csv"))
-        .arg("--queries")
-        .arg(fixture("queries.csv"))
-        .arg("--out")
-        .arg(&out)
-        .status()
-        .unwrap();
-    assert!(st.success());
-    let got = csv::read(&out).unwrap();
-    assert_eq!(got.header, vec!["ns0", "ns1", "ns2", "r"]);
-    assert!(max_err(&got.rows, &expected()) <= 1e-5);
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]

@@ -12,7 +12,7 @@ static GLOBAL: PeakAlloc = PeakAlloc;
 fn encoding_eight_thousand_transitions_needs_memory_linear_in_their_count() {
     let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let bytes = std::fs::read(concat!(
-        env!("CARGO_MANIFEST_DIR"),
+        concat!(env!("CARGO_MANIFEST_DIR"), "/.."),
         "/fixtures/tiny.safetensors"
     ))
     .unwrap();

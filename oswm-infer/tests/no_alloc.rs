@@ -69,7 +69,10 @@ fn queries_and_steps_allocate_nothing_after_the_first_call() {
 /// Queries and simulator steps of `file`'s model against a context encoded with
 /// `baseline` (whose terms' scratch the workspace holds).
 fn check_no_alloc(file: &str, baseline: oswm_infer::BaselineMode) {
-    let path = format!("{}/fixtures/{file}", env!("CARGO_MANIFEST_DIR"));
+    let path = format!(
+        "{}/fixtures/{file}",
+        concat!(env!("CARGO_MANIFEST_DIR"), "/..")
+    );
     let bytes = std::fs::read(path).unwrap();
     let model = Model::from_safetensors(&bytes).unwrap();
     let mut tr = Transitions::new(2, ActionSpace::Continuous { dims: 1 }).unwrap();
@@ -184,56 +187,4 @@ fn check_no_alloc(file: &str, baseline: oswm_infer::BaselineMode) {
         after - before
     );
     assert!(before > 0, "the counter counts");
-}
-
-#[test]
-fn oswm_env_step_allocates_nothing_after_the_first_call() {
-    use oswm_env::Env;
-    use oswm_lab::world_model::{random_transitions, OswmEnv, Starts, UncertaintyOptions};
-    // Set up unwatched: the context, the model, the ensemble and the environments.
-    let bytes = std::fs::read(format!(
-        "{}/fixtures/tiny.safetensors",
-        env!("CARGO_MANIFEST_DIR")
-    ))
-    .unwrap();
-    let model = Model::from_safetensors(&bytes).unwrap();
-    let mut rng = oswm_rng::Rng::new(3, &[]);
-    let mut real = oswm_env::make("Pendulum-v1").unwrap();
-    let tr = random_transitions(real.as_mut(), 120, &mut rng).unwrap();
-    let ctx = Context::encode(&model, &tr).unwrap();
-    let ens = ContextEnsemble::encode(&model, &tr, 3, Resample::Bootstrap, &mut rng).unwrap();
-    let options = UncertaintyOptions {
-        members: 3,
-        penalty: 0.5,
-        max_spread: 1e9,
-        range_margin: 1e9,
-        halt_penalty: None,
-    };
-    for uncertain in [false, true] {
-        let mut env = OswmEnv::new(&model, &ctx, "Pendulum-v1", Starts::RealResets).unwrap();
-        if uncertain {
-            env = env.with_uncertainty(&ens, options);
-        }
-        env.reset(&mut rng);
-        env.step(&[0.5]).unwrap();
-        WATCHED.with(|w| w.set(true));
-        let before = allocations();
-        for k in 0..150 {
-            let s = env.step(&[(k % 5) as f32 * 0.4 - 0.8]).unwrap();
-            assert!(s.reward.is_finite() && s.observation.len() == 3 && !s.truncated);
-        }
-        let after = allocations();
-        WATCHED.with(|w| w.set(false));
-        assert_eq!(
-            after - before,
-            0,
-            "uncertainty {uncertain}: OswmEnv::step allocated"
-        );
-    }
-    // The counter counts on this thread.
-    WATCHED.with(|w| w.set(true));
-    let before = allocations();
-    std::hint::black_box(vec![1u8; 8]);
-    assert!(allocations() > before);
-    WATCHED.with(|w| w.set(false));
 }

@@ -118,7 +118,8 @@ fn a_bad_baseline_is_refused_before_anything_runs() {
         "--model",
         "missing.safetensors",
     ]);
-    assert_eq!(out.status.code(), Some(2));
+    assert_eq!(out.status.code(), Some(1));
     let err = String::from_utf8(out.stderr).unwrap();
     assert!(err.contains("cubic") && err.contains("quadratic"), "{err}");
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
 }

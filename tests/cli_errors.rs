@@ -402,7 +402,10 @@ fn bad_planner_options_are_one_line_errors() {
             &["--world-model", "true", "--finetune"][..],
             "--world-model true takes no --finetune flags",
         ),
-        (&["--world-model", "exact"][..], "--world-model: unknown"),
+        (
+            &["--world-model", "exact"][..],
+            "invalid value 'exact' for '--world-model",
+        ),
     ] {
         let plan = ["plan", "CartPole-v0", "--episodes", "1"];
         assert_one_line_error(&[&plan[..], args].concat(), says);

@@ -103,7 +103,7 @@ seq_len = 31
     assert_eq!(o.status.code(), Some(1));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(
-        err.contains("--matmul: unknown precision `fp8`") && err.lines().count() == 1,
+        err.contains("invalid value 'fp8' for '--matmul") && err.lines().count() == 1,
         "{err}"
     );
     assert!(!run.exists(), "a refused run writes nothing");

@@ -72,6 +72,45 @@ pub struct PlanConfig {
     pub noise_correlation: f32,
 }
 
+impl PlanConfig {
+    /// Every field against its range. Sizes are bounded (horizon 1,000, population
+    /// 100,000, iterations 100) so that what a planner and its dynamics allocate, which
+    /// grows with `horizon x population`, is checked before any of it is: call this
+    /// before sizing a dynamics workspace for the population.
+    pub fn validate(&self) -> Result<(), Error> {
+        let c = self;
+        if c.horizon == 0 || c.horizon > 1000 || c.population < 2 || c.population > 100_000 {
+            return Err(Error::BadPlan(
+                "horizon must lie in 1..=1000 and population in 2..=100000",
+            ));
+        }
+        if c.iterations == 0 || c.iterations > 100 {
+            return Err(Error::BadPlan("iterations must lie in 1..=100"));
+        }
+        let in_range = c.elite_fraction > 0.0
+            && c.elite_fraction <= 1.0
+            && c.temperature.is_finite()
+            && c.temperature > 0.0
+            && c.init_std.is_finite()
+            && c.init_std > 0.0
+            && (0.0..=1.0).contains(&c.discount);
+        if !in_range {
+            return Err(Error::BadPlan(
+                "elite_fraction in (0, 1], temperature and init_std positive, discount in [0, 1]",
+            ));
+        }
+        let shares = (0.0..1.0).contains(&c.keep_elites)
+            && (0.0..1.0).contains(&c.momentum)
+            && (0.0..1.0).contains(&c.noise_correlation);
+        if !shares {
+            return Err(Error::BadPlan(
+                "keep_elites, momentum and noise_correlation must lie in [0, 1)",
+            ));
+        }
+        Ok(())
+    }
+}
+
 impl Default for PlanConfig {
     fn default() -> Self {
         PlanConfig {
@@ -368,35 +407,8 @@ impl Planner {
                 "the action space does not match the context's",
             ));
         }
+        config.validate()?;
         let c = &config;
-        if c.horizon == 0 || c.horizon > 1000 || c.population < 2 || c.population > 100_000 {
-            return Err(Error::BadPlan(
-                "horizon must lie in 1..=1000 and population in 2..=100000",
-            ));
-        }
-        if c.iterations == 0 || c.iterations > 100 {
-            return Err(Error::BadPlan("iterations must lie in 1..=100"));
-        }
-        let in_range = c.elite_fraction > 0.0
-            && c.elite_fraction <= 1.0
-            && c.temperature.is_finite()
-            && c.temperature > 0.0
-            && c.init_std.is_finite()
-            && c.init_std > 0.0
-            && (0.0..=1.0).contains(&c.discount);
-        if !in_range {
-            return Err(Error::BadPlan(
-                "elite_fraction in (0, 1], temperature and init_std positive, discount in [0, 1]",
-            ));
-        }
-        let shares = (0.0..1.0).contains(&c.keep_elites)
-            && (0.0..1.0).contains(&c.momentum)
-            && (0.0..1.0).contains(&c.noise_correlation);
-        if !shares {
-            return Err(Error::BadPlan(
-                "keep_elites, momentum and noise_correlation must lie in [0, 1)",
-            ));
-        }
         let (h, p, ds) = (c.horizon, c.population, dynamics.state_dims());
         let width = match &actions {
             PlanActions::Box { .. } => da,

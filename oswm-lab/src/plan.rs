@@ -154,6 +154,8 @@ pub struct PlanResult {
 /// Runs MPC on the real environment. `file` is the OSWM model, needed only for
 /// [`WorldModel::Oswm`] (the others fit or are the environment itself).
 pub fn plan(file: Option<&ModelFile>, run: &PlanRun) -> Result<PlanResult> {
+    // Before the dynamics' workspaces are sized for the population.
+    run.config.validate()?;
     let mut real = crate::protocol::make(&run.env)?;
     let tr = paper_context(&run.env, 1000, &mut Rng::new(run.seed, &[0xC0_47E7]))?;
     let label = format!("{} seed {}: ", run.env, run.seed);

@@ -24,7 +24,7 @@ from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.monitor import Monitor
 
 import oswm
-from oswm.gym import WorldModelEnv, collect_context
+from oswm.gym import BestCheckpoint, WorldModelEnv, collect_context
 
 X_THRESHOLD = 2.4  # m, gymnasium's CartPole
 THETA_THRESHOLD = 12 * 2 * math.pi / 360  # rad
@@ -37,19 +37,18 @@ def cartpole_terminated(state: np.ndarray) -> bool:
 
 
 class BestOnReal(BaseCallback):
-    """Evaluates on the real environment every `every` steps and keeps the best policy."""
+    """Evaluates on the real environment every `every` steps and keeps a copy of the best
+    policy (`oswm.gym.BestCheckpoint`: `get_parameters()` hands back live tensors)."""
 
     def __init__(self, real: gymnasium.Env, every: int):
         super().__init__()
         self.real, self.every = real, every
-        self.best, self.best_step, self.best_params = -np.inf, 0, None
+        self.best = BestCheckpoint()
 
     def _on_step(self) -> bool:
         if self.num_timesteps % self.every == 0:
             mean, _ = evaluate_policy(self.model, self.real, n_eval_episodes=10, deterministic=True)
-            if mean > self.best:
-                self.best, self.best_step = mean, self.num_timesteps
-                self.best_params = self.model.get_parameters()
+            self.best.offer(mean, self.num_timesteps, self.model.get_parameters())
         return True
 
 
@@ -86,13 +85,20 @@ def main() -> None:
     t1 = time.perf_counter()
     agent.learn(total_timesteps=args.steps, callback=callback)
     train_s = time.perf_counter() - t1
-    agent.set_parameters(callback.best_params)
-    test_env = Monitor(gymnasium.make("CartPole-v0"))
-    test_env.reset(seed=args.seed + 2)
-    test, _ = evaluate_policy(agent, test_env, n_eval_episodes=100, deterministic=True)
+    def test_return() -> float:
+        """100 deterministic real episodes, the same start states on every call."""
+        test_env = Monitor(gymnasium.make("CartPole-v0"))
+        test_env.reset(seed=args.seed + 2)
+        mean, _ = evaluate_policy(agent, test_env, n_eval_episodes=100, deterministic=True)
+        return mean
+
+    last = test_return()
+    agent.set_parameters(callback.best.parameters)
+    test = test_return()
     print(
-        f"CartPole-v0 seed {args.seed}: best checkpoint at step {callback.best_step} "
-        f"(evaluation {callback.best:.1f}); real return over 100 test episodes: {test:.1f} "
+        f"CartPole-v0 seed {args.seed}: best checkpoint at step {callback.best.step} "
+        f"(evaluation {callback.best.score:.1f}); real return over 100 test episodes: "
+        f"best {test:.1f}, last {last:.1f} "
         f"(context {encode_s:.1f} s, PPO with evaluations {train_s:.0f} s)"
     )
 

@@ -16,6 +16,8 @@ from __future__ import annotations
 
 from typing import Any, Callable, NamedTuple, Optional, Union
 
+import copy
+
 import gymnasium
 import numpy as np
 from gymnasium import spaces
@@ -381,3 +383,24 @@ class WorldModelVectorEnv(gymnasium.vector.VectorEnv):
         self._autoreset = terminated | truncated
         obs = self._states.astype(self.single_observation_space.dtype)
         return obs, rewards, terminated, truncated, infos
+
+
+class BestCheckpoint:
+    """The best policy seen so far, by a score on the real environment.
+
+    `offer(score, step, parameters)` keeps a deep copy of `parameters` when `score` beats
+    the best so far. The copy matters: stable-baselines3's `get_parameters()` returns the
+    policy's live state dicts, whose tensors go on changing as training continues, so a
+    reference kept without copying ends up as the final policy, not the best one.
+    """
+
+    def __init__(self):
+        self.score, self.step, self.parameters = -np.inf, None, None
+
+    def offer(self, score: float, step: int, parameters) -> bool:
+        """Keeps `parameters` (copied) if `score` is the best yet; says whether it was."""
+        if not np.isfinite(score) or score <= self.score:
+            return False
+        self.score, self.step = float(score), int(step)
+        self.parameters = copy.deepcopy(parameters)
+        return True

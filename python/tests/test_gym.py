@@ -137,3 +137,20 @@ def test_bad_arguments_raise(tiny, fixture_context, cartpole_data):
     disc.reset(seed=0)
     with pytest.raises(ValueError, match="outside"):
         disc.step(2)
+
+
+def test_best_checkpoint_keeps_a_copy_not_the_live_parameters():
+    from oswm.gym import BestCheckpoint
+
+    # Parameters handed out live, as stable-baselines3's get_parameters() does: training
+    # goes on changing the same arrays after they were offered.
+    live = {"policy": {"w": np.zeros(3)}}
+    best = BestCheckpoint()
+    assert best.offer(10.0, 100, live)
+    live["policy"]["w"] += 5.0
+    assert not best.offer(9.0, 200, live)
+    assert not best.offer(float("nan"), 300, live)
+    assert best.step == 100 and best.score == 10.0
+    np.testing.assert_array_equal(best.parameters["policy"]["w"], np.zeros(3))
+    assert best.offer(11.0, 400, live)
+    np.testing.assert_array_equal(best.parameters["policy"]["w"], np.full(3, 5.0))

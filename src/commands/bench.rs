@@ -6,9 +6,45 @@ use oswm_lab::bench::{format, matmul_peak_flops, measure};
 use oswm_train::export::{to_safetensors, ExportDtype};
 use oswm_train::network::Network;
 use oswm_train::params::{init_params, Init};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
-pub fn run(model: &Path, no_paper: bool, encode_sizes: &[usize]) -> Result<()> {
+/// `oswm bench`'s arguments.
+#[derive(Debug, clap::Args)]
+pub struct BenchArgs {
+    /// Model file.
+    #[arg(long, default_value = super::args::DEFAULT_MODEL)]
+    model: PathBuf,
+    /// Skip the paper-size model.
+    #[arg(long)]
+    no_paper: bool,
+    /// Context sizes (transitions) to time the encoding at, with its peak memory;
+    /// the flag with no sizes skips it.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        num_args = 0..,
+        default_value = "1000,10000,100000"
+    )]
+    encode_sizes: Vec<usize>,
+}
+
+impl BenchArgs {
+    /// Runs the benchmarks and prints their lines.
+    pub fn run(self) -> Result<()> {
+        if let Some(n) = self
+            .encode_sizes
+            .iter()
+            .find(|&&n| !(2..=1_000_000).contains(&n))
+        {
+            return Err(CliError::usage(format!(
+                "--encode-sizes: {n} is outside 2..=1000000"
+            )));
+        }
+        run(&self.model, self.no_paper, &self.encode_sizes)
+    }
+}
+
+fn run(model: &Path, no_paper: bool, encode_sizes: &[usize]) -> Result<()> {
     // One thread throughout: the engine is single-threaded and so is the peak probe.
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(1)
@@ -43,7 +79,7 @@ pub fn run(model: &Path, no_paper: bool, encode_sizes: &[usize]) -> Result<()> {
                 )?;
             }
         }
-        let m = super::load_model(model)?;
+        let m = super::load::load_model(model)?;
         let r = measure(&model.display().to_string(), &m, 5);
         crate::out!("{}", format(&r))?;
         // What the vector kernels (and their `unsafe`) buy: the same steps on the

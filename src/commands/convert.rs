@@ -2,9 +2,32 @@
 //! (automl/oswm) in the engine's format.
 
 use crate::error::{CliError, Result};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
-pub fn from_reference(input: &Path, out: &Path, nhead: usize) -> Result<()> {
+/// `oswm convert`'s arguments.
+#[derive(Debug, clap::Args)]
+pub struct ConvertArgs {
+    /// The reference's state dict as safetensors.
+    #[arg(long)]
+    from_reference: PathBuf,
+    /// The model file to write.
+    #[arg(long)]
+    out: PathBuf,
+    /// Attention heads (the state dict does not record them; the reference trained
+    /// with 4).
+    #[arg(long, default_value_t = 4)]
+    nhead: usize,
+}
+
+impl ConvertArgs {
+    /// Writes the converted model.
+    pub fn run(self) -> Result<()> {
+        super::refuse_overwriting_inputs(&self.out, &[&self.from_reference])?;
+        from_reference(&self.from_reference, &self.out, self.nhead)
+    }
+}
+
+fn from_reference(input: &Path, out: &Path, nhead: usize) -> Result<()> {
     let bytes = oswm_lab::error::read(input)?;
     let model = oswm_train::reference::from_reference(&bytes, nhead)
         .map_err(|e| CliError::input(input.display(), e))?;

@@ -61,7 +61,27 @@ pub fn replay_line(env: &mut dyn Env, line: &Value) -> Result<Value> {
     }))
 }
 
-pub fn replay(name: &str) -> Result<()> {
+/// `oswm env`'s subcommands.
+#[derive(Debug, clap::Subcommand)]
+pub enum EnvCommand {
+    /// Read JSON lines {"state": [...], "action": a, "t": k} on stdin; for each, set the
+    /// internal state and step count, step once, and print {"observation", "state",
+    /// "reward", "terminated", "truncated"}.
+    Replay {
+        /// The environment.
+        #[arg(long, value_enum)]
+        env: super::args::EnvName,
+    },
+}
+
+/// Runs an `oswm env` subcommand.
+pub fn run(command: EnvCommand) -> Result<()> {
+    match command {
+        EnvCommand::Replay { env } => replay(env.name()),
+    }
+}
+
+fn replay(name: &str) -> Result<()> {
     let mut env = oswm_lab::protocol::make(name)?;
     let stdin = std::io::stdin();
     let mut out = std::io::stdout().lock();

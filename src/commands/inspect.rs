@@ -1,13 +1,33 @@
 //! `oswm inspect`.
 
 use crate::error::{CliError, Result};
-use std::path::Path;
+use std::path::{Path, PathBuf};
+
+/// `oswm inspect`'s arguments.
+#[derive(Debug, clap::Args)]
+pub struct InspectArgs {
+    /// A model file (safetensors).
+    model: PathBuf,
+    /// Context transitions to print the memory budget for.
+    #[arg(long, default_value_t = 1000)]
+    context: usize,
+    /// Query batch size to print the memory budget for.
+    #[arg(long, default_value_t = 1)]
+    batch: usize,
+}
+
+impl InspectArgs {
+    /// Prints the model's configuration and its memory budget.
+    pub fn run(self) -> Result<()> {
+        run(&self.model, self.context, self.batch)
+    }
+}
 
 /// Largest `--context` and `--batch` the budget is printed for (the engine's own limits
 /// are the machine's memory; these keep the arithmetic far from overflow).
 const MAX_BUDGET_SIZE: usize = 1 << 30;
 
-pub fn run(path: &Path, context: usize, batch: usize) -> Result<()> {
+fn run(path: &Path, context: usize, batch: usize) -> Result<()> {
     if !(2..=MAX_BUDGET_SIZE).contains(&context) {
         return Err(CliError::usage(format!(
             "--context: {context} is outside 2..={MAX_BUDGET_SIZE}"

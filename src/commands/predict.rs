@@ -1,43 +1,87 @@
-//! `oswm predict`: a context (CSV, or a snapshot) and a queries CSV in, predictions out;
-//! `oswm encode`: a context CSV in, its snapshot out.
+//! `oswm predict`: a context (CSV, or a snapshot) and a queries CSV in, predictions out.
 
+use super::load::{encode_csv, load_model};
 use crate::error::{CliError, Result};
-use oswm_infer::{ActionSpace, Context, Model, Transitions, Workspace};
+use oswm_infer::{Context, Error, Workspace};
 use oswm_lab::csv;
 use std::path::{Path, PathBuf};
 
+/// `oswm predict`'s arguments.
+#[derive(Debug, clap::Args)]
+pub struct PredictArgs {
+    /// Model file.
+    #[arg(long)]
+    model: PathBuf,
+    /// Context CSV: s0..s{n-1}, a0..a{m-1}, ns0..ns{n-1}, r.
+    #[arg(
+        long,
+        required_unless_present = "snapshot",
+        conflicts_with = "snapshot"
+    )]
+    context: Option<PathBuf>,
+    /// An encoded context (`oswm encode`) instead of a context CSV.
+    #[arg(long)]
+    snapshot: Option<PathBuf>,
+    /// Queries CSV: s0..s{n-1}, a0..a{m-1}.
+    #[arg(long)]
+    queries: PathBuf,
+    /// Output CSV (ns0.., r); standard output if absent.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Number of discrete actions, if the single action column holds an index.
+    #[arg(long, conflicts_with = "snapshot")]
+    discrete: Option<usize>,
+}
+
 /// Where `oswm predict` gets its context.
 #[derive(Debug, Clone)]
-pub enum ContextSource {
+enum ContextSource {
     /// A context CSV, with the number of discrete actions if its action is an index.
     Csv(PathBuf, Option<usize>),
     /// A snapshot written by `oswm encode`.
     Snapshot(PathBuf),
 }
 
-/// Encodes a context CSV, its errors named by file, line and column.
-fn encode_csv(model: &Model, context: &Path, discrete: Option<usize>) -> Result<Context> {
-    let tr = read_context(context, discrete)?;
-    let cname = context.display().to_string();
-    Context::encode(model, &tr).map_err(|e| match e {
-        // The header says how many dims; too few rows end where a row is missing.
-        oswm_infer::Error::DimsOutOfRange { .. } => CliError::input(format_args!("{cname}:1:1"), e),
-        oswm_infer::Error::ContextTooSmall(n) => {
-            CliError::input(format_args!("{cname}:{}:1", n + 2), e)
+impl PredictArgs {
+    /// Writes the predictions of every query row.
+    pub fn run(self) -> Result<()> {
+        let source = match (self.context, self.snapshot) {
+            (_, Some(p)) => ContextSource::Snapshot(p),
+            (Some(p), None) => ContextSource::Csv(p, self.discrete),
+            (None, None) => return Err(CliError::usage("--context or --snapshot is required")),
+        };
+        if let Some(out) = &self.out {
+            let input = match &source {
+                ContextSource::Csv(p, _) | ContextSource::Snapshot(p) => p,
+            };
+            super::refuse_overwriting_inputs(out, &[&self.model, input, &self.queries])?;
         }
-        _ => CliError::input(&cname, e),
-    })
+        run(&self.model, &source, &self.queries, self.out.as_deref())
+    }
 }
 
-/// `oswm encode`: writes the snapshot of a context CSV encoded by `model`.
-pub fn encode(model: &Path, context: &Path, discrete: Option<usize>, out: &Path) -> Result<()> {
-    let model = super::load_model(model)?;
-    let ctx = encode_csv(&model, context, discrete)?;
-    Ok(oswm_lab::error::write_atomic(out, &ctx.to_snapshot())?)
+/// The engine's error about the one row it was given, renamed to the query's own row.
+fn at_row(e: Error, i: usize) -> Error {
+    match e {
+        Error::RowLength {
+            what,
+            found,
+            expected,
+            ..
+        } => Error::RowLength {
+            what,
+            row: i,
+            found,
+            expected,
+        },
+        Error::NonFinite { what, .. } => Error::NonFinite { what, row: i },
+        Error::BadDiscreteAction { value, n, .. } => Error::BadDiscreteAction { row: i, value, n },
+        other => other,
+    }
 }
 
-pub fn run(model: &Path, source: &ContextSource, queries: &Path, out: Option<&Path>) -> Result<()> {
-    let model = super::load_model(model)?;
+fn run(model: &Path, source: &ContextSource, queries: &Path, out: Option<&Path>) -> Result<()> {
+    let model = load_model(model)?;
     let ctx = match source {
         ContextSource::Csv(path, discrete) => encode_csv(&model, path, *discrete)?,
         ContextSource::Snapshot(path) => {
@@ -69,7 +113,7 @@ pub fn run(model: &Path, source: &ContextSource, queries: &Path, out: Option<&Pa
             &mut next[i * n..(i + 1) * n],
             &mut rewards[i..i + 1],
         )
-        .map_err(|e| CliError::input(format_args!("{qname}:{}", q.lines[i]), e))?;
+        .map_err(|e| CliError::input(format_args!("{qname}:{}", q.lines[i]), at_row(e, i)))?;
     }
     let mut text = csv::names("ns", n).join(",") + ",r\n";
     for i in 0..q.rows.len() {
@@ -86,55 +130,4 @@ pub fn run(model: &Path, source: &ContextSource, queries: &Path, out: Option<&Pa
             Ok(())
         }
     }
-}
-
-/// Reads a context CSV (`s0..`, `a0..`, `ns0..`, `r`) into transitions; `discrete` gives
-/// the number of actions when the single action column holds an index.
-pub fn read_context(context: &Path, discrete: Option<usize>) -> Result<Transitions> {
-    let cname = context.display().to_string();
-    let ctx_table = csv::read(context)?;
-    let n = csv::count_prefixed(&ctx_table.header, 0, "s");
-    let m = csv::count_prefixed(&ctx_table.header, n, "a");
-    if n == 0 {
-        return Err(CliError::usage(format!(
-            "{cname}:1:1: the header must start with state columns s0, s1, ..."
-        )));
-    }
-    if m == 0 {
-        return Err(CliError::usage(format!(
-            "{cname}:1:{}: expected action columns a0, a1, ... after the states",
-            n + 1
-        )));
-    }
-    let mut want = csv::names("s", n);
-    want.extend(csv::names("a", m));
-    want.extend(csv::names("ns", n));
-    want.push("r".into());
-    csv::expect_header(&cname, &ctx_table.header, &want)?;
-    if discrete == Some(0) {
-        return Err(CliError::usage(
-            "--discrete: the number of actions must be at least 1",
-        ));
-    }
-    let space = match discrete {
-        Some(k) if m == 1 => ActionSpace::Discrete { n: k },
-        Some(_) => {
-            return Err(CliError::usage(format!(
-                "{cname}: --discrete needs exactly one action column, found {m}"
-            )))
-        }
-        None => ActionSpace::Continuous { dims: m },
-    };
-    let mut tr = Transitions::new(n, space).map_err(|e| CliError::input(&cname, e))?;
-    for (i, row) in ctx_table.rows.iter().enumerate() {
-        tr.push(
-            &row[..n],
-            &row[n..n + m],
-            &row[n + m..2 * n + m],
-            row[2 * n + m],
-            i == 0,
-        )
-        .map_err(|e| CliError::input(format_args!("{cname}:{}", ctx_table.lines[i]), e))?;
-    }
-    Ok(tr)
 }

@@ -1,6 +1,7 @@
 //! `oswm prior sample` and `oswm prior histograms`.
 
-use crate::error::{CliError, Result};
+use super::args::TargetArg;
+use crate::error::Result;
 use oswm_infer::Target;
 use oswm_lab::prior;
 use std::path::PathBuf;
@@ -18,9 +19,9 @@ pub enum PriorCommand {
         /// Sequences in the batch.
         #[arg(long, default_value_t = 8)]
         batch: usize,
-        /// What the state slots of `y` hold: `next_state` or `delta` (`s' - s`).
-        #[arg(long, default_value = "next_state")]
-        target: String,
+        /// What the state slots of `y` hold.
+        #[arg(long, value_enum, default_value_t = TargetArg::NextState)]
+        target: TargetArg,
         /// Output file.
         #[arg(long)]
         out: PathBuf,
@@ -52,11 +53,7 @@ pub fn run(cmd: PriorCommand) -> Result<()> {
             out,
         } => {
             let cfg = prior::config(config.as_deref())?;
-            let target = Target::from_name(&target).ok_or_else(|| {
-                CliError::usage(format!(
-                    "--target: unknown target `{target}` (next_state or delta)"
-                ))
-            })?;
+            let target: Target = target.into();
             let (size, seq_len) = prior::write_sample(&cfg, (target, seed, batch), &out)?;
             crate::outln!(
                 "wrote {size} sequences of {seq_len} transitions to {}",

@@ -4,12 +4,31 @@
 use crate::error::{CliError, Result};
 use oswm_train::export::{from_safetensors, to_safetensors_with, ExportDtype};
 use std::collections::BTreeSet;
-use std::path::Path;
+use std::path::{Path, PathBuf};
+
+/// `oswm quantize`'s arguments.
+#[derive(Debug, clap::Args)]
+pub struct QuantizeArgs {
+    /// Model file to quantise (f32, f16, bf16 or int8).
+    #[arg(long = "in")]
+    input: PathBuf,
+    /// The int8 model file to write.
+    #[arg(long)]
+    out: PathBuf,
+}
+
+impl QuantizeArgs {
+    /// Writes the int8 copy.
+    pub fn run(self) -> Result<()> {
+        super::refuse_overwriting_inputs(&self.out, &[&self.input])?;
+        run(&self.input, &self.out)
+    }
+}
 
 /// The metadata key naming the fingerprint of the file an int8 copy was made from.
 const QUANTIZED_FROM: &str = "oswm.quantized_from";
 
-pub fn run(input: &Path, out: &Path) -> Result<()> {
+fn run(input: &Path, out: &Path) -> Result<()> {
     let bytes = oswm_lab::error::read(input)?;
     let (net, params) =
         from_safetensors(&bytes).map_err(|e| CliError::input(input.display(), e))?;

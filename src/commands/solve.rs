@@ -1,15 +1,51 @@
 //! `oswm solve ENV`: the paper's loop for one environment and seed ([`oswm_lab::solve`]),
 //! printing the best checkpoint's real return.
 
+use super::args::{EnvName, FinetuneChoice, PpoArgs, UncertaintyArgs, WorldModelArg};
+use super::load::load_model_file;
 use crate::error::{CliError, Result};
 use oswm_lab::solve::{solve, solve_in_mlp_ensemble, SolveOptions, WorldModel};
-use std::path::Path;
+use std::path::PathBuf;
+
+/// `oswm solve`'s arguments.
+#[derive(Debug, clap::Args)]
+pub struct SolveArgs {
+    /// The environment.
+    #[arg(value_enum)]
+    env: EnvName,
+    /// Model file.
+    #[arg(long, default_value = super::args::DEFAULT_MODEL)]
+    model: PathBuf,
+    /// Seed.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    #[command(flatten)]
+    ppo: PpoArgs,
+    #[command(flatten)]
+    finetune: FinetuneChoice,
+    #[command(flatten)]
+    uncertainty: UncertaintyArgs,
+    /// Start OSWM episodes from the context's episode starts, not real resets.
+    #[arg(long)]
+    context_starts: bool,
+    /// The world model PPO trains in.
+    #[arg(long, value_enum, default_value_t = WorldModelArg::Oswm)]
+    world_model: WorldModelArg,
+}
 
 /// Runs `oswm solve` and prints its one line.
-pub fn run(model: &Path, opts: SolveOptions, world_model: WorldModel) -> Result<()> {
-    oswm_lab::protocol::make(&opts.env)?;
-    let r = match world_model {
-        WorldModel::Oswm => solve(&super::load_model_file(model)?, &opts, None)?,
+pub fn run(args: SolveArgs) -> Result<()> {
+    let opts = SolveOptions {
+        env: args.env.name().to_string(),
+        seed: args.seed,
+        protocol: args.ppo.checked()?,
+        strategy: oswm_lab::world_model::Strategy::Random,
+        context_starts: args.context_starts,
+        finetune: args.finetune.checked(args.seed)?,
+        uncertainty: args.uncertainty.checked()?,
+    };
+    let r = match args.world_model.into() {
+        WorldModel::Oswm => solve(&load_model_file(&args.model)?, &opts, None)?,
         WorldModel::MlpEnsemble => {
             if opts.finetune.is_some() || opts.uncertainty.is_some() || opts.context_starts {
                 return Err(CliError::usage(

@@ -1,0 +1,188 @@
+//! `oswm plan ENV`: model-predictive control on the real environment ([`oswm_lab::plan`]),
+//! printing the mean real return and the time of a control step.
+
+use super::args::{EnvName, FinetuneChoice, WorldModelArg};
+use super::load::load_model_file;
+use crate::error::{CliError, Result};
+use oswm_infer::plan::{Method, PlanConfig};
+use oswm_lab::plan::{self as lab_plan, PlanObjective};
+use oswm_lab::solve::WorldModel;
+use std::path::PathBuf;
+
+/// `--planner`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum PlannerArg {
+    /// The cross-entropy method: refit a Gaussian to the elite sequences.
+    Cem,
+    /// Model-predictive path integral: a softmax-weighted mean of every sequence.
+    Mppi,
+}
+
+impl From<PlannerArg> for Method {
+    fn from(p: PlannerArg) -> Self {
+        match p {
+            PlannerArg::Cem => Method::Cem,
+            PlannerArg::Mppi => Method::Mppi,
+        }
+    }
+}
+
+/// `--objective`: what the plan maximises.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ObjectiveArg {
+    /// The model's predicted reward (the paper's setting).
+    Model,
+    /// A cost written from the environment's definition (CartPole-v0, MountainCar-v0,
+    /// Pendulum-v1, Reacher-v4); the model supplies only the dynamics.
+    Known,
+}
+
+impl From<ObjectiveArg> for PlanObjective {
+    fn from(o: ObjectiveArg) -> Self {
+        match o {
+            ObjectiveArg::Model => PlanObjective::Model,
+            ObjectiveArg::Known => PlanObjective::Known,
+        }
+    }
+}
+
+/// Most real episodes one `oswm plan` runs (each is up to 200 control steps of a full
+/// plan; more is a long-running experiment, not a command).
+const MAX_EPISODES: usize = 10_000;
+
+/// `oswm plan`'s arguments.
+#[derive(Debug, clap::Args)]
+pub struct PlanArgs {
+    /// The environment.
+    #[arg(value_enum)]
+    env: EnvName,
+    /// Model file (read only with `--world-model oswm`).
+    #[arg(long, default_value = super::args::DEFAULT_MODEL)]
+    model: PathBuf,
+    /// The planner.
+    #[arg(long, value_enum, default_value_t = PlannerArg::Cem)]
+    planner: PlannerArg,
+    /// Steps of each imagined rollout.
+    #[arg(long, default_value_t = 15)]
+    horizon: usize,
+    /// Action sequences per iteration.
+    #[arg(long, default_value_t = 100)]
+    population: usize,
+    /// Refits per control step.
+    #[arg(long, default_value_t = 3)]
+    iterations: usize,
+    /// CEM: share of the population that refits the distribution.
+    #[arg(long, default_value_t = 0.1)]
+    elite_fraction: f32,
+    /// Share of the population's best sequences kept unchanged into the next
+    /// iteration and, shifted, the next control step (iCEM), in [0, 1); 0 keeps none.
+    #[arg(long, default_value_t = 0.0)]
+    keep_elites: f32,
+    /// Share of the old sampling distribution kept on each refit, in [0, 1); 0
+    /// replaces it.
+    #[arg(long, default_value_t = 0.0)]
+    momentum: f32,
+    /// Correlation of continuous action noise between consecutive plan steps, in
+    /// [0, 1).
+    #[arg(long, default_value_t = 0.0)]
+    noise_correlation: f32,
+    /// Shift every predicted step by this share of the model's error on the last real
+    /// transition (offset-free MPC's disturbance estimate), in [0, 1]; 0 plans in the
+    /// model as it is.
+    #[arg(long, default_value_t = 0.0)]
+    correction: f32,
+    /// Real episodes.
+    #[arg(long, default_value_t = 5)]
+    episodes: usize,
+    /// What the plan maximises.
+    #[arg(long, value_enum, default_value_t = ObjectiveArg::Model)]
+    objective: ObjectiveArg,
+    /// Seed.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// The world model planned in.
+    #[arg(long, value_enum, default_value_t = WorldModelArg::Oswm)]
+    world_model: WorldModelArg,
+    #[command(flatten)]
+    finetune: FinetuneChoice,
+}
+
+/// Runs `oswm plan` and prints its one line.
+pub fn run(args: PlanArgs) -> Result<()> {
+    if !(1..=MAX_EPISODES).contains(&args.episodes) {
+        return Err(CliError::usage(format!(
+            "--episodes must lie in 1..={MAX_EPISODES}, not {}",
+            args.episodes
+        )));
+    }
+    let world_model: WorldModel = args.world_model.into();
+    let env = args.env.name();
+    let config = PlanConfig {
+        method: args.planner.into(),
+        horizon: args.horizon,
+        population: args.population,
+        iterations: args.iterations,
+        elite_fraction: args.elite_fraction,
+        keep_elites: args.keep_elites,
+        momentum: args.momentum,
+        noise_correlation: args.noise_correlation,
+        ..Default::default()
+    };
+    // Checked before the model is read and before any workspace is sized.
+    config
+        .validate()
+        .map_err(|e| CliError::usage(e.to_string()))?;
+    let run = lab_plan::PlanRun {
+        env: env.to_string(),
+        config,
+        episodes: args.episodes,
+        seed: args.seed,
+        finetune: args.finetune.checked(args.seed)?,
+        objective: args.objective.into(),
+        world_model,
+        correction: args.correction,
+    };
+    // Only OSWM reads the model file: the MLP ensemble and the true dynamics plan
+    // without one.
+    let file = match world_model {
+        WorldModel::Oswm => Some(load_model_file(&args.model)?),
+        _ => None,
+    };
+    let r = lab_plan::plan(file.as_ref(), &run)?;
+    let (m, sd) = oswm_lab::experiments::mean_std(&r.returns);
+    let tuned = if run.finetune.is_some() {
+        "fine-tuned "
+    } else {
+        ""
+    };
+    // The settings that differ from the defaults, so a line names what it measured.
+    let base = PlanConfig::default();
+    let mut extra = String::new();
+    for (name, value, default) in [
+        ("elites", args.elite_fraction, base.elite_fraction),
+        ("keep", args.keep_elites, base.keep_elites),
+        ("momentum", args.momentum, base.momentum),
+        ("rho", args.noise_correlation, base.noise_correlation),
+        ("correction", args.correction, 0.0),
+    ] {
+        if value != default {
+            extra += &format!(" {name}={value}");
+        }
+    }
+    let planner = match args.planner {
+        PlannerArg::Cem => "cem",
+        PlannerArg::Mppi => "mppi",
+    };
+    crate::outln!(
+        "{env} seed {}: {planner} H={} P={} I={}{extra} in {tuned}{}, {:?} objective: real return {m:.1} ± {sd:.1} over {} episodes, {:.1} ms per control step",
+        args.seed,
+        args.horizon,
+        args.population,
+        args.iterations,
+        world_model.name(),
+        run.objective,
+        args.episodes,
+        r.ms_per_step
+    )?;
+    Ok(())
+}

@@ -84,14 +84,7 @@ pub fn safetensors_bytes(
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     let target = match std::fs::symlink_metadata(path) {
         Ok(m) if m.file_type().is_symlink() => {
-            let resolved = std::fs::canonicalize(path).or_else(|_| {
-                // A dangling link: write the file it names.
-                let link = std::fs::read_link(path)?;
-                Ok::<_, std::io::Error>(match path.parent() {
-                    Some(dir) if link.is_relative() => dir.join(link),
-                    _ => link,
-                })
-            })?;
+            let resolved = follow_links(path)?;
             match std::fs::metadata(&resolved) {
                 Ok(m) if !m.is_file() => return Err(not_a_file(path)),
                 _ => resolved,
@@ -119,6 +112,37 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
         let _ = std::fs::remove_file(&tmp);
     }
     written
+}
+
+/// Links a path may pass through before it counts as a loop (Linux's own limit).
+const MAX_LINKS: usize = 40;
+
+/// The path a chain of symlinks ends at: an existing file, or the missing name a dangling
+/// link points to (which is then created). A chain that loops, or is longer than
+/// [`MAX_LINKS`], is an error and nothing on it is touched.
+fn follow_links(path: &Path) -> std::io::Result<std::path::PathBuf> {
+    let mut at = path.to_path_buf();
+    for _ in 0..=MAX_LINKS {
+        match std::fs::symlink_metadata(&at) {
+            Ok(m) if m.file_type().is_symlink() => {
+                let link = std::fs::read_link(&at)?;
+                at = match at.parent() {
+                    Some(dir) if link.is_relative() => dir.join(link),
+                    _ => link,
+                };
+            }
+            Ok(_) => return Ok(at),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(at),
+            Err(e) => return Err(e),
+        }
+    }
+    Err(std::io::Error::new(
+        std::io::ErrorKind::InvalidInput,
+        format!(
+            "{}: a loop of symbolic links (or more than {MAX_LINKS}); refusing to write through it",
+            path.display()
+        ),
+    ))
 }
 
 fn not_a_file(path: &Path) -> std::io::Error {

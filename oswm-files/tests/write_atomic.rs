@@ -90,3 +90,25 @@ fn a_failed_write_leaves_no_temporary_file_and_the_old_file_intact() {
     assert_eq!(entries(&d), ["model.bin"]);
     std::fs::remove_dir_all(&d).unwrap();
 }
+
+#[test]
+fn a_loop_of_links_is_refused_and_left_as_it_was() {
+    let dir = scratch("loop");
+    let (a, b) = (dir.join("a"), dir.join("b"));
+    std::os::unix::fs::symlink("b", &a).unwrap();
+    std::os::unix::fs::symlink("a", &b).unwrap();
+    let err = write_atomic(&a, b"new").unwrap_err();
+    assert_eq!(err.kind(), std::io::ErrorKind::InvalidInput, "{err}");
+    assert!(err.to_string().contains("loop of symbolic links"), "{err}");
+    for link in [&a, &b] {
+        assert!(std::fs::symlink_metadata(link).unwrap().file_type().is_symlink());
+    }
+    assert_eq!(entries(&dir), ["a", "b"], "a temporary file was left");
+    // A chain that ends in a missing name still creates it (a dangling link's target).
+    let (c, d) = (dir.join("c"), dir.join("d"));
+    std::os::unix::fs::symlink("d", &c).unwrap();
+    write_atomic(&c, b"made").unwrap();
+    assert_eq!(std::fs::read(&d).unwrap(), b"made");
+    assert!(std::fs::symlink_metadata(&c).unwrap().file_type().is_symlink());
+    std::fs::remove_dir_all(&dir).unwrap();
+}

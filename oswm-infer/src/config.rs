@@ -446,10 +446,16 @@ impl ModelConfig {
             key: &'static str,
         ) -> Result<usize, Error> {
             let v = value(get, key)?;
-            v.parse().map_err(|_| Error::BadMetadata {
-                key,
-                value: v.to_string(),
-            })
+            // Digits only: `str::parse` would also read "+11" as 11, which no writer of
+            // this format writes.
+            let digits = !v.is_empty() && v.bytes().all(|b| b.is_ascii_digit());
+            digits
+                .then(|| v.parse().ok())
+                .flatten()
+                .ok_or_else(|| Error::BadMetadata {
+                    key,
+                    value: v.to_string(),
+                })
         }
         fn flag<'a>(
             get: &impl Fn(&str) -> Option<&'a str>,
@@ -499,7 +505,9 @@ impl ModelConfig {
                 residual: flag(&get, "oswm.decoder_residual")?,
             },
             target: match (version, get("oswm.target")) {
-                (_, None) => Target::NextState,
+                // Version 1 predates the key: its models predict next states.
+                ("1", None) => Target::NextState,
+                (_, None) => return Err(Error::MissingMetadata("oswm.target")),
                 ("1", Some(_)) => {
                     return Err(Error::BadMetadata {
                         key: "oswm.target",

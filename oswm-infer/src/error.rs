@@ -23,7 +23,7 @@ pub enum Error {
     /// A tensor has a shape other than the configuration implies.
     WrongShape {
         name: String,
-        expected: [usize; 2],
+        expected: alloc::vec::Vec<usize>,
         found: alloc::vec::Vec<usize>,
     },
     /// A tensor has a dtype other than F32, F16 or BF16 (or I8 where int8 is allowed).

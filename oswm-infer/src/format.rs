@@ -121,7 +121,7 @@ fn int8_scales(st: &SafeTensors, spec: &TensorSpec) -> Result<Vec<f32>, Error> {
     if view.shape() != [spec.rows] {
         return Err(Error::WrongShape {
             name,
-            expected: [spec.rows, 0],
+            expected: alloc::vec![spec.rows],
             found: view.shape().to_vec(),
         });
     }
@@ -210,7 +210,7 @@ impl Model {
             if view.shape() != spec.shape().as_slice() {
                 return Err(Error::WrongShape {
                     name: spec.name.clone(),
-                    expected: [spec.rows, spec.cols],
+                    expected: spec.shape(),
                     found: view.shape().to_vec(),
                 });
             }

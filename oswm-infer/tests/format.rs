@@ -167,6 +167,22 @@ fn missing_bad_and_inconsistent_metadata_fail() {
         edit("oswm.emsize", Some("1000000")),
         Error::InconsistentConfig(_)
     ));
+    // Numbers are digits only, as the writer writes them.
+    for lenient in ["+4", " 4", "4 ", "0x4", "", "4.0"] {
+        assert_eq!(
+            edit("oswm.nhead", Some(lenient)),
+            Error::BadMetadata {
+                key: "oswm.nhead",
+                value: lenient.to_string()
+            },
+            "{lenient:?}"
+        );
+    }
+    // A version-2 file must say what it predicts; only version 1 predates the key.
+    assert_eq!(
+        edit("oswm.target", None),
+        Error::MissingMetadata("oswm.target")
+    );
 }
 
 #[test]
@@ -234,8 +250,12 @@ fn the_target_key_is_read_and_checked() {
     assert_eq!(load(&p).unwrap().config.target, Target::Delta);
     set_meta(&mut p, "oswm.target", Some("next_state"));
     assert_eq!(load(&p).unwrap().config.target, Target::NextState);
+    // A version-2 file without the key is refused, not read as next-state.
     set_meta(&mut p, "oswm.target", None);
-    assert_eq!(load(&p).unwrap().config.target, Target::NextState);
+    assert_eq!(
+        load(&p).unwrap_err(),
+        Error::MissingMetadata("oswm.target")
+    );
     set_meta(&mut p, "oswm.target", Some("residual"));
     assert!(matches!(
         load(&p),
@@ -258,6 +278,7 @@ fn the_target_key_is_read_and_checked() {
     assert_eq!(load(&p).unwrap().config.target, Target::NextState);
     // Version 3 (int8 weights allowed) reads float files too; 4 is unknown.
     set_meta(&mut p, "oswm.format_version", Some("3"));
+    set_meta(&mut p, "oswm.target", Some("next_state"));
     assert_eq!(load(&p).unwrap().config.target, Target::NextState);
     set_meta(&mut p, "oswm.format_version", Some("4"));
     assert!(matches!(load(&p), Err(Error::UnsupportedVersion(_))));

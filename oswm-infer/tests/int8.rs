@@ -115,8 +115,19 @@ fn bad_scales_are_refused() {
     assert_eq!(load(&p).unwrap_err(), Error::MissingTensor(SCALES.into()));
     let mut p = parts();
     let i = find(&mut p, SCALES);
-    p.0[i].2 = vec![1, p.0[i].2[0]];
+    let rows = p.0[i].2[0];
+    p.0[i].2 = vec![1, rows];
     assert!(matches!(load(&p).unwrap_err(), Error::WrongShape { name, .. } if name == SCALES));
+    // One scale too many: the message gives the shape a scale vector must have.
+    let mut p = parts();
+    let i = find(&mut p, SCALES);
+    p.0[i].2 = vec![rows + 1];
+    p.0[i].3.extend_from_slice(&1.0f32.to_le_bytes());
+    let err = load(&p).unwrap_err();
+    assert_eq!(
+        err.to_string(),
+        format!("tensor `{SCALES}` has shape [{}], expected [{rows}]", rows + 1)
+    );
     let mut p = parts();
     let i = find(&mut p, SCALES);
     p.0[i].1 = Dtype::F16;

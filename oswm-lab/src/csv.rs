@@ -19,10 +19,12 @@ pub struct Table {
 /// At most this many characters of a bad cell are echoed in an error.
 const ECHO: usize = 40;
 
-/// `cell`, cut to [`ECHO`] characters with an ellipsis.
+/// `cell`, cut to [`ECHO`] characters with an ellipsis, control characters escaped (an
+/// error stays one line of plain text).
 fn echo(cell: &str) -> String {
     let mut it = cell.chars();
-    let head: String = it.by_ref().take(ECHO).collect();
+    let head: String = it.by_ref().take(ECHO).collect::<String>();
+    let head = head.escape_debug().to_string();
     if it.next().is_some() {
         format!("{head}...")
     } else {
@@ -34,6 +36,14 @@ fn echo(cell: &str) -> String {
 pub fn parse(name: &str, text: &str) -> Result<Table> {
     // A UTF-8 byte-order mark (spreadsheets write one) is not part of the first name.
     let text = text.strip_prefix('\u{feff}').unwrap_or(text);
+    // Lines ended by CR alone (classic Mac OS, some exporters): CR is their separator.
+    let unified;
+    let text = if text.contains('\r') && !text.contains('\n') {
+        unified = text.replace('\r', "\n");
+        unified.as_str()
+    } else {
+        text
+    };
     let mut lines = text
         .lines()
         .enumerate()
@@ -116,8 +126,9 @@ pub fn expect_header(name: &str, header: &[String], expected: &[String]) -> Resu
             Some(h) if h == want => {}
             Some(h) => {
                 return Err(Error::Malformed(format!(
-                    "{name}:1:{}: header `{h}`, expected `{want}`",
-                    j + 1
+                    "{name}:1:{}: header `{}`, expected `{want}`",
+                    j + 1,
+                    h.escape_debug()
                 )))
             }
             None => {
@@ -132,7 +143,7 @@ pub fn expect_header(name: &str, header: &[String], expected: &[String]) -> Resu
         return Err(Error::Malformed(format!(
             "{name}:1:{}: unexpected column `{}`",
             expected.len() + 1,
-            header[expected.len()]
+            header[expected.len()].escape_debug()
         )));
     }
     Ok(())

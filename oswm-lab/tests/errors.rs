@@ -90,6 +90,22 @@ fn malformed_csv_is_malformed_with_its_line_and_column() {
 }
 
 #[test]
+fn cr_only_lines_are_lines_and_no_error_echoes_a_control_character() {
+    let t = oswm_lab::csv::parse("c.csv", "s0,a0\r1,2\r3,4\r").unwrap();
+    assert_eq!(t.rows, vec![vec![1.0, 2.0], vec![3.0, 4.0]]);
+    assert_eq!(t.lines, vec![2, 3]);
+    let err = oswm_lab::csv::parse("c.csv", "s0,a0\r1,\u{7}x\r").unwrap_err();
+    assert_eq!(
+        err.to_string(),
+        "c.csv:2:2: `\\u{7}x` in column a0 is not a number"
+    );
+    let header = oswm_lab::csv::parse("c.csv", "s0,a\u{1b}0\n1,2\n").unwrap().header;
+    let want = ["s0".to_string(), "a0".to_string()];
+    let err = oswm_lab::csv::expect_header("c.csv", &header, &want).unwrap_err();
+    assert!(!err.to_string().chars().any(char::is_control), "{err}");
+}
+
+#[test]
 fn options_that_cannot_run_are_invalid() {
     // An evaluation interval above the run's steps leaves no checkpoint to test.
     match solve_in_mlp_ensemble(&options("CartPole-v0", 128, 256)) {

@@ -32,12 +32,33 @@ fn sizes_are_refused_before_they_are_allocated() {
     let m = fixture("tiny.safetensors");
     let m = m.to_str().unwrap();
     for population in ["1000000000", "18446744073709551615"] {
-        let o = oswm(&["plan", "CartPole-v0", "--model", m, "--population", population]);
+        let o = oswm(&[
+            "plan",
+            "CartPole-v0",
+            "--model",
+            m,
+            "--population",
+            population,
+        ]);
         assert_refused(&o, "population in 2..=100000");
     }
-    let o = oswm(&["plan", "CartPole-v0", "--model", m, "--episodes", "1000000000"]);
+    let o = oswm(&[
+        "plan",
+        "CartPole-v0",
+        "--model",
+        m,
+        "--episodes",
+        "1000000000",
+    ]);
     assert_refused(&o, "--episodes must lie in 1..=10000");
-    let o = oswm(&["experiment", "proxy-loss", "--model", m, "--ensemble", "1000000000"]);
+    let o = oswm(&[
+        "experiment",
+        "proxy-loss",
+        "--model",
+        m,
+        "--ensemble",
+        "1000000000",
+    ]);
     assert_refused(&o, "--ensemble must lie in 0..=64");
 }
 
@@ -97,8 +118,28 @@ fn an_output_that_is_an_input_is_refused_and_the_input_kept() {
         &["encode", "--model", m, "--context", c, "--out", m][..],
         &["encode", "--model", m, "--context", c, "--out", l],
         &["encode", "--model", m, "--context", c, "--out", c],
-        &["finetune", "--model", m, "--context", c, "--out", c, "--steps", "1"],
-        &["predict", "--model", m, "--context", c, "--queries", q, "--out", q],
+        &[
+            "finetune",
+            "--model",
+            m,
+            "--context",
+            c,
+            "--out",
+            c,
+            "--steps",
+            "1",
+        ],
+        &[
+            "predict",
+            "--model",
+            m,
+            "--context",
+            c,
+            "--queries",
+            q,
+            "--out",
+            q,
+        ],
         &["quantize", "--in", m, "--out", l],
     ] {
         assert_refused(&oswm(args), "the output is also an input");
@@ -108,7 +149,10 @@ fn an_output_that_is_an_input_is_refused_and_the_input_kept() {
         .map(|p| std::fs::read(p).unwrap())
         .collect();
     assert_eq!(before, after, "an input changed");
-    assert!(std::fs::symlink_metadata(&link).unwrap().file_type().is_symlink());
+    assert!(std::fs::symlink_metadata(&link)
+        .unwrap()
+        .file_type()
+        .is_symlink());
 }
 
 #[test]
@@ -130,4 +174,27 @@ fn a_query_error_names_the_query_row_and_its_line() {
         queries.to_str().unwrap(),
     ]);
     assert_refused(&o, "q.csv:6: prediction of row 4 is NaN or infinite");
+}
+
+#[test]
+fn a_diverged_fine_tuning_says_so_and_writes_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("tuned.safetensors");
+    let o = oswm(&[
+        "finetune",
+        "--model",
+        fixture("tiny.safetensors").to_str().unwrap(),
+        "--context",
+        fixture("context.csv").to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--lr",
+        "1e3",
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    let last = err.trim().lines().last().unwrap_or_default();
+    assert!(last.contains("fine-tuning diverged"), "{err}");
+    assert!(!err.contains("last good parameters are kept"), "{err}");
+    assert!(!out.exists());
 }

@@ -336,7 +336,7 @@ pub fn finetune(
         let batch = gather(&x, &y, f, &orders);
         let loss = batch_loss(net, &params, &batch, pos, Some(&mut grad));
         if !loss.is_finite() {
-            return Err(TrainError::NonFiniteLoss { step });
+            return Err(TrainError::FinetuneDiverged { step });
         }
         masked.iter_mut().for_each(|g| *g = 0.0);
         for &(lo, hi) in &trained {

@@ -268,6 +268,80 @@ fn a_checkpoint_whose_fields_disagree_is_refused() {
             "{key} = {value} accepted"
         );
     }
+    // Garbage in its configuration: one line that names the checkpoint file.
+    std::fs::write(
+        dir.join("checkpoint.safetensors"),
+        with("config", "steps = ["),
+    )
+    .unwrap();
+    let err = match run(cfg, &dir, true, None) {
+        Err(e) => e.to_string(),
+        Ok(_) => panic!("a checkpoint with garbage for a configuration resumed"),
+    };
+    assert!(
+        err.contains("checkpoint.safetensors: line 1, column"),
+        "{err}"
+    );
+    assert!(!err.contains('\n'), "{err}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_toml_error_is_one_line_with_its_line_and_column() {
+    let text = CONFIG.replace("steps = 6", "steps = \"six\"");
+    let err = TrainConfig::from_toml(&text).unwrap_err().to_string();
+    assert!(err.starts_with("line 3, column 9: invalid type"), "{err}");
+    assert!(!err.contains('\n'), "{err}");
+}
+
+#[test]
+fn a_second_trainer_on_a_run_directory_is_refused_with_the_holders_pid() {
+    use oswm_train::error::TrainError;
+    let cfg = TrainConfig::from_toml(CONFIG).unwrap();
+    let dir = std::env::temp_dir().join(format!("oswm-lock-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    run(cfg.clone(), &dir, false, Some(1)).unwrap();
+    // A live trainer: the lock held, its pid in the file, a write of its in flight.
+    let holder = std::fs::OpenOptions::new()
+        .write(true)
+        .open(dir.join("train.lock"))
+        .unwrap();
+    holder.try_lock().unwrap();
+    holder.set_len(0).unwrap();
+    std::io::Write::write_all(&mut &holder, b"4242\n").unwrap();
+    let in_flight = dir.join(".checkpoint.safetensors.tmp4242");
+    std::fs::write(&in_flight, b"half").unwrap();
+    match run(cfg.clone(), &dir, true, None) {
+        Err(
+            e @ TrainError::RunLocked {
+                pid: Some(4242), ..
+            },
+        ) => {
+            assert!(e.to_string().contains("process 4242"), "{e}")
+        }
+        other => panic!("expected RunLocked, got {:?}", other.map(|t| t.step)),
+    }
+    assert!(
+        in_flight.exists(),
+        "the refused trainer removed the holder's file"
+    );
+    // A new run in a directory whose lock is held (the holder not yet at its first
+    // checkpoint) is refused the same way.
+    let fresh = dir.join("fresh");
+    std::fs::create_dir_all(&fresh).unwrap();
+    let early = std::fs::File::create(fresh.join("train.lock")).unwrap();
+    early.try_lock().unwrap();
+    assert!(matches!(
+        run(cfg.clone(), &fresh, false, None),
+        Err(TrainError::RunLocked { pid: None, .. })
+    ));
+    // The holder ends (or dies): the lock goes with it and the run resumes.
+    drop((holder, early));
+    assert_eq!(run(cfg, &dir, true, None).unwrap().step, 6);
+    assert!(
+        !in_flight.exists(),
+        "a stale temporary file stays after the holder ended"
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

@@ -164,7 +164,7 @@ impl PriorConfig {
 
     /// Parses TOML; absent keys take the default configuration's values.
     pub fn from_toml(text: &str) -> Result<Self, TrainError> {
-        let c: PriorConfig = toml::from_str(text).map_err(|e| TrainError::Config(e.to_string()))?;
+        let c: PriorConfig = toml::from_str(text).map_err(|e| TrainError::toml(text, &e))?;
         c.validate()?;
         Ok(c)
     }

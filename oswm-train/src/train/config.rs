@@ -296,7 +296,7 @@ impl TrainConfig {
     /// Parses and checks a TOML configuration.
     pub fn from_toml(text: &str) -> Result<Self, TrainError> {
         let bad = |m: &str| Err(TrainError::Config(m.to_string()));
-        let c: TrainConfig = toml::from_str(text).map_err(|e| TrainError::Config(e.to_string()))?;
+        let c: TrainConfig = toml::from_str(text).map_err(|e| TrainError::toml(text, &e))?;
         c.prior.validate()?;
         c.model.to_config(&c.prior)?;
         if c.steps == 0 || c.batch_size == 0 || c.val_batch_size == 0 {

@@ -91,15 +91,26 @@ pub fn run(
     let run = RunDir {
         dir: out.to_path_buf(),
     };
-    let prepare = || {
+    // Held until this function returns (the kernel drops it if the process dies): no
+    // second trainer removes this one's temporary files or writes over its checkpoint.
+    let mut lock = None;
+    let mut prepare = || {
         std::fs::create_dir_all(out).map_err(TrainError::io(out))?;
+        lock = Some(RunLock::acquire(out)?);
         run.remove_stale_temporaries();
         Ok::<(), TrainError>(())
     };
     let mut t = if resume && run.checkpoint().exists() {
         prepare()?;
-        let bytes = std::fs::read(run.checkpoint()).map_err(TrainError::io(run.checkpoint()))?;
-        let t = Trainer::from_checkpoint(config, &bytes)?;
+        let path = run.checkpoint();
+        let bytes = std::fs::read(&path).map_err(TrainError::io(&path))?;
+        let t = Trainer::from_checkpoint(config, &bytes).map_err(|e| match e {
+            // Name the file: its configuration or tensors are what is wrong.
+            TrainError::Checkpoint(m) | TrainError::Config(m) => {
+                TrainError::Checkpoint(format!("{}: {m}", path.display()))
+            }
+            other => other,
+        })?;
         // A kill after the checkpoint but before the export or the curves leaves those
         // at an older step: the checkpoint is the truth, so write them again from it.
         save(&t, &run, ExportDtype::F32).map_err(TrainError::io(out))?;
@@ -218,4 +229,43 @@ pub fn loss_png(history: &[HistoryRow], path: &Path) -> std::io::Result<()> {
         true,
         path,
     )
+}
+
+/// The advisory lock of a run directory: `train.lock`, locked exclusively while a trainer
+/// writes the run and holding its process id, so that a second trainer is refused with
+/// the holder named. The lock goes with the file handle: a killed trainer leaves the file
+/// but not the lock.
+struct RunLock {
+    _file: std::fs::File,
+}
+
+impl RunLock {
+    fn acquire(dir: &Path) -> Result<Self, TrainError> {
+        let path = dir.join("train.lock");
+        let mut file = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(&path)
+            .map_err(TrainError::io(&path))?;
+        match file.try_lock() {
+            Ok(()) => {}
+            Err(std::fs::TryLockError::WouldBlock) => {
+                let mut text = String::new();
+                let _ = std::io::Read::read_to_string(&mut file, &mut text);
+                return Err(TrainError::RunLocked {
+                    dir: dir.to_path_buf(),
+                    pid: text.trim().parse().ok(),
+                });
+            }
+            Err(std::fs::TryLockError::Error(e)) => return Err(TrainError::io(&path)(e)),
+        }
+        let pid = format!("{}\n", std::process::id());
+        let wrote = file
+            .set_len(0)
+            .and_then(|()| std::io::Write::write_all(&mut file, pid.as_bytes()));
+        wrote.map_err(TrainError::io(&path))?;
+        Ok(RunLock { _file: file })
+    }
 }

@@ -198,3 +198,42 @@ fn a_diverged_fine_tuning_says_so_and_writes_nothing() {
     assert!(!err.contains("last good parameters are kept"), "{err}");
     assert!(!out.exists());
 }
+
+#[test]
+fn a_configuration_or_a_batch_that_cannot_fit_is_refused_with_its_estimate() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("batch.safetensors");
+    let o = oswm(&[
+        "prior",
+        "sample",
+        "--batch",
+        "1000000000000",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_refused(
+        &o,
+        "1000000000000 sequences of 1001 transitions would need about",
+    );
+    assert!(!out.exists());
+    // A model whose parameters alone are hundreds of GiB: counted before they exist.
+    let config = dir.path().join("huge.toml");
+    std::fs::write(
+        &config,
+        "seed = 0\nsteps = 1\nbatch_size = 1\neval_every = 1\nval_batch_size = 1\n\
+         checkpoint_every = 1\n[model]\nemsize = 65536\nnhead = 4\nnlayers = 2\nnhid = 256\n\
+         encoder = { width = 64, depth = 1, activation = \"gelu\", bias = true, residual = true }\n\
+         decoder = { width = 64, depth = 1, activation = \"sigmoid\", bias = false, residual = true }\n",
+    )
+    .unwrap();
+    let run = dir.path().join("run");
+    let o = oswm(&[
+        "train",
+        "--config",
+        config.to_str().unwrap(),
+        "--out",
+        run.to_str().unwrap(),
+    ]);
+    assert_refused(&o, "parameters and Adam state");
+    assert!(!run.exists());
+}

@@ -101,7 +101,10 @@ fn a_loop_of_links_is_refused_and_left_as_it_was() {
     assert_eq!(err.kind(), std::io::ErrorKind::InvalidInput, "{err}");
     assert!(err.to_string().contains("loop of symbolic links"), "{err}");
     for link in [&a, &b] {
-        assert!(std::fs::symlink_metadata(link).unwrap().file_type().is_symlink());
+        assert!(std::fs::symlink_metadata(link)
+            .unwrap()
+            .file_type()
+            .is_symlink());
     }
     assert_eq!(entries(&dir), ["a", "b"], "a temporary file was left");
     // A chain that ends in a missing name still creates it (a dangling link's target).
@@ -109,6 +112,9 @@ fn a_loop_of_links_is_refused_and_left_as_it_was() {
     std::os::unix::fs::symlink("d", &c).unwrap();
     write_atomic(&c, b"made").unwrap();
     assert_eq!(std::fs::read(&d).unwrap(), b"made");
-    assert!(std::fs::symlink_metadata(&c).unwrap().file_type().is_symlink());
+    assert!(std::fs::symlink_metadata(&c)
+        .unwrap()
+        .file_type()
+        .is_symlink());
     std::fs::remove_dir_all(&dir).unwrap();
 }

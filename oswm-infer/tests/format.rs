@@ -252,10 +252,7 @@ fn the_target_key_is_read_and_checked() {
     assert_eq!(load(&p).unwrap().config.target, Target::NextState);
     // A version-2 file without the key is refused, not read as next-state.
     set_meta(&mut p, "oswm.target", None);
-    assert_eq!(
-        load(&p).unwrap_err(),
-        Error::MissingMetadata("oswm.target")
-    );
+    assert_eq!(load(&p).unwrap_err(), Error::MissingMetadata("oswm.target"));
     set_meta(&mut p, "oswm.target", Some("residual"));
     assert!(matches!(
         load(&p),

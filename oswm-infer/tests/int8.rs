@@ -126,7 +126,10 @@ fn bad_scales_are_refused() {
     let err = load(&p).unwrap_err();
     assert_eq!(
         err.to_string(),
-        format!("tensor `{SCALES}` has shape [{}], expected [{rows}]", rows + 1)
+        format!(
+            "tensor `{SCALES}` has shape [{}], expected [{rows}]",
+            rows + 1
+        )
     );
     let mut p = parts();
     let i = find(&mut p, SCALES);

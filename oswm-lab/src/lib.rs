@@ -4,6 +4,7 @@
 //! experts, the world models a practitioner would fit instead ([`baselines`]), and the
 //! experiments. The `oswm` command line parses arguments, calls in here and prints.
 
+pub mod allocation;
 pub mod baselines;
 pub mod bench;
 pub mod csv;

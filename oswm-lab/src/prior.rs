@@ -35,6 +35,7 @@ pub fn write_sample(
     if batch == 0 {
         return Err(Error::invalid("--batch must be positive"));
     }
+    crate::allocation::check(&crate::allocation::Job::PriorSample { prior: cfg, batch })?;
     let b = sample_batch(cfg, target, seed, &[], batch);
     let shape = vec![b.size, b.seq_len, b.features];
     let bytes = |v: &[f32]| v.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();

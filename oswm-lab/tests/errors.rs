@@ -99,7 +99,9 @@ fn cr_only_lines_are_lines_and_no_error_echoes_a_control_character() {
         err.to_string(),
         "c.csv:2:2: `\\u{7}x` in column a0 is not a number"
     );
-    let header = oswm_lab::csv::parse("c.csv", "s0,a\u{1b}0\n1,2\n").unwrap().header;
+    let header = oswm_lab::csv::parse("c.csv", "s0,a\u{1b}0\n1,2\n")
+        .unwrap()
+        .header;
     let want = ["s0".to_string(), "a0".to_string()];
     let err = oswm_lab::csv::expect_header("c.csv", &header, &want).unwrap_err();
     assert!(!err.to_string().chars().any(char::is_control), "{err}");

@@ -40,6 +40,17 @@ impl BenchArgs {
                 "--encode-sizes: {n} is outside 2..=1000000"
             )));
         }
+        // Each encoding must fit this machine, checked before the benchmarks start.
+        let m = super::load::load_model(&self.model)?;
+        for &rows in &self.encode_sizes {
+            oswm_lab::allocation::check(&oswm_lab::allocation::Job::Encode {
+                model: &m.config,
+                dtype: m.weight_dtype,
+                rows,
+                batch: 1,
+            })
+            .map_err(|e| CliError::usage(format!("--encode-sizes: {e}")))?;
+        }
         run(&self.model, self.no_paper, &self.encode_sizes)
     }
 }

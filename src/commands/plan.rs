@@ -148,6 +148,14 @@ pub fn run(args: PlanArgs) -> Result<()> {
         WorldModel::Oswm => Some(load_model_file(&args.model)?),
         _ => None,
     };
+    if let Some(f) = &file {
+        oswm_lab::allocation::check(&oswm_lab::allocation::Job::Plan {
+            model: &f.model.config,
+            dtype: f.model.weight_dtype,
+            rows: 1000,
+            plan: &run.config,
+        })?;
+    }
     let r = lab_plan::plan(file.as_ref(), &run)?;
     let (m, sd) = oswm_lab::experiments::mean_std(&r.returns);
     let tuned = if run.finetune.is_some() {

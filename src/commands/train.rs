@@ -61,6 +61,8 @@ pub fn run(args: TrainArgs) -> Result<()> {
     if let Some(m) = matmul {
         cfg.matmul = m.into();
     }
+    let job = oswm_lab::allocation::Job::Train(&cfg);
+    oswm_lab::allocation::check(&job).map_err(|e| CliError::input(config.display(), e))?;
     let t = oswm_train::train::run(cfg, &out, resume, max_steps)?;
     let val = t.history.iter().rev().find_map(|h| h.val_loss);
     crate::outln!(

@@ -208,6 +208,41 @@ pub struct TrainConfig {
     pub prior: PriorConfig,
 }
 
+/// The bytes a training run allocates, by what holds them ([`TrainConfig::memory_estimate`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TrainMemory {
+    /// Parameters, gradients and the two Adam moments.
+    pub parameters: u64,
+    /// What the forward passes keep for the backward passes, all worker threads.
+    pub activations: u64,
+    /// The prior batches of a step and of validation (inputs and targets).
+    pub batches: u64,
+}
+
+impl TrainMemory {
+    /// All of it.
+    pub fn total(&self) -> u64 {
+        self.parameters
+            .saturating_add(self.activations)
+            .saturating_add(self.batches)
+    }
+
+    /// The parts, for a message: `parameters and Adam 1.2 GiB, activations ..., batches ...`.
+    pub fn parts(&self) -> String {
+        format!(
+            "parameters and Adam state {}, activations {}, prior batches {}",
+            gib(self.parameters),
+            gib(self.activations),
+            gib(self.batches)
+        )
+    }
+}
+
+/// Bytes as GiB with two decimals.
+pub fn gib(bytes: u64) -> String {
+    format!("{:.2} GiB", bytes as f64 / (1u64 << 30) as f64)
+}
+
 /// What [`TrainConfig::matmul`] asks for.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -365,27 +400,40 @@ impl TrainConfig {
                 return fail(format!("{key} = {v} exceeds its limit {max}"));
             }
         }
-        // What one sequence's forward keeps for the backward pass, roughly: per layer the
-        // attention scores of every head ([n, n] each) and a few [n, E] and [n, nhid]
-        // activations. A batch runs one sequence per worker thread.
-        let m = &self.model;
-        let n = self.prior.seq_len as f64;
-        let per_layer = (m.nhead as f64) * n * n + 12.0 * n * (m.emsize + m.nhid) as f64;
-        let bytes = 4.0 * m.nlayers as f64 * per_layer;
-        let workers = rayon::current_num_threads().min(self.batch_size.max(self.val_batch_size));
-        let total = bytes * workers as f64;
-        const LIMIT: f64 = 64.0 * (1u64 << 30) as f64;
-        if total > LIMIT {
+        let m = self.memory_estimate()?;
+        const LIMIT: u64 = 64 << 30;
+        if m.total() > LIMIT {
             return fail(format!(
-                "a step would keep about {:.1} GiB of activations ({} workers x {:.2} GiB for \
-                 sequences of {} tokens): reduce prior.seq_len, the model or the threads",
-                total / (1u64 << 30) as f64,
-                workers,
-                bytes / (1u64 << 30) as f64,
-                self.prior.seq_len
+                "this configuration would allocate about {} ({}): more than the trainer's \
+                 limit of {}; reduce the model, prior.seq_len or the batch",
+                gib(m.total()),
+                m.parts(),
+                gib(LIMIT)
             ));
         }
         Ok(())
+    }
+
+    /// What a run of this configuration allocates, estimated from the configuration alone
+    /// before anything is: parameters with their gradients and both Adam moments (f32),
+    /// the activations one sequence's forward keeps for the backward pass (per layer the
+    /// attention scores of every head, `[n, n]` each, and a few `[n, E]` and `[n, nhid]`
+    /// rows) times the worker threads, and the prior batches of a step and of validation.
+    pub fn memory_estimate(&self) -> Result<TrainMemory, TrainError> {
+        let m = &self.model;
+        let params = m.to_config(&self.prior)?.parameter_count() as u64;
+        let n = self.prior.seq_len as u64;
+        let per_layer = (m.nhead as u64)
+            .saturating_mul(n * n)
+            .saturating_add(12 * n * (m.emsize + m.nhid) as u64);
+        let workers = rayon::current_num_threads().min(self.batch_size.max(self.val_batch_size));
+        let features = (self.prior.max_state_dims + self.prior.max_action_dims) as u64;
+        let rows = (self.batch_size + self.val_batch_size) as u64 * n;
+        Ok(TrainMemory {
+            parameters: params.saturating_mul(16),
+            activations: per_layer.saturating_mul(4 * m.nlayers as u64 * workers as u64),
+            batches: 4 * 2 * features * rows,
+        })
     }
 
     /// Learning rate of the update at `step` (0-based): warm-up then cosine decay within

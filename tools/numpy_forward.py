@@ -78,10 +78,11 @@ def branch(t, prefix, v, depth, act, bias, residual):
 
 
 def stats(rows):
-    """Per-feature mean and unbiased std; a std below 1e-6 * max(1, |mean|) counts as 0."""
+    """Per-feature mean and unbiased std; a std of at most 4 f32 epsilons of the column's
+    largest magnitude counts as 0."""
     mean = rows.mean(axis=0)
     std = rows.std(axis=0, ddof=1)
-    std[std < 1e-6 * np.maximum(1.0, np.abs(mean))] = 0.0
+    std[std <= 4 * np.finfo(np.float32).eps * np.abs(rows).max(axis=0)] = 0.0
     return mean, std
 
 

@@ -1,14 +1,24 @@
 //! Per-feature z-scoring of a dataset, shared by the trainer and the engine.
 //!
 //! The reference maps a zero-std feature through `nan_to_num`, which turns any value that
-//! differs from the mean into ±3.4e38. Here a feature whose std is below
-//! [`ZERO_STD_EPS`] (relative to its mean's magnitude, at least 1) normalises to 0, always,
-//! and de-normalises to its mean.
+//! differs from the mean into ±3.4e38. Here a feature that does not vary normalises to 0,
+//! always, and de-normalises to its mean. "Does not vary" is judged against the feature's
+//! own magnitude, never an absolute size: its std is at most [`ZERO_STD_EPS`] times the
+//! largest magnitude among its values, which is what f32 rounding alone can produce. So
+//! a context in other units (every value times 1e-20 or 1e20) or far from zero (an offset
+//! of a million times its spread) is read as the same context: predictions do not depend
+//! on the units.
 
 use alloc::vec::Vec;
 
-/// Relative threshold under which a feature counts as constant.
-pub const ZERO_STD_EPS: f64 = 1e-6;
+/// Under this std relative to a feature's largest magnitude, the feature counts as
+/// constant: four f32 rounding steps, so values that differ only by rounding are
+/// constant and any real variation at an offset up to about 2e6 times it is not.
+pub const ZERO_STD_EPS: f64 = 4.0 * f32::EPSILON as f64;
+
+/// Under this std relative to the target's, a residual counts as constant (a fit that
+/// leaves nothing the model could read).
+pub const RESIDUAL_ZERO_STD: f64 = 1e-6;
 
 /// Mean and unbiased standard deviation of each feature of a dataset; a std of exactly 0
 /// marks a constant feature.
@@ -25,16 +35,23 @@ impl FeatureStats {
     /// (callers check; with fewer every feature is reported constant).
     pub fn from_rows(data: &[f32], rows: usize, cols: usize) -> Self {
         let (mean, var) = Self::sums(data, rows, cols);
+        let mut peak = alloc::vec![0.0f64; cols];
+        for row in data.chunks_exact(cols.max(1)).take(rows) {
+            for (p, v) in peak.iter_mut().zip(row) {
+                *p = p.max(libm::fabs(*v as f64));
+            }
+        }
         let std = var
             .iter()
-            .zip(&mean)
-            .map(|(s, m)| {
+            .zip(&peak)
+            .map(|(s, p)| {
                 let sd = if rows < 2 {
                     0.0
                 } else {
                     libm::sqrt(s / (rows - 1) as f64)
                 };
-                if sd < ZERO_STD_EPS * libm::fabs(*m).max(1.0) {
+                // `<=`: a column of zeros (peak 0) is constant too.
+                if sd <= ZERO_STD_EPS * p || (sd as f32) == 0.0 {
                     0.0
                 } else {
                     sd as f32
@@ -49,7 +66,7 @@ impl FeatureStats {
 
     /// Statistics of residuals (a target less its closed-form baseline), `rows` rows of
     /// `cols` features: the mean and std of each, where a residual counts as constant only
-    /// if its std is below [`ZERO_STD_EPS`] times the std of the target it is left from
+    /// if its std is below [`RESIDUAL_ZERO_STD`] times the std of the target it is left from
     /// (`target`), so that a good fit's small residual stays visible to the model in any
     /// units, and a constant target's residual stays constant.
     pub fn from_residual_rows(
@@ -60,7 +77,7 @@ impl FeatureStats {
     ) -> Self {
         let mut s = Self::from_rows_unthresholded(data, rows, cols);
         for (sd, t) in s.std.iter_mut().zip(&target.std) {
-            if (*sd as f64) < ZERO_STD_EPS * *t as f64 || *t == 0.0 {
+            if (*sd as f64) < RESIDUAL_ZERO_STD * *t as f64 || *t == 0.0 {
                 *sd = 0.0;
             }
         }

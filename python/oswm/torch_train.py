@@ -41,7 +41,7 @@ _ACTIVATIONS = {"gelu": nn.GELU, "sigmoid": nn.Sigmoid, "tanh": nn.Tanh, "relu":
 
 #: The engine's zero-std rule (oswm-infer `normalisation.rs`): a feature whose std is
 #: below this times max(|mean|, 1) normalises to 0.
-ZERO_STD_EPS = 1e-6
+ZERO_STD_EPS = 4 * float(np.finfo(np.float32).eps)
 
 
 class Branch(nn.Module):
@@ -154,7 +154,10 @@ def _stats(rows: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
     r = rows.astype(np.float64)
     mean = r.mean(0)
     std = r.std(0, ddof=1) if len(r) > 1 else np.zeros_like(mean)
-    std = np.where(std < ZERO_STD_EPS * np.maximum(np.abs(mean), 1.0), 0.0, std)
+    # Constant when the spread is what f32 rounding of the values alone makes (the
+    # engine's unit-free rule).
+    peak = np.abs(r).max(0) if len(r) else np.zeros_like(mean)
+    std = np.where((std <= ZERO_STD_EPS * peak) | (std.astype(np.float32) == 0), 0.0, std)
     return mean.astype(np.float32), std.astype(np.float32)
 
 

@@ -6,6 +6,30 @@ use safetensors::Dtype;
 use std::io::Write;
 use std::path::Path;
 
+/// [`safetensors_bytes`] with one more metadata entry, `checksum_key`: `crc32:` and the
+/// 8 lowercase hex digits of the CRC-32 (IEEE) of the tensors' bytes, all of them in file
+/// order, which is everything after the header. A loader that finds the key checks it.
+pub fn safetensors_bytes_with_checksum(
+    tensors: &[(String, Dtype, Vec<usize>, Vec<u8>)],
+    metadata: &[(String, String)],
+    checksum_key: &str,
+) -> Vec<u8> {
+    let mut crc = crc32fast::Hasher::new();
+    for (_, _, _, bytes) in tensors {
+        crc.update(bytes);
+    }
+    let mut meta: Vec<(String, String)> = metadata
+        .iter()
+        .filter(|(k, _)| k != checksum_key)
+        .cloned()
+        .collect();
+    meta.push((
+        checksum_key.to_string(),
+        format!("crc32:{:08x}", crc.finalize()),
+    ));
+    safetensors_bytes(tensors, &meta)
+}
+
 /// Serialises named tensors and metadata as a safetensors file, deterministically: the
 /// header lists metadata keys in sorted order and tensors in the given order, so the same
 /// model always gives the same bytes.

@@ -8,6 +8,8 @@ use core::fmt;
 pub enum Error {
     /// The bytes are not a valid safetensors file (truncated, bad header, bad offsets...).
     Format(String),
+    /// The file's checksum does not match its bytes: it was damaged after it was written.
+    Checksum { expected: u32, found: u32 },
     /// A metadata key that the format requires is absent.
     MissingMetadata(&'static str),
     /// A metadata value could not be parsed or is out of its allowed range.
@@ -98,6 +100,10 @@ impl fmt::Display for Error {
                 )
             }
             Error::NonFiniteWeight(n) => write!(f, "tensor `{n}` holds NaN or infinity"),
+            Error::Checksum { expected, found } => write!(
+                f,
+                "checksum mismatch: the file says crc32 {expected:08x}, its bytes give {found:08x} (the file is damaged)"
+            ),
             Error::BadScale(n) => write!(
                 f,
                 "int8 scales `{n}` hold a value that is not finite and positive"

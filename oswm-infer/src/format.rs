@@ -108,7 +108,46 @@ fn read_header(bytes: &[u8]) -> Result<(ModelConfig, Option<u32>), Error> {
     let md = meta.metadata().as_ref();
     let get = |k: &str| md.and_then(|m| m.get(k)).map(String::as_str);
     let version = get("oswm.format_version").and_then(|v| v.parse::<u32>().ok());
+    check_checksum(bytes, n, get(CHECKSUM_KEY))?;
     Ok((ModelConfig::from_metadata(get)?, version))
+}
+
+/// Checks the checksum of a safetensors file written by this project (a model file or a
+/// training checkpoint), if it carries one ([`CHECKSUM_KEY`]); a file without one passes.
+pub fn verify_checksum(bytes: &[u8]) -> Result<(), Error> {
+    let (n, meta) = SafeTensors::read_metadata(bytes).map_err(|e| Error::Format(e.to_string()))?;
+    let value = meta.metadata().as_ref().and_then(|m| m.get(CHECKSUM_KEY));
+    check_checksum(bytes, n, value.map(String::as_str))
+}
+
+/// `value` (the checksum entry, if any) against the bytes after the `n`-byte header.
+fn check_checksum(bytes: &[u8], n: usize, value: Option<&str>) -> Result<(), Error> {
+    let Some(v) = value else {
+        return Ok(());
+    };
+    let expected = parse_checksum(v).ok_or_else(|| Error::BadMetadata {
+        key: CHECKSUM_KEY,
+        value: v.into(),
+    })?;
+    let found = crc32fast::hash(&bytes[8 + n..]);
+    if found == expected {
+        Ok(())
+    } else {
+        Err(Error::Checksum { expected, found })
+    }
+}
+
+/// The metadata key of a weight file's checksum: `crc32:` and 8 lowercase hex digits, the
+/// CRC-32 (IEEE, as zlib's) of every byte after the header (the tensors' data). Files
+/// this project writes carry it; a file without it (an older one, another writer's) loads
+/// unchecked.
+pub const CHECKSUM_KEY: &str = "oswm.checksum";
+
+/// The CRC of a checksum value `crc32:xxxxxxxx`.
+fn parse_checksum(v: &str) -> Option<u32> {
+    let hex = v.strip_prefix("crc32:")?;
+    let lower = hex.len() == 8 && hex.bytes().all(|b| matches!(b, b'0'..=b'9' | b'a'..=b'f'));
+    lower.then(|| u32::from_str_radix(hex, 16).ok()).flatten()
 }
 
 /// The scales of an int8 matrix, checked: an F32 tensor of `spec.rows` values, each

@@ -3,7 +3,8 @@
 //!
 //! Layout: the 8 magic bytes `OSWMCTX\0`, then one postcard-encoded `Snapshot` (serde,
 //! both `default-features = false`) and, from version 3, the postcard-encoded closed-form
-//! baseline; nothing may follow. The body holds the fingerprint of the model that
+//! baseline, and from version 4 the CRC-32 (IEEE) of every byte before it, 4 bytes
+//! little-endian; nothing may follow. The body holds the fingerprint of the model that
 //! encoded it, the dimensions and action space, the normalisation statistics, the
 //! normalised rows (the naive oracle re-reads them), the episode starts, and every
 //! layer's keys and values in the model's cache dtype (f32, or f16 as bits).
@@ -30,8 +31,9 @@ pub const MAGIC: [u8; 8] = *b"OSWMCTX\0";
 /// baseline ([`crate::Baseline`]), postcard-encoded after the version-2 body. A version-2
 /// file (no baseline: it was encoded before there was one) loads as `none`, which is
 /// what encoded it. A version-1 file holds the key/value cache in whole panels, which this
-/// engine would misread, so it is refused.
-pub const SNAPSHOT_VERSION: u32 = 3;
+/// engine would misread, so it is refused. Version 4 adds the trailing checksum, checked
+/// before anything else is read; a version-3 file (no checksum) still loads.
+pub const SNAPSHOT_VERSION: u32 = 4;
 
 /// What a snapshot file holds after [`MAGIC`]: this body (the whole of a version-2 file),
 /// then, from version 3, the [`Baseline`].
@@ -120,6 +122,8 @@ impl Context {
         let baseline =
             postcard::to_allocvec(&self.baseline).expect("postcard writes any Baseline to a Vec");
         out.extend_from_slice(&baseline);
+        let crc = crc32fast::hash(&out);
+        out.extend_from_slice(&crc.to_le_bytes());
         out
     }
 
@@ -136,6 +140,15 @@ impl Context {
                 "a version-1 snapshot (an older key/value layout): encode the context again",
             ));
         }
+        let baseline_of = |rest: &[u8]| {
+            let (b, tail): (Baseline, &[u8]) = postcard::take_from_bytes(rest)
+                .map_err(|_| bad("malformed or truncated baseline"))?;
+            if tail.is_empty() {
+                Ok(b)
+            } else {
+                Err(bad("trailing bytes after the snapshot"))
+            }
+        };
         let baseline = match s.version {
             2 => {
                 if !rest.is_empty() {
@@ -143,13 +156,17 @@ impl Context {
                 }
                 Baseline::none()
             }
+            3 => baseline_of(rest)?,
             SNAPSHOT_VERSION => {
-                let (b, tail): (Baseline, &[u8]) = postcard::take_from_bytes(rest)
-                    .map_err(|_| bad("malformed or truncated baseline"))?;
-                if !tail.is_empty() {
-                    return Err(bad("trailing bytes after the snapshot"));
+                // The checksum first: a damaged file says so, whatever else it holds.
+                let (covered, crc) = bytes
+                    .split_last_chunk::<4>()
+                    .ok_or(bad("malformed or truncated snapshot"))?;
+                let (expected, found) = (u32::from_le_bytes(*crc), crc32fast::hash(covered));
+                if found != expected {
+                    return Err(Error::Checksum { expected, found });
                 }
-                b
+                baseline_of(&rest[..rest.len().saturating_sub(4)])?
             }
             _ => return Err(bad("unsupported snapshot version")),
         };

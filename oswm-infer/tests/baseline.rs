@@ -125,9 +125,10 @@ fn none_encodes_bit_for_bit_what_the_engine_wrote_before_the_baseline() {
     assert_eq!(old[8], 2, "the fixture is a version-2 snapshot");
     let fresh = Context::encode_with(&m, &fixture_context(), BaselineMode::None).unwrap();
     let new = fresh.to_snapshot();
-    assert_eq!((new[8], new.len()), (3, old.len() + 8));
-    // postcard writes a `none` baseline as its variant and seven empty sequences.
-    assert_eq!(&new[new.len() - 8..], &[0u8; 8]);
+    assert_eq!((new[8], new.len()), (4, old.len() + 8 + 4));
+    // postcard writes a `none` baseline as its variant and seven empty sequences; the
+    // checksum follows.
+    assert_eq!(&new[new.len() - 12..new.len() - 4], &[0u8; 8]);
     let loaded = Context::from_snapshot(&m, &old).unwrap();
     assert_eq!(loaded.baseline().basis(), Basis::None);
     assert_eq!(loaded.x_stats(), fresh.x_stats());
@@ -258,13 +259,46 @@ fn a_snapshot_carries_the_baseline_and_refuses_trailing_bytes() {
     assert_eq!(back.baseline(), ctx.baseline());
     let (s, a) = queries(6, 10);
     assert_eq!(predict(&m, &back, &s, &a), predict(&m, &ctx, &s, &a));
+    // Anything after a version-4 snapshot moves its checksum: refused as damaged.
     let mut longer = bytes.clone();
     longer.push(0);
     let e = Context::from_snapshot(&m, &longer).unwrap_err();
-    assert!(e.to_string().contains("trailing bytes"), "{e}");
+    assert!(matches!(e, Error::Checksum { .. }), "{e}");
     let mut twice = bytes.clone();
     twice.extend_from_slice(&bytes);
-    assert!(Context::from_snapshot(&m, &twice).is_err());
+    assert!(matches!(
+        Context::from_snapshot(&m, &twice),
+        Err(Error::Checksum { .. })
+    ));
+    // A version-3 snapshot (the same body, no checksum) loads, and refuses trailing bytes.
+    let mut v3 = bytes[..bytes.len() - 4].to_vec();
+    assert_eq!(v3[8], 4);
+    v3[8] = 3;
+    assert_eq!(
+        Context::from_snapshot(&m, &v3).unwrap().baseline(),
+        ctx.baseline()
+    );
+    v3.push(0);
+    let e = Context::from_snapshot(&m, &v3).unwrap_err();
+    assert!(e.to_string().contains("trailing bytes"), "{e}");
+}
+
+#[test]
+fn every_damaged_byte_of_a_snapshot_is_refused() {
+    // 89 of 246 single-byte mutations of a version-3 snapshot changed its predictions and
+    // loaded; with the checksum, none loads.
+    let m = model("tiny.safetensors");
+    let ctx = Context::encode_with(&m, &fixture_context(), BaselineMode::Linear).unwrap();
+    let bytes = ctx.to_snapshot();
+    for at in 0..bytes.len() {
+        let mut damaged = bytes.clone();
+        damaged[at] = damaged[at].wrapping_add(1 + (at % 251) as u8);
+        assert!(
+            Context::from_snapshot(&m, &damaged).is_err(),
+            "a change of byte {at} of {} loaded",
+            bytes.len()
+        );
+    }
 }
 
 /// The fixture model's bytes with `oswm.baseline` set to `value` in its metadata.

@@ -114,14 +114,14 @@ fn a_version_1_snapshot_is_refused_with_its_cause() {
     let m = model("tiny.safetensors");
     let mut bytes = context(&m, false).to_snapshot();
     // postcard writes the version first, right after the magic, as one varint byte.
-    assert_eq!(bytes[8], 3, "the version byte");
+    assert_eq!(bytes[8], 4, "the version byte");
     bytes[8] = 1;
     let e = Context::from_snapshot(&m, &bytes).unwrap_err().to_string();
     assert!(
         e.contains("version-1") && e.contains("encode the context again"),
         "{e}"
     );
-    bytes[8] = 4;
+    bytes[8] = 5;
     let e = Context::from_snapshot(&m, &bytes).unwrap_err().to_string();
     assert!(e.contains("unsupported snapshot version"), "{e}");
 }
@@ -130,14 +130,21 @@ proptest! {
     #![proptest_config(ProptestConfig { cases: 3000, ..ProptestConfig::default() })]
 
     /// Up to 8 bytes overwritten anywhere: loading returns (an error or a context whose
-    /// predictions are finite or a typed error), never a panic.
+    /// predictions are finite or a typed error), never a panic. Half the cases mutate
+    /// the version-3 form (no checksum), so that the validation behind the checksum,
+    /// which older files still rely on, is fuzzed too.
     #[test]
     fn mutated_snapshots_never_panic(
         edits in proptest::collection::vec((any::<prop::sample::Index>(), any::<u8>()), 1..8),
         f16 in any::<bool>(),
+        unchecked in any::<bool>(),
     ) {
         let m = model(if f16 { "tiny-f16.safetensors" } else { "tiny.safetensors" });
         let mut bytes = context(&m, false).to_snapshot();
+        if unchecked {
+            bytes.truncate(bytes.len() - 4);
+            bytes[8] = 3;
+        }
         for (at, v) in edits {
             let i = at.index(bytes.len());
             bytes[i] = v;

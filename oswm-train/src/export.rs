@@ -1,7 +1,7 @@
 //! Writing the weight format of `oswm-infer` (defined in `oswm_infer::config`).
 
 use crate::network::Network;
-use oswm_files::{safetensors_bytes, write_atomic};
+use oswm_files::{safetensors_bytes_with_checksum, write_atomic};
 use safetensors::Dtype;
 use std::path::Path;
 
@@ -82,7 +82,7 @@ pub fn to_safetensors_with(
         }
     }
     meta.extend(extra.iter().cloned());
-    safetensors_bytes(&tensors, &meta)
+    safetensors_bytes_with_checksum(&tensors, &meta, oswm_infer::format::CHECKSUM_KEY)
 }
 
 /// A `[rows, cols]` matrix as int8 with one scale per row (its output channel): the I8

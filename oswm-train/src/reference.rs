@@ -4,7 +4,7 @@
 //! read off the shapes, and written in the engine's format.
 
 use crate::error::TrainError;
-use oswm_files::safetensors_bytes;
+use oswm_files::safetensors_bytes_with_checksum;
 use oswm_infer::config::{Activation, BranchConfig, ModelConfig, Target};
 use safetensors::{Dtype, SafeTensors};
 use std::collections::BTreeMap;
@@ -173,7 +173,7 @@ pub fn from_reference(bytes: &[u8], nhead: usize) -> Result<Vec<u8>, TrainError>
         "oswm.converted_from".into(),
         "automl/oswm state dict".into(),
     ));
-    let out = safetensors_bytes(&tensors, &meta);
+    let out = safetensors_bytes_with_checksum(&tensors, &meta, oswm_infer::format::CHECKSUM_KEY);
     oswm_infer::Model::from_safetensors(&out).map_err(TrainError::Model)?;
     Ok(out)
 }

@@ -58,7 +58,55 @@ fn int8_weights_compute_what_their_dequantised_f32_copy_computes() {
 
 #[test]
 fn quantising_an_int8_file_again_keeps_every_tensor() {
+    // The fixture predates checksums: the export is its tensors and metadata, in file
+    // order, with the checksum entry added.
     let bytes = std::fs::read(fixture("tiny-int8.safetensors")).unwrap();
     let (net, params) = from_safetensors(&bytes).unwrap();
-    assert_eq!(to_safetensors(&net, &params, ExportDtype::Int8), bytes);
+    let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+    let (_, md) = safetensors::SafeTensors::read_metadata(&bytes).unwrap();
+    let meta: Vec<(String, String)> = md.metadata().clone().unwrap().into_iter().collect();
+    let mut names: Vec<(usize, String)> = md
+        .offset_keys()
+        .into_iter()
+        .enumerate()
+        .map(|(i, n)| (i, n))
+        .collect();
+    names.sort();
+    let tensors: Vec<_> = names
+        .into_iter()
+        .map(|(_, n)| {
+            let v = st.tensor(&n).unwrap();
+            (n, v.dtype(), v.shape().to_vec(), v.data().to_vec())
+        })
+        .collect();
+    let key = oswm_infer::format::CHECKSUM_KEY;
+    let expected = oswm_files::safetensors_bytes_with_checksum(&tensors, &meta, key);
+    assert_eq!(to_safetensors(&net, &params, ExportDtype::Int8), expected);
+}
+
+#[test]
+fn an_export_carries_a_checksum_that_every_damaged_byte_fails() {
+    let bytes = std::fs::read(fixture("tiny-int8.safetensors")).unwrap();
+    let (net, params) = from_safetensors(&bytes).unwrap();
+    let out = to_safetensors(&net, &params, ExportDtype::F32);
+    let (n, md) = safetensors::SafeTensors::read_metadata(&out).unwrap();
+    let value = md.metadata().as_ref().unwrap()[oswm_infer::format::CHECKSUM_KEY].clone();
+    assert_eq!(
+        value,
+        format!("crc32:{:08x}", crc32fast::hash(&out[8 + n..]))
+    );
+    Model::from_safetensors(&out).unwrap();
+    // Every byte of the tensors' data, flipped one bit at a time in turn (a stride keeps
+    // the test quick; the CRC catches any single-bit error): refused, never loaded.
+    for at in (8 + n..out.len()).step_by(97) {
+        let mut damaged = out.clone();
+        damaged[at] ^= 0x10;
+        assert!(
+            matches!(
+                Model::from_safetensors(&damaged),
+                Err(oswm_infer::Error::Checksum { .. })
+            ),
+            "a flip at byte {at} loaded"
+        );
+    }
 }

@@ -12,6 +12,7 @@ import json
 import os
 import struct
 import tempfile
+import zlib
 from typing import Dict, List, Tuple, Union
 
 import numpy as np
@@ -51,7 +52,9 @@ def tensor_layout(config: dict) -> List[Tuple[str, Tuple[int, ...]]]:
 
 def save(path: Union[str, os.PathLike], tensors: Dict[str, np.ndarray], meta: Dict[str, str]) -> None:
     """Writes ``tensors`` (float32) and ``meta`` as a safetensors file: to a temporary file
-    beside ``path``, then renamed over it, so a failed write leaves ``path`` as it was."""
+    beside ``path``, then renamed over it, so a failed write leaves ``path`` as it was. The
+    metadata gains ``oswm.checksum``, the CRC-32 of the tensors' bytes, which the engine
+    checks when it loads the file."""
     header: dict = {"__metadata__": dict(meta)}
     blobs, offset = [], 0
     for name, value in tensors.items():
@@ -60,6 +63,10 @@ def save(path: Union[str, os.PathLike], tensors: Dict[str, np.ndarray], meta: Di
         header[name] = {"dtype": "F32", "shape": list(arr.shape), "data_offsets": [offset, offset + len(blob)]}
         blobs.append(blob)
         offset += len(blob)
+    crc = 0
+    for blob in blobs:
+        crc = zlib.crc32(blob, crc)
+    header["__metadata__"]["oswm.checksum"] = f"crc32:{crc & 0xFFFFFFFF:08x}"
     head = json.dumps(header, separators=(",", ":")).encode()
     head += b" " * (-len(head) % 8)
     path = os.fspath(path)

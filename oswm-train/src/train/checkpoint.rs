@@ -50,12 +50,17 @@ impl Trainer {
             ("adam_t".to_string(), self.adam.t.to_string()),
             ("config".to_string(), self.config.to_toml()),
         ];
-        oswm_files::safetensors_bytes(&tensors, &meta)
+        oswm_files::safetensors_bytes_with_checksum(
+            &tensors,
+            &meta,
+            oswm_infer::format::CHECKSUM_KEY,
+        )
     }
 
     /// Restores a run from checkpoint bytes; the configuration must equal `config`.
     pub fn from_checkpoint(config: TrainConfig, bytes: &[u8]) -> Result<Self, TrainError> {
         let bad = |m: &str| TrainError::Checkpoint(m.to_string());
+        oswm_infer::format::verify_checksum(bytes).map_err(|e| bad(&e.to_string()))?;
         let (stored, meta) = stored_config(bytes)?;
         let step: u64 = meta
             .get("step")

@@ -65,12 +65,7 @@ fn quantising_an_int8_file_again_keeps_every_tensor() {
     let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
     let (_, md) = safetensors::SafeTensors::read_metadata(&bytes).unwrap();
     let meta: Vec<(String, String)> = md.metadata().clone().unwrap().into_iter().collect();
-    let mut names: Vec<(usize, String)> = md
-        .offset_keys()
-        .into_iter()
-        .enumerate()
-        .map(|(i, n)| (i, n))
-        .collect();
+    let mut names: Vec<(usize, String)> = md.offset_keys().into_iter().enumerate().collect();
     names.sort();
     let tensors: Vec<_> = names
         .into_iter()

@@ -19,12 +19,25 @@ pub struct Table {
 /// At most this many characters of a bad cell are echoed in an error.
 const ECHO: usize = 40;
 
+/// `text` with its control characters (a raw CR, an escape) written as Rust escapes, so
+/// that an error that quotes it stays one line of plain text.
+fn printable(text: &str) -> String {
+    text.chars()
+        .map(|c| {
+            if c.is_control() {
+                c.escape_default().to_string()
+            } else {
+                c.to_string()
+            }
+        })
+        .collect()
+}
+
 /// `cell`, cut to [`ECHO`] characters with an ellipsis, control characters escaped (an
 /// error stays one line of plain text).
 fn echo(cell: &str) -> String {
     let mut it = cell.chars();
-    let head: String = it.by_ref().take(ECHO).collect::<String>();
-    let head = head.escape_debug().to_string();
+    let head = printable(&it.by_ref().take(ECHO).collect::<String>());
     if it.next().is_some() {
         format!("{head}...")
     } else {
@@ -128,7 +141,7 @@ pub fn expect_header(name: &str, header: &[String], expected: &[String]) -> Resu
                 return Err(Error::Malformed(format!(
                     "{name}:1:{}: header `{}`, expected `{want}`",
                     j + 1,
-                    h.escape_debug()
+                    printable(h)
                 )))
             }
             None => {
@@ -143,7 +156,7 @@ pub fn expect_header(name: &str, header: &[String], expected: &[String]) -> Resu
         return Err(Error::Malformed(format!(
             "{name}:1:{}: unexpected column `{}`",
             expected.len() + 1,
-            header[expected.len()].escape_debug()
+            printable(&header[expected.len()])
         )));
     }
     Ok(())

@@ -35,6 +35,15 @@ pub fn load_model(path: &Path) -> Result<Model> {
 pub fn encode_csv(model: &Model, context: &Path, discrete: Option<usize>) -> Result<Context> {
     let tr = read_context(context, discrete)?;
     let cname = context.display().to_string();
+    // Encoding grows with the rows (its attention with their square, in tiles): a file
+    // too long for this machine is refused before the encoding starts.
+    oswm_lab::allocation::check(&oswm_lab::allocation::Job::Encode {
+        model: &model.config,
+        dtype: model.weight_dtype,
+        rows: tr.len(),
+        batch: 1,
+    })
+    .map_err(|e| CliError::input(&cname, e))?;
     Context::encode(model, &tr).map_err(|e| match e {
         // The header says how many dims; too few rows end where a row is missing.
         oswm_infer::Error::DimsOutOfRange { .. } => CliError::input(format_args!("{cname}:1:1"), e),

@@ -209,7 +209,17 @@ pub fn tensor_f32(st: &SafeTensors, spec: &TensorSpec, out: &mut [f32]) -> Resul
 }
 
 impl Model {
-    /// Loads and validates a model from the bytes of a safetensors file.
+    /// Loads and validates a model from the bytes of a safetensors file. Anything that is
+    /// not a model of this format is a typed error, never a panic:
+    ///
+    /// ```
+    /// use oswm_infer::{Error, Model};
+    /// let bytes = include_bytes!(concat!(env!("CARGO_MANIFEST_DIR"), "/../fixtures/tiny.safetensors"));
+    /// let model = Model::from_safetensors(bytes).unwrap();
+    /// assert!(model.config.parameter_count() > 0);
+    /// assert!(matches!(Model::from_safetensors(b"not a model"), Err(Error::Format(_))));
+    /// assert!(Model::from_safetensors(&bytes[..bytes.len() - 1]).is_err());
+    /// ```
     pub fn from_safetensors(bytes: &[u8]) -> Result<Model, Error> {
         let (config, version) = read_header(bytes)?;
         let st = SafeTensors::deserialize(bytes).map_err(|e| Error::Format(e.to_string()))?;

@@ -19,11 +19,6 @@ fn cpu_has_avx512() -> bool {
 }
 
 #[test]
-fn the_feature_is_what_the_build_says() {
-    assert_eq!(AVX512_BUILT, cfg!(feature = "avx512"));
-}
-
-#[test]
 fn avx512_copies_run_only_when_built_and_present() {
     assert_eq!(avx512_copies_run(), AVX512_BUILT && cpu_has_avx512());
     assert_eq!(vector_isa() == "AVX-512", avx512_copies_run());

@@ -112,7 +112,7 @@ pub fn parse(name: &str, text: &str) -> Result<Table> {
 /// column of the first bad byte.
 pub fn read(path: &Path) -> Result<Table> {
     let name = path.display().to_string();
-    let bytes = crate::error::read(path)?;
+    let bytes = crate::files::read(path)?;
     let text = std::str::from_utf8(&bytes).map_err(|e| {
         let good = &bytes[..e.valid_up_to()];
         let line = good.iter().filter(|b| **b == b'\n').count() + 1;

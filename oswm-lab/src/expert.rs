@@ -79,7 +79,7 @@ pub fn save(policy: &Policy, env: &str, path: &Path) -> Result<()> {
 
 /// Reads a policy written by [`save`]; checks it belongs to `env`.
 pub fn load(path: &Path, env: &str) -> Result<Policy> {
-    let bytes = crate::error::read(path)?;
+    let bytes = crate::files::read(path)?;
     let bad = |m: &str| crate::Error::Malformed(format!("{}: {m}", path.display()));
     let (_, md) =
         safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| bad(&e.to_string()))?;

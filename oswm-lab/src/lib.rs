@@ -12,6 +12,7 @@ pub mod ensemble_env;
 pub mod error;
 pub mod experiments;
 pub mod expert;
+pub mod files;
 pub mod memory;
 pub mod model_file;
 pub mod plan;

@@ -22,7 +22,7 @@ pub struct ModelFile {
 impl ModelFile {
     /// Reads and validates `path`.
     pub fn load(path: &Path) -> Result<Self> {
-        let bytes = crate::error::read(path)?;
+        let bytes = crate::files::read(path)?;
         let model = Model::from_safetensors(&bytes).map_err(|e| Error::engine_file(path, e))?;
         let (net, params) = from_safetensors(&bytes)
             .map_err(|e| Error::Malformed(format!("{}: {e}", path.display())))?;

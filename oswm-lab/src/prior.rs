@@ -16,7 +16,7 @@ pub fn config(path: Option<&Path>) -> Result<PriorConfig> {
     match path {
         None => Ok(PriorConfig::default()),
         Some(p) => {
-            let text = String::from_utf8(crate::error::read(p)?)
+            let text = String::from_utf8(crate::files::read(p)?)
                 .map_err(|_| Error::Malformed(format!("{}: not UTF-8", p.display())))?;
             PriorConfig::from_toml(&text)
                 .map_err(|e| Error::Malformed(format!("{}: {e}", p.display())))
@@ -50,7 +50,7 @@ pub fn write_sample(
         ("oswm.seed".to_string(), seed.to_string()),
         ("oswm.target".to_string(), target.name().to_string()),
     ];
-    crate::error::write_atomic(out, &safetensors_bytes(&tensors, &meta))?;
+    crate::files::write_atomic(out, &safetensors_bytes(&tensors, &meta))?;
     Ok((b.size, b.seq_len))
 }
 

@@ -28,10 +28,10 @@ impl ConvertArgs {
 }
 
 fn from_reference(input: &Path, out: &Path, nhead: usize) -> Result<()> {
-    let bytes = oswm_lab::error::read(input)?;
+    let bytes = oswm_lab::files::read(input)?;
     let model = oswm_train::reference::from_reference(&bytes, nhead)
         .map_err(|e| CliError::input(input.display(), e))?;
-    oswm_lab::error::write_atomic(out, &model)?;
+    oswm_lab::files::write_atomic(out, &model)?;
     let config = oswm_infer::format::read_config(&model)?;
     crate::outln!(
         "{}: E={} {} heads, {} layers, FFN {}, encoder width {} depth {}, decoder width {} depth {}; {} parameters",

@@ -24,7 +24,7 @@ impl EncodeArgs {
         super::refuse_overwriting_inputs(&self.out, &[&self.model, &self.context.context])?;
         let model = load_model(&self.model)?;
         let ctx = encode_csv(&model, &self.context.context, self.context.discrete)?;
-        Ok(oswm_lab::error::write_atomic(
+        Ok(oswm_lab::files::write_atomic(
             &self.out,
             &ctx.to_snapshot(),
         )?)

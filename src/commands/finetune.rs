@@ -50,7 +50,7 @@ pub fn run(args: FinetuneArgs) -> Result<()> {
     let file = load_model_file(&args.model)?;
     let tr = read_context(&args.context.context, args.context.discrete)?;
     let (bytes, _) = file.finetuned_bytes(&tr, &opts, "")?;
-    oswm_lab::error::write_atomic(&args.out, &bytes)?;
+    oswm_lab::files::write_atomic(&args.out, &bytes)?;
     crate::outln!("wrote {}", args.out.display())?;
     Ok(())
 }

@@ -38,7 +38,7 @@ fn run(path: &Path, context: usize, batch: usize) -> Result<()> {
             "--batch: {batch} is outside 1..={MAX_BUDGET_SIZE}"
         )));
     }
-    let bytes = oswm_lab::error::read(path)?;
+    let bytes = oswm_lab::files::read(path)?;
     let model =
         oswm_infer::Model::from_safetensors(&bytes).map_err(|e| CliError::model_file(path, e))?;
     // The file's own version (the loader has accepted it, so the header parses).

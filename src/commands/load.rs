@@ -23,7 +23,7 @@ pub fn load_model_file(path: &Path) -> Result<ModelFile> {
 
 /// Loads a model file for the engine, naming it in the error, with `--baseline` applied.
 pub fn load_model(path: &Path) -> Result<Model> {
-    let mut model = Model::from_safetensors(&oswm_lab::error::read(path)?)
+    let mut model = Model::from_safetensors(&oswm_lab::files::read(path)?)
         .map_err(|e| CliError::model_file(path, e))?;
     if let Some(&mode) = BASELINE.get() {
         model.config.baseline = mode;

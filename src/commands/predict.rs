@@ -85,7 +85,7 @@ fn run(model: &Path, source: &ContextSource, queries: &Path, out: Option<&Path>)
     let ctx = match source {
         ContextSource::Csv(path, discrete) => encode_csv(&model, path, *discrete)?,
         ContextSource::Snapshot(path) => {
-            let bytes = oswm_lab::error::read(path)?;
+            let bytes = oswm_lab::files::read(path)?;
             Context::from_snapshot(&model, &bytes)
                 .map_err(|e| oswm_lab::Error::engine_file(path, e))?
         }
@@ -124,7 +124,7 @@ fn run(model: &Path, source: &ContextSource, queries: &Path, out: Option<&Path>)
         text.push_str(&format!("{},{}\n", row.join(","), rewards[i]));
     }
     match out {
-        Some(p) => Ok(oswm_lab::error::write_atomic(p, text.as_bytes())?),
+        Some(p) => Ok(oswm_lab::files::write_atomic(p, text.as_bytes())?),
         None => {
             crate::out!("{text}")?;
             Ok(())

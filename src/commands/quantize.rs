@@ -29,7 +29,7 @@ impl QuantizeArgs {
 const QUANTIZED_FROM: &str = "oswm.quantized_from";
 
 fn run(input: &Path, out: &Path) -> Result<()> {
-    let bytes = oswm_lab::error::read(input)?;
+    let bytes = oswm_lab::files::read(input)?;
     let (net, params) =
         from_safetensors(&bytes).map_err(|e| CliError::input(input.display(), e))?;
     // Everything the file says beyond its configuration (fine-tuning records and the
@@ -52,7 +52,7 @@ fn run(input: &Path, out: &Path) -> Result<()> {
     // The copy must load before it replaces anything.
     let model = oswm_infer::Model::from_safetensors(&q)
         .map_err(|e| CliError::input("the int8 copy does not load", e))?;
-    oswm_lab::error::write_atomic(out, &q)?;
+    oswm_lab::files::write_atomic(out, &q)?;
     crate::outln!(
         "{}: int8 weights, {} bytes ({} bytes in {}); a step reads {} bytes of weights",
         out.display(),

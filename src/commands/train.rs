@@ -54,7 +54,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
         max_steps,
         matmul,
     } = args;
-    let text = String::from_utf8(oswm_lab::error::read(&config)?)
+    let text = String::from_utf8(oswm_lab::files::read(&config)?)
         .map_err(|_| CliError::input(config.display(), "not UTF-8"))?;
     let mut cfg =
         TrainConfig::from_toml(&text).map_err(|e| CliError::input(config.display(), e))?;

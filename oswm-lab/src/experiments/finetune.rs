@@ -284,6 +284,6 @@ pub fn run(file: &ModelFile, opts: &FinetuneExperiment, out: &Path) -> Result<St
         opts.seed
     );
     let md = out.join(format!("{prefix}.md"));
-    crate::error::write_atomic(&md, table.as_bytes())?;
+    crate::files::write_atomic(&md, table.as_bytes())?;
     Ok(table)
 }

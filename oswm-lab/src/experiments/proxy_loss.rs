@@ -475,6 +475,6 @@ pub fn run(
         );
     }
     let md = out.join("proxy_loss.md");
-    crate::error::write_atomic(&md, format!("{table}{figures}").as_bytes())?;
+    crate::files::write_atomic(&md, format!("{table}{figures}").as_bytes())?;
     Ok(table)
 }

@@ -227,6 +227,6 @@ pub fn run(
         );
     }
     let path = out.join("reward_map.md");
-    crate::error::write_atomic(&path, md.as_bytes())?;
+    crate::files::write_atomic(&path, md.as_bytes())?;
     Ok(s)
 }

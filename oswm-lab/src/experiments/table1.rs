@@ -345,6 +345,6 @@ pub fn run(
         );
     }
     let md = out.join("table1.md");
-    crate::error::write_atomic(&md, table.as_bytes())?;
+    crate::files::write_atomic(&md, table.as_bytes())?;
     Ok(table)
 }

@@ -142,7 +142,7 @@ pub fn run(
         envs.join(",")
     );
     let md = out.join("uncertainty.md");
-    crate::error::write_atomic(&md, table.as_bytes())?;
+    crate::files::write_atomic(&md, table.as_bytes())?;
     Ok(table)
 }
 

@@ -72,6 +72,23 @@ fn flags_that_would_do_nothing_or_something_else_are_refused() {
     // An empty environment list is not "all of them" and not "none".
     let o = oswm(&["experiment", "table1", "--model", m, "--envs", ""]);
     assert_refused(&o, "--envs");
+    // A growing context needs a size and a context to grow.
+    for args in [
+        &["plan", "CartPole-v0", "--model", m, "--grow-context", "0"][..],
+        &[
+            "plan",
+            "CartPole-v0",
+            "--grow-context",
+            "5",
+            "--world-model",
+            "true",
+        ],
+    ] {
+        assert_refused(
+            &oswm(args),
+            "--grow-context K needs K >= 1 and --world-model oswm",
+        );
+    }
     // Fewer PPO steps than one evaluation interval would report a checkpoint never taken.
     let o = oswm(&["solve", "CartPole-v0", "--model", m, "--steps", "1"]);
     assert_refused(&o, "less than --eval-every 100");

@@ -162,6 +162,21 @@ pub trait Dynamics {
         next: &mut [f32],
         rewards: &mut [f32],
     ) -> Result<(), Error>;
+
+    /// A real transition the controller has just seen, `state --action--> next` earning
+    /// `reward`: a model that learns from the controller's own experience (a growing
+    /// context, PETS's loop with an in-context model) takes it in here. The default
+    /// ignores it.
+    fn observe(
+        &mut self,
+        state: &[f32],
+        action: &[f32],
+        next: &[f32],
+        reward: f32,
+    ) -> Result<(), Error> {
+        let _ = (state, action, next, reward);
+        Ok(())
+    }
 }
 
 /// A world model corrected by its error on the last real transition (offset-free MPC's
@@ -215,6 +230,7 @@ impl<D: Dynamics> Corrected<D> {
         let ds = self.offset.len();
         crate::context::check_state("state", 0, ds, state)?;
         crate::context::check_state("next state", 0, ds, next)?;
+        self.inner.observe(state, action, next, reward)?;
         if self.gain == 0.0 {
             return Ok(());
         }
@@ -268,6 +284,16 @@ impl<D: Dynamics> Dynamics for Corrected<D> {
             rewards.iter_mut().for_each(|r| *r += self.reward_offset);
         }
         Ok(())
+    }
+
+    fn observe(
+        &mut self,
+        state: &[f32],
+        action: &[f32],
+        next: &[f32],
+        reward: f32,
+    ) -> Result<(), Error> {
+        Corrected::observe(self, state, action, next, reward)
     }
 }
 

@@ -12,7 +12,7 @@ use oswm_infer::plan::{
     ContextDynamics, Corrected, Dynamics, Objective, PlanActions, PlanConfig, Planner,
     PredictedReward,
 };
-use oswm_infer::{Context, Target};
+use oswm_infer::{Context, Model, Target, Transitions, Workspace};
 use oswm_rng::Rng;
 use oswm_train::finetune::FinetuneOptions;
 use std::time::Instant;
@@ -37,6 +37,107 @@ pub struct PlanRun {
     /// Gain of the correction by the model's error on the last real transition
     /// ([`Corrected`]); 0 plans in the model as it is.
     pub correction: f32,
+    /// Grow the context with the controller's own real transitions, re-encoding it every
+    /// this many of them ([`GrowingContext`]); None keeps the one-shot context.
+    pub grow_context: Option<usize>,
+}
+
+/// OSWM whose context grows with the controller's own real transitions: every `every`
+/// observed transitions the context (the random-action one it started from, and all
+/// that the controller has seen since) is encoded again, PETS's loop with an in-context
+/// model in place of training. Stepping allocates nothing; a re-encoding allocates and
+/// takes the time of an encoding of the grown context (its attention grows with the
+/// square of the rows), counted in that control step.
+pub struct GrowingContext<'m> {
+    model: &'m Model,
+    transitions: Transitions,
+    ctx: Context,
+    workspace: Workspace,
+    batch: usize,
+    every: usize,
+    since: usize,
+    /// The next state of the last transition observed: a transition that does not start
+    /// there starts an episode.
+    last_next: Vec<f32>,
+}
+
+impl<'m> GrowingContext<'m> {
+    /// Starts from `transitions` (encoded here), for query batches of up to `batch` rows,
+    /// re-encoding every `every` observed transitions.
+    pub fn new(
+        model: &'m Model,
+        transitions: Transitions,
+        batch: usize,
+        every: usize,
+    ) -> Result<Self> {
+        if every == 0 {
+            return Err(crate::Error::invalid("--grow-context must be at least 1"));
+        }
+        let ctx = Context::encode(model, &transitions)?;
+        let workspace = Workspace::with_capacity(model, &ctx, batch);
+        Ok(GrowingContext {
+            model,
+            transitions,
+            ctx,
+            workspace,
+            batch,
+            every,
+            since: 0,
+            last_next: Vec::new(),
+        })
+    }
+
+    /// The context as last encoded.
+    pub fn context(&self) -> &Context {
+        &self.ctx
+    }
+
+    /// Transitions gathered so far (the encoded context holds those up to the last
+    /// re-encoding).
+    pub fn transitions(&self) -> &Transitions {
+        &self.transitions
+    }
+}
+
+impl Dynamics for GrowingContext<'_> {
+    fn state_dims(&self) -> usize {
+        self.ctx.state_dims()
+    }
+
+    fn action_space(&self) -> oswm_infer::ActionSpace {
+        self.ctx.action_space()
+    }
+
+    fn step_batch(
+        &mut self,
+        states: &[f32],
+        actions: &[f32],
+        next: &mut [f32],
+        rewards: &mut [f32],
+    ) -> std::result::Result<(), oswm_infer::Error> {
+        self.workspace
+            .predict(self.model, &self.ctx, states, actions, next, rewards)
+    }
+
+    fn observe(
+        &mut self,
+        state: &[f32],
+        action: &[f32],
+        next: &[f32],
+        reward: f32,
+    ) -> std::result::Result<(), oswm_infer::Error> {
+        let start = self.last_next.as_slice() != state;
+        self.transitions.push(state, action, next, reward, start)?;
+        self.last_next.clear();
+        self.last_next.extend_from_slice(next);
+        self.since += 1;
+        if self.since == self.every {
+            self.since = 0;
+            self.ctx = Context::encode(self.model, &self.transitions)?;
+            self.workspace = Workspace::with_capacity(self.model, &self.ctx, self.batch);
+        }
+        Ok(())
+    }
 }
 
 /// What the planner maximises.
@@ -169,6 +270,10 @@ pub fn plan(file: Option<&ModelFile>, run: &PlanRun) -> Result<PlanResult> {
             });
             let tuned = file.for_context(&tr, finetune.as_ref(), &label)?;
             let model = tuned.as_ref().unwrap_or(&file.model);
+            if let Some(every) = run.grow_context {
+                let growing = GrowingContext::new(model, tr, run.config.population, every)?;
+                return control(growing, real.as_mut(), run, &label, 0.0);
+            }
             let ctx = Context::encode(model, &tr)?;
             let dynamics = ContextDynamics::new(model, &ctx, run.config.population)?;
             let r = control(dynamics, real.as_mut(), run, &label, 0.0)?;

@@ -616,3 +616,47 @@ fn the_correction_removes_a_constant_model_error_after_one_real_transition() {
     let mut c = Corrected::new(Integrator(0.0), 1.0).unwrap();
     assert!(c.observe(&[0.0, 1.0], &[0.0], &[0.0], 0.0).is_err());
 }
+
+#[test]
+fn a_growing_context_takes_in_the_controllers_transitions_every_k_of_them() {
+    use oswm_lab::plan::GrowingContext;
+    let m = model();
+    let t = csv::read(&fixture("context.csv")).unwrap();
+    let mut tr = Transitions::new(3, ActionSpace::Continuous { dims: 1 }).unwrap();
+    for (i, r) in t.rows.iter().enumerate() {
+        tr.push(&r[0..3], &r[3..4], &r[4..7], r[7], i % 16 == 0)
+            .unwrap();
+    }
+    let n = tr.len();
+    let mut g = GrowingContext::new(&m, tr, 4, 3).unwrap();
+    let query = |g: &mut GrowingContext| {
+        let (mut next, mut r) = ([0.0f32; 3], [0.0f32]);
+        g.step_batch(&[0.2, -0.1, 0.4], &[0.3], &mut next, &mut r)
+            .unwrap();
+        (next, r)
+    };
+    let before = query(&mut g);
+    // A short real trajectory: s0 -> s1 -> s2, then a new episode at s3.
+    let s = [
+        [0.2f32, -0.1, 0.4],
+        [0.25, -0.05, 0.35],
+        [0.3, 0.0, 0.3],
+        [-1.0, 1.0, 0.0],
+    ];
+    g.observe(&s[0], &[0.3], &s[1], -0.2).unwrap();
+    g.observe(&s[1], &[0.3], &s[2], -0.25).unwrap();
+    // Two of three: gathered, not yet encoded.
+    assert_eq!((g.transitions().len(), g.context().len()), (n + 2, n));
+    assert_eq!(query(&mut g), before);
+    g.observe(&s[3], &[0.1], &s[0], 0.5).unwrap();
+    assert_eq!((g.transitions().len(), g.context().len()), (n + 3, n + 3));
+    assert_ne!(
+        query(&mut g),
+        before,
+        "the grown context predicts as the old one did"
+    );
+    // The first observed transition and the jump to s3 start episodes; s1 -> s2 does not.
+    let starts = g.transitions().episode_starts();
+    assert!(starts.contains(&n) && !starts.contains(&(n + 1)) && starts.contains(&(n + 2)));
+    assert!(GrowingContext::new(&m, g.transitions().clone(), 4, 0).is_err());
+}

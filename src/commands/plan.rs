@@ -91,6 +91,11 @@ pub struct PlanArgs {
     /// model as it is.
     #[arg(long, default_value_t = 0.0)]
     correction: f32,
+    /// Grow the context with the controller's own real transitions, re-encoding it every
+    /// K of them (`--world-model oswm` only); without it the context stays the one-shot
+    /// 1,000 random transitions.
+    #[arg(long, value_name = "K")]
+    grow_context: Option<usize>,
     /// Real episodes.
     #[arg(long, default_value_t = 5)]
     episodes: usize,
@@ -116,6 +121,13 @@ pub fn run(args: PlanArgs) -> Result<()> {
         )));
     }
     let world_model: WorldModel = args.world_model.into();
+    if let Some(k) = args.grow_context {
+        if k == 0 || world_model != WorldModel::Oswm {
+            return Err(CliError::usage(
+                "--grow-context K needs K >= 1 and --world-model oswm (the context it grows is OSWM's)",
+            ));
+        }
+    }
     let env = args.env.name();
     let config = PlanConfig {
         method: args.planner.into(),
@@ -141,6 +153,7 @@ pub fn run(args: PlanArgs) -> Result<()> {
         objective: args.objective.into(),
         world_model,
         correction: args.correction,
+        grow_context: args.grow_context,
     };
     // Only OSWM reads the model file: the MLP ensemble and the true dynamics plan
     // without one.
@@ -176,6 +189,9 @@ pub fn run(args: PlanArgs) -> Result<()> {
         if value != default {
             extra += &format!(" {name}={value}");
         }
+    }
+    if let Some(k) = args.grow_context {
+        extra += &format!(" grow-context={k}");
     }
     let planner = match args.planner {
         PlannerArg::Cem => "cem",

@@ -190,6 +190,7 @@ pub fn run(
                     objective: PlanObjective::Model,
                     world_model,
                     correction: 0.0,
+                    grow_context: None,
                 };
                 let r = plan(Some(model), &run(WorldModel::Oswm, opts.finetune))?;
                 mpc_oswm.push((mean_std(&r.returns).0, r.ms_per_step));

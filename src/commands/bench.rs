@@ -26,7 +26,17 @@ pub struct BenchArgs {
         default_value = "1000,10000,100000"
     )]
     encode_sizes: Vec<usize>,
+    /// Models measured beside `--model`, each as a share of its batch-1 step and
+    /// throughput [default: the shipped small model, f32 and int8, where present].
+    #[arg(long, value_delimiter = ',', num_args = 0..)]
+    compare: Option<Vec<PathBuf>>,
 }
+
+/// The shipped small model's files, compared with the default by `oswm bench`.
+const SMALL_MODELS: [&str; 2] = [
+    "models/small/model.safetensors",
+    "models/small/model-int8.safetensors",
+];
 
 impl BenchArgs {
     /// Runs the benchmarks and prints their lines.
@@ -51,11 +61,18 @@ impl BenchArgs {
             })
             .map_err(|e| CliError::usage(format!("--encode-sizes: {e}")))?;
         }
-        run(&self.model, self.no_paper, &self.encode_sizes)
+        let compare = self.compare.unwrap_or_else(|| {
+            SMALL_MODELS
+                .iter()
+                .map(PathBuf::from)
+                .filter(|p| p.exists())
+                .collect()
+        });
+        run(&self.model, self.no_paper, &self.encode_sizes, &compare)
     }
 }
 
-fn run(model: &Path, no_paper: bool, encode_sizes: &[usize]) -> Result<()> {
+fn run(model: &Path, no_paper: bool, encode_sizes: &[usize], compare: &[PathBuf]) -> Result<()> {
     // One thread throughout: the engine is single-threaded and so is the peak probe.
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(1)
@@ -104,6 +121,18 @@ fn run(model: &Path, no_paper: bool, encode_sizes: &[usize]) -> Result<()> {
             r.qps64 / p.qps64,
             p.encode_s / r.encode_s
         )?;
+        for other in compare {
+            let o = super::load::load_model(other)?;
+            let ro = measure(&other.display().to_string(), &o, 5);
+            crate::out!("\n{}", format(&ro))?;
+            crate::outln!(
+                "  against {}: batch-1 step {:.2}x its time, batch-64 throughput {:.2}x, encoding {:.2}x its time",
+                model.display(),
+                ro.step1_s / r.step1_s,
+                ro.qps64 / r.qps64,
+                ro.encode_s / r.encode_s
+            )?;
+        }
         crate::out!("\n{}", oswm_lab::bench::ensemble_lines(&m, &[1, 4, 8])?)?;
         crate::out!("\n{}", oswm_lab::bench::baseline_lines(&m)?)?;
         if !encode_sizes.is_empty() {

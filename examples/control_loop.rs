@@ -1,116 +1,140 @@
-//! oswm-infer inside a control loop: model-predictive control with the engine's planner.
+//! oswm-infer in a fixed-rate control loop: model-predictive control of Pendulum-v1 at its
+//! own rate (dt = 0.05 s, 20 Hz) with the engine's `no_std` planner.
 //!
-//! A real system (here SimpleEnv of the paper: `s' = clip(s + a, -30, 30)`, `r = -|s'|`)
-//! gives 200 random transitions as the context. Then, at every control step, a CEM plan
-//! over a 5-step horizon (64 sequences, 3 refits, each horizon step one batched query)
-//! picks the action, warm-started from the previous plan. No allocation happens inside
-//! the loop.
+//! Setup (allocates): a context of 1,000 random transitions of the real pendulum, encoded
+//! once; a planner (CEM, 15-step horizon, 64 sequences, 2 refits) whose dynamics are the
+//! model with a workspace sized for the population. Then one episode of 200 control steps:
+//! at each tick the controller plans from the measured state, applies the first action,
+//! and waits for the next tick. A counting allocator checks that planning allocates
+//! nothing after setup; the example prints the median and worst-case control-step time
+//! over the episode and how many ticks it overran.
 //!
-//! `cargo run --release --example control_loop -- [MODEL]` (default: the fixture model,
-//! whose random weights make a poor controller; pass a trained model to see it work).
+//! `cargo run --release --example control_loop -- [MODEL]` (default: the shipped default
+//! model; `models/small/model.safetensors` is the control-loop model).
 
-use oswm_infer::plan::{
-    ContextDynamics, Method, PlanActions, PlanConfig, Planner, PredictedReward,
-};
-use oswm_infer::{ActionSpace, Context, Model, NeverTerminates, Transitions};
+use oswm_env::Env;
+use oswm_infer::plan::{ContextDynamics, Method, PlanActions, PlanConfig, Planner};
+use oswm_infer::{Context, Model, NeverTerminates};
+use oswm_lab::plan::KnownCost;
+use oswm_lab::world_model::paper_context;
+use oswm_rng::Rng;
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::{Duration, Instant};
 
-fn real_step(s: f32, a: f32) -> (f32, f32) {
-    let next = (s + a).clamp(-30.0, 30.0);
-    (next, -next.abs())
-}
+/// Counts every allocation of the process.
+struct Counting;
 
-/// A small deterministic generator, so the example needs no dependency.
-struct Lcg(u64);
+static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
 
-impl Lcg {
-    fn uniform(&mut self, lo: f32, hi: f32) -> f32 {
-        self.0 = self
-            .0
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        lo + (hi - lo) * ((self.0 >> 40) as f32 / (1u64 << 24) as f32)
+// SAFETY: every call forwards to the system allocator unchanged; the counter only counts.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        // SAFETY: forwarded as received.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: forwarded as received.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        // SAFETY: forwarded as received.
+        unsafe { System.realloc(ptr, layout, new_size) }
     }
 }
 
-/// The same generator as the planner's random source.
-struct PlanRng(Lcg);
+#[global_allocator]
+static GLOBAL: Counting = Counting;
 
-impl rand_core::RngCore for PlanRng {
-    fn next_u32(&mut self) -> u32 {
-        (self.next_u64() >> 32) as u32
-    }
-    fn next_u64(&mut self) -> u64 {
-        self.0 .0 = self
-            .0
-             .0
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        self.0 .0
-    }
-    fn fill_bytes(&mut self, dest: &mut [u8]) {
-        for chunk in dest.chunks_mut(8) {
-            let v = self.next_u64().to_le_bytes();
-            chunk.copy_from_slice(&v[..chunk.len()]);
-        }
-    }
-    fn try_fill_bytes(&mut self, dest: &mut [u8]) -> Result<(), rand_core::Error> {
-        self.fill_bytes(dest);
-        Ok(())
-    }
-}
+/// Pendulum-v1's control period (gymnasium's `dt`), s.
+const PERIOD: Duration = Duration::from_millis(50);
+/// Control steps of one episode (Pendulum-v1's limit).
+const STEPS: usize = 200;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let path = std::env::args()
         .nth(1)
-        .unwrap_or_else(|| "fixtures/tiny.safetensors".into());
+        .unwrap_or_else(|| "models/default/model.safetensors".into());
     let model = Model::from_safetensors(&std::fs::read(&path)?)?;
-    let mut rng = Lcg(7);
-    let mut context = Transitions::new(1, ActionSpace::Continuous { dims: 1 })?;
-    let mut s = 0.0;
-    for t in 0..200 {
-        if t % 20 == 0 {
-            s = rng.uniform(-5.0, 5.0);
-        }
-        let a = rng.uniform(-10.0, 10.0);
-        let (next, r) = real_step(s, a);
-        context.push(&[s], &[a], &[next], r, t % 20 == 0)?;
-        s = next;
-    }
+    let context = paper_context("Pendulum-v1", 1000, &mut Rng::new(0, &[1]))?;
     let ctx = Context::encode(&model, &context)?;
-
     let config = PlanConfig {
         method: Method::Cem,
-        horizon: 5,
+        horizon: 15,
         population: 64,
-        iterations: 3,
+        iterations: 2,
         ..PlanConfig::default()
     };
-    let actions = PlanActions::Box {
-        low: vec![-10.0],
-        high: vec![10.0],
-    };
-    // OSWM as the planner's dynamics: the cached context and a workspace for the
-    // population, so planning allocates nothing.
     let mut dynamics = ContextDynamics::new(&model, &ctx, config.population)?;
+    let actions = PlanActions::Box {
+        low: vec![-2.0],
+        high: vec![2.0],
+    };
     let mut planner = Planner::new(&dynamics, actions, config)?;
-    let mut plan_rng = PlanRng(Lcg(11));
-    for episode in 0..3 {
-        let mut s = rng.uniform(-5.0, 5.0);
-        planner.reset();
-        let mut ret = 0.0;
-        for _ in 0..20 {
-            let a = planner.plan(
-                &mut dynamics,
-                &[s],
-                &mut NeverTerminates,
-                &mut PredictedReward,
-                &mut plan_rng,
-            )?[0];
-            let (next, r) = real_step(s, a);
-            ret += r;
-            s = next;
+    let mut cost = KnownCost::new("Pendulum-v1").ok_or("no known cost for Pendulum-v1")?;
+    let mut plan_rng = Rng::new(0, &[2]);
+    let mut real = oswm_env::make("Pendulum-v1")?;
+    let mut state = real.reset(&mut Rng::new(0, &[3]));
+    // One plan before the clock starts: the warm start's first fill is setup too.
+    planner.plan(
+        &mut dynamics,
+        &state,
+        &mut NeverTerminates,
+        &mut cost,
+        &mut plan_rng,
+    )?;
+
+    let mut step_times = Vec::with_capacity(STEPS);
+    let (mut ret, mut overruns, mut planner_allocations) = (0.0, 0, 0);
+    let mut action = [0.0f32];
+    let mut tick = Instant::now();
+    for _ in 0..STEPS {
+        let started = Instant::now();
+        let before = ALLOCATIONS.load(Ordering::Relaxed);
+        let planned = planner.plan(
+            &mut dynamics,
+            &state,
+            &mut NeverTerminates,
+            &mut cost,
+            &mut plan_rng,
+        )?;
+        action[0] = planned[0];
+        planner_allocations += ALLOCATIONS.load(Ordering::Relaxed) - before;
+        step_times.push(started.elapsed());
+        // The plant: the real pendulum advances one period under the action.
+        let s = real.step(&action)?;
+        ret += s.reward;
+        state.copy_from_slice(&s.observation);
+        tick += PERIOD;
+        match tick.checked_duration_since(Instant::now()) {
+            Some(wait) => std::thread::sleep(wait),
+            None => {
+                overruns += 1;
+                tick = Instant::now();
+            }
         }
-        println!("episode {episode}: real return {ret:.2} (random actions average about -256)");
+        if s.terminated || s.truncated {
+            break;
+        }
+    }
+    step_times.sort();
+    let ms = |d: Duration| d.as_secs_f64() * 1e3;
+    println!(
+        "{path}: Pendulum-v1 at {} Hz, {} control steps, real return {ret:.1}",
+        1000 / PERIOD.as_millis(),
+        step_times.len()
+    );
+    println!(
+        "control step (plan): median {:.1} ms, worst {:.1} ms, {overruns} ticks overrun the {} ms period",
+        ms(step_times[step_times.len() / 2]),
+        ms(*step_times.last().ok_or("no step ran")?),
+        PERIOD.as_millis()
+    );
+    println!("allocations while planning, after setup: {planner_allocations}");
+    if planner_allocations != 0 {
+        return Err("the planner allocated inside the control loop".into());
     }
     Ok(())
 }

@@ -11,10 +11,9 @@ fn fixture(name: &str) -> PathBuf {
 }
 
 fn predict(context: &str, queries: &str) -> (i32, String, bool) {
-    static N: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
-    let k = N.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
-    let dir = std::env::temp_dir().join(format!("oswm-cli-{}-{k}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    // Removed when the test ends, passing or failing.
+    let dir_tmp = tempfile::tempdir().unwrap();
+    let dir = dir_tmp.path().to_path_buf();
     let (c, q, out) = (dir.join("ctx.csv"), dir.join("q.csv"), dir.join("out.csv"));
     std::fs::write(&c, context).unwrap();
     std::fs::write(&q, queries).unwrap();
@@ -30,7 +29,6 @@ fn predict(context: &str, queries: &str) -> (i32, String, bool) {
         .output()
         .unwrap();
     let exists = out.exists();
-    std::fs::remove_dir_all(&dir).unwrap();
     (
         o.status.code().unwrap_or(-1),
         String::from_utf8_lossy(&o.stderr).into_owned(),
@@ -191,8 +189,9 @@ fn bench_skips_the_encoding_sizes_when_given_none() {
 
 #[test]
 fn finetune_writes_a_loadable_model_and_refuses_bad_flags_cleanly() {
-    let dir = std::env::temp_dir().join(format!("oswm-cli-ft-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    // Removed when the test ends, passing or failing.
+    let dir_tmp = tempfile::tempdir().unwrap();
+    let dir = dir_tmp.path().to_path_buf();
     let out = dir.join("tuned.safetensors");
     let run = |extra: &[&str]| {
         Command::new(env!("CARGO_BIN_EXE_oswm"))
@@ -230,7 +229,6 @@ fn finetune_writes_a_loadable_model_and_refuses_bad_flags_cleanly() {
     let meta = md.metadata().clone().unwrap();
     assert_eq!(meta["oswm.finetune_transitions"], "64");
     assert_eq!(meta["oswm.finetune_steps"], "3");
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 /// stdout to a full disk is a one-line error with status 1; to a closed pipe, a quiet
@@ -300,8 +298,9 @@ fn csv_errors_name_the_real_line_and_stay_short() {
 
 #[test]
 fn non_utf8_input_and_zero_discrete_actions_are_named() {
-    let dir = std::env::temp_dir().join(format!("oswm-cli-utf8-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    // Removed when the test ends, passing or failing.
+    let dir_tmp = tempfile::tempdir().unwrap();
+    let dir = dir_tmp.path().to_path_buf();
     let c = dir.join("ctx.csv");
     std::fs::write(&c, b"s0,a0,ns0,r\n0,1,1,0\n1,\xff1,2,0\n").unwrap();
     let run = |extra: &[&str]| {
@@ -328,7 +327,6 @@ fn non_utf8_input_and_zero_discrete_actions_are_named() {
         err.contains("at least 1") && !err.contains("18446744073709551615"),
         "{err}"
     );
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]

@@ -55,8 +55,9 @@ fn oswm() -> Command {
 
 #[test]
 fn predict_command_writes_the_expected_csv() {
-    let dir = std::env::temp_dir().join(format!("oswm-golden-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    // Removed when the test ends, passing or failing.
+    let dir_tmp = tempfile::tempdir().unwrap();
+    let dir = dir_tmp.path().to_path_buf();
     let out = dir.join("out.csv");
     let st = std::process::Command::new(env!("CARGO_BIN_EXE_oswm"))
         .args(["predict", "--model"])
@@ -73,13 +74,13 @@ fn predict_command_writes_the_expected_csv() {
     let got = csv::read(&out).unwrap();
     assert_eq!(got.header, vec!["ns0", "ns1", "ns2", "r"]);
     assert!(max_err(&got.rows, &expected()) <= 1e-5);
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
 fn the_cli_encodes_and_predicts_from_a_snapshot() {
-    let dir = std::env::temp_dir().join(format!("oswm-snapshot-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    // Removed when the test ends, passing or failing.
+    let dir_tmp = tempfile::tempdir().unwrap();
+    let dir = dir_tmp.path().to_path_buf();
     let snap = dir.join("c.snapshot");
     let oswm = |args: &[&str]| {
         Command::new(env!("CARGO_BIN_EXE_oswm"))
@@ -125,13 +126,13 @@ fn the_cli_encodes_and_predicts_from_a_snapshot() {
         "{err}"
     );
     assert_eq!(err.lines().count(), 1);
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
 fn the_cli_quantises_and_refuses_what_is_not_a_model() {
-    let dir = std::env::temp_dir().join(format!("oswm-int8-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    // Removed when the test ends, passing or failing.
+    let dir_tmp = tempfile::tempdir().unwrap();
+    let dir = dir_tmp.path().to_path_buf();
     let out = dir.join("m8.safetensors");
     let st = oswm()
         .args(["quantize", "--in"])
@@ -170,5 +171,4 @@ fn the_cli_quantises_and_refuses_what_is_not_a_model() {
         b"old",
         "a failed run clobbered --out"
     );
-    std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -6,8 +6,9 @@ use cli::oswm;
 
 #[test]
 fn prior_sample_writes_a_batch_and_is_deterministic() {
-    let dir = std::env::temp_dir().join(format!("oswm-prior-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    // Removed when the test ends, passing or failing.
+    let dir_tmp = tempfile::tempdir().unwrap();
+    let dir = dir_tmp.path().to_path_buf();
     let (a, b, c) = (
         dir.join("a.safetensors"),
         dir.join("b.safetensors"),
@@ -59,13 +60,13 @@ fn prior_sample_writes_a_batch_and_is_deterministic() {
     ]);
     assert_eq!(o.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&o.stderr).contains("bad.toml"));
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
 fn train_runs_resumes_and_exports_a_loadable_model() {
-    let dir = std::env::temp_dir().join(format!("oswm-train-cli-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    // Removed when the test ends, passing or failing.
+    let dir_tmp = tempfile::tempdir().unwrap();
+    let dir = dir_tmp.path().to_path_buf();
     let cfg = dir.join("c.toml");
     std::fs::write(
         &cfg,
@@ -169,5 +170,4 @@ seq_len = 31
             assert!(!out.exists(), "a refused warm start writes nothing");
         }
     }
-    std::fs::remove_dir_all(&dir).unwrap();
 }

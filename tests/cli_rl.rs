@@ -78,7 +78,9 @@ fn solve_tests_the_last_checkpoint_too() {
 
 #[test]
 fn table1_writes_a_table_with_the_paper_beside_it() {
-    let dir = std::env::temp_dir().join(format!("oswm-t1-{}", std::process::id()));
+    // Removed when the test ends, passing or failing.
+    let dir_tmp = tempfile::tempdir().unwrap();
+    let dir = dir_tmp.path().to_path_buf();
     let o = oswm(&[
         "experiment",
         "table1",
@@ -148,12 +150,13 @@ fn table1_writes_a_table_with_the_paper_beside_it() {
     }
     assert!(dir.join("table1_GridWorld.png").exists());
     assert!(dir.join("table1_Reacher-v4.png").exists());
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
 fn proxy_loss_trains_saves_and_reuses_an_expert() {
-    let dir = std::env::temp_dir().join(format!("oswm-pl-{}", std::process::id()));
+    // Removed when the test ends, passing or failing.
+    let dir_tmp = tempfile::tempdir().unwrap();
+    let dir = dir_tmp.path().to_path_buf();
     let experts = dir.join("experts");
     let args = |out: &str| {
         vec![
@@ -215,12 +218,13 @@ fn proxy_loss_trains_saves_and_reuses_an_expert() {
     let tmp = dir.join("copy.safetensors");
     oswm_lab::expert::save(&policy, "GridWorld", &tmp).unwrap();
     assert_eq!(oswm_lab::expert::load(&tmp, "GridWorld").unwrap(), policy);
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
 fn reward_map_draws_every_environment() {
-    let dir = std::env::temp_dir().join(format!("oswm-rm-{}", std::process::id()));
+    // Removed when the test ends, passing or failing.
+    let dir_tmp = tempfile::tempdir().unwrap();
+    let dir = dir_tmp.path().to_path_buf();
     let o = oswm(&[
         "experiment",
         "reward-map",
@@ -250,14 +254,15 @@ fn reward_map_draws_every_environment() {
         dir.to_str().unwrap(),
     ]);
     assert_eq!(o.status.code(), Some(1));
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 /// `--finetune` reaches the experiments: the reward map's model is fine-tuned on its
 /// context first (a couple of steps of the fixture model here).
 #[test]
 fn reward_map_takes_the_finetune_flags() {
-    let dir = std::env::temp_dir().join(format!("oswm-rm-ft-{}", std::process::id()));
+    // Removed when the test ends, passing or failing.
+    let dir_tmp = tempfile::tempdir().unwrap();
+    let dir = dir_tmp.path().to_path_buf();
     let o = oswm(&[
         "experiment",
         "reward-map",
@@ -275,12 +280,13 @@ fn reward_map_takes_the_finetune_flags() {
     assert!(o.status.success(), "{err}");
     assert!(err.contains("GridWorld: fine-tuned 2 steps"), "{err}");
     assert!(dir.join("reward_map_GridWorld.png").exists());
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
 fn context_size_writes_a_table_and_a_plot_per_environment() {
-    let dir = std::env::temp_dir().join(format!("oswm-cs-{}", std::process::id()));
+    // Removed when the test ends, passing or failing.
+    let dir_tmp = tempfile::tempdir().unwrap();
+    let dir = dir_tmp.path().to_path_buf();
     let o = oswm(&[
         "experiment",
         "context-size",
@@ -352,5 +358,4 @@ fn context_size_writes_a_table_and_a_plot_per_environment() {
         dir.to_str().unwrap(),
     ]);
     assert_eq!(o.status.code(), Some(1));
-    std::fs::remove_dir_all(&dir).unwrap();
 }

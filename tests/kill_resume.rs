@@ -46,9 +46,9 @@ fn train(config: &Path, run: &Path) -> Command {
 
 #[test]
 fn a_run_killed_at_many_instants_resumes_to_the_same_bytes() {
-    let dir = std::env::temp_dir().join(format!("oswm-kill-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
+    // Removed when the test ends, passing or failing.
+    let dir_tmp = tempfile::tempdir().unwrap();
+    let dir = dir_tmp.path().to_path_buf();
     let config = dir.join("c.toml");
     std::fs::write(&config, CONFIG).unwrap();
 
@@ -88,8 +88,9 @@ fn a_run_killed_at_many_instants_resumes_to_the_same_bytes() {
         .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
         .collect();
     left.sort();
+    // The outputs and the run's lock file (its lock went with the killed process).
     let mut want: Vec<String> = OUTPUTS.iter().map(|s| s.to_string()).collect();
+    want.push("train.lock".into());
     want.sort();
     assert_eq!(left, want, "files other than the run's outputs are left");
-    std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -125,8 +125,9 @@ fn what_does_not_fit_is_refused_by_name() {
 
 #[test]
 fn the_cli_converts_and_predicts() {
-    let dir = std::env::temp_dir().join(format!("oswm-ref-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    // Removed when the test ends, passing or failing.
+    let dir_tmp = tempfile::tempdir().unwrap();
+    let dir = dir_tmp.path().to_path_buf();
     let state = dir.join("state.safetensors");
     std::fs::write(&state, safetensors_bytes(&reference_state_dict(), &[])).unwrap();
     let out = dir.join("m.safetensors");
@@ -162,5 +163,4 @@ fn the_cli_converts_and_predicts() {
         .unwrap();
     assert_eq!(o.status.code(), Some(1));
     assert!(!dir.join("x.safetensors").exists());
-    std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -26,8 +26,9 @@ episode_length = 11
 #[test]
 fn straight_equals_stop_resume_continue() {
     let cfg = TrainConfig::from_toml(CONFIG).unwrap();
-    let dir = std::env::temp_dir().join(format!("oswm-resume-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    // Removed when the test ends, passing or failing.
+    let dir_tmp = tempfile::tempdir().unwrap();
+    let dir = dir_tmp.path().to_path_buf();
     let straight = run(cfg.clone(), &dir.join("a"), false, None).unwrap();
     let first = run(cfg.clone(), &dir.join("b"), false, Some(3)).unwrap();
     assert_eq!(first.step, 3);
@@ -54,7 +55,6 @@ fn straight_equals_stop_resume_continue() {
     assert!(a == b, "exported models differ");
     let model = oswm_infer::Model::from_safetensors(&a).unwrap();
     assert_eq!(model.config.parameter_count(), straight.net.n_params);
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 /// A finished run, continued with more steps and a restart at its last step, ends where a
@@ -66,8 +66,9 @@ fn a_finished_run_extends_with_a_warm_restart() {
     let mut longer = cfg.clone();
     longer.steps = 10;
     longer.restarts = vec![6];
-    let dir = std::env::temp_dir().join(format!("oswm-extend-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    // Removed when the test ends, passing or failing.
+    let dir_tmp = tempfile::tempdir().unwrap();
+    let dir = dir_tmp.path().to_path_buf();
     let planned = run(longer.clone(), &dir.join("a"), false, None).unwrap();
     run(cfg.clone(), &dir.join("b"), false, None).unwrap();
     let mut rescheduled = cfg.clone();
@@ -92,7 +93,6 @@ fn a_finished_run_extends_with_a_warm_restart() {
         c.restarts = bad;
         assert!(TrainConfig::from_toml(&c.to_toml()).is_err());
     }
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 /// The `constant` schedule: warm-up, the peak held, a cosine decay over the last steps.
@@ -136,8 +136,9 @@ fn the_constant_schedule_holds_the_peak_until_its_final_decay() {
 #[test]
 fn resume_rewrites_a_stale_export_from_the_checkpoint() {
     let cfg = TrainConfig::from_toml(CONFIG).unwrap();
-    let dir = std::env::temp_dir().join(format!("oswm-stale-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    // Removed when the test ends, passing or failing.
+    let dir_tmp = tempfile::tempdir().unwrap();
+    let dir = dir_tmp.path().to_path_buf();
     run(cfg.clone(), &dir, false, Some(3)).unwrap();
     let old_model = std::fs::read(dir.join("model.safetensors")).unwrap();
     let old_csv = std::fs::read(dir.join("loss.csv")).unwrap();
@@ -151,7 +152,6 @@ fn resume_rewrites_a_stale_export_from_the_checkpoint() {
     assert!(std::fs::read(dir.join("model.safetensors")).unwrap() == model);
     let csv = std::fs::read_to_string(dir.join("loss.csv")).unwrap();
     assert_eq!(csv.lines().count(), 7, "header and six steps");
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 /// Every optimiser value and every size is checked, with the key named, before anything
@@ -224,8 +224,9 @@ fn a_non_finite_loss_stops_training_without_applying_the_step() {
 #[test]
 fn a_checkpoint_whose_fields_disagree_is_refused() {
     let cfg = TrainConfig::from_toml(CONFIG).unwrap();
-    let dir = std::env::temp_dir().join(format!("oswm-ckpt-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    // Removed when the test ends, passing or failing.
+    let dir_tmp = tempfile::tempdir().unwrap();
+    let dir = dir_tmp.path().to_path_buf();
     let t = run(cfg.clone(), &dir, false, Some(3)).unwrap();
     let bytes = t.checkpoint_bytes();
     oswm_train::train::Trainer::from_checkpoint(cfg.clone(), &bytes).unwrap();
@@ -283,7 +284,6 @@ fn a_checkpoint_whose_fields_disagree_is_refused() {
         "{err}"
     );
     assert!(!err.contains('\n'), "{err}");
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
@@ -298,8 +298,9 @@ fn a_toml_error_is_one_line_with_its_line_and_column() {
 fn a_second_trainer_on_a_run_directory_is_refused_with_the_holders_pid() {
     use oswm_train::error::TrainError;
     let cfg = TrainConfig::from_toml(CONFIG).unwrap();
-    let dir = std::env::temp_dir().join(format!("oswm-lock-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    // Removed when the test ends, passing or failing.
+    let dir_tmp = tempfile::tempdir().unwrap();
+    let dir = dir_tmp.path().to_path_buf();
     run(cfg.clone(), &dir, false, Some(1)).unwrap();
     // A live trainer: the lock held, its pid in the file, a write of its in flight.
     let holder = std::fs::OpenOptions::new()
@@ -342,13 +343,13 @@ fn a_second_trainer_on_a_run_directory_is_refused_with_the_holders_pid() {
         !in_flight.exists(),
         "a stale temporary file stays after the holder ended"
     );
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
 fn a_warm_start_begins_from_the_other_runs_parameters_under_its_own_prior() {
-    let dir = std::env::temp_dir().join(format!("oswm-warm-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    // Removed when the test ends, passing or failing.
+    let dir_tmp = tempfile::tempdir().unwrap();
+    let dir = dir_tmp.path().to_path_buf();
     let first = run(
         TrainConfig::from_toml(CONFIG).unwrap(),
         &dir.join("a"),
@@ -411,5 +412,4 @@ fn a_warm_start_begins_from_the_other_runs_parameters_under_its_own_prior() {
         .unwrap()
         .to_string();
     assert!(e.contains("none.safetensors"), "{e}");
-    std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -2,12 +2,12 @@
 //! context size for plain OSWM, OSWM fine-tuned on its context (`finetune` only), least
 //! squares and the 5-MLP ensemble (next-state and delta targets), all given the same
 //! random-action transitions, as a table and one plot per environment. Errors are normalised
-//! MSE in the context's next-state space ([`super::proxy_loss::next_state_stats`]) on a
+//! MSE in the context's next-state space ([`super::evaluation::next_state_stats`]) on a
 //! test set of 500 further random-action transitions; each row also gives the fitting
 //! times, and the held-out loss of the fine-tuning before and after, where overfitting
 //! would show.
 
-use super::proxy_loss::{
+use super::evaluation::{
     ensemble_predictor, least_squares, least_squares_predictor, next_state_stats,
     one_step_mse_per_term, oswm_predictor,
 };

@@ -1,6 +1,7 @@
 //! The paper's experiments (`oswm experiment ...`), each writing a markdown table and PNG
 //! figures under its output directory.
 
+pub mod evaluation;
 pub mod finetune;
 pub mod proxy_loss;
 pub mod reward_map;

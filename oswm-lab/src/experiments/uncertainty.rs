@@ -7,7 +7,7 @@
 //! context's next-state space), as Spearman's rank correlation, with the error of the
 //! most and least uncertain tenth.
 
-use super::proxy_loss::{expert, next_state_stats, test_set};
+use super::evaluation::{expert, next_state_stats, test_set};
 use crate::world_model::paper_context;
 use crate::Result;
 use oswm_infer::{

@@ -40,6 +40,15 @@ pub enum Job<'a> {
         /// Query batch.
         batch: usize,
     },
+    /// Fine-tuning a model on a context of `rows` transitions: its parameters with their
+    /// gradients and Adam moments, and the activations of one forward over all the rows
+    /// kept for the backward pass.
+    Finetune {
+        /// The model's configuration.
+        model: &'a ModelConfig,
+        /// Context transitions.
+        rows: usize,
+    },
     /// Planning in a model: an encoded context of `rows` transitions, a query workspace
     /// for the population and the planner's samples.
     Plan {
@@ -95,6 +104,18 @@ pub fn estimate(job: &Job) -> Result<Estimate> {
             Estimate {
                 bytes: b.encoding_peak() as u64,
                 parts: format!("a context of {rows} transitions and its encoding"),
+            }
+        }
+        Job::Finetune { model, rows } => {
+            let n = rows as u64;
+            let params = (model.parameter_count() as u64).saturating_mul(16);
+            let per_layer = (model.nhead as u64)
+                .saturating_mul(n.saturating_mul(n))
+                .saturating_add(12 * n * (model.emsize + model.nhid) as u64);
+            let activations = per_layer.saturating_mul(4 * model.nlayers as u64);
+            Estimate {
+                bytes: params.saturating_add(activations),
+                parts: format!("fine-tuning on a context of {rows} transitions"),
             }
         }
         Job::Plan {
@@ -172,6 +193,23 @@ mod tests {
         let e = estimate(&eight).unwrap();
         assert_eq!(e.bytes, 8 * 1001 * 28 * 4 * 2);
         check_within(&eight, 24 << 30).unwrap();
+    }
+
+    #[test]
+    fn fine_tuning_on_a_million_rows_is_refused_and_on_a_thousand_fits() {
+        let model = ModelConfig::paper();
+        let at = |rows| Job::Finetune {
+            model: &model,
+            rows,
+        };
+        check_within(&at(1000), 24 << 30).unwrap();
+        let err = check_within(&at(1_000_000), 24 << 30)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.starts_with("fine-tuning on a context of 1000000 transitions would need about"),
+            "{err}"
+        );
     }
 
     #[test]

@@ -49,6 +49,10 @@ pub fn run(args: FinetuneArgs) -> Result<()> {
     let opts = finetune_options(flags, args.seed)?;
     let file = load_model_file(&args.model)?;
     let tr = read_context(&args.context.context, args.context.discrete)?;
+    oswm_lab::allocation::check(&oswm_lab::allocation::Job::Finetune {
+        model: &file.model.config,
+        rows: tr.len(),
+    })?;
     let (bytes, _) = file.finetuned_bytes(&tr, &opts, "")?;
     oswm_lab::files::write_atomic(&args.out, &bytes)?;
     crate::outln!("wrote {}", args.out.display())?;

@@ -1,6 +1,7 @@
 //! After its first call, the query path allocates nothing: a counting global allocator
 //! watches batch predictions, context-ensemble predictions, plans and simulator steps.
 
+use oswm_infer::plan::Dynamics;
 use oswm_infer::{
     ActionSpace, Context, ContextEnsemble, EnsemblePrediction, EnsembleWorkspace, Model,
     NeverTerminates, Resample, Simulator, SimulatorOptions, Transitions, Workspace,

@@ -1,11 +1,10 @@
 //! `OswmEnv::step` (the world model as an environment, with and without the ensemble's
 //! uncertainty) allocates nothing after its first call: the heap counter of
-//! `oswm_lab::memory` watches it. One test in this binary, so no other test's
-//! allocations run beside it.
+//! `oswm_lab::memory` counts this thread's allocations around it.
 
 use oswm_env::Env;
 use oswm_infer::{Context, ContextEnsemble, Model, Resample};
-use oswm_lab::memory::{peak_bytes_of, PeakAlloc};
+use oswm_lab::memory::{allocations_of, PeakAlloc};
 use oswm_lab::world_model::{random_transitions, OswmEnv, Starts, UncertaintyOptions};
 
 #[global_allocator]
@@ -39,15 +38,15 @@ fn oswm_env_step_allocates_nothing_after_the_first_call() {
         }
         env.reset(&mut rng);
         env.step(&[0.5]).unwrap();
-        let ((), bytes) = peak_bytes_of(|| {
+        let ((), count) = allocations_of(|| {
             for k in 0..150 {
                 let s = env.step(&[(k % 5) as f32 * 0.4 - 0.8]).unwrap();
                 assert!(s.reward.is_finite() && s.observation.len() == 3 && !s.truncated);
             }
         });
-        assert_eq!(bytes, 0, "uncertainty {uncertain}: OswmEnv::step allocated");
+        assert_eq!(count, 0, "uncertainty {uncertain}: OswmEnv::step allocated");
     }
     // The counter sees an allocation of this thread.
-    let (v, bytes) = peak_bytes_of(|| std::hint::black_box(vec![1u8; 8]));
-    assert!(bytes >= 8 && v.len() == 8);
+    let (v, count) = allocations_of(|| std::hint::black_box(vec![1u8; 8]));
+    assert!(count >= 1 && v.len() == 8);
 }

@@ -79,40 +79,6 @@ impl<D: Dynamics> Corrected<D> {
         self.reward_offset = 0.0;
     }
 
-    /// Sets the offset from a real transition `state --action--> next` earning `reward`.
-    pub fn observe(
-        &mut self,
-        state: &[f32],
-        action: &[f32],
-        next: &[f32],
-        reward: f32,
-    ) -> Result<(), Error> {
-        let ds = self.offset.len();
-        crate::context::check_state("state", 0, ds, state)?;
-        crate::context::check_state("next state", 0, ds, next)?;
-        self.inner.observe(state, action, next, reward)?;
-        if self.gain == 0.0 {
-            return Ok(());
-        }
-        let mut r = [0.0f32];
-        self.inner
-            .step_batch(state, action, &mut self.predicted, &mut r)?;
-        let finite = self.predicted.iter().chain(next).all(|v| v.is_finite());
-        for ((o, real), predicted) in self.offset.iter_mut().zip(next).zip(&self.predicted) {
-            *o = if finite {
-                self.gain * (real - predicted)
-            } else {
-                0.0
-            };
-        }
-        self.reward_offset = if (reward - r[0]).is_finite() {
-            self.gain * (reward - r[0])
-        } else {
-            0.0
-        };
-        Ok(())
-    }
-
     /// The current offset of the next state, `[d_s]`.
     pub fn offset(&self) -> &[f32] {
         &self.offset
@@ -146,6 +112,7 @@ impl<D: Dynamics> Dynamics for Corrected<D> {
         Ok(())
     }
 
+    /// Sets the offset from a real transition `state --action--> next` earning `reward`.
     fn observe(
         &mut self,
         state: &[f32],
@@ -153,7 +120,30 @@ impl<D: Dynamics> Dynamics for Corrected<D> {
         next: &[f32],
         reward: f32,
     ) -> Result<(), Error> {
-        Corrected::observe(self, state, action, next, reward)
+        let ds = self.offset.len();
+        crate::context::check_state("state", 0, ds, state)?;
+        crate::context::check_state("next state", 0, ds, next)?;
+        self.inner.observe(state, action, next, reward)?;
+        if self.gain == 0.0 {
+            return Ok(());
+        }
+        let mut r = [0.0f32];
+        self.inner
+            .step_batch(state, action, &mut self.predicted, &mut r)?;
+        let finite = self.predicted.iter().chain(next).all(|v| v.is_finite());
+        for ((o, real), predicted) in self.offset.iter_mut().zip(next).zip(&self.predicted) {
+            *o = if finite {
+                self.gain * (real - predicted)
+            } else {
+                0.0
+            };
+        }
+        self.reward_offset = if (reward - r[0]).is_finite() {
+            self.gain * (reward - r[0])
+        } else {
+            0.0
+        };
+        Ok(())
     }
 }
 

@@ -3,9 +3,11 @@
 //! [`baseline_lines`] reports apart), the context encoding, the cached step at batch 1, 8, 64 and 256, the
 //! naive full-recompute step of the reference, and two machine limits measured in the
 //! same run: the time to stream the bytes a batch-1 step reads, and the f32 matmul peak,
-//! each batch-64 and batch-256 step timed alternately with a peak product.
+//! each batch-64 and batch-256 step timed alternately with a peak product; and the
+//! engine's planner at two environments' sizes (control steps and model queries per second).
 
 use crate::Result;
+use oswm_infer::plan::Dynamics;
 use oswm_infer::{predict_naive, ActionSpace, Context, Model, Transitions, Workspace};
 use oswm_rng::Rng;
 use std::time::Instant;
@@ -490,6 +492,168 @@ pub fn ensemble_lines(model: &Model, members: &[usize]) -> Result<String> {
             t1 * 1e3,
             t64 * 1e3
         ));
+    }
+    Ok(out)
+}
+
+/// The environments whose sizes the planning benchmark runs at: CartPole-v0 (4 state
+/// dims, 2 discrete actions) and Pendulum-v1 (3 state dims, 1 continuous action), each
+/// with its known cost.
+pub const PLANNING_ENVS: [&str; 2] = ["CartPole-v0", "Pendulum-v1"];
+
+/// A world model that counts the queries (rows) it answers, so that a planner's
+/// throughput is counted rather than derived from its configuration.
+struct Counted<D> {
+    inner: D,
+    queries: usize,
+}
+
+impl<D: Dynamics> Dynamics for Counted<D> {
+    fn state_dims(&self) -> usize {
+        self.inner.state_dims()
+    }
+    fn action_space(&self) -> ActionSpace {
+        self.inner.action_space()
+    }
+    fn step_batch(
+        &mut self,
+        states: &[f32],
+        actions: &[f32],
+        next: &mut [f32],
+        rewards: &mut [f32],
+    ) -> core::result::Result<(), oswm_infer::Error> {
+        self.queries += rewards.len();
+        self.inner.step_batch(states, actions, next, rewards)
+    }
+}
+
+/// One model's planning figures at one environment's size.
+#[derive(Debug, Clone)]
+pub struct PlanningReport {
+    /// The median control step (one whole plan), s.
+    pub step_s: f64,
+    /// The slowest control step, s.
+    pub worst_s: f64,
+    /// Model queries (rows) a control step asks.
+    pub queries_per_step: f64,
+    /// Model queries answered per second, the median over the timed steps.
+    pub queries_per_s: f64,
+    /// Those queries' FLOP/s over the matmul peak measured beside each step.
+    pub peak_share: f64,
+}
+
+/// Times `steps` control steps of the engine's planner (`config`) at `env`'s size on one
+/// thread: a context of 1,000 random transitions of the real environment encoded once
+/// (under the model's own baseline), the planner replanning from successive real states
+/// of a random-action trajectory, each step timed beside a matmul peak product
+/// ([`beside_peak`]).
+pub fn planning_report(
+    model: &Model,
+    env: &str,
+    config: oswm_infer::plan::PlanConfig,
+    steps: usize,
+) -> Result<PlanningReport> {
+    use oswm_infer::plan::{ContextDynamics, PlanActions, Planner};
+    let engine = |e| crate::Error::Engine {
+        context: format!("planning bench ({env}): "),
+        source: e,
+    };
+    let tr = crate::world_model::paper_context(env, CONTEXT, &mut Rng::new(0, &[1]))?;
+    let ctx = Context::encode(model, &tr).map_err(engine)?;
+    let dynamics = ContextDynamics::new(model, &ctx, config.population).map_err(engine)?;
+    let mut dynamics = Counted {
+        inner: dynamics,
+        queries: 0,
+    };
+    let mut real = crate::protocol::make(env)?;
+    let actions = match real.action_space() {
+        oswm_env::Space::Discrete(n) => PlanActions::Discrete(n),
+        oswm_env::Space::Box { low, high } => PlanActions::Box { low, high },
+    };
+    let mut planner = Planner::new(&dynamics, actions, config).map_err(engine)?;
+    let mut cost = crate::plan::KnownCost::new(env)
+        .ok_or_else(|| crate::Error::invalid(format!("no known cost for {env}")))?;
+    let mut rng = Rng::new(0, &[2]);
+    let mut state = real.reset(&mut Rng::new(0, &[3]));
+    let mut probe = PeakProbe::new();
+    let flops = query_flops(model, CONTEXT);
+    let (mut times, mut rates, mut shares) = (Vec::new(), Vec::new(), Vec::new());
+    // The first plan fills the warm start: setup, not timed.
+    for step in 0..=steps.max(1) {
+        let peak = PeakProbe::flops() / probe.seconds();
+        let before = dynamics.queries;
+        let started = Instant::now();
+        let planned = planner
+            .plan(
+                &mut dynamics,
+                &state,
+                &mut oswm_infer::NeverTerminates,
+                &mut cost,
+                &mut rng,
+            )
+            .map_err(engine)?;
+        let seconds = started.elapsed().as_secs_f64();
+        let action = planned.to_vec();
+        let queries = (dynamics.queries - before) as f64;
+        if step > 0 {
+            times.push(seconds);
+            rates.push(queries / seconds);
+            shares.push(queries * flops / seconds / peak);
+        }
+        let s = real.step(&action)?;
+        state.copy_from_slice(&s.observation);
+        if s.terminated || s.truncated {
+            state = real.reset(&mut rng);
+        }
+    }
+    let queries_per_step = dynamics.queries as f64 / (times.len() + 1) as f64;
+    let worst_s = times.iter().copied().fold(0.0, f64::max);
+    Ok(PlanningReport {
+        step_s: median(times),
+        worst_s,
+        queries_per_step,
+        queries_per_s: median(rates),
+        peak_share: median(shares),
+    })
+}
+
+/// Planning throughput of each model (label, model) at [`PLANNING_ENVS`]' sizes: control
+/// steps per second, model queries per second and their share of the matmul peak, for
+/// the planner's defaults (CEM H=15 P=100 I=3) and for a control-loop setting (CEM H=15
+/// P=64 I=2, `examples/control_loop.rs`'s).
+pub fn planning_lines(models: &[(&str, &Model)], steps: usize) -> Result<String> {
+    use oswm_infer::plan::{Method, PlanConfig};
+    let settings = [
+        ("CEM H=15 P=100 I=3", PlanConfig::default()),
+        (
+            "CEM H=15 P=64 I=2",
+            PlanConfig {
+                method: Method::Cem,
+                horizon: 15,
+                population: 64,
+                iterations: 2,
+                ..PlanConfig::default()
+            },
+        ),
+    ];
+    let mut out = format!(
+        "planning (1 thread; the engine's planner, known cost, context of {CONTEXT} real random transitions; median of {steps} control steps):\n"
+    );
+    for env in PLANNING_ENVS {
+        for (setting, config) in settings {
+            for (label, model) in models {
+                let r = planning_report(model, env, config, steps)?;
+                out.push_str(&format!(
+                    "  {env}, {setting}, {label}: control step {:.1} ms (worst {:.1}) = {:.1} steps/s; {:.0} queries a step, {:.0} queries/s = {:.0} % of the matmul peak measured beside it\n",
+                    r.step_s * 1e3,
+                    r.worst_s * 1e3,
+                    1.0 / r.step_s,
+                    r.queries_per_step,
+                    r.queries_per_s,
+                    100.0 * r.peak_share,
+                ));
+            }
+        }
     }
     Ok(out)
 }

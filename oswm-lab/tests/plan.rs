@@ -660,3 +660,28 @@ fn a_growing_context_takes_in_the_controllers_transitions_every_k_of_them() {
     assert!(starts.contains(&n) && !starts.contains(&(n + 1)) && starts.contains(&(n + 2)));
     assert!(GrowingContext::new(&m, g.transitions().clone(), 4, 0).is_err());
 }
+
+#[test]
+fn the_planning_bench_counts_every_query_of_a_plan() {
+    // A CEM plan asks `iterations` batched rollouts of the whole population over the
+    // horizon: the bench must count exactly that many rows a control step, on a
+    // discrete and on a continuous environment.
+    let m = model();
+    for env in oswm_lab::bench::PLANNING_ENVS {
+        let config = PlanConfig {
+            method: Method::Cem,
+            horizon: 4,
+            population: 6,
+            iterations: 2,
+            ..PlanConfig::default()
+        };
+        let r = oswm_lab::bench::planning_report(&m, env, config, 2).unwrap();
+        assert_eq!(r.queries_per_step, 4.0 * 6.0 * 2.0, "{env}");
+        assert!(r.step_s > 0.0 && r.worst_s >= r.step_s, "{env}: {r:?}");
+        assert!(
+            r.queries_per_s.is_finite() && r.queries_per_s > 0.0,
+            "{env}"
+        );
+        assert!(r.peak_share.is_finite() && r.peak_share > 0.0, "{env}");
+    }
+}

@@ -30,6 +30,10 @@ pub struct BenchArgs {
     /// throughput [default: the shipped small model, f32 and int8, where present].
     #[arg(long, value_delimiter = ',', num_args = 0..)]
     compare: Option<Vec<PathBuf>>,
+    /// Control steps of the planner timed per model, environment and setting (0 skips
+    /// the planning benchmark).
+    #[arg(long, default_value_t = 10)]
+    plan_steps: usize,
 }
 
 /// The shipped small model's files, compared with the default by `oswm bench`.
@@ -68,11 +72,33 @@ impl BenchArgs {
                 .filter(|p| p.exists())
                 .collect()
         });
-        run(&self.model, self.no_paper, &self.encode_sizes, &compare)
+        run(&BenchRun {
+            model: &self.model,
+            no_paper: self.no_paper,
+            encode_sizes: &self.encode_sizes,
+            compare: &compare,
+            plan_steps: self.plan_steps,
+        })
     }
 }
 
-fn run(model: &Path, no_paper: bool, encode_sizes: &[usize], compare: &[PathBuf]) -> Result<()> {
+/// What one `oswm bench` measures.
+struct BenchRun<'a> {
+    model: &'a Path,
+    no_paper: bool,
+    encode_sizes: &'a [usize],
+    compare: &'a [PathBuf],
+    plan_steps: usize,
+}
+
+fn run(b: &BenchRun) -> Result<()> {
+    let BenchRun {
+        model,
+        no_paper,
+        encode_sizes,
+        compare,
+        plan_steps,
+    } = *b;
     // One thread throughout: the engine is single-threaded and so is the peak probe.
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(1)
@@ -121,6 +147,7 @@ fn run(model: &Path, no_paper: bool, encode_sizes: &[usize], compare: &[PathBuf]
             r.qps64 / p.qps64,
             p.encode_s / r.encode_s
         )?;
+        let mut others = Vec::new();
         for other in compare {
             let o = super::load::load_model(other)?;
             let ro = measure(&other.display().to_string(), &o, 5);
@@ -132,9 +159,16 @@ fn run(model: &Path, no_paper: bool, encode_sizes: &[usize], compare: &[PathBuf]
                 ro.qps64 / r.qps64,
                 ro.encode_s / r.encode_s
             )?;
+            others.push((other.display().to_string(), o));
         }
         crate::out!("\n{}", oswm_lab::bench::ensemble_lines(&m, &[1, 4, 8])?)?;
         crate::out!("\n{}", oswm_lab::bench::baseline_lines(&m)?)?;
+        if plan_steps > 0 {
+            let label = model.display().to_string();
+            let mut models = vec![(label.as_str(), &m)];
+            models.extend(others.iter().map(|(l, o)| (l.as_str(), o)));
+            crate::out!("\n{}", oswm_lab::bench::planning_lines(&models, plan_steps)?)?;
+        }
         if !encode_sizes.is_empty() {
             crate::out!("\n{}", oswm_lab::bench::encode_lines(&m, encode_sizes)?)?;
         }

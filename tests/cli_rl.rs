@@ -104,10 +104,15 @@ fn table1_writes_a_table_with_the_paper_beside_it() {
         md.contains("decays its learning rate linearly to 0"),
         "{md}"
     );
-    // The OSWM-MPC column is filled (the MLP-ensemble one needs --mlp-ensemble).
+    // The OSWM-MPC column for the model's reward is filled, the known cost's only where
+    // one is written (not GridWorld; Reacher-v4 below), the MLP-ensemble one needs
+    // --mlp-ensemble.
     let row = md.lines().find(|l| l.starts_with("| GridWorld |")).unwrap();
     let cells: Vec<&str> = row.split('|').map(str::trim).collect();
-    assert!(cells[5].ends_with("ms/step)") && cells[6] == "-", "{row}");
+    assert!(
+        cells[5].ends_with("ms/step)") && cells[6] == "-" && cells[7] == "-",
+        "{row}"
+    );
     // Both OSWM-PPO columns are measured returns.
     assert!(
         cells[2].contains(" ± ") && cells[3].contains(" ± "),
@@ -130,20 +135,25 @@ fn table1_writes_a_table_with_the_paper_beside_it() {
         reacher.ends_with("| -10.2 ± 0.9 | -4.6 ± 0.3 | -42.8 ± 0.3 |"),
         "{reacher}"
     );
+    let cells: Vec<&str> = reacher.split('|').map(str::trim).collect();
+    assert!(
+        cells[5].ends_with("ms/step)") && cells[6].ends_with("ms/step)"),
+        "{reacher}"
+    );
     // Random actions, measured over 100 episodes per seed: near the paper's figure but not
     // a copy of it (a std of exactly 0.3 over two seeds would be).
     for (line, paper) in [(row, -14.2), (reacher, -42.8)] {
         let cells: Vec<&str> = line.split('|').map(str::trim).collect();
-        let (mean, std) = cells[9].split_once(" ± ").unwrap();
+        let (mean, std) = cells[10].split_once(" ± ").unwrap();
         let (mean, std): (f64, f64) = (mean.parse().unwrap(), std.parse().unwrap());
         assert!((mean - paper).abs() < 3.0 && std.is_finite(), "{line}");
         assert_ne!(
-            cells[9], cells[12],
+            cells[10], cells[13],
             "the random column is the paper's: {line}"
         );
         // The OSWM-PPO and PPO columns (best and last checkpoints) are measured returns
         // in the environment's range.
-        for c in [cells[2], cells[3], cells[7], cells[8]] {
+        for c in [cells[2], cells[3], cells[8], cells[9]] {
             let m: f64 = c.split_once(" ± ").unwrap().0.parse().unwrap();
             assert!(m.is_finite() && m <= 10.0, "{line}");
         }
@@ -358,4 +368,43 @@ fn context_size_writes_a_table_and_a_plot_per_environment() {
         dir.to_str().unwrap(),
     ]);
     assert_eq!(o.status.code(), Some(1));
+}
+
+#[test]
+fn plan_with_no_flags_takes_the_environments_defaults() {
+    // The horizon, population, iterations and objective of each environment's protocol
+    // row when none is given (the true dynamics: no model file, quick); a flag overrides.
+    for env in ["Pendulum-v1", "GridWorld"] {
+        let d = oswm_lab::protocol::plan_defaults(env);
+        let o = oswm(&["plan", env, "--world-model", "true", "--episodes", "1"]);
+        let out = String::from_utf8_lossy(&o.stdout);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let settings = format!("H={} P={} I={}", d.horizon, d.population, d.iterations);
+        assert!(out.contains(&settings), "{env}: {out}");
+        assert!(
+            out.contains(&format!("{:?} objective", d.objective)),
+            "{env}: {out}"
+        );
+    }
+    let o = oswm(&[
+        "plan",
+        "Pendulum-v1",
+        "--world-model",
+        "true",
+        "--episodes",
+        "1",
+        "--horizon",
+        "3",
+        "--population",
+        "8",
+        "--iterations",
+        "1",
+        "--objective",
+        "model",
+    ]);
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        out.contains("H=3 P=8 I=1") && out.contains("Model objective"),
+        "{out}"
+    );
 }

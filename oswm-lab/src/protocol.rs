@@ -1,6 +1,8 @@
 //! The paper's per-environment protocol in one table: every command and experiment reads
 //! its settings and the paper's numbers from here.
 
+use crate::plan::PlanObjective;
+
 /// One environment's row.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct EnvProtocol {
@@ -20,7 +22,35 @@ pub struct EnvProtocol {
     /// The paper's Table 3 (raw MSE, so comparable only in ranking): random, repeat,
     /// expert, p-expert, mixture context strategies; NaN where the paper has none.
     pub paper_table3: [f64; 5],
+    /// `oswm plan`'s settings for this environment when it is given none.
+    pub plan: PlanDefaults,
 }
+
+/// The planner's per-environment defaults (CEM, the engine's other settings at
+/// [`oswm_infer::plan::PlanConfig`]'s defaults), chosen on planning seeds 100 and 101
+/// that no reported figure uses (`tools/experiments/planning/select-defaults.sh`,
+/// `results/planning/selection/`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlanDefaults {
+    /// Steps of each imagined rollout (agent actions).
+    pub horizon: usize,
+    /// Action sequences per iteration.
+    pub population: usize,
+    /// Refits per control step.
+    pub iterations: usize,
+    /// What the plan maximises: the known cost where one is written for the
+    /// environment ([`crate::plan::KnownCost`]), else the model's reward.
+    pub objective: PlanObjective,
+}
+
+/// The defaults of an environment outside the table: the engine's planner defaults and
+/// the model's reward.
+pub const PLAN_DEFAULTS: PlanDefaults = PlanDefaults {
+    horizon: 15,
+    population: 100,
+    iterations: 3,
+    objective: PlanObjective::Model,
+};
 
 /// The six environments of the paper, in its order.
 pub const PROTOCOLS: [EnvProtocol; 6] = [
@@ -31,6 +61,11 @@ pub const PROTOCOLS: [EnvProtocol; 6] = [
         past_end: 0,
         paper_table1: [(5.2, 0.0), (5.2, 0.0), (-14.2, 0.3)],
         paper_table3: [0.468, 0.413, f64::NAN, 0.218, 0.203],
+        plan: PlanDefaults {
+            horizon: 10,
+            objective: PlanObjective::Model,
+            ..PLAN_DEFAULTS
+        },
     },
     EnvProtocol {
         name: "CartPole-v0",
@@ -39,6 +74,11 @@ pub const PROTOCOLS: [EnvProtocol; 6] = [
         past_end: 4,
         paper_table1: [(196.5, 4.2), (200.0, 0.0), (21.3, 3.9)],
         paper_table3: [0.0048, 0.0054, 0.0138, 0.00079, 0.00186],
+        plan: PlanDefaults {
+            horizon: 10,
+            objective: PlanObjective::Known,
+            ..PLAN_DEFAULTS
+        },
     },
     EnvProtocol {
         name: "SimpleEnv",
@@ -47,6 +87,11 @@ pub const PROTOCOLS: [EnvProtocol; 6] = [
         past_end: 0,
         paper_table1: [(-4.7, 5.2), (-0.8, 0.1), (-256.2, 16.6)],
         paper_table3: [0.38, 0.701, 9.614, 0.103, 0.139],
+        plan: PlanDefaults {
+            horizon: 10,
+            objective: PlanObjective::Model,
+            ..PLAN_DEFAULTS
+        },
     },
     EnvProtocol {
         name: "MountainCar-v0",
@@ -55,6 +100,11 @@ pub const PROTOCOLS: [EnvProtocol; 6] = [
         past_end: 0,
         paper_table1: [(-200.0, 0.0), (-110.5, 2.1), (-200.0, 0.0)],
         paper_table3: [0.00065, 0.00025, 5e-05, 1.19e-05, 8.5e-06],
+        plan: PlanDefaults {
+            horizon: 10,
+            objective: PlanObjective::Known,
+            ..PLAN_DEFAULTS
+        },
     },
     EnvProtocol {
         name: "Pendulum-v1",
@@ -63,6 +113,11 @@ pub const PROTOCOLS: [EnvProtocol; 6] = [
         past_end: 0,
         paper_table1: [(-1185.4, 31.2), (-268.9, 22.2), (-1230.3, 8.6)],
         paper_table3: [0.025, 0.03173, 0.0779, 0.0578, 0.018],
+        plan: PlanDefaults {
+            horizon: 10,
+            objective: PlanObjective::Known,
+            ..PLAN_DEFAULTS
+        },
     },
     EnvProtocol {
         name: "Reacher-v4",
@@ -71,6 +126,11 @@ pub const PROTOCOLS: [EnvProtocol; 6] = [
         past_end: 0,
         paper_table1: [(-10.2, 0.9), (-4.6, 0.3), (-42.8, 0.3)],
         paper_table3: [0.312, 0.552, 1.456, 0.347, 0.322],
+        plan: PlanDefaults {
+            horizon: 25,
+            objective: PlanObjective::Known,
+            ..PLAN_DEFAULTS
+        },
     },
 ];
 
@@ -92,6 +152,11 @@ pub fn ppo_steps(env: &str) -> usize {
 /// Steps past an episode's end in context collection for `env` (0 outside the table).
 pub fn past_end(env: &str) -> usize {
     of(env).map_or(0, |p| p.past_end)
+}
+
+/// `oswm plan`'s defaults for `env` ([`PLAN_DEFAULTS`] outside the table).
+pub fn plan_defaults(env: &str) -> PlanDefaults {
+    of(env).map_or(PLAN_DEFAULTS, |p| p.plan)
 }
 
 /// The real environment `name`, an unknown name being an error that says it.
@@ -116,5 +181,24 @@ mod tests {
         assert_eq!(action_repeat("MountainCar-v0"), 5);
         assert_eq!(past_end("CartPole-v0"), 4);
         assert_eq!(ppo_steps("Nope"), 50_000);
+    }
+
+    #[test]
+    fn every_planning_default_is_a_valid_plan_with_an_objective_the_environment_has() {
+        for p in PROTOCOLS {
+            let d = p.plan;
+            let config = oswm_infer::plan::PlanConfig {
+                horizon: d.horizon,
+                population: d.population,
+                iterations: d.iterations,
+                ..Default::default()
+            };
+            assert!(config.validate().is_ok(), "{}", p.name);
+            let known = crate::plan::KnownCost::new(p.name).is_some();
+            // The known cost wherever one is written: the model's reward is the
+            // fall-back, not a choice against it.
+            assert_eq!(d.objective == PlanObjective::Known, known, "{}", p.name);
+        }
+        assert_eq!(plan_defaults("Nope"), PLAN_DEFAULTS);
     }
 }

@@ -284,7 +284,6 @@ pub fn run(command: ExperimentCommand) -> Result<()> {
             mpc_episodes,
         } => {
             let mpc = (mpc_episodes > 0).then_some(table1::MpcOptions {
-                config: oswm_infer::plan::PlanConfig::default(),
                 episodes: mpc_episodes,
             });
             let opts = table1::Table1Options {

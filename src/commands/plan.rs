@@ -62,15 +62,15 @@ pub struct PlanArgs {
     /// The planner.
     #[arg(long, value_enum, default_value_t = PlannerArg::Cem)]
     planner: PlannerArg,
-    /// Steps of each imagined rollout.
-    #[arg(long, default_value_t = 15)]
-    horizon: usize,
-    /// Action sequences per iteration.
-    #[arg(long, default_value_t = 100)]
-    population: usize,
-    /// Refits per control step.
-    #[arg(long, default_value_t = 3)]
-    iterations: usize,
+    /// Steps of each imagined rollout [default: the environment's, docs/planning.md]
+    #[arg(long)]
+    horizon: Option<usize>,
+    /// Action sequences per iteration [default: the environment's]
+    #[arg(long)]
+    population: Option<usize>,
+    /// Refits per control step [default: the environment's]
+    #[arg(long)]
+    iterations: Option<usize>,
     /// CEM: share of the population that refits the distribution.
     #[arg(long, default_value_t = 0.1)]
     elite_fraction: f32,
@@ -99,9 +99,10 @@ pub struct PlanArgs {
     /// Real episodes.
     #[arg(long, default_value_t = 5)]
     episodes: usize,
-    /// What the plan maximises.
-    #[arg(long, value_enum, default_value_t = ObjectiveArg::Model)]
-    objective: ObjectiveArg,
+    /// What the plan maximises [default: the known cost where one is written for the
+    /// environment, else the model's reward]
+    #[arg(long, value_enum)]
+    objective: Option<ObjectiveArg>,
     /// Seed.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -129,11 +130,15 @@ pub fn run(args: PlanArgs) -> Result<()> {
         }
     }
     let env = args.env.name();
+    let defaults = oswm_lab::protocol::plan_defaults(env);
+    let objective = args
+        .objective
+        .map_or(defaults.objective, PlanObjective::from);
     let config = PlanConfig {
         method: args.planner.into(),
-        horizon: args.horizon,
-        population: args.population,
-        iterations: args.iterations,
+        horizon: args.horizon.unwrap_or(defaults.horizon),
+        population: args.population.unwrap_or(defaults.population),
+        iterations: args.iterations.unwrap_or(defaults.iterations),
         elite_fraction: args.elite_fraction,
         keep_elites: args.keep_elites,
         momentum: args.momentum,
@@ -150,7 +155,7 @@ pub fn run(args: PlanArgs) -> Result<()> {
         episodes: args.episodes,
         seed: args.seed,
         finetune: args.finetune.checked(args.seed)?,
-        objective: args.objective.into(),
+        objective,
         world_model,
         correction: args.correction,
         grow_context: args.grow_context,
@@ -200,9 +205,9 @@ pub fn run(args: PlanArgs) -> Result<()> {
     crate::outln!(
         "{env} seed {}: {planner} H={} P={} I={}{extra} in {tuned}{}, {:?} objective: real return {m:.1} ± {sd:.1} over {} episodes, {:.1} ms per control step",
         args.seed,
-        args.horizon,
-        args.population,
-        args.iterations,
+        run.config.horizon,
+        run.config.population,
+        run.config.iterations,
         world_model.name(),
         run.objective,
         args.episodes,

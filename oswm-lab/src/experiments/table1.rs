@@ -59,16 +59,16 @@ pub struct Table1Options {
     /// Penalise or end imagined steps where a context ensemble disagrees (the markdown
     /// says so).
     pub uncertainty: Option<crate::world_model::UncertaintyOptions>,
-    /// Also model-predictive control on the real environment (the OSWM-MPC column, and
+    /// Also model-predictive control on the real environment (the OSWM-MPC columns, and
     /// MLP-ensemble-MPC with `mlp_ensemble`); "-" without it.
     pub mpc: Option<MpcOptions>,
 }
 
-/// The MPC columns' planner and test episodes.
+/// The MPC columns' test episodes; the planner is `oswm plan`'s per-environment default
+/// ([`crate::protocol::plan_defaults`]), planning for the model's own reward and, where
+/// one is written for the environment, for the known cost.
 #[derive(Debug, Clone, Copy)]
 pub struct MpcOptions {
-    /// The planner (`oswm plan`'s defaults unless set).
-    pub config: oswm_infer::plan::PlanConfig,
     /// Real test episodes per seed (MPC plans at every real step, so fewer than PPO's
     /// 100).
     pub episodes: usize,
@@ -139,7 +139,7 @@ pub fn run(
 ) -> Result<String> {
     std::fs::create_dir_all(out).map_err(|e| crate::Error::io(out, e))?;
     let mut table = String::from(
-        "| env | OSWM-PPO | OSWM-PPO, last checkpoint | MLP-ensemble-PPO (fit) | OSWM-MPC | MLP-ensemble-MPC | PPO (real env) | PPO (real env), last checkpoint | random | paper OSWM-PPO | paper PPO | paper random |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| env | OSWM-PPO | OSWM-PPO, last checkpoint | MLP-ensemble-PPO (fit) | OSWM-MPC, model's reward | OSWM-MPC, known cost | MLP-ensemble-MPC | PPO (real env) | PPO (real env), last checkpoint | random | paper OSWM-PPO | paper PPO | paper random |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for name in &opts.envs {
         crate::protocol::make(name)?;
@@ -147,8 +147,12 @@ pub fn run(
         let mut real_runs = Vec::new();
         let mut randoms = Vec::new();
         let (mut mlp_runs, mut fits) = (Vec::new(), Vec::new());
-        // Per seed: the mean real return over the MPC test episodes, and ms per step.
-        let (mut mpc_oswm, mut mpc_mlp) = (Vec::new(), Vec::new());
+        // Per seed: the mean real return over the MPC test episodes, and ms per step;
+        // OSWM planning for its own reward, for the known cost, the MLP ensemble for the
+        // environment's default objective.
+        let (mut mpc_oswm, mut mpc_known, mut mpc_mlp) = (Vec::new(), Vec::new(), Vec::new());
+        let plan_defaults = crate::protocol::plan_defaults(name);
+        let has_known_cost = crate::plan::KnownCost::new(name).is_some();
         for &seed in &opts.seeds {
             let so = SolveOptions {
                 env: name.clone(),
@@ -181,21 +185,38 @@ pub fn run(
             )?);
             randoms.push(random_return(name, 100, seed)?);
             if let Some(mpc) = &opts.mpc {
-                let run = |world_model: WorldModel, finetune| PlanRun {
+                let run = |world_model: WorldModel, finetune, objective| PlanRun {
                     env: name.clone(),
-                    config: mpc.config,
+                    config: oswm_infer::plan::PlanConfig {
+                        horizon: plan_defaults.horizon,
+                        population: plan_defaults.population,
+                        iterations: plan_defaults.iterations,
+                        ..Default::default()
+                    },
                     episodes: mpc.episodes,
                     seed,
                     finetune,
-                    objective: PlanObjective::Model,
+                    objective,
                     world_model,
                     correction: 0.0,
                     grow_context: None,
                 };
-                let r = plan(Some(model), &run(WorldModel::Oswm, opts.finetune))?;
-                mpc_oswm.push((mean_std(&r.returns).0, r.ms_per_step));
+                let oswm = |objective| {
+                    plan(
+                        Some(model),
+                        &run(WorldModel::Oswm, opts.finetune, objective),
+                    )
+                    .map(|r| (mean_std(&r.returns).0, r.ms_per_step))
+                };
+                mpc_oswm.push(oswm(PlanObjective::Model)?);
+                if has_known_cost {
+                    mpc_known.push(oswm(PlanObjective::Known)?);
+                }
                 if opts.mlp_ensemble {
-                    let r = plan(None, &run(WorldModel::MlpEnsemble, None))?;
+                    let r = plan(
+                        None,
+                        &run(WorldModel::MlpEnsemble, None, plan_defaults.objective),
+                    )?;
                     mpc_mlp.push((mean_std(&r.returns).0, r.ms_per_step));
                 }
             }
@@ -234,7 +255,7 @@ pub fn run(
         };
         let _ = writeln!(
             table,
-            "| {name} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+            "| {name} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
             cell(&o),
             cell(&o_last),
             if opts.mlp_ensemble {
@@ -243,6 +264,7 @@ pub fn run(
                 "-".to_string()
             },
             mpc_cell(&mpc_oswm),
+            mpc_cell(&mpc_known),
             mpc_cell(&mpc_mlp),
             cell(&p),
             cell(&p_last),
@@ -335,14 +357,28 @@ pub fn run(
         );
     }
     if let Some(mpc) = &opts.mpc {
-        let c = &mpc.config;
+        let mut settings = String::new();
+        for name in &opts.envs {
+            let d = crate::protocol::plan_defaults(name);
+            let _ = write!(
+                settings,
+                "{}{name} H={} P={} I={}",
+                if settings.is_empty() { "" } else { ", " },
+                d.horizon,
+                d.population,
+                d.iterations
+            );
+        }
         let _ = writeln!(
             table,
-            "\nOSWM-MPC / MLP-ensemble-MPC: `oswm plan` in that world model ({:?}, horizon {}, \
-             population {}, {} iterations, the model's predicted reward as the objective) \
-             from its own context of 1,000 random transitions; mean ± std over seeds of the \
+            "\nOSWM-MPC / MLP-ensemble-MPC: `oswm plan` in that world model (CEM with each \
+             environment's defaults: {settings}) from its own context of 1,000 random \
+             transitions, planning for the model's predicted reward, or for the cost written \
+             from the environment's definition (\"known cost\": {}; \"-\" elsewhere); the MLP \
+             ensemble for the known cost where there is one. Mean ± std over seeds of the \
              mean real return over {} episodes per seed, and the milliseconds per control step.",
-            c.method, c.horizon, c.population, c.iterations, mpc.episodes
+            crate::plan::KnownCost::ENVS,
+            mpc.episodes
         );
     }
     let md = out.join("table1.md");

@@ -2,7 +2,8 @@
 //! own rate (dt = 0.05 s, 20 Hz) with the engine's `no_std` planner.
 //!
 //! Setup (allocates): a context of 1,000 random transitions of the real pendulum, encoded
-//! once; a planner (CEM, 15-step horizon, 64 sequences, 2 refits) whose dynamics are the
+//! once; a planner (CEM at Pendulum-v1's planning horizon from the protocol table, 64
+//! sequences, 2 refits: fewer than `oswm plan`'s 100 x 3, for the period) whose dynamics are the
 //! model with a workspace sized for the population. Then one episode of 200 control steps:
 //! at each tick the controller plans from the measured state, applies the first action,
 //! and waits for the next tick. A counting allocator checks that planning allocates
@@ -62,7 +63,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let ctx = Context::encode(&model, &context)?;
     let config = PlanConfig {
         method: Method::Cem,
-        horizon: 15,
+        horizon: oswm_lab::protocol::plan_defaults("Pendulum-v1").horizon,
         population: 64,
         iterations: 2,
         ..PlanConfig::default()

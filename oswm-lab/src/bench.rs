@@ -619,28 +619,28 @@ pub fn planning_report(
 
 /// Planning throughput of each model (label, model) at [`PLANNING_ENVS`]' sizes: control
 /// steps per second, model queries per second and their share of the matmul peak, for
-/// the planner's defaults (CEM H=15 P=100 I=3) and for a control-loop setting (CEM H=15
-/// P=64 I=2, `examples/control_loop.rs`'s).
+/// `oswm plan`'s defaults of the environment (CEM P=100 I=3 at its horizon) and for the
+/// control-loop setting of `examples/control_loop.rs` (P=64 I=2 at the same horizon).
 pub fn planning_lines(models: &[(&str, &Model)], steps: usize) -> Result<String> {
     use oswm_infer::plan::{Method, PlanConfig};
-    let settings = [
-        ("CEM H=15 P=100 I=3", PlanConfig::default()),
-        (
-            "CEM H=15 P=64 I=2",
-            PlanConfig {
-                method: Method::Cem,
-                horizon: 15,
-                population: 64,
-                iterations: 2,
-                ..PlanConfig::default()
-            },
-        ),
-    ];
     let mut out = format!(
         "planning (1 thread; the engine's planner, known cost, context of {CONTEXT} real random transitions; median of {steps} control steps):\n"
     );
     for env in PLANNING_ENVS {
-        for (setting, config) in settings {
+        let d = crate::protocol::plan_defaults(env);
+        let settings =
+            [(d.population, d.iterations), (64, 2)].map(|(population, iterations)| PlanConfig {
+                method: Method::Cem,
+                horizon: d.horizon,
+                population,
+                iterations,
+                ..PlanConfig::default()
+            });
+        for config in settings {
+            let setting = format!(
+                "CEM H={} P={} I={}",
+                config.horizon, config.population, config.iterations
+            );
             for (label, model) in models {
                 let r = planning_report(model, env, config, steps)?;
                 out.push_str(&format!(

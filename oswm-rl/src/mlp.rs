@@ -15,13 +15,6 @@ pub struct Dense {
     pub out: usize,
 }
 
-/// Standard normal by Box-Muller.
-pub fn normal(rng: &mut Rng) -> f64 {
-    let u1 = rng.uniform().max(1e-300);
-    let u2 = rng.uniform();
-    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
-}
-
 impl Dense {
     /// Orthogonal weights scaled by `gain`, zero biases (PyTorch's `orthogonal_`, as
     /// stable-baselines3 initialises its policies).
@@ -30,7 +23,7 @@ impl Dense {
         // Columns of a Gaussian rows x cols matrix, orthonormalised (modified Gram-Schmidt:
         // the QR factor with a positive diagonal).
         let mut q: Vec<Vec<f64>> = (0..cols)
-            .map(|_| (0..rows).map(|_| normal(rng)).collect())
+            .map(|_| (0..rows).map(|_| rng.normal()).collect())
             .collect();
         for j in 0..cols {
             let (done, rest) = q.split_at_mut(j);

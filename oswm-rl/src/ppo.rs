@@ -4,7 +4,7 @@
 //! everything with a global grad-norm clip of 0.5, GAE, advantages normalised per
 //! minibatch, the clipped surrogate, and bootstrapping on truncation.
 
-use crate::mlp::{normal, Mlp, Trace};
+use crate::mlp::{Mlp, Trace};
 use oswm_env::{Env, EnvError, Space};
 use oswm_optim::{clip_grad_norm, Adam, AdamState};
 use oswm_rng::Rng;
@@ -190,7 +190,7 @@ impl Policy {
             ActionKind::Continuous { .. } => head
                 .iter()
                 .zip(&self.log_std)
-                .map(|(m, ls)| m + ls.exp() * normal(rng))
+                .map(|(m, ls)| m + ls.exp() * rng.normal())
                 .collect(),
         };
         let (log_prob, _) = self.log_prob_entropy(&head, &raw);

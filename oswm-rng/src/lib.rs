@@ -6,6 +6,8 @@
 #![no_std]
 
 extern crate alloc;
+#[cfg(feature = "std")]
+extern crate std;
 
 use alloc::vec::Vec;
 
@@ -98,6 +100,78 @@ impl Rng {
     }
 }
 
+/// A float the Box-Muller transform is written for, with the math it takes: `f32` through
+/// libm always (the engine's planner is `no_std`), `f64` through std with the `std`
+/// feature (PPO's draws: std's and libm's `ln` and `cos` differ in the last bit for a few
+/// percent of inputs, so the feature keeps the streams its figures were measured with)
+/// and through libm without it.
+pub trait NormalFloat: Copy + core::ops::Mul<Output = Self> {
+    /// The smallest first uniform taken: a draw of 0 would make `ln` infinite.
+    const TINY: Self;
+    /// -2 ln(max(u, TINY)), the squared radius.
+    fn squared_radius(u: Self) -> Self;
+    /// The square root.
+    fn sqrt(self) -> Self;
+    /// cos(2 pi u), the angle's cosine.
+    fn cos_turn(u: Self) -> Self;
+}
+
+impl NormalFloat for f32 {
+    const TINY: f32 = 1e-7;
+    fn squared_radius(u: f32) -> f32 {
+        -2.0 * libm::logf(u.max(Self::TINY))
+    }
+    fn sqrt(self) -> f32 {
+        libm::sqrtf(self)
+    }
+    fn cos_turn(u: f32) -> f32 {
+        libm::cosf(core::f32::consts::TAU * u)
+    }
+}
+
+impl NormalFloat for f64 {
+    const TINY: f64 = 1e-300;
+    #[cfg(feature = "std")]
+    fn squared_radius(u: f64) -> f64 {
+        -2.0 * u.max(Self::TINY).ln()
+    }
+    #[cfg(not(feature = "std"))]
+    fn squared_radius(u: f64) -> f64 {
+        -2.0 * libm::log(u.max(Self::TINY))
+    }
+    #[cfg(feature = "std")]
+    fn sqrt(self) -> f64 {
+        f64::sqrt(self)
+    }
+    #[cfg(not(feature = "std"))]
+    fn sqrt(self) -> f64 {
+        libm::sqrt(self)
+    }
+    #[cfg(feature = "std")]
+    fn cos_turn(u: f64) -> f64 {
+        (core::f64::consts::TAU * u).cos()
+    }
+    #[cfg(not(feature = "std"))]
+    fn cos_turn(u: f64) -> f64 {
+        libm::cos(core::f64::consts::TAU * u)
+    }
+}
+
+/// A standard normal draw from two uniforms in [0, 1) by the Box-Muller transform (its
+/// cosine half): `sqrt(-2 ln u1) cos(2 pi u2)`. The one normal of oswm: the planner's
+/// sampling (f32) and PPO's initialisation and exploration (f64) both draw through it.
+pub fn box_muller<F: NormalFloat>(u1: F, u2: F) -> F {
+    F::squared_radius(u1).sqrt() * F::cos_turn(u2)
+}
+
+impl Rng {
+    /// A standard normal draw ([`box_muller`] of two [`Rng::uniform`]s, in that order).
+    pub fn normal(&mut self) -> f64 {
+        let u1 = self.uniform();
+        box_muller(u1, self.uniform())
+    }
+}
+
 impl rand_core::RngCore for Rng {
     fn next_u32(&mut self) -> u32 {
         (Rng::next_u64(self) >> 32) as u32
@@ -149,5 +223,56 @@ mod tests {
         let mut p = r.permutation(500);
         p.sort_unstable();
         assert_eq!(p, (0..500).collect::<Vec<_>>());
+    }
+
+    /// Mean and variance of `n` draws.
+    fn moments(n: usize, mut draw: impl FnMut() -> f64) -> (f64, f64) {
+        let v: Vec<f64> = (0..n).map(|_| draw()).collect();
+        let mean = v.iter().sum::<f64>() / n as f64;
+        let var = v.iter().map(|x| (x - mean) * (x - mean)).sum::<f64>() / (n - 1) as f64;
+        (mean, var)
+    }
+
+    #[test]
+    fn box_muller_draws_are_standard_normal_in_both_precisions() {
+        // 200,000 draws: the mean's standard error is 0.0022, the variance's 0.0032.
+        let mut rng = Rng::new(5, &[]);
+        let (m, v) = moments(200_000, || rng.normal());
+        assert!(m.abs() < 0.01 && (v - 1.0).abs() < 0.015, "f64: {m} {v}");
+        let mut rng = Rng::new(6, &[]);
+        let (m, v) = moments(200_000, || {
+            let u1 = rng.uniform() as f32;
+            super::box_muller(u1, rng.uniform() as f32) as f64
+        });
+        assert!(m.abs() < 0.01 && (v - 1.0).abs() < 0.015, "f32: {m} {v}");
+        // A quarter of the mass lies beyond the quartile 0.6745, in each tail.
+        let mut rng = Rng::new(7, &[]);
+        let tail = (0..100_000).filter(|_| rng.normal() > 0.6745).count();
+        assert!((24_000..26_000).contains(&tail), "{tail}");
+    }
+
+    #[test]
+    fn box_muller_is_the_formula_each_caller_drew_before_it() {
+        // The planner's f32 (libm) and PPO's f64 (std, with the feature) normals were
+        // written out at their call sites; the one transform must give their bits, or
+        // every reported MPC and PPO figure would move.
+        let mut rng = Rng::new(8, &[]);
+        for _ in 0..10_000 {
+            let (a, b) = ((rng.next_u64() >> 40) as f32, (rng.next_u64() >> 40) as f32);
+            let (u1, u2) = (a / (1u32 << 24) as f32, b / (1u32 << 24) as f32);
+            let planner = libm::sqrtf(-2.0 * libm::logf(u1.max(1e-7)))
+                * libm::cosf(core::f32::consts::TAU * u2);
+            assert_eq!(super::box_muller(u1, u2).to_bits(), planner.to_bits());
+            let (u1, u2) = (rng.uniform(), rng.uniform());
+            #[cfg(feature = "std")]
+            let ppo = (-2.0 * u1.max(1e-300).ln()).sqrt() * (core::f64::consts::TAU * u2).cos();
+            #[cfg(not(feature = "std"))]
+            let ppo = libm::sqrt(-2.0 * libm::log(u1.max(1e-300)))
+                * libm::cos(core::f64::consts::TAU * u2);
+            assert_eq!(super::box_muller(u1, u2).to_bits(), ppo.to_bits());
+        }
+        // A zero first uniform is clipped, not infinite.
+        assert!(super::box_muller(0.0f32, 0.3).is_finite());
+        assert!(super::box_muller(0.0f64, 0.3).is_finite());
     }
 }

@@ -13,11 +13,10 @@ fn uniform(rng: &mut impl RngCore) -> f32 {
     (rng.next_u32() >> 8) as f32 / (1u32 << 24) as f32
 }
 
-/// A standard normal draw (Box-Muller).
+/// A standard normal draw (oswm-rng's Box-Muller of two 24-bit uniforms).
 fn normal(rng: &mut impl RngCore) -> f32 {
-    let u1 = uniform(rng).max(1e-7);
-    let u2 = uniform(rng);
-    libm::sqrtf(-2.0 * libm::logf(u1)) * libm::cosf(core::f32::consts::TAU * u2)
+    let u1 = uniform(rng);
+    oswm_rng::box_muller(u1, uniform(rng))
 }
 
 /// A planner's state and buffers, allocated once for one model, context and config.

@@ -1,6 +1,7 @@
-//! Which vector instructions this CPU and OS support, found once with `cpuid` and
-//! `xgetbv` (no std needed), so the kernels can take their fastest path at run time
-//! while the crate itself is compiled for the baseline target (SSE2 on x86-64).
+//! Which of the kernels' instruction-set levels this CPU and OS run (from `oswm-cpu`'s
+//! `cpuid` and `xgetbv` probe, no std needed), so the kernels can take their fastest path
+//! at run time while the crate itself is compiled for the baseline target (SSE2 on
+//! x86-64); and a ceiling for benchmarks that compare paths.
 
 use core::sync::atomic::{AtomicU8, Ordering};
 
@@ -23,47 +24,17 @@ pub fn set_ceiling(isa: Option<Isa>) {
     CEILING.store(isa.map_or(u8::MAX, |i| i as u8), Ordering::Relaxed);
 }
 
-#[cfg(target_arch = "x86_64")]
+/// The best level of this machine, from the project's one probe (`oswm-cpu`).
 fn probe() -> Isa {
-    use core::arch::x86_64::{__cpuid, __cpuid_count};
-    let leaf0 = __cpuid(0);
-    if leaf0.eax < 7 {
-        return Isa::Portable;
-    }
-    let (l1, l7) = (__cpuid(1), __cpuid_count(7, 0));
-    let osxsave = l1.ecx & (1 << 27) != 0;
-    let avx = l1.ecx & (1 << 28) != 0;
-    let fma = l1.ecx & (1 << 12) != 0;
-    let f16c = l1.ecx & (1 << 29) != 0;
-    if !(osxsave && avx && fma && f16c) {
-        return Isa::Portable;
-    }
-    // SAFETY: OSXSAVE is set, so `xgetbv` is enabled; it reads which register states the
-    // OS saves on context switches.
-    let xcr0 = unsafe { xgetbv0() };
-    let ymm_saved = xcr0 & 0b110 == 0b110;
-    let zmm_saved = xcr0 & 0b1110_0110 == 0b1110_0110;
-    let avx2 = l7.ebx & (1 << 5) != 0;
-    let avx512 = l7.ebx & (1 << 16) != 0 && l7.ebx & (1 << 30) != 0 && l7.ebx & (1 << 31) != 0;
-    if avx512 && zmm_saved && avx2 {
+    let f = oswm_cpu::features();
+    let avx2 = f.avx2 && f.fma && f.f16c;
+    if avx2 && f.avx512f && f.avx512bw && f.avx512vl {
         Isa::Avx512
-    } else if avx2 && ymm_saved {
+    } else if avx2 {
         Isa::Avx2
     } else {
         Isa::Portable
     }
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "xsave")]
-unsafe fn xgetbv0() -> u64 {
-    // SAFETY: the caller checked OSXSAVE; register 0 always exists.
-    unsafe { core::arch::x86_64::_xgetbv(0) }
-}
-
-#[cfg(not(target_arch = "x86_64"))]
-fn probe() -> Isa {
-    Isa::Portable
 }
 
 /// The level the kernels use: the best this machine runs (detected on first call, then

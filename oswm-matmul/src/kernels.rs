@@ -112,16 +112,8 @@ pub(super) mod amx {
     pub fn available() -> bool {
         static AVAILABLE: OnceLock<bool> = OnceLock::new();
         *AVAILABLE.get_or_init(|| {
-            use core::arch::x86_64::{__cpuid, __cpuid_count};
-            if __cpuid(0).eax < 7 {
-                return false;
-            }
-            let edx = __cpuid_count(7, 0).edx;
-            let amx = edx & (1 << 24) != 0 && edx & (1 << 22) != 0;
-            if !amx || !std::is_x86_feature_detected!("xsave") {
-                return false;
-            }
-            request_permission()
+            let f = oswm_cpu::features();
+            f.amx_tile && f.amx_bf16 && f.xsave && request_permission()
         })
     }
 

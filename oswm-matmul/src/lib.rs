@@ -85,9 +85,10 @@ impl MatmulPath {
             MatmulPath::F32 | MatmulPath::Bf16Portable => true,
             #[cfg(target_arch = "x86_64")]
             MatmulPath::Avx512Bf16 => {
-                AVX512_BUILT
-                    && std::is_x86_feature_detected!("avx512f")
-                    && std::is_x86_feature_detected!("avx512bf16")
+                AVX512_BUILT && {
+                    let f = oswm_cpu::features();
+                    f.avx512f && f.avx512bf16
+                }
             }
             #[cfg(target_arch = "x86_64")]
             MatmulPath::AmxBf16 => AVX512_BUILT && kernels::amx::available(),
@@ -262,13 +263,19 @@ pub const AVX512_BUILT: bool = cfg!(feature = "avx512");
 pub fn avx512_copies_run() -> bool {
     #[cfg(target_arch = "x86_64")]
     {
-        AVX512_BUILT
-            && std::is_x86_feature_detected!("avx512f")
-            && std::is_x86_feature_detected!("avx512vl")
-            && std::is_x86_feature_detected!("fma")
+        let f = oswm_cpu::features();
+        AVX512_BUILT && f.avx512f && f.avx512vl && f.fma
     }
     #[cfg(not(target_arch = "x86_64"))]
     false
+}
+
+/// Whether [`multiversion!`] functions run their AVX2 + FMA copy here (where they run no
+/// AVX-512 one): the CPU has AVX2 and FMA.
+#[inline]
+pub fn avx2_copies_run() -> bool {
+    let f = oswm_cpu::features();
+    f.avx2 && f.fma
 }
 
 /// What the element-wise and f32 kernels of this build run on here, for figures that must
@@ -279,7 +286,7 @@ pub fn vector_isa() -> &'static str {
         if avx512_copies_run() {
             return "AVX-512";
         }
-        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+        if avx2_copies_run() {
             return if AVX512_BUILT {
                 "AVX2 + FMA"
             } else {
@@ -530,7 +537,7 @@ macro_rules! multiversion {
                 unsafe fn v3($($arg: $t),*) -> $ret {
                     imp($($arg),*)
                 }
-                if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+                if $crate::avx2_copies_run() {
                     // SAFETY: the features `v3` is compiled for were detected just above.
                     return unsafe { v3($($arg),*) };
                 }

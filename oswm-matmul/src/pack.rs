@@ -144,10 +144,8 @@ impl PackedB {
 pub fn vector_packers_available() -> bool {
     #[cfg(target_arch = "x86_64")]
     {
-        crate::AVX512_BUILT
-            && std::is_x86_feature_detected!("avx512f")
-            && std::is_x86_feature_detected!("avx512bw")
-            && std::is_x86_feature_detected!("avx512bf16")
+        let f = oswm_cpu::features();
+        crate::AVX512_BUILT && f.avx512f && f.avx512bw && f.avx512bf16
     }
     #[cfg(not(target_arch = "x86_64"))]
     false

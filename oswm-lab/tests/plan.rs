@@ -663,9 +663,10 @@ fn a_growing_context_takes_in_the_controllers_transitions_every_k_of_them() {
 
 #[test]
 fn the_planning_bench_counts_every_query_of_a_plan() {
-    // A CEM plan asks `iterations` batched rollouts of the whole population over the
-    // horizon: the bench must count exactly that many rows a control step, on a
-    // discrete and on a continuous environment.
+    // A CEM plan asks `iterations` batched rollouts of the population over the
+    // horizon: the bench counts the rows it asks, all of them for a continuous action
+    // (Pendulum-v1: nothing terminates), fewer for a discrete one (CartPole-v0's
+    // sequences share their rollouts' common prefixes).
     let m = model();
     for env in oswm_lab::bench::PLANNING_ENVS {
         let config = PlanConfig {
@@ -676,7 +677,13 @@ fn the_planning_bench_counts_every_query_of_a_plan() {
             ..PlanConfig::default()
         };
         let r = oswm_lab::bench::planning_report(&m, env, config, 2).unwrap();
-        assert_eq!(r.queries_per_step, 4.0 * 6.0 * 2.0, "{env}");
+        let every = 4.0 * 6.0 * 2.0;
+        if env == "Pendulum-v1" {
+            assert_eq!(r.queries_per_step, every, "{env}");
+        } else {
+            // At most 2 rows at the first step, 4 at the second: fewer than all.
+            assert!(r.queries_per_step < every, "{env}: {}", r.queries_per_step);
+        }
         assert!(r.step_s > 0.0 && r.worst_s >= r.step_s, "{env}: {r:?}");
         assert!(
             r.queries_per_s.is_finite() && r.queries_per_s > 0.0,

@@ -14,7 +14,9 @@ pub trait Dynamics {
     /// The action space it was built for.
     fn action_space(&self) -> ActionSpace;
     /// Next states `[B, d_s]` and rewards `[B]` of `states` `[B, d_s]` under `actions`
-    /// `[B, d_a]` (a discrete action is its index).
+    /// `[B, d_a]` (a discrete action is its index). Each row's answer must depend on
+    /// that row alone, not on the batch around it: the planner asks only for the
+    /// distinct rows of a step and shares each answer among the sequences that asked it.
     fn step_batch(
         &mut self,
         states: &[f32],

@@ -36,10 +36,9 @@ pub struct Planner {
     kept: usize,
     /// `[d_a]` the previous horizon step's noise (correlated noise).
     noise: Vec<f32>,
-    /// `[P, d_s]` rollout states, `[P, d_s]` next states, `[P]` rewards.
+    /// `[P, d_s]` rollout states and next states.
     states: Vec<f32>,
     next: Vec<f32>,
-    rewards: Vec<f32>,
     /// `[P, d_a]` the actions of one horizon step.
     step_actions: Vec<f32>,
     /// `[P]` discounted returns, liveness, and the order by return.
@@ -48,6 +47,22 @@ pub struct Planner {
     order: Vec<usize>,
     /// `[P]` MPPI weights.
     weights: Vec<f32>,
+    /// `[P]` the first sequence whose actions so far equal each sequence's (discrete
+    /// sequences share their rollout up to where they part), and `[P]` each sequence's
+    /// row in the step's query.
+    prefix: Vec<usize>,
+    row: Vec<usize>,
+    /// `[P, n]` the first sequence of each (prefix, action) at a step (discrete actions).
+    first: Vec<usize>,
+    /// `[P, d_s]`, `[P, d_a]`, `[P, d_s]`, `[P]`: a step's distinct live queries and
+    /// their answers.
+    query_states: Vec<f32>,
+    query_actions: Vec<f32>,
+    query_next: Vec<f32>,
+    query_rewards: Vec<f32>,
+    /// Query each distinct live rollout once (false: every sequence, for the tests'
+    /// comparison).
+    share_rollouts: bool,
     /// `[d_a]` the action returned.
     chosen: Vec<f32>,
 }
@@ -97,12 +112,19 @@ impl Planner {
             noise: alloc::vec![0.0; da],
             states: alloc::vec![0.0; p * ds],
             next: alloc::vec![0.0; p * ds],
-            rewards: alloc::vec![0.0; p],
             step_actions: alloc::vec![0.0; p * da],
             returns: alloc::vec![0.0; p],
             alive: alloc::vec![true; p],
             order: (0..p).collect(),
             weights: alloc::vec![0.0; p],
+            prefix: alloc::vec![0; p],
+            row: alloc::vec![0; p],
+            first: alloc::vec![usize::MAX; p * width],
+            query_states: alloc::vec![0.0; p * ds],
+            query_actions: alloc::vec![0.0; p * da],
+            query_next: alloc::vec![0.0; p * ds],
+            query_rewards: alloc::vec![0.0; p],
+            share_rollouts: true,
             chosen: alloc::vec![0.0; da],
         };
         planner.reset();
@@ -217,7 +239,12 @@ impl Planner {
         self.samples[first..first + n].copy_from_slice(&self.elites[..n]);
     }
 
-    /// Rolls every sampled sequence out from `state`; fills `returns`.
+    /// Rolls every sampled sequence out from `state`; fills `returns`. Each step asks
+    /// the dynamics only for the distinct rollouts still alive: a terminated rollout
+    /// earns nothing more, and discrete sequences that have taken the same actions so far
+    /// share one rollout (with 2 actions and 100 sequences, 2 queries at the first step,
+    /// 4 at the second, ...). Sharing needs each row's answer to depend on that row alone,
+    /// as [`Dynamics`] requires.
     fn evaluate<T: crate::Termination, O: Objective>(
         &mut self,
         dynamics: &mut impl Dynamics,
@@ -232,28 +259,36 @@ impl Planner {
         }
         self.returns.iter_mut().for_each(|r| *r = 0.0);
         self.alive.iter_mut().for_each(|a| *a = true);
+        // Every sequence starts from the same state: one shared prefix.
+        self.prefix.iter_mut().for_each(|q| *q = 0);
         let mut discount = 1.0;
         for t in 0..h {
             for i in 0..p {
                 let src = &self.samples[(i * h + t) * da..(i * h + t + 1) * da];
                 self.step_actions[i * da..(i + 1) * da].copy_from_slice(src);
             }
-            dynamics.step_batch(
-                &self.states,
-                &self.step_actions,
-                &mut self.next,
-                &mut self.rewards,
-            )?;
+            let rows = self.gather_queries();
+            if rows > 0 {
+                dynamics.step_batch(
+                    &self.query_states[..rows * ds],
+                    &self.query_actions[..rows * da],
+                    &mut self.query_next[..rows * ds],
+                    &mut self.query_rewards[..rows],
+                )?;
+            }
             for i in 0..p {
                 if !self.alive[i] {
                     continue;
                 }
+                let k = self.row[i];
+                self.next[i * ds..(i + 1) * ds]
+                    .copy_from_slice(&self.query_next[k * ds..(k + 1) * ds]);
                 let (s, a) = (
                     &self.states[i * ds..(i + 1) * ds],
                     &self.step_actions[i * da..(i + 1) * da],
                 );
                 let next = &self.next[i * ds..(i + 1) * ds];
-                let r = objective.reward(s, a, next, self.rewards[i]);
+                let r = objective.reward(s, a, next, self.query_rewards[k]);
                 self.returns[i] += discount * if r.is_finite() { r } else { -1e30 };
                 if termination.terminated(next, t + 1) || next.iter().any(|v| !v.is_finite()) {
                     self.alive[i] = false;
@@ -263,6 +298,47 @@ impl Planner {
             discount *= self.config.discount;
         }
         Ok(())
+    }
+
+    /// Copies this step's distinct live (state, action) rows into the query buffers, sets
+    /// each live sequence's `row` (and, for discrete actions, its `prefix`); returns the
+    /// number of rows.
+    fn gather_queries(&mut self) -> usize {
+        let (p, ds) = (self.config.population, self.state_dims);
+        let da = self.actions.dims();
+        let mut rows = 0;
+        let discrete = match &self.actions {
+            PlanActions::Discrete(n) if self.share_rollouts => Some(*n),
+            _ => None,
+        };
+        if discrete.is_some() {
+            self.first.iter_mut().for_each(|f| *f = usize::MAX);
+        }
+        for i in 0..p {
+            if !self.alive[i] {
+                continue;
+            }
+            if let Some(n) = discrete {
+                // Sequences with the same prefix share a state, so the same (prefix,
+                // action) is the same query.
+                let key = self.prefix[i] * n + self.step_actions[i] as usize;
+                let owner = self.first[key];
+                if owner != usize::MAX {
+                    self.prefix[i] = owner;
+                    self.row[i] = self.row[owner];
+                    continue;
+                }
+                self.first[key] = i;
+                self.prefix[i] = i;
+            }
+            self.query_states[rows * ds..(rows + 1) * ds]
+                .copy_from_slice(&self.states[i * ds..(i + 1) * ds]);
+            self.query_actions[rows * da..(rows + 1) * da]
+                .copy_from_slice(&self.step_actions[i * da..(i + 1) * da]);
+            self.row[i] = rows;
+            rows += 1;
+        }
+        rows
     }
 
     /// Refits the distribution to the population's returns.
@@ -386,6 +462,7 @@ impl Planner {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::plan::PredictedReward;
 
     /// `[B, 1]` states that integrate their action, earning nothing.
     struct Integrator;
@@ -472,5 +549,91 @@ mod tests {
             assert!((lag - rho as f64).abs() < 0.03, "rho {rho}: lag-one {lag}");
             assert!((var - 1.0).abs() < 0.03, "rho {rho}: variance {var}");
         }
+    }
+
+    /// A three-action system that records the rows of every batch it is asked: action
+    /// k moves state 0 by k - 1, state 1 follows state 0 nonlinearly.
+    struct Walk {
+        batches: Vec<usize>,
+    }
+
+    impl Dynamics for Walk {
+        fn state_dims(&self) -> usize {
+            2
+        }
+        fn action_space(&self) -> ActionSpace {
+            ActionSpace::Discrete { n: 3 }
+        }
+        fn step_batch(
+            &mut self,
+            s: &[f32],
+            a: &[f32],
+            n: &mut [f32],
+            r: &mut [f32],
+        ) -> Result<(), Error> {
+            self.batches.push(r.len());
+            for i in 0..r.len() {
+                n[2 * i] = s[2 * i] + a[i] - 1.0;
+                n[2 * i + 1] = 0.9 * s[2 * i + 1] + 0.1 * s[2 * i] * s[2 * i];
+                r[i] = -(n[2 * i] - 2.0) * (n[2 * i] - 2.0) - 0.1 * n[2 * i + 1];
+            }
+            Ok(())
+        }
+    }
+
+    /// Plans `steps` control steps in `Walk` (an episode ends where |state 0| > 3),
+    /// sharing rollouts or not; returns each step's action and planned return, and the
+    /// batches the dynamics were asked.
+    fn walk(share: bool, steps: usize) -> (Vec<(f32, f32)>, Vec<usize>) {
+        let config = PlanConfig {
+            horizon: 6,
+            population: 50,
+            iterations: 2,
+            ..PlanConfig::default()
+        };
+        let mut dynamics = Walk {
+            batches: Vec::new(),
+        };
+        let mut planner = Planner::new(&dynamics, PlanActions::Discrete(3), config).unwrap();
+        planner.share_rollouts = share;
+        let mut rng = XorShift(0x9E37_79B9);
+        let mut state = [0.0f32, 0.5];
+        let mut out = Vec::new();
+        for _ in 0..steps {
+            let mut ends = |s: &[f32], _: usize| s[0].abs() > 3.0;
+            let a = planner
+                .plan(
+                    &mut dynamics,
+                    &state,
+                    &mut ends,
+                    &mut PredictedReward,
+                    &mut rng,
+                )
+                .unwrap()[0];
+            out.push((a, planner.planned_return()));
+            state[0] += a - 1.0;
+        }
+        (out, dynamics.batches)
+    }
+
+    #[test]
+    fn shared_rollouts_plan_exactly_as_every_sequence_queried() {
+        // Sequences with the same actions so far share one rollout (a terminated one is
+        // asked no more either way): the plans and their returns are bit for bit those of
+        // asking every live sequence every step, for far fewer rows.
+        let (shared, shared_batches) = walk(true, 8);
+        let (every, every_batches) = walk(false, 8);
+        assert_eq!(shared.len(), every.len());
+        for (a, b) in shared.iter().zip(&every) {
+            assert_eq!(a.0.to_bits(), b.0.to_bits());
+            assert_eq!(a.1.to_bits(), b.1.to_bits());
+        }
+        // Unshared, a step asks every live sequence (the first step all 50).
+        assert_eq!(every_batches[0], 50);
+        // The first step of the first plan asks one row per action at most.
+        assert!(shared_batches[0] <= 3, "{shared_batches:?}");
+        let (asked, all): (usize, usize) =
+            (shared_batches.iter().sum(), every_batches.iter().sum());
+        assert!(asked * 2 < all, "{asked} of {all} rows");
     }
 }

@@ -180,9 +180,10 @@ pub enum ExperimentCommand {
         /// MLP-ensemble-PPO column, with the fitting time; about 15 s more a run).
         #[arg(long)]
         mlp_ensemble: bool,
-        /// Also plan on the real environment (`oswm plan` with its defaults, the
-        /// model's reward): the OSWM-MPC column, and MLP-ensemble-MPC with
-        /// `--mlp-ensemble`; this many test episodes per seed (0: no MPC columns).
+        /// Also plan on the real environment (`oswm plan` with each environment's
+        /// defaults): the OSWM-MPC columns (the model's reward, and the known cost where
+        /// one is written), and MLP-ensemble-MPC with `--mlp-ensemble`; this many test
+        /// episodes per seed (0: no MPC columns).
         #[arg(long, default_value_t = 0)]
         mpc_episodes: usize,
     },

@@ -1,0 +1,73 @@
+"""Table 1's MPC columns from results/planning/table1-mpc/ENV.txt (`run-table1-mpc.sh`):
+per environment the real return on seeds 0, 1 and 2 and their mean for OSWM-R-MPC with
+the known cost (where one is written), with the model's own reward, and the 5-MLP
+ensemble under the environment's default objective, beside the paper's PPO on the real
+environment and its OSWM-PPO. Writes results/planning/table1-mpc/summary.md.
+
+Usage: python3 tools/experiments/planning/summarise-table1-mpc.py
+"""
+
+import pathlib
+import re
+
+ENVS = ["GridWorld", "SimpleEnv", "CartPole-v0", "MountainCar-v0", "Pendulum-v1", "Reacher-v4"]
+# The paper's Table 1: (OSWM-PPO, PPO on the real environment).
+PAPER = {"GridWorld": (5.2, 5.2), "SimpleEnv": (-4.7, -0.8), "CartPole-v0": (196.5, 200.0),
+         "MountainCar-v0": (-200.0, -110.5), "Pendulum-v1": (-1185.4, -268.9),
+         "Reacher-v4": (-10.2, -4.6)}
+LINE = re.compile(r"(\S+) seed (\d+): cem H=(\d+) P=(\d+) I=(\d+) in (OSWM|the MLP ensemble), "
+                  r"(\w+) objective: real return (-?[0-9.]+) .*?, ([0-9.]+) ms per control step")
+
+
+def cell(runs):
+    if not runs:
+        return "-"
+    returns = [r for _, r, _ in sorted(runs)]
+    mean = sum(returns) / len(returns)
+    return f"{' / '.join(f'{r:.1f}' for r in returns)} ({mean:.1f})"
+
+
+def main():
+    folder = pathlib.Path("results/planning/table1-mpc")
+    out = ["# Table 1's MPC columns: `oswm plan ENV` with no flags, seeds 0 / 1 / 2 (mean)\n",
+           "One episode a seed; the planner is each environment's default (CEM P=100 I=3, "
+           "H=10, Reacher-v4 25); the MLP ensemble plans for the same objective as "
+           "OSWM's default (`bash tools/experiments/planning/run-table1-mpc.sh`).\n",
+           "| env | OSWM-R-MPC, known cost | OSWM-R-MPC, model's reward | MLP-ensemble-MPC | "
+           "ms a control step (OSWM, default objective) | paper PPO (real env) | paper OSWM-PPO |",
+           "|---|---|---|---|---|---|---|"]
+    beat = {"known": 0, "model": 0}
+    for env in ENVS:
+        path = folder / f"{env}.txt"
+        if not path.exists():
+            continue
+        runs = {"known": [], "model": [], "mlp": []}
+        ms = []
+        for line in path.read_text().splitlines():
+            m = LINE.match(line)
+            if not m:
+                continue
+            seed, where, objective = int(m.group(2)), m.group(6), m.group(7).lower()
+            ret, t = float(m.group(8)), float(m.group(9))
+            key = "mlp" if where != "OSWM" else objective
+            runs[key].append((seed, ret, t))
+            default = "known" if env not in ("GridWorld", "SimpleEnv") else "model"
+            if where == "OSWM" and objective == default:
+                ms.append(t)
+        oswm_ppo, ppo = PAPER[env]
+        for k in ("known", "model"):
+            if runs[k]:
+                mean = sum(r for _, r, _ in runs[k]) / len(runs[k])
+                beat[k] += mean >= ppo
+        out.append(f"| {env} | {cell(runs['known'])} | {cell(runs['model'])} | {cell(runs['mlp'])} | "
+                   f"{min(ms):.0f}-{max(ms):.0f} | {ppo} | {oswm_ppo} |" if ms else f"| {env} | - | - | - | - | {ppo} | {oswm_ppo} |")
+    out.append("")
+    out.append(f"At or above the paper's PPO on the real environment (mean over the seeds): "
+               f"{beat['known']} environments with the known cost, {beat['model']} with the model's reward.")
+    text = "\n".join(out) + "\n"
+    (folder / "summary.md").write_text(text)
+    print(text)
+
+
+if __name__ == "__main__":
+    main()

@@ -482,29 +482,62 @@ pub fn matmul(
         }
         return;
     }
-    // SAFETY: the three `check` calls prove that every element the product reads or
-    // writes lies inside its slice; `c` is borrowed mutably, so it cannot alias `a` or `b`.
-    unsafe {
-        gemm::gemm(
+    // gemm's kernels prefer a column-major destination: as its `gemm::gemm` front end
+    // does, a row-major C (column stride 1 below its row stride) is computed as
+    // C^T = B^T A^T, the operands' roles and strides swapped, so the products are
+    // bit for bit the front end's. The strides here are never negative (views).
+    let (dst_cs, dst_rs) = (1isize, ldc as isize);
+    let transpose = dst_cs < dst_rs;
+    let (m, n, dst_cs, dst_rs, lhs, lhs_cs, lhs_rs, rhs, rhs_cs, rhs_rs) = if transpose {
+        (
+            ndim,
+            mdim,
+            dst_rs,
+            dst_cs,
+            b.data.as_ptr(),
+            brs,
+            bcs,
+            a.data.as_ptr(),
+            ars,
+            acs,
+        )
+    } else {
+        (
             mdim,
             ndim,
-            kdim,
-            c.as_mut_ptr(),
-            1,
-            ldc as isize,
-            accumulate,
+            dst_cs,
+            dst_rs,
             a.data.as_ptr(),
             acs,
             ars,
             b.data.as_ptr(),
             bcs,
             brs,
+        )
+    };
+    // SAFETY: the three `check` calls prove that every element the product reads or
+    // writes lies inside its slice; `c` is borrowed mutably, so it cannot alias `a` or `b`.
+    unsafe {
+        gemm_f32::gemm::f32::get_gemm_fn()(
+            m,
+            n,
+            kdim,
+            c.as_mut_ptr(),
+            dst_cs,
+            dst_rs,
+            accumulate,
+            lhs,
+            lhs_cs,
+            lhs_rs,
+            rhs,
+            rhs_cs,
+            rhs_rs,
             1.0,
             1.0,
             false,
             false,
             false,
-            gemm::Parallelism::None,
+            gemm_common::Parallelism::None,
         )
     }
 }

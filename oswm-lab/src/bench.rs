@@ -553,7 +553,7 @@ pub fn planning_report(
     config: oswm_infer::plan::PlanConfig,
     steps: usize,
 ) -> Result<PlanningReport> {
-    use oswm_infer::plan::{ContextDynamics, PlanActions, Planner};
+    use oswm_infer::plan::{ContextDynamics, Planner};
     let engine = |e| crate::Error::Engine {
         context: format!("planning bench ({env}): "),
         source: e,
@@ -566,10 +566,7 @@ pub fn planning_report(
         queries: 0,
     };
     let mut real = crate::protocol::make(env)?;
-    let actions = match real.action_space() {
-        oswm_env::Space::Discrete(n) => PlanActions::Discrete(n),
-        oswm_env::Space::Box { low, high } => PlanActions::Box { low, high },
-    };
+    let actions = crate::plan::plan_actions(real.action_space());
     let mut planner = Planner::new(&dynamics, actions, config).map_err(engine)?;
     let mut cost = crate::plan::KnownCost::new(env)
         .ok_or_else(|| crate::Error::invalid(format!("no known cost for {env}")))?;

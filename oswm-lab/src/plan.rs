@@ -307,6 +307,14 @@ pub fn plan(file: Option<&ModelFile>, run: &PlanRun) -> Result<PlanResult> {
     }
 }
 
+/// The planner's action set for an environment's action space.
+pub fn plan_actions(space: Space) -> PlanActions {
+    match space {
+        Space::Discrete(n) => PlanActions::Discrete(n),
+        Space::Box { low, high } => PlanActions::Box { low, high },
+    }
+}
+
 /// The control loop: every real step plans in `dynamics` (corrected by its error on the
 /// last real transition when `run.correction` is set) and takes the first action.
 fn control(
@@ -316,10 +324,7 @@ fn control(
     label: &str,
     fit_s: f64,
 ) -> Result<PlanResult> {
-    let actions = match real.action_space() {
-        Space::Discrete(n) => PlanActions::Discrete(n),
-        Space::Box { low, high } => PlanActions::Box { low, high },
-    };
+    let actions = plan_actions(real.action_space());
     let mut dynamics = Corrected::new(dynamics, run.correction)?;
     let dynamics = &mut dynamics;
     let mut planner = Planner::new(dynamics, actions, run.config)?;

@@ -102,8 +102,8 @@ impl Rng {
 
 /// A float the Box-Muller transform is written for, with the math it takes: `f32` through
 /// libm always (the engine's planner is `no_std`), `f64` through std with the `std`
-/// feature (PPO's draws: std's and libm's `ln` and `cos` differ in the last bit for a few
-/// percent of inputs, so the feature keeps the streams its figures were measured with)
+/// feature (PPO's draws: std's and libm's `ln` and `cos` can differ in the last bit, so
+/// the feature keeps the streams its figures were measured with)
 /// and through libm without it.
 pub trait NormalFloat: Copy + core::ops::Mul<Output = Self> {
     /// The smallest first uniform taken: a draw of 0 would make `ln` infinite.

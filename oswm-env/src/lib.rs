@@ -20,11 +20,11 @@ mod reacher;
 mod simple_env;
 
 pub use cartpole::CartPole;
-pub use gridworld::GridWorld;
+pub use gridworld::{GridWorld, SIZE as GRID_SIZE};
 pub use mountain_car::MountainCar;
 pub use pendulum::Pendulum;
 pub use reacher::Reacher;
-pub use simple_env::SimpleEnv;
+pub use simple_env::{SimpleEnv, STATE_LIMIT as SIMPLE_ENV_STATE_LIMIT};
 
 use alloc::boxed::Box;
 use alloc::vec::Vec;

@@ -6,6 +6,11 @@ use alloc::vec;
 use alloc::vec::Vec;
 use rand_core::RngCore;
 
+/// The bound the state is clipped to: `s'` stays in `[-STATE_LIMIT, STATE_LIMIT]`.
+pub const STATE_LIMIT: f64 = 30.0;
+/// The bound the action is clipped to.
+pub const ACTION_LIMIT: f64 = 10.0;
+
 /// The 1-D point moved towards the origin.
 #[derive(Debug, Clone, Default)]
 pub struct SimpleEnv {
@@ -19,14 +24,14 @@ impl Env for SimpleEnv {
     }
     fn observation_space(&self) -> Space {
         Space::Box {
-            low: vec![-30.0],
-            high: vec![30.0],
+            low: vec![-STATE_LIMIT as f32],
+            high: vec![STATE_LIMIT as f32],
         }
     }
     fn action_space(&self) -> Space {
         Space::Box {
-            low: vec![-10.0],
-            high: vec![10.0],
+            low: vec![-ACTION_LIMIT as f32],
+            high: vec![ACTION_LIMIT as f32],
         }
     }
     fn max_episode_steps(&self) -> usize {
@@ -38,9 +43,9 @@ impl Env for SimpleEnv {
         self.observation()
     }
     fn step(&mut self, action: &[f32]) -> Result<Step, EnvError> {
-        let a = continuous(action, 1)?[0].clamp(-10.0, 10.0) as f64;
+        let a = (continuous(action, 1)?[0] as f64).clamp(-ACTION_LIMIT, ACTION_LIMIT);
         let s = self.state.ok_or(EnvError::NotReset)?;
-        let next = (s + a).clamp(-30.0, 30.0);
+        let next = (s + a).clamp(-STATE_LIMIT, STATE_LIMIT);
         self.state = Some(next);
         self.steps = self.steps.saturating_add(1);
         Ok(Step {

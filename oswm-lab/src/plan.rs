@@ -7,7 +7,7 @@ use crate::model_file::ModelFile;
 use crate::solve::{WorldModel, ENSEMBLE_MEMBERS};
 use crate::world_model::paper_context;
 use crate::Result;
-use oswm_env::Space;
+use oswm_env::{GridWorld, Space, GRID_SIZE};
 use oswm_infer::plan::{
     ContextDynamics, Corrected, Dynamics, Objective, PlanActions, PlanConfig, Planner,
     PredictedReward,
@@ -152,6 +152,10 @@ pub enum PlanObjective {
 
 /// Per-environment costs an engineer would write down, as rewards (higher is better),
 /// from the observation the model predicts:
+/// - GridWorld: the environment's own reward of the predicted cell (rounded to the
+///   grid): `-1 + 0.01 x`, 10 less on the outer ring, 10 more on a goal cell; the
+///   model's reward head is what fails there (its dynamics are exact once rounded);
+/// - SimpleEnv: the environment's own reward, `-|s'|` with `s'` clipped to its ±30;
 /// - CartPole-v0: 1 - (theta / 0.2095 rad)^2 - (x / 2.4 m)^2, the pole upright and the
 ///   cart centred, scaled to the termination limits (gymnasium pays 1 a step alive, which
 ///   a short horizon cannot tell apart);
@@ -169,6 +173,10 @@ pub enum PlanObjective {
 ///   the observation's last three entries.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum KnownCost {
+    /// GridWorld's.
+    GridWorld,
+    /// SimpleEnv's.
+    SimpleEnv,
     /// CartPole-v0's.
     CartPole,
     /// MountainCar-v0's.
@@ -179,6 +187,9 @@ pub enum KnownCost {
     Reacher,
 }
 
+/// SimpleEnv's state bound: `s'` is clipped to `[-SIMPLE_ENV_LIMIT, SIMPLE_ENV_LIMIT]`.
+const SIMPLE_ENV_LIMIT: f32 = oswm_env::SIMPLE_ENV_STATE_LIMIT as f32;
+
 /// MountainCar-v0's gravity term: `v += ... - GRAVITY cos(3x)` a step.
 const MOUNTAIN_CAR_GRAVITY: f32 = 0.0025;
 /// MountainCar-v0's goal position.
@@ -186,11 +197,14 @@ const MOUNTAIN_CAR_GOAL: f32 = 0.5;
 
 impl KnownCost {
     /// The environments a cost is written for.
-    pub const ENVS: &'static str = "CartPole-v0, MountainCar-v0, Pendulum-v1, Reacher-v4";
+    pub const ENVS: &'static str =
+        "GridWorld, SimpleEnv, CartPole-v0, MountainCar-v0, Pendulum-v1, Reacher-v4";
 
     /// The cost of `env`, if one is written here.
     pub fn new(env: &str) -> Option<Self> {
         match env {
+            "GridWorld" => Some(KnownCost::GridWorld),
+            "SimpleEnv" => Some(KnownCost::SimpleEnv),
             "CartPole-v0" => Some(KnownCost::CartPole),
             "MountainCar-v0" => Some(KnownCost::MountainCar),
             "Pendulum-v1" => Some(KnownCost::Pendulum),
@@ -217,6 +231,18 @@ fn mountain_car_energy(x: f32, v: f32) -> f32 {
 impl Objective for KnownCost {
     fn reward(&mut self, _: &[f32], a: &[f32], next: &[f32], _: f32) -> f32 {
         match self {
+            KnownCost::GridWorld => {
+                let (x, y) = (next[0].round() as i64, next[1].round() as i64);
+                let step = -1.0 + 0.01 * x.clamp(0, GRID_SIZE - 1) as f32;
+                if GridWorld::on_ring(x, y) {
+                    step - 10.0
+                } else if GridWorld::at_goal(x, y) {
+                    step + 10.0
+                } else {
+                    step
+                }
+            }
+            KnownCost::SimpleEnv => -next[0].clamp(-SIMPLE_ENV_LIMIT, SIMPLE_ENV_LIMIT).abs(),
             KnownCost::CartPole => 1.0 - (next[2] / 0.2095).powi(2) - (next[0] / 2.4).powi(2),
             KnownCost::MountainCar => {
                 let goal = mountain_car_energy(MOUNTAIN_CAR_GOAL, 0.0);

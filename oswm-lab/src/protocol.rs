@@ -63,7 +63,7 @@ pub const PROTOCOLS: [EnvProtocol; 6] = [
         paper_table3: [0.468, 0.413, f64::NAN, 0.218, 0.203],
         plan: PlanDefaults {
             horizon: 10,
-            objective: PlanObjective::Model,
+            objective: PlanObjective::Known,
             ..PLAN_DEFAULTS
         },
     },
@@ -88,8 +88,8 @@ pub const PROTOCOLS: [EnvProtocol; 6] = [
         paper_table1: [(-4.7, 5.2), (-0.8, 0.1), (-256.2, 16.6)],
         paper_table3: [0.38, 0.701, 9.614, 0.103, 0.139],
         plan: PlanDefaults {
-            horizon: 10,
-            objective: PlanObjective::Model,
+            horizon: 1,
+            objective: PlanObjective::Known,
             ..PLAN_DEFAULTS
         },
     },

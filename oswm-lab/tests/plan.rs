@@ -692,3 +692,84 @@ fn the_planning_bench_counts_every_query_of_a_plan() {
         assert!(r.peak_share.is_finite() && r.peak_share > 0.0, "{env}");
     }
 }
+
+#[test]
+fn the_written_gridworld_and_simple_env_costs_are_the_environments_own_rewards() {
+    // Every cell and move of GridWorld, and random SimpleEnv steps (the clip at ±30
+    // included): the cost of the observed next state equals the reward the environment
+    // paid for that step.
+    let mut rng = oswm_rng::Rng::new(7, &[]);
+    let mut grid = oswm_env::make("GridWorld").unwrap();
+    let mut cost = KnownCost::new("GridWorld").unwrap();
+    for x in 1..oswm_env::GRID_SIZE - 1 {
+        for y in 1..oswm_env::GRID_SIZE - 1 {
+            for a in 0..4 {
+                grid.set_state(&[x as f64, y as f64], 0).unwrap();
+                let s = [x as f32, y as f32];
+                let step = grid.step(&[a as f32]).unwrap();
+                let r = cost.reward(&s, &[a as f32], &step.observation, 0.0);
+                assert!(
+                    (r as f64 - step.reward).abs() < 1e-6,
+                    "({x}, {y}) move {a}: {r} vs {}",
+                    step.reward
+                );
+            }
+        }
+    }
+    let mut simple = oswm_env::make("SimpleEnv").unwrap();
+    let mut cost = KnownCost::new("SimpleEnv").unwrap();
+    for i in 0..200 {
+        let s = rng.range(-30.0, 30.0);
+        let a = rng.range_f32(-12.0, 12.0);
+        simple.set_state(&[s], i % 20).unwrap();
+        let step = simple.step(&[a]).unwrap();
+        let r = cost.reward(&[s as f32], &[a], &step.observation, 0.0);
+        assert!(
+            (r as f64 - step.reward).abs() < 1e-5,
+            "s {s} a {a}: {r} vs {}",
+            step.reward
+        );
+    }
+}
+
+#[test]
+fn the_known_costs_plan_gridworld_and_simple_env_to_their_optima_in_their_true_dynamics() {
+    // GridWorld: five moves right from any start row (return 5.2, the optimum). SimpleEnv:
+    // its reward is the next state's alone and one action reaches the origin, so a
+    // one-step plan lands within the planner's noise of it every step.
+    let run = |env: &str, horizon: usize, seed: u64| {
+        let mut dynamics = TrueDynamics::new(env).unwrap();
+        let real = oswm_env::make(env).unwrap();
+        let actions = oswm_lab::plan::plan_actions(real.action_space());
+        let config = PlanConfig {
+            horizon,
+            ..PlanConfig::default()
+        };
+        let mut planner = Planner::new(&dynamics, actions, config).unwrap();
+        let mut real = real;
+        let judge = oswm_env::make(env).unwrap();
+        let mut term = |s: &[f32], _: usize| judge.terminates(s);
+        let mut cost = KnownCost::new(env).unwrap();
+        let mut rng = oswm_rng::Rng::new(seed, &[]);
+        let mut obs = real.reset(&mut rng);
+        let mut ret = 0.0;
+        loop {
+            let a = planner
+                .plan(&mut dynamics, &obs, &mut term, &mut cost, &mut rng)
+                .unwrap()
+                .to_vec();
+            let step = real.step(&a).unwrap();
+            ret += step.reward;
+            obs = step.observation.to_vec();
+            if step.terminated || step.truncated {
+                break ret;
+            }
+        }
+    };
+    for seed in 0..3 {
+        let grid = run("GridWorld", 10, seed);
+        assert!((grid - 5.2).abs() < 1e-9, "GridWorld seed {seed}: {grid}");
+        let simple = run("SimpleEnv", 1, seed);
+        assert!(simple > -1.0, "SimpleEnv seed {seed}: {simple}");
+    }
+}

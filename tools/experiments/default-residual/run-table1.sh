@@ -1,0 +1,22 @@
+#!/bin/bash
+# Table 1 (PPO inside the model, PPO on the real environment, random) with the default
+# model on the reported seeds 0-2, one environment at a time so that a run cut short
+# keeps the environments it finished: results/default-residual/table1/ENV/ holds that
+# environment's table1.md, plot and log. `python3
+# tools/experiments/default-residual/summarise-table1.py` joins them. From the
+# repository root, after `cargo build --release`:
+#   bash tools/experiments/default-residual/run-table1.sh [ENVS]
+set -euo pipefail
+cd "$(dirname "$0")/../../.."
+bin=${OSWM:-./target/release/oswm}
+model=${MODEL:-models/default/model.safetensors}
+envs=${1:-CartPole-v0 Pendulum-v1 GridWorld SimpleEnv Reacher-v4 MountainCar-v0}
+root=results/default-residual/table1
+for env in $envs; do
+  out=$root/$env
+  [ -f "$out/table1.md" ] && continue
+  mkdir -p "$out.partial"
+  "$bin" experiment table1 --model "$model" --envs "$env" --out "$out.partial" 2> "$out.partial/log.txt"
+  rm -rf "$out"
+  mv "$out.partial" "$out"
+done

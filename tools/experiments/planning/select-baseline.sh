@@ -1,0 +1,26 @@
+#!/bin/bash
+# Selection of `oswm plan`'s per-environment baseline (the protocol table,
+# oswm-lab/src/protocol.rs): the default model with each --baseline (auto, the model's
+# own, then none, linear, quadratic) at the environment's other defaults, on planning
+# seeds 100 and 101 (never reported), one episode each. One line a run into
+# results/planning/selection-baseline/ENV.txt; `python3
+# tools/experiments/planning/summarise-baseline.py` tables them and picks. From the
+# repository root, after `cargo build --release`:
+#   bash tools/experiments/planning/select-baseline.sh [MODEL] [ENVS]
+set -euo pipefail
+cd "$(dirname "$0")/../../.."
+bin=${OSWM:-./target/release/oswm}
+model=${1:-models/default/model.safetensors}
+envs=${2:-GridWorld SimpleEnv CartPole-v0 MountainCar-v0 Pendulum-v1 Reacher-v4}
+out=results/planning/selection-baseline
+mkdir -p "$out"
+for env in $envs; do
+  [ -f "$out/$env.txt" ] && continue
+  for b in auto none linear quadratic; do
+    for s in 100 101; do
+      "$bin" plan "$env" --model "$model" --baseline "$b" --episodes 1 --seed "$s" 2>/dev/null |
+        sed "s/\$/ [baseline $b]/"
+    done
+  done > "$out/$env.txt.partial"
+  mv "$out/$env.txt.partial" "$out/$env.txt"
+done

@@ -313,50 +313,104 @@ pub struct BasisScores {
     pub outputs: usize,
     /// The terms of each basis (the most over the blocks).
     pub terms: [usize; 3],
+    /// The per-output mixture ([`BasisScores::per_output`]) where it is not one basis
+    /// for every output, with its error on each held-out block (averaged over the
+    /// outputs, as [`FoldScore::mean`]): the mixture is encoded and judged whole, since
+    /// one output's basis changes what the transformer predicts for the others.
+    pub mixture: Option<(Vec<Basis>, Vec<f64>)>,
+}
+
+/// The median of `v` (sorted in place; NaN sorts last).
+fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    let m = v.len() / 2;
+    if v.len() % 2 == 1 {
+        v[m]
+    } else {
+        (v[m - 1] + v[m]) / 2.0
+    }
 }
 
 impl BasisScores {
     /// The basis [`BaselineMode::Auto`] takes for each output (the state dimensions, then
-    /// the reward): from `none`, `linear` where its median error over the blocks is under
+    /// the reward): one basis for every output ([`BasisScores::uniform`]) unless the
+    /// per-output mixture, encoded and scored on the same blocks, has a lower median
+    /// error over them; `none` without blocks.
+    ///
+    /// Why: the one-step error is the mean over the outputs, and one output's basis
+    /// changes the transformer's prediction of the others (on SimpleEnv the reward is
+    /// predicted better with the state's linear fit under it than with its own fit), so
+    /// choosing each output on its own lost up to 4.7x against the best single basis
+    /// (29 of 120 cells over 1.1x on selection seeds 100-103 with the default model);
+    /// the mixture is kept where it wins as a whole (CartPole-v0's reward, 1 a step
+    /// until the pole falls, wants no fit while its states are linear to 1e-7).
+    pub fn choice(&self) -> Vec<Basis> {
+        let uniform = alloc::vec![self.uniform(); self.outputs];
+        let Some((mixture, errors)) = &self.mixture else {
+            return uniform;
+        };
+        let k = Basis::ALL
+            .iter()
+            .position(|b| *b == uniform[0])
+            .unwrap_or(0);
+        let mut single: Vec<f64> = self.folds.iter().map(|f| f.mean()[k]).collect();
+        let mut mixed = errors.clone();
+        if median(&mut mixed) < median(&mut single) {
+            mixture.clone()
+        } else {
+            uniform
+        }
+    }
+
+    /// The one basis for every output, from the blocks' errors averaged over the outputs:
+    /// from `none`, `linear` where its median error over the blocks is under
     /// [`AUTO_LINEAR_RATIO`] of `none`'s, then `quadratic` where its median is under
     /// [`AUTO_QUADRATIC_RATIO`] of the basis kept so far and the blocks number at least
     /// [`AUTO_QUADRATIC_MIN_FOLDS`]; `none` without blocks.
     ///
-    /// Per output, since one output may want a fit where another does not: CartPole-v0's
-    /// reward steps from 1 to 0 where the pole falls, which no linear fit helps, while its
-    /// states are linear to 1e-7. The blocks are scored with every output under one
-    /// basis, so a mixture is judged output by output, not as a whole.
-    ///
-    /// Why the ratios and the median: the rule was chosen on the one-step table of
-    /// selection seeds 100-103 (120 cells: six environments, five context sizes), first
-    /// with one basis for all outputs, against the plain least mean. A wrongly chosen
-    /// quadratic fit costs up to 300x (Pendulum-v1 and Reacher-v4 at 100 rows, two
-    /// episodes: judged on one episode it extrapolates to the next), a wrongly chosen
-    /// linear one 2x; the median is not swayed by one block of states the others do not
-    /// cover. Worst cell 8.3x the best fixed basis (294x with the least mean), the cells'
-    /// geometric mean 1.07x (1.31x): `python3 tools/experiments/baseline/select_rule.py` replays it.
-    pub fn choice(&self) -> Vec<Basis> {
+    /// Why the ratios and the median: replayed on the one-step tables of selection seeds
+    /// 100-103 with the default model (120 cells: six environments, five context sizes;
+    /// `python3 tools/experiments/baseline/select_rule.py results/default-residual/baseline`).
+    /// A wrongly chosen quadratic fit costs up to 270x (Pendulum-v1 and Reacher-v4 at 100
+    /// rows, two episodes: judged on one episode it extrapolates to the next), hence the
+    /// blocks it needs and the margin it must win by; the median is not swayed by one
+    /// block of states the others do not cover.
+    pub fn uniform(&self) -> Basis {
+        if self.folds.is_empty() {
+            return Basis::None;
+        }
+        let med = |k: usize| {
+            let mut v: Vec<f64> = self.folds.iter().map(|f| f.mean()[k]).collect();
+            median(&mut v)
+        };
+        let (mut basis, mut err) = (Basis::None, med(0));
+        if med(1) < AUTO_LINEAR_RATIO * err {
+            (basis, err) = (Basis::Linear, med(1));
+        }
+        if self.folds.len() >= AUTO_QUADRATIC_MIN_FOLDS && med(2) < AUTO_QUADRATIC_RATIO * err {
+            basis = Basis::Quadratic;
+        }
+        basis
+    }
+
+    /// Each output's own best basis, by the same rule as [`BasisScores::uniform`] applied
+    /// to that output's errors alone: the candidate mixture.
+    pub fn per_output(&self) -> Vec<Basis> {
         if self.folds.is_empty() {
             return alloc::vec![Basis::None; self.outputs];
         }
-        let median = |j: usize, k: usize| {
+        let med = |j: usize, k: usize| {
             let mut v: Vec<f64> = self.folds.iter().map(|f| f.errors[j][k]).collect();
-            v.sort_by(f64::total_cmp);
-            let m = v.len() / 2;
-            if v.len() % 2 == 1 {
-                v[m]
-            } else {
-                (v[m - 1] + v[m]) / 2.0
-            }
+            median(&mut v)
         };
         (0..self.outputs)
             .map(|j| {
-                let (mut basis, mut err) = (Basis::None, median(j, 0));
-                if median(j, 1) < AUTO_LINEAR_RATIO * err {
-                    (basis, err) = (Basis::Linear, median(j, 1));
+                let (mut basis, mut err) = (Basis::None, med(j, 0));
+                if med(j, 1) < AUTO_LINEAR_RATIO * err {
+                    (basis, err) = (Basis::Linear, med(j, 1));
                 }
                 if self.folds.len() >= AUTO_QUADRATIC_MIN_FOLDS
-                    && median(j, 2) < AUTO_QUADRATIC_RATIO * err
+                    && med(j, 2) < AUTO_QUADRATIC_RATIO * err
                 {
                     basis = Basis::Quadratic;
                 }
@@ -367,15 +421,17 @@ impl BasisScores {
 }
 
 /// How much better than `none` (its median cross-validated error, as a fraction of
-/// `none`'s) the linear basis must be for [`BaselineMode::Auto`] to take it.
-pub const AUTO_LINEAR_RATIO: f64 = 0.8;
+/// `none`'s) the linear basis must be for [`BaselineMode::Auto`] to take it: any better
+/// (a wrongly taken linear fit costs little; 0.8 left 9 more cells of the selection
+/// seeds over 1.1x the best single basis, SimpleEnv's above all).
+pub const AUTO_LINEAR_RATIO: f64 = 1.0;
 
 /// How much better than the basis kept so far the quadratic one must be.
 pub const AUTO_QUADRATIC_RATIO: f64 = 0.5;
 
 /// The fewest held-out blocks on which [`BaselineMode::Auto`] judges a quadratic basis:
-/// with two episodes, each is judged by a fit to the other alone.
-pub const AUTO_QUADRATIC_MIN_FOLDS: usize = 3;
+/// with two or three episodes, each is judged by a fit to one or two others alone.
+pub const AUTO_QUADRATIC_MIN_FOLDS: usize = 4;
 
 /// The most blocks [`BaselineMode::Auto`] cross-validates over.
 pub const AUTO_FOLDS: usize = 5;
@@ -417,11 +473,13 @@ impl Context {
     /// blocks of whole episodes (up to [`AUTO_FOLDS`]; blocks of rows for a context of one
     /// episode): each block is held out in turn, the rest encoded once per basis, the
     /// block predicted (each output's squared error over its variance in the context);
-    /// [`BasisScores::choice`] picks from the blocks' errors, and that basis encodes the
-    /// whole context. Episodes, not scattered rows: a row's neighbours in time say almost
+    /// [`BasisScores::choice`] picks from the blocks' errors (one basis for every output,
+    /// or a per-output mixture where that, encoded on the same blocks, does better), and
+    /// that encodes the whole context. Episodes, not scattered rows: a row's neighbours in time say almost
     /// what it says, so scattered held-out rows reward a basis that fits the episodes
     /// seen, where a query (a planner's, an agent's) brings states of new episodes. It
-    /// costs `3 · AUTO_FOLDS` encodings of about 80 % of the rows. Contexts of fewer than
+    /// costs `3 · AUTO_FOLDS` encodings of about 80 % of the rows, `4 · AUTO_FOLDS` where
+    /// a mixture is judged. Contexts of fewer than
     /// [`AUTO_MIN_ROWS`] rows get `none`.
     pub fn encode_with(
         model: &Model,
@@ -441,7 +499,8 @@ impl Context {
         Ok(Self::basis_scores(model, transitions)?.choice())
     }
 
-    /// What [`BaselineMode::Auto`] judges by: each basis's error on each held-out block.
+    /// What [`BaselineMode::Auto`] judges by: each basis's error on each held-out block,
+    /// and the per-output mixture's where it is not one basis for every output.
     pub fn basis_scores(model: &Model, transitions: &Transitions) -> Result<BasisScores, Error> {
         let n = transitions.len();
         Self::check_dims(model, transitions)?;
@@ -449,6 +508,7 @@ impl Context {
             folds: Vec::new(),
             outputs: transitions.state_dims() + 1,
             terms: [0; 3],
+            mixture: None,
         };
         if n < AUTO_MIN_ROWS {
             return Ok(scores);
@@ -477,38 +537,71 @@ impl Context {
         for &i in transitions.episode_starts() {
             start[i] = true;
         }
+        let blocks: Vec<(core::ops::Range<usize>, Transitions)> =
+            auto_folds(n, transitions.episode_starts())
+                .into_iter()
+                .map(|held| {
+                    let rows = (0..held.start).chain(held.end..n);
+                    Ok((held.clone(), transitions.subset(rows, &start)?))
+                })
+                .collect::<Result<_, Error>>()?;
         let mut ws = crate::query::Workspace::new();
-        for held in auto_folds(n, transitions.episode_starts()) {
-            let rows = (0..held.start).chain(held.end..n);
-            let fit = transitions.subset(rows, &start)?;
+        // Each output's error over the held-out block with the rest encoded under `bases`
+        // (infinite where a prediction was not finite), and the baseline's terms.
+        let mut block_errors = |held: &core::ops::Range<usize>,
+                                fit: &Transitions,
+                                bases: &[Basis]|
+         -> Result<(Vec<f64>, usize), Error> {
+            let ctx = Self::encode_bases(model, fit, bases)?;
             let (states, actions) = transitions.inputs(held.clone());
             let h = held.len();
             let mut next = alloc::vec![0.0; h * ds];
             let mut rewards = alloc::vec![0.0; h];
+            if ws
+                .predict(model, &ctx, &states, &actions, &mut next, &mut rewards)
+                .is_err()
+            {
+                return Ok((alloc::vec![f64::INFINITY; ds + 1], ctx.baseline.terms()));
+            }
+            let errors = weight
+                .iter()
+                .enumerate()
+                .map(|(j, w)| {
+                    let err: f64 = held
+                        .clone()
+                        .enumerate()
+                        .map(|(q, i)| {
+                            let p = if j < ds { next[q * ds + j] } else { rewards[q] } as f64;
+                            sq(p - truth(i, j)) * w
+                        })
+                        .sum();
+                    err / h as f64
+                })
+                .collect();
+            Ok((errors, ctx.baseline.terms()))
+        };
+        for (held, fit) in &blocks {
             let mut fold = FoldScore {
                 rows: fit.len(),
                 errors: alloc::vec![[0.0; 3]; ds + 1],
             };
             for (k, basis) in Basis::ALL.into_iter().enumerate() {
-                let ctx = Self::encode_bases(model, &fit, &alloc::vec![basis; ds + 1])?;
-                scores.terms[k] = scores.terms[k].max(ctx.baseline.terms());
-                if ws
-                    .predict(model, &ctx, &states, &actions, &mut next, &mut rewards)
-                    .is_err()
-                {
-                    fold.errors.iter_mut().for_each(|e| e[k] = f64::INFINITY);
-                    continue;
-                }
-                for (j, w) in weight.iter().enumerate() {
-                    let mut err = 0.0;
-                    for (q, i) in held.clone().enumerate() {
-                        let p = if j < ds { next[q * ds + j] } else { rewards[q] } as f64;
-                        err += sq(p - truth(i, j)) * w;
-                    }
-                    fold.errors[j][k] = err / h as f64;
+                let (errors, terms) = block_errors(held, fit, &alloc::vec![basis; ds + 1])?;
+                scores.terms[k] = scores.terms[k].max(terms);
+                for (e, v) in fold.errors.iter_mut().zip(errors) {
+                    e[k] = v;
                 }
             }
             scores.folds.push(fold);
+        }
+        let mixture = scores.per_output();
+        if mixture.iter().any(|b| *b != mixture[0]) {
+            let mut errors = Vec::with_capacity(blocks.len());
+            for (held, fit) in &blocks {
+                let (e, _) = block_errors(held, fit, &mixture)?;
+                errors.push(e.iter().sum::<f64>() / e.len() as f64);
+            }
+            scores.mixture = Some((mixture, errors));
         }
         Ok(scores)
     }

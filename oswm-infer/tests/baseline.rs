@@ -4,8 +4,8 @@
 //! baseline back, snapshots carry it, and the weight metadata names it.
 
 use oswm_infer::{
-    predict_naive, ActionSpace, BaselineMode, Basis, Context, Error, Model, NeverTerminates,
-    Simulator, SimulatorOptions, Transitions, Workspace,
+    predict_naive, ActionSpace, BaselineMode, Basis, BasisScores, Context, Error, FoldScore, Model,
+    NeverTerminates, Simulator, SimulatorOptions, Transitions, Workspace,
 };
 use std::path::PathBuf;
 
@@ -444,4 +444,68 @@ fn a_rollout_of_an_unstable_fit_stays_finite() {
     }
     // Bounded by the fit at the clip's edge (about 1.5 x 21 times the context's range).
     assert!(largest < 1e3, "{largest}");
+}
+
+#[test]
+fn a_per_output_mixture_is_taken_only_where_it_wins_as_a_whole() {
+    // Two outputs on four blocks: the first output's error is lowest under `linear`,
+    // the second's under `none`, and averaged over both `linear` is best: the candidate
+    // mixture is [linear, none], the single basis `linear` (median mean 0.3).
+    let fold = |first: [f64; 3], second: [f64; 3]| FoldScore {
+        rows: 40,
+        errors: vec![first, second],
+    };
+    let folds = vec![fold([1.0, 0.1, 0.2], [0.4, 0.5, 0.6]); 4];
+    let scores = |mixture: Option<f64>| BasisScores {
+        folds: folds.clone(),
+        outputs: 2,
+        terms: [0, 3, 6],
+        mixture: mixture.map(|e| (vec![Basis::Linear, Basis::None], vec![e; 4])),
+    };
+    let s = scores(None);
+    assert_eq!(s.uniform(), Basis::Linear);
+    assert_eq!(s.per_output(), [Basis::Linear, Basis::None]);
+    // Without the mixture's own score, one basis for every output.
+    assert_eq!(s.choice(), [Basis::Linear; 2]);
+    // Scored whole, the mixture is taken where it beats `linear`'s 0.3, not otherwise.
+    assert_eq!(scores(Some(0.25)).choice(), [Basis::Linear, Basis::None]);
+    assert_eq!(scores(Some(0.35)).choice(), [Basis::Linear; 2]);
+    // A context too small to judge: no blocks, `none`.
+    let empty = BasisScores {
+        folds: Vec::new(),
+        outputs: 2,
+        terms: [0; 3],
+        mixture: None,
+    };
+    assert_eq!(empty.choice(), [Basis::None; 2]);
+}
+
+#[test]
+fn auto_scores_the_mixture_it_considers_on_every_block() {
+    // States linear in the inputs, a reward of 1 where |s0| > 0.5 (even in s0, so no
+    // linear fit explains any of it): the per-output candidate differs between the
+    // outputs, so it is encoded and scored on each block.
+    let m = model("tiny.safetensors");
+    let step: Step = |s, a| (linear_step(s, a).0, if s[0].abs() > 0.5 { 1.0 } else { 0.0 });
+    let tr = transitions(step, 300, 12);
+    let scores = Context::basis_scores(&m, &tr).unwrap();
+    let per_output = scores.per_output();
+    match &scores.mixture {
+        Some((bases, errors)) => {
+            assert_eq!(bases, &per_output);
+            assert_eq!(errors.len(), scores.folds.len());
+            assert!(
+                errors.iter().all(|e| e.is_finite() && *e >= 0.0),
+                "{errors:?}"
+            );
+        }
+        None => assert!(
+            per_output.iter().all(|b| *b == per_output[0]),
+            "{per_output:?}"
+        ),
+    }
+    assert!(
+        per_output.iter().any(|b| *b != per_output[0]),
+        "{per_output:?}"
+    );
 }

@@ -3,15 +3,19 @@ selection seeds' tables, from the cross-validated block errors that the auto tab
 record (`bash tools/experiments/baseline/run-context-size.sh SEED`, seeds 100-103) and each fixed
 basis's test error. Prints, per rule, the cells more than 10 % worse than the best fixed
 basis, the worst cell's ratio and the geometric mean ratio. Standard library only.
-Usage: python3 tools/experiments/baseline/select_rule.py
+Usage: python3 tools/experiments/baseline/select_rule.py [ROOT]
+  ROOT: the folder whose selection/seed-*/ the tables are in (default results/baseline,
+  the previous default's; the current default's: results/default-residual/baseline).
 """
 
 import math
 import pathlib
 import re
 import statistics
+import sys
 
-HERE = pathlib.Path(__file__).resolve().parents[3] / "results" / "baseline"
+HERE = (pathlib.Path(sys.argv[1]) if len(sys.argv) > 1
+        else pathlib.Path(__file__).resolve().parents[3] / "results" / "baseline")
 MODES = ["none", "linear", "quadratic"]
 
 

@@ -302,6 +302,39 @@ impl FoldScore {
         }
         m
     }
+
+    /// Each basis's error as the geometric mean over the outputs (each floored at
+    /// [`AUTO_ERROR_FLOOR`]): what [`BaselineMode::Auto`] compares, so that an output
+    /// predicted 10,000x better counts whatever its share of the arithmetic mean.
+    pub fn geometric_mean(&self) -> [f64; 3] {
+        let mut m = [0.0; 3];
+        for (k, a) in m.iter_mut().enumerate() {
+            *a = geometric_mean(self.errors.iter().map(|e| e[k]));
+        }
+        m
+    }
+}
+
+/// The error (in units of the output's variance over the context) below which
+/// [`BaselineMode::Auto`] counts two errors as equal: an f32 prediction of a fitted
+/// output is exact to about 1e-14 of its variance.
+pub const AUTO_ERROR_FLOOR: f64 = 1e-12;
+
+/// The geometric mean of `errors`, each floored at [`AUTO_ERROR_FLOOR`] (infinite where
+/// one is infinite or NaN).
+fn geometric_mean(errors: impl Iterator<Item = f64>) -> f64 {
+    let (mut sum, mut n) = (0.0, 0usize);
+    for e in errors {
+        if !e.is_finite() {
+            return f64::INFINITY;
+        }
+        sum += libm::log(e.max(AUTO_ERROR_FLOOR));
+        n += 1;
+    }
+    if n == 0 {
+        return f64::INFINITY;
+    }
+    libm::exp(sum / n as f64)
 }
 
 /// What [`BaselineMode::Auto`] chooses by ([`Context::basis_scores`]).
@@ -314,9 +347,10 @@ pub struct BasisScores {
     /// The terms of each basis (the most over the blocks).
     pub terms: [usize; 3],
     /// The per-output mixture ([`BasisScores::per_output`]) where it is not one basis
-    /// for every output, with its error on each held-out block (averaged over the
-    /// outputs, as [`FoldScore::mean`]): the mixture is encoded and judged whole, since
-    /// one output's basis changes what the transformer predicts for the others.
+    /// for every output, with its error on each held-out block (the geometric mean over
+    /// the outputs, as [`FoldScore::geometric_mean`]): the mixture is encoded and judged
+    /// whole, since one output's basis changes what the transformer predicts for the
+    /// others.
     pub mixture: Option<(Vec<Basis>, Vec<f64>)>,
 }
 
@@ -335,15 +369,18 @@ impl BasisScores {
     /// The basis [`BaselineMode::Auto`] takes for each output (the state dimensions, then
     /// the reward): one basis for every output ([`BasisScores::uniform`]) unless the
     /// per-output mixture, encoded and scored on the same blocks, has a lower median
-    /// error over them; `none` without blocks.
+    /// error over them; `none` without blocks. Errors are compared as geometric means
+    /// over the outputs ([`FoldScore::geometric_mean`]).
     ///
-    /// Why: the one-step error is the mean over the outputs, and one output's basis
-    /// changes the transformer's prediction of the others (on SimpleEnv the reward is
-    /// predicted better with the state's linear fit under it than with its own fit), so
-    /// choosing each output on its own lost up to 4.7x against the best single basis
-    /// (29 of 120 cells over 1.1x on selection seeds 100-103 with the default model);
-    /// the mixture is kept where it wins as a whole (CartPole-v0's reward, 1 a step
-    /// until the pole falls, wants no fit while its states are linear to 1e-7).
+    /// Why: one output's basis changes the transformer's prediction of the others (on
+    /// SimpleEnv the reward is predicted better with the state's linear fit under it
+    /// than with its own), so choosing each output on its own was more than 10 % worse
+    /// than the best single basis in 29 of 120 cells of selection seeds 100-103 with the
+    /// default model, 20 with this rule. The geometric mean, because the arithmetic one
+    /// is the worst-predicted output's: on CartPole-v0's contexts (its reward 1 a step
+    /// and 0 past the pole's fall) it chose `none` for states a linear fit predicts
+    /// 10,000x better. The mixture wins where outputs want different fits: CartPole-v0's
+    /// reward, which no linear fit helps, beside states linear to 1e-7.
     pub fn choice(&self) -> Vec<Basis> {
         let uniform = alloc::vec![self.uniform(); self.outputs];
         let Some((mixture, errors)) = &self.mixture else {
@@ -353,7 +390,7 @@ impl BasisScores {
             .iter()
             .position(|b| *b == uniform[0])
             .unwrap_or(0);
-        let mut single: Vec<f64> = self.folds.iter().map(|f| f.mean()[k]).collect();
+        let mut single: Vec<f64> = self.folds.iter().map(|f| f.geometric_mean()[k]).collect();
         let mut mixed = errors.clone();
         if median(&mut mixed) < median(&mut single) {
             mixture.clone()
@@ -362,16 +399,16 @@ impl BasisScores {
         }
     }
 
-    /// The one basis for every output, from the blocks' errors averaged over the outputs:
-    /// from `none`, `linear` where its median error over the blocks is under
+    /// The one basis for every output, from the blocks' errors (the geometric mean over
+    /// the outputs): from `none`, `linear` where its median error over the blocks is under
     /// [`AUTO_LINEAR_RATIO`] of `none`'s, then `quadratic` where its median is under
     /// [`AUTO_QUADRATIC_RATIO`] of the basis kept so far and the blocks number at least
     /// [`AUTO_QUADRATIC_MIN_FOLDS`]; `none` without blocks.
     ///
-    /// Why the ratios and the median: replayed on the one-step tables of selection seeds
+    /// Why the ratios and the median: measured on the one-step tables of selection seeds
     /// 100-103 with the default model (120 cells: six environments, five context sizes;
-    /// `python3 tools/experiments/baseline/select_rule.py results/default-residual/baseline`).
-    /// A wrongly chosen quadratic fit costs up to 270x (Pendulum-v1 and Reacher-v4 at 100
+    /// `python3 tools/experiments/baseline/compare_rules.py` with the candidates' tables,
+    /// `results/default-residual/baseline/`). A wrongly chosen quadratic fit costs up to 270x (Pendulum-v1 and Reacher-v4 at 100
     /// rows, two episodes: judged on one episode it extrapolates to the next), hence the
     /// blocks it needs and the margin it must win by; the median is not swayed by one
     /// block of states the others do not cover.
@@ -380,7 +417,7 @@ impl BasisScores {
             return Basis::None;
         }
         let med = |k: usize| {
-            let mut v: Vec<f64> = self.folds.iter().map(|f| f.mean()[k]).collect();
+            let mut v: Vec<f64> = self.folds.iter().map(|f| f.geometric_mean()[k]).collect();
             median(&mut v)
         };
         let (mut basis, mut err) = (Basis::None, med(0));
@@ -422,8 +459,9 @@ impl BasisScores {
 
 /// How much better than `none` (its median cross-validated error, as a fraction of
 /// `none`'s) the linear basis must be for [`BaselineMode::Auto`] to take it: any better
-/// (a wrongly taken linear fit costs little; 0.8 left 9 more cells of the selection
-/// seeds over 1.1x the best single basis, SimpleEnv's above all).
+/// (a wrongly taken linear fit costs little). With 0.8 and three blocks for quadratic,
+/// the rule (then on arithmetic means) was over 1.1x the best fixed basis in one cell
+/// more of the selection seeds (20 against 19).
 pub const AUTO_LINEAR_RATIO: f64 = 1.0;
 
 /// How much better than the basis kept so far the quadratic one must be.
@@ -599,7 +637,7 @@ impl Context {
             let mut errors = Vec::with_capacity(blocks.len());
             for (held, fit) in &blocks {
                 let (e, _) = block_errors(held, fit, &mixture)?;
-                errors.push(e.iter().sum::<f64>() / e.len() as f64);
+                errors.push(geometric_mean(e.into_iter()));
             }
             scores.mixture = Some((mixture, errors));
         }

@@ -449,8 +449,9 @@ fn a_rollout_of_an_unstable_fit_stays_finite() {
 #[test]
 fn a_per_output_mixture_is_taken_only_where_it_wins_as_a_whole() {
     // Two outputs on four blocks: the first output's error is lowest under `linear`,
-    // the second's under `none`, and averaged over both `linear` is best: the candidate
-    // mixture is [linear, none], the single basis `linear` (median mean 0.3).
+    // the second's under `none`, and over both `linear` is best: the candidate mixture is
+    // [linear, none], the single basis `linear` (geometric mean over the outputs
+    // sqrt(0.1 * 0.5) = 0.224, against none's 0.632 and quadratic's 0.346).
     let fold = |first: [f64; 3], second: [f64; 3]| FoldScore {
         rows: 40,
         errors: vec![first, second],
@@ -467,9 +468,17 @@ fn a_per_output_mixture_is_taken_only_where_it_wins_as_a_whole() {
     assert_eq!(s.per_output(), [Basis::Linear, Basis::None]);
     // Without the mixture's own score, one basis for every output.
     assert_eq!(s.choice(), [Basis::Linear; 2]);
-    // Scored whole, the mixture is taken where it beats `linear`'s 0.3, not otherwise.
-    assert_eq!(scores(Some(0.25)).choice(), [Basis::Linear, Basis::None]);
-    assert_eq!(scores(Some(0.35)).choice(), [Basis::Linear; 2]);
+    // Scored whole, the mixture is taken where it beats `linear`'s 0.224, not otherwise.
+    assert_eq!(scores(Some(0.2)).choice(), [Basis::Linear, Basis::None]);
+    assert_eq!(scores(Some(0.25)).choice(), [Basis::Linear; 2]);
+    // The geometric mean, not the arithmetic one: an output fitted 1e6x better decides
+    // where the arithmetic mean cannot see it (by the latter `none`, 0.255, would beat
+    // `linear`, 0.3).
+    let fitted = BasisScores {
+        folds: vec![fold([1e-2, 1e-8, 1e-8], [0.5, 0.6, 0.9]); 4],
+        ..scores(None)
+    };
+    assert_eq!(fitted.uniform(), Basis::Linear);
     // A context too small to judge: no blocks, `none`.
     let empty = BasisScores {
         folds: Vec::new(),
@@ -486,7 +495,12 @@ fn auto_scores_the_mixture_it_considers_on_every_block() {
     // linear fit explains any of it): the per-output candidate differs between the
     // outputs, so it is encoded and scored on each block.
     let m = model("tiny.safetensors");
-    let step: Step = |s, a| (linear_step(s, a).0, if s[0].abs() > 0.5 { 1.0 } else { 0.0 });
+    let step: Step = |s, a| {
+        (
+            linear_step(s, a).0,
+            if s[0].abs() > 0.5 { 1.0 } else { 0.0 },
+        )
+    };
     let tr = transitions(step, 300, 12);
     let scores = Context::basis_scores(&m, &tr).unwrap();
     let per_output = scores.per_output();

@@ -3,24 +3,26 @@
 # oswm-lab/src/protocol.rs): the default model with each --baseline (auto, the model's
 # own, then none, linear, quadratic) at the environment's other defaults, on planning
 # seeds 100 and 101 (never reported), one episode each. One line a run into
-# results/planning/selection-baseline/ENV.txt; `python3
-# tools/experiments/planning/summarise-baseline.py` tables them and picks. From the
-# repository root, after `cargo build --release`:
-#   bash tools/experiments/planning/select-baseline.sh [MODEL] [ENVS]
+# results/planning/selection-baseline/ENV-BASELINE.txt (a pair already there is kept);
+# `python3 tools/experiments/planning/summarise-baseline.py` tables them and picks. From
+# the repository root, after `cargo build --release`:
+#   bash tools/experiments/planning/select-baseline.sh [MODEL] [ENVS] [BASELINES]
 set -euo pipefail
 cd "$(dirname "$0")/../../.."
 bin=${OSWM:-./target/release/oswm}
 model=${1:-models/default/model.safetensors}
 envs=${2:-GridWorld SimpleEnv CartPole-v0 MountainCar-v0 Pendulum-v1 Reacher-v4}
+baselines=${3:-auto none linear quadratic}
 out=results/planning/selection-baseline
 mkdir -p "$out"
 for env in $envs; do
-  [ -f "$out/$env.txt" ] && continue
-  for b in auto none linear quadratic; do
+  for b in $baselines; do
+    f=$out/$env-$b.txt
+    [ -f "$f" ] && continue
     for s in 100 101; do
       "$bin" plan "$env" --model "$model" --baseline "$b" --episodes 1 --seed "$s" 2>/dev/null |
         sed "s/\$/ [baseline $b]/"
-    done
-  done > "$out/$env.txt.partial"
-  mv "$out/$env.txt.partial" "$out/$env.txt"
+    done > "$f.partial"
+    mv "$f.partial" "$f"
+  done
 done

@@ -4,14 +4,18 @@ Reads the tables of `bash tools/experiments/baseline/run-context-size.sh SEED` (
 under each of --baseline none / linear / quadratic / auto) and, for seed 0, the least
 squares and MLP ensemble columns of results/context-size/context_size.md (the same
 contexts and test sets: `oswm experiment context-size`, seed 0). Standard library only.
-Usage: python3 tools/experiments/baseline/summarise.py
+Usage: python3 tools/experiments/baseline/summarise.py [ROOT]
+  ROOT: where the tables are and summary.md goes (default results/baseline, the previous
+  default's; the current default's: results/default-residual/baseline).
 """
 
 import pathlib
 import re
 import statistics
+import sys
 
-HERE = pathlib.Path(__file__).resolve().parents[3] / "results" / "baseline"
+RESULTS = pathlib.Path(__file__).resolve().parents[3] / "results"
+HERE = pathlib.Path(sys.argv[1]).resolve() if len(sys.argv) > 1 else RESULTS / "baseline"
 MODES = ["none", "linear", "quadratic", "auto"]
 
 
@@ -82,7 +86,7 @@ def loops():
 def main():
     out = ["# The closed-form baseline: one-step error of the shipped default model", ""]
     errors, bases = oswm(HERE)
-    reference = table(HERE.parent / "context-size" / "context_size.md")
+    reference = table(RESULTS / "context-size" / "context_size.md")
     out += [
         "Normalised one-step MSE on 500 random-action test transitions, contexts of random "
         "actions (episodes cut at 50 steps), seed 0: the reported seed, run once after "

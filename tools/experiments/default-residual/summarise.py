@@ -1,6 +1,6 @@
 """The reported one-step table of the default (seed 0, `report.sh`) beside the previous
-default's under the same `auto` (results/baseline/context-size-auto/) and the 5-MLP
-ensemble on delta targets fitted on the same contexts (results/context-size/: its column
+default's under `auto` with the rule of its time (each output on its own;
+results/baseline/context-size-auto/) and the 5-MLP ensemble on delta targets fitted on the same contexts (results/context-size/: its column
 does not depend on the model), with the cells where the default is below the ensemble
 and the issue's goals. Writes results/default-residual/summary.md.
 
@@ -36,8 +36,8 @@ def main():
     lines = ["# The default (piece 5) on the one-step table, seed 0\n",
              "Normalised one-step MSE, 500 random-action test transitions, contexts of random "
              "actions (`bash tools/experiments/default-residual/report.sh MODEL onestep`); "
-             "the previous default under the same `auto`, and the 5-MLP ensemble (delta "
-             "targets) fitted on the same contexts.\n",
+             "the previous default under `auto` with the rule of its time (each output on its "
+             "own), and the 5-MLP ensemble (delta targets) fitted on the same contexts.\n",
              "| env | context | default | previous default | MLP ensemble (delta) | below the ensemble |",
              "|---|---|---|---|---|---|"]
     below = {n: 0 for n in SIZES}

@@ -407,4 +407,32 @@ fn plan_with_no_flags_takes_the_environments_defaults() {
         out.contains("H=3 P=8 I=1") && out.contains("Model objective"),
         "{out}"
     );
+    // An environment whose row names a baseline plans under it in place of the model's
+    // (the fixture's is none); `--baseline` overrides the row.
+    let d = oswm_lab::protocol::plan_defaults("SimpleEnv");
+    let named = d.baseline.expect("SimpleEnv's row names a baseline").name();
+    for (flags, expected) in [(&[][..], named), (&["--baseline", "linear"][..], "linear")] {
+        let mut args = vec![
+            "plan",
+            "SimpleEnv",
+            "--model",
+            "fixtures/tiny.safetensors",
+            "--episodes",
+            "1",
+            "--population",
+            "8",
+            "--iterations",
+            "1",
+        ];
+        args.extend_from_slice(flags);
+        let o = oswm(&args);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(o.status.success(), "{err}");
+        assert!(
+            err.contains(&format!(
+                "encoded with the {expected} baseline ({expected})"
+            )),
+            "{flags:?}: {err}"
+        );
+    }
 }

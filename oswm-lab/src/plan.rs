@@ -12,7 +12,7 @@ use oswm_infer::plan::{
     ContextDynamics, Corrected, Dynamics, Objective, PlanActions, PlanConfig, Planner,
     PredictedReward,
 };
-use oswm_infer::{Context, Model, Target, Transitions, Workspace};
+use oswm_infer::{BaselineMode, Context, Model, Target, Transitions, Workspace};
 use oswm_rng::Rng;
 use oswm_train::finetune::FinetuneOptions;
 use std::time::Instant;
@@ -40,6 +40,10 @@ pub struct PlanRun {
     /// Grow the context with the controller's own real transitions, re-encoding it every
     /// this many of them ([`GrowingContext`]); None keeps the one-shot context.
     pub grow_context: Option<usize>,
+    /// The closed-form baseline the context is encoded with in place of the model's
+    /// `oswm.baseline` (an environment's plan default, [`crate::protocol::PlanDefaults`]);
+    /// None keeps the model's. A model fine-tuned first is tuned under its own.
+    pub baseline: Option<BaselineMode>,
 }
 
 /// OSWM whose context grows with the controller's own real transitions: every `every`
@@ -295,7 +299,11 @@ pub fn plan(file: Option<&ModelFile>, run: &PlanRun) -> Result<PlanResult> {
                 ..f
             });
             let tuned = file.for_context(&tr, finetune.as_ref(), &label)?;
-            let model = tuned.as_ref().unwrap_or(&file.model);
+            let mut model = tuned.unwrap_or_else(|| file.model.clone());
+            if let Some(b) = run.baseline {
+                model.config.baseline = b;
+            }
+            let model = &model;
             if let Some(every) = run.grow_context {
                 let growing = GrowingContext::new(model, tr, run.config.population, every)?;
                 return control(growing, real.as_mut(), run, &label, 0.0);

@@ -2,6 +2,7 @@
 //! its settings and the paper's numbers from here.
 
 use crate::plan::PlanObjective;
+use oswm_infer::BaselineMode;
 
 /// One environment's row.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -41,6 +42,11 @@ pub struct PlanDefaults {
     /// What the plan maximises: the known cost where one is written for the
     /// environment ([`crate::plan::KnownCost`]), else the model's reward.
     pub objective: PlanObjective,
+    /// The closed-form baseline the plan's context is encoded with; None keeps the
+    /// model's `oswm.baseline` (chosen on the same planning seeds with the default model,
+    /// `tools/experiments/planning/select-baseline.sh`,
+    /// `results/planning/selection-baseline/`; a `--baseline` flag overrides it).
+    pub baseline: Option<BaselineMode>,
 }
 
 /// The defaults of an environment outside the table: the engine's planner defaults and
@@ -50,6 +56,7 @@ pub const PLAN_DEFAULTS: PlanDefaults = PlanDefaults {
     population: 100,
     iterations: 3,
     objective: PlanObjective::Model,
+    baseline: None,
 };
 
 /// The six environments of the paper, in its order.
@@ -89,6 +96,7 @@ pub const PROTOCOLS: [EnvProtocol; 6] = [
         paper_table3: [0.38, 0.701, 9.614, 0.103, 0.139],
         plan: PlanDefaults {
             horizon: 1,
+            baseline: Some(BaselineMode::Quadratic),
             objective: PlanObjective::Known,
             ..PLAN_DEFAULTS
         },
@@ -128,6 +136,7 @@ pub const PROTOCOLS: [EnvProtocol; 6] = [
         paper_table3: [0.312, 0.552, 1.456, 0.347, 0.322],
         plan: PlanDefaults {
             horizon: 25,
+            baseline: Some(BaselineMode::None),
             objective: PlanObjective::Known,
             ..PLAN_DEFAULTS
         },

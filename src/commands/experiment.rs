@@ -286,6 +286,7 @@ pub fn run(command: ExperimentCommand) -> Result<()> {
         } => {
             let mpc = (mpc_episodes > 0).then_some(table1::MpcOptions {
                 episodes: mpc_episodes,
+                plan_baselines: super::load::BASELINE.get().is_none(),
             });
             let opts = table1::Table1Options {
                 envs: env_names(&envs.envs),

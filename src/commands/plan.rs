@@ -159,6 +159,11 @@ pub fn run(args: PlanArgs) -> Result<()> {
         world_model,
         correction: args.correction,
         grow_context: args.grow_context,
+        // The environment's plan-default baseline, unless `--baseline` names one (then
+        // already the model's).
+        baseline: defaults
+            .baseline
+            .filter(|_| super::load::BASELINE.get().is_none()),
     };
     // Only OSWM reads the model file: the MLP ensemble and the true dynamics plan
     // without one.

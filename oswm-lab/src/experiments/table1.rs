@@ -72,6 +72,10 @@ pub struct MpcOptions {
     /// Real test episodes per seed (MPC plans at every real step, so fewer than PPO's
     /// 100).
     pub episodes: usize,
+    /// Whether each environment's plan-default baseline
+    /// ([`crate::protocol::PlanDefaults::baseline`]) replaces the model's, as `oswm plan`
+    /// does with no `--baseline` (false where the command line names one).
+    pub plan_baselines: bool,
 }
 
 /// The learning curves of `runs` under `title`.
@@ -200,6 +204,7 @@ pub fn run(
                     world_model,
                     correction: 0.0,
                     grow_context: None,
+                    baseline: plan_defaults.baseline.filter(|_| mpc.plan_baselines),
                 };
                 let oswm = |objective| {
                     plan(

@@ -1,7 +1,7 @@
 """Table 1's MPC columns from results/planning/table1-mpc/ENV.txt (`run-table1-mpc.sh`):
 per environment the real return on seeds 0, 1 and 2 and their mean for OSWM-R-MPC with
-the known cost (where one is written), with the model's own reward, and the 5-MLP
-ensemble under the environment's default objective, beside the paper's PPO on the real
+the known cost (written for all six), with the model's own reward, and the 5-MLP
+ensemble under the known cost, beside the paper's PPO on the real
 environment and its OSWM-PPO. Writes results/planning/table1-mpc/summary.md.
 
 Usage: python3 tools/experiments/planning/summarise-table1-mpc.py
@@ -30,11 +30,12 @@ def cell(runs):
 def main():
     folder = pathlib.Path("results/planning/table1-mpc")
     out = ["# Table 1's MPC columns: `oswm plan ENV` with no flags, seeds 0 / 1 / 2 (mean)\n",
-           "One episode a seed; the planner is each environment's default (CEM P=100 I=3, "
-           "H=10, Reacher-v4 25); the MLP ensemble plans for the same objective as "
-           "OSWM's default (`bash tools/experiments/planning/run-table1-mpc.sh`).\n",
+           "One episode a seed; the planner and baseline are each environment's defaults "
+           "(CEM P=100 I=3, H=10, SimpleEnv 1, Reacher-v4 25; SimpleEnv quadratic, "
+           "Reacher-v4 none, else the model's auto); the MLP ensemble plans for the known "
+           "cost (`bash tools/experiments/planning/run-table1-mpc.sh`).\n",
            "| env | OSWM-R-MPC, known cost | OSWM-R-MPC, model's reward | MLP-ensemble-MPC | "
-           "ms a control step (OSWM, default objective) | paper PPO (real env) | paper OSWM-PPO |",
+           "ms a control step (OSWM, known cost) | paper PPO (real env) | paper OSWM-PPO |",
            "|---|---|---|---|---|---|---|"]
     beat = {"known": 0, "model": 0}
     for env in ENVS:
@@ -51,8 +52,7 @@ def main():
             ret, t = float(m.group(8)), float(m.group(9))
             key = "mlp" if where != "OSWM" else objective
             runs[key].append((seed, ret, t))
-            default = "known" if env not in ("GridWorld", "SimpleEnv") else "model"
-            if where == "OSWM" and objective == default:
+            if where == "OSWM" and objective == "known":
                 ms.append(t)
         oswm_ppo, ppo = PAPER[env]
         for k in ("known", "model"):

@@ -104,13 +104,13 @@ fn table1_writes_a_table_with_the_paper_beside_it() {
         md.contains("decays its learning rate linearly to 0"),
         "{md}"
     );
-    // The OSWM-MPC column for the model's reward is filled, the known cost's only where
-    // one is written (not GridWorld; Reacher-v4 below), the MLP-ensemble one needs
-    // --mlp-ensemble.
+    // The OSWM-MPC columns for the model's reward and the known cost (written for every
+    // environment, GridWorld's its own reward of the cell) are filled, the MLP-ensemble
+    // one needs --mlp-ensemble.
     let row = md.lines().find(|l| l.starts_with("| GridWorld |")).unwrap();
     let cells: Vec<&str> = row.split('|').map(str::trim).collect();
     assert!(
-        cells[5].ends_with("ms/step)") && cells[6] == "-" && cells[7] == "-",
+        cells[5].ends_with("ms/step)") && cells[6].ends_with("ms/step)") && cells[7] == "-",
         "{row}"
     );
     // Both OSWM-PPO columns are measured returns.

@@ -30,7 +30,7 @@ pub struct EnvProtocol {
 /// The planner's per-environment defaults (CEM, the engine's other settings at
 /// [`oswm_infer::plan::PlanConfig`]'s defaults), chosen on planning seeds 100 and 101
 /// that no reported figure uses (`tools/experiments/planning/select-defaults.sh`,
-/// `results/planning/selection/`).
+/// `select-planner.sh` and `select-baseline.sh`; `results/planning/selection*/`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PlanDefaults {
     /// Steps of each imagined rollout (agent actions).
@@ -136,6 +136,7 @@ pub const PROTOCOLS: [EnvProtocol; 6] = [
         paper_table3: [0.312, 0.552, 1.456, 0.347, 0.322],
         plan: PlanDefaults {
             horizon: 25,
+            population: 200,
             baseline: Some(BaselineMode::None),
             objective: PlanObjective::Known,
             ..PLAN_DEFAULTS

@@ -31,7 +31,7 @@ def main():
     folder = pathlib.Path("results/planning/table1-mpc")
     out = ["# Table 1's MPC columns: `oswm plan ENV` with no flags, seeds 0 / 1 / 2 (mean)\n",
            "One episode a seed; the planner and baseline are each environment's defaults "
-           "(CEM P=100 I=3, H=10, SimpleEnv 1, Reacher-v4 25; SimpleEnv quadratic, "
+           "(CEM P=100 I=3, H=10, SimpleEnv 1, Reacher-v4 25 with P=200; SimpleEnv quadratic, "
            "Reacher-v4 none, else the model's auto); the MLP ensemble plans for the known "
            "cost (`bash tools/experiments/planning/run-table1-mpc.sh`).\n",
            "| env | OSWM-R-MPC, known cost | OSWM-R-MPC, model's reward | MLP-ensemble-MPC | "

@@ -390,9 +390,9 @@ impl BasisScores {
             .iter()
             .position(|b| *b == uniform[0])
             .unwrap_or(0);
-        let mut single: Vec<f64> = self.folds.iter().map(|f| f.geometric_mean()[k]).collect();
+        let single = self.median_over_folds(|f| f.geometric_mean()[k]);
         let mut mixed = errors.clone();
-        if median(&mut mixed) < median(&mut single) {
+        if median(&mut mixed) < single {
             mixture.clone()
         } else {
             uniform
@@ -413,13 +413,32 @@ impl BasisScores {
     /// blocks it needs and the margin it must win by; the median is not swayed by one
     /// block of states the others do not cover.
     pub fn uniform(&self) -> Basis {
+        self.pick(|f, k| f.geometric_mean()[k])
+    }
+
+    /// Each output's own best basis, by the same rule as [`BasisScores::uniform`] applied
+    /// to that output's errors alone: the candidate mixture.
+    pub fn per_output(&self) -> Vec<Basis> {
+        (0..self.outputs)
+            .map(|j| self.pick(|f, k| f.errors[j][k]))
+            .collect()
+    }
+
+    /// The median over the blocks of `error(block)`.
+    fn median_over_folds(&self, error: impl Fn(&FoldScore) -> f64) -> f64 {
+        let mut v: Vec<f64> = self.folds.iter().map(error).collect();
+        median(&mut v)
+    }
+
+    /// The rule of [`BasisScores::uniform`] on `error(block, basis index)`: from `none`,
+    /// `linear` under [`AUTO_LINEAR_RATIO`] of its median, then `quadratic` under
+    /// [`AUTO_QUADRATIC_RATIO`] of the kept one's on [`AUTO_QUADRATIC_MIN_FOLDS`] blocks or
+    /// more; `none` without blocks.
+    fn pick(&self, error: impl Fn(&FoldScore, usize) -> f64) -> Basis {
         if self.folds.is_empty() {
             return Basis::None;
         }
-        let med = |k: usize| {
-            let mut v: Vec<f64> = self.folds.iter().map(|f| f.geometric_mean()[k]).collect();
-            median(&mut v)
-        };
+        let med = |k: usize| self.median_over_folds(|f| error(f, k));
         let (mut basis, mut err) = (Basis::None, med(0));
         if med(1) < AUTO_LINEAR_RATIO * err {
             (basis, err) = (Basis::Linear, med(1));
@@ -428,32 +447,6 @@ impl BasisScores {
             basis = Basis::Quadratic;
         }
         basis
-    }
-
-    /// Each output's own best basis, by the same rule as [`BasisScores::uniform`] applied
-    /// to that output's errors alone: the candidate mixture.
-    pub fn per_output(&self) -> Vec<Basis> {
-        if self.folds.is_empty() {
-            return alloc::vec![Basis::None; self.outputs];
-        }
-        let med = |j: usize, k: usize| {
-            let mut v: Vec<f64> = self.folds.iter().map(|f| f.errors[j][k]).collect();
-            median(&mut v)
-        };
-        (0..self.outputs)
-            .map(|j| {
-                let (mut basis, mut err) = (Basis::None, med(j, 0));
-                if med(j, 1) < AUTO_LINEAR_RATIO * err {
-                    (basis, err) = (Basis::Linear, med(j, 1));
-                }
-                if self.folds.len() >= AUTO_QUADRATIC_MIN_FOLDS
-                    && med(j, 2) < AUTO_QUADRATIC_RATIO * err
-                {
-                    basis = Basis::Quadratic;
-                }
-                basis
-            })
-            .collect()
     }
 }
 

@@ -15,6 +15,7 @@ use oswm_infer::plan::{
 use oswm_infer::{BaselineMode, Context, Model, Target, Transitions, Workspace};
 use oswm_rng::Rng;
 use oswm_train::finetune::FinetuneOptions;
+use std::borrow::Cow;
 use std::time::Instant;
 
 /// One `oswm plan` run.
@@ -299,11 +300,12 @@ pub fn plan(file: Option<&ModelFile>, run: &PlanRun) -> Result<PlanResult> {
                 ..f
             });
             let tuned = file.for_context(&tr, finetune.as_ref(), &label)?;
-            let mut model = tuned.unwrap_or_else(|| file.model.clone());
-            if let Some(b) = run.baseline {
-                model.config.baseline = b;
+            let mut model = tuned.map_or(Cow::Borrowed(&file.model), Cow::Owned);
+            // A copy of the weights only where the baseline differs from the model's.
+            if let Some(b) = run.baseline.filter(|b| *b != model.config.baseline) {
+                model.to_mut().config.baseline = b;
             }
-            let model = &model;
+            let model = model.as_ref();
             if let Some(every) = run.grow_context {
                 let growing = GrowingContext::new(model, tr, run.config.population, every)?;
                 return control(growing, real.as_mut(), run, &label, 0.0);

@@ -2,7 +2,7 @@
 //! own rate (dt = 0.05 s, 20 Hz) with the engine's `no_std` planner.
 //!
 //! Setup (allocates): a context of 1,000 random transitions of the real pendulum, encoded
-//! once; a planner (CEM at Pendulum-v1's planning horizon from the protocol table, 64
+//! once; a planner (Pendulum-v1's planner and horizon from the protocol table, 64
 //! sequences, 2 refits: fewer than `oswm plan`'s 100 x 3, for the period) whose dynamics are the
 //! model with a workspace sized for the population. Then one episode of 200 control steps:
 //! at each tick the controller plans from the measured state, applies the first action,
@@ -14,7 +14,7 @@
 //! model; `models/small/model.safetensors` is the control-loop model).
 
 use oswm_env::Env;
-use oswm_infer::plan::{ContextDynamics, Method, PlanActions, PlanConfig, Planner};
+use oswm_infer::plan::{ContextDynamics, PlanActions, PlanConfig, Planner};
 use oswm_infer::{Context, Model, NeverTerminates};
 use oswm_lab::plan::KnownCost;
 use oswm_lab::world_model::paper_context;
@@ -61,9 +61,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let model = Model::from_safetensors(&std::fs::read(&path)?)?;
     let context = paper_context("Pendulum-v1", 1000, &mut Rng::new(0, &[1]))?;
     let ctx = Context::encode(&model, &context)?;
+    let defaults = oswm_lab::protocol::plan_defaults("Pendulum-v1");
     let config = PlanConfig {
-        method: Method::Cem,
-        horizon: oswm_lab::protocol::plan_defaults("Pendulum-v1").horizon,
+        method: defaults.method,
+        horizon: defaults.horizon,
         population: 64,
         iterations: 2,
         ..PlanConfig::default()

@@ -359,6 +359,66 @@ fn context_size_writes_a_table_and_a_plot_per_environment() {
         md.contains("oswm experiment context-size --baseline none --envs SimpleEnv --sizes 20,80")
     );
     assert!(dir.join("context_size_SimpleEnv.png").exists());
+    // A fixed baseline writes no auto scores; `auto` writes what it chose by, a line per
+    // held-out block and output (the state, then `r`), every error a number: at 20
+    // transitions (one episode) 5 blocks of rows, at 80 (several episodes) up to 5
+    // blocks of whole episodes.
+    assert!(!dir.join("auto_scores.csv").exists());
+    let o = oswm(&[
+        "experiment",
+        "context-size",
+        "--model",
+        "fixtures/tiny.safetensors",
+        "--baseline",
+        "auto",
+        "--envs",
+        "SimpleEnv",
+        "--sizes",
+        "20,80",
+        "--ensemble",
+        "0",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let csv = std::fs::read_to_string(dir.join("auto_scores.csv")).unwrap();
+    let mut lines = csv.lines();
+    assert_eq!(
+        lines.next(),
+        Some("env,context,block,rows,output,none,linear,quadratic,mixture")
+    );
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    for n in ["20", "80"] {
+        let of_n: Vec<_> = rows.iter().filter(|r| r[1] == n).collect();
+        let blocks = of_n.len() / 2;
+        assert!(
+            (2..=5).contains(&blocks) && of_n.len() == 2 * blocks,
+            "{csv}"
+        );
+        if n == "20" {
+            assert_eq!(blocks, 5, "{csv}");
+        }
+        let numbered: Vec<String> = (0..blocks)
+            .flat_map(|k| [k.to_string(), k.to_string()])
+            .collect();
+        assert_eq!(
+            of_n.iter().map(|r| r[2]).collect::<Vec<_>>(),
+            numbered,
+            "{csv}"
+        );
+        assert!(
+            of_n.iter().all(|r| r[0] == "SimpleEnv" && r.len() == 9),
+            "{csv}"
+        );
+        assert_eq!(
+            of_n.iter().map(|r| r[4]).collect::<Vec<_>>(),
+            ["0", "r"].repeat(blocks),
+            "{csv}"
+        );
+        for r in &of_n {
+            assert!(r[5..8].iter().all(|v| v.parse::<f64>().is_ok()), "{csv}");
+        }
+    }
     let o = oswm(&[
         "experiment",
         "context-size",
@@ -372,14 +432,21 @@ fn context_size_writes_a_table_and_a_plot_per_environment() {
 
 #[test]
 fn plan_with_no_flags_takes_the_environments_defaults() {
-    // The horizon, population, iterations and objective of each environment's protocol
-    // row when none is given (the true dynamics: no model file, quick); a flag overrides.
+    // The planner, horizon, population, iterations and objective of each environment's
+    // protocol row when none is given (the true dynamics: no model file, quick); a flag overrides.
     for env in ["Pendulum-v1", "GridWorld"] {
         let d = oswm_lab::protocol::plan_defaults(env);
         let o = oswm(&["plan", env, "--world-model", "true", "--episodes", "1"]);
         let out = String::from_utf8_lossy(&o.stdout);
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        let settings = format!("H={} P={} I={}", d.horizon, d.population, d.iterations);
+        let planner = match d.method {
+            oswm_infer::plan::Method::Cem => "cem",
+            oswm_infer::plan::Method::Mppi => "mppi",
+        };
+        let settings = format!(
+            "{planner} H={} P={} I={}",
+            d.horizon, d.population, d.iterations
+        );
         assert!(out.contains(&settings), "{env}: {out}");
         assert!(
             out.contains(&format!("{:?} objective", d.objective)),
@@ -401,10 +468,12 @@ fn plan_with_no_flags_takes_the_environments_defaults() {
         "1",
         "--objective",
         "model",
+        "--planner",
+        "cem",
     ]);
     let out = String::from_utf8_lossy(&o.stdout);
     assert!(
-        out.contains("H=3 P=8 I=1") && out.contains("Model objective"),
+        out.contains("cem H=3 P=8 I=1") && out.contains("Model objective"),
         "{out}"
     );
     // An environment whose row names a baseline plans under it in place of the model's
@@ -433,6 +502,35 @@ fn plan_with_no_flags_takes_the_environments_defaults() {
                 "encoded with the {expected} baseline ({expected})"
             )),
             "{flags:?}: {err}"
+        );
+    }
+    // The baseline follows the objective: CartPole-v0's row names one for the model's
+    // reward apart from the known cost's (the fixture's own is none).
+    let d = oswm_lab::protocol::plan_defaults("CartPole-v0");
+    assert_ne!(d.baseline, d.model_reward_baseline);
+    for (objective, mode) in [("known", d.baseline), ("model", d.model_reward_baseline)] {
+        let expected = mode.map_or("none", |m| m.name());
+        let o = oswm(&[
+            "plan",
+            "CartPole-v0",
+            "--model",
+            "fixtures/tiny.safetensors",
+            "--episodes",
+            "1",
+            "--horizon",
+            "2",
+            "--population",
+            "8",
+            "--iterations",
+            "1",
+            "--objective",
+            objective,
+        ]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(o.status.success(), "{err}");
+        assert!(
+            err.contains(&format!("encoded with the {expected} baseline")),
+            "{objective}: {err}"
         );
     }
 }

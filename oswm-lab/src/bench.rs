@@ -616,8 +616,9 @@ pub fn planning_report(
 
 /// Planning throughput of each model (label, model) at [`PLANNING_ENVS`]' sizes: control
 /// steps per second, model queries per second and their share of the matmul peak, for
-/// `oswm plan`'s defaults of the environment (CEM P=100 I=3 at its horizon) and for the
-/// control-loop setting of `examples/control_loop.rs` (P=64 I=2 at the same horizon).
+/// `oswm plan`'s defaults of the environment (its planner, P=100 I=3 at its horizon) and
+/// for the control-loop setting of `examples/control_loop.rs` (P=64 I=2, the same planner
+/// and horizon).
 pub fn planning_lines(models: &[(&str, &Model)], steps: usize) -> Result<String> {
     use oswm_infer::plan::{Method, PlanConfig};
     let mut out = format!(
@@ -627,15 +628,19 @@ pub fn planning_lines(models: &[(&str, &Model)], steps: usize) -> Result<String>
         let d = crate::protocol::plan_defaults(env);
         let settings =
             [(d.population, d.iterations), (64, 2)].map(|(population, iterations)| PlanConfig {
-                method: Method::Cem,
+                method: d.method,
                 horizon: d.horizon,
                 population,
                 iterations,
                 ..PlanConfig::default()
             });
         for config in settings {
+            let method = match config.method {
+                Method::Cem => "CEM",
+                Method::Mppi => "MPPI",
+            };
             let setting = format!(
-                "CEM H={} P={} I={}",
+                "{method} H={} P={} I={}",
                 config.horizon, config.population, config.iterations
             );
             for (label, model) in models {

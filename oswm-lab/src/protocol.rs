@@ -2,6 +2,7 @@
 //! its settings and the paper's numbers from here.
 
 use crate::plan::PlanObjective;
+use oswm_infer::plan::Method;
 use oswm_infer::BaselineMode;
 
 /// One environment's row.
@@ -27,12 +28,15 @@ pub struct EnvProtocol {
     pub plan: PlanDefaults,
 }
 
-/// The planner's per-environment defaults (CEM, the engine's other settings at
+/// The planner's per-environment defaults (the engine's other settings at
 /// [`oswm_infer::plan::PlanConfig`]'s defaults), chosen on planning seeds 100 and 101
 /// that no reported figure uses (`tools/experiments/planning/select-defaults.sh`,
-/// `select-planner.sh` and `select-baseline.sh`; `results/planning/selection*/`).
+/// `select-variants.sh planner` and `select-baseline.sh`; `results/planning/selection*/`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PlanDefaults {
+    /// CEM or MPPI: CEM unless the other won on the planning seeds by the written rule
+    /// (`tools/experiments/planning/summarise-planner.py`).
+    pub method: Method,
     /// Steps of each imagined rollout (agent actions).
     pub horizon: usize,
     /// Action sequences per iteration.
@@ -47,16 +51,34 @@ pub struct PlanDefaults {
     /// `tools/experiments/planning/select-baseline.sh`,
     /// `results/planning/selection-baseline/`; a `--baseline` flag overrides it).
     pub baseline: Option<BaselineMode>,
+    /// The same for a plan of the model's own reward (`--objective model`), chosen apart
+    /// (`OBJECTIVE=model tools/experiments/planning/select-baseline.sh`,
+    /// `results/planning/selection-baseline-model/`): a reward that is a function of the
+    /// state (CartPole-v0's 1 inside the termination limits, 0 past them) is shaped by its
+    /// fit off the context, where the planner looks, not by its one-step error on it.
+    pub model_reward_baseline: Option<BaselineMode>,
+}
+
+impl PlanDefaults {
+    /// The baseline a plan for `objective` is encoded with (None: the model's own).
+    pub fn baseline_for(&self, objective: PlanObjective) -> Option<BaselineMode> {
+        match objective {
+            PlanObjective::Known => self.baseline,
+            PlanObjective::Model => self.model_reward_baseline,
+        }
+    }
 }
 
 /// The defaults of an environment outside the table: the engine's planner defaults and
 /// the model's reward.
 pub const PLAN_DEFAULTS: PlanDefaults = PlanDefaults {
+    method: Method::Cem,
     horizon: 15,
     population: 100,
     iterations: 3,
     objective: PlanObjective::Model,
     baseline: None,
+    model_reward_baseline: None,
 };
 
 /// The six environments of the paper, in its order.
@@ -84,6 +106,10 @@ pub const PROTOCOLS: [EnvProtocol; 6] = [
         plan: PlanDefaults {
             horizon: 10,
             objective: PlanObjective::Known,
+            // 200.0 on both planning seeds for the model's reward, where auto got 128.5,
+            // linear 96.5 and none 92.5: the quadratic fit is what bends the reward down
+            // towards the termination limits.
+            model_reward_baseline: Some(BaselineMode::Quadratic),
             ..PLAN_DEFAULTS
         },
     },
@@ -97,6 +123,7 @@ pub const PROTOCOLS: [EnvProtocol; 6] = [
         plan: PlanDefaults {
             horizon: 1,
             baseline: Some(BaselineMode::Quadratic),
+            model_reward_baseline: Some(BaselineMode::Quadratic),
             objective: PlanObjective::Known,
             ..PLAN_DEFAULTS
         },
@@ -122,6 +149,9 @@ pub const PROTOCOLS: [EnvProtocol; 6] = [
         paper_table1: [(-1185.4, 31.2), (-268.9, 22.2), (-1230.3, 8.6)],
         paper_table3: [0.025, 0.03173, 0.0779, 0.0578, 0.018],
         plan: PlanDefaults {
+            // MPPI by 0.7 of the return over CEM on the planning seeds (-120.8 against
+            // -121.5): the rule's pick, a near tie.
+            method: Method::Mppi,
             horizon: 10,
             objective: PlanObjective::Known,
             ..PLAN_DEFAULTS
@@ -198,6 +228,7 @@ mod tests {
         for p in PROTOCOLS {
             let d = p.plan;
             let config = oswm_infer::plan::PlanConfig {
+                method: d.method,
                 horizon: d.horizon,
                 population: d.population,
                 iterations: d.iterations,

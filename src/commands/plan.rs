@@ -59,9 +59,9 @@ pub struct PlanArgs {
     /// Model file (read only with `--world-model oswm`).
     #[arg(long, default_value = super::args::DEFAULT_MODEL)]
     model: PathBuf,
-    /// The planner.
-    #[arg(long, value_enum, default_value_t = PlannerArg::Cem)]
-    planner: PlannerArg,
+    /// The planner [default: the environment's, docs/planning.md]
+    #[arg(long, value_enum)]
+    planner: Option<PlannerArg>,
     /// Steps of each imagined rollout [default: the environment's, docs/planning.md]
     #[arg(long)]
     horizon: Option<usize>,
@@ -135,7 +135,7 @@ pub fn run(args: PlanArgs) -> Result<()> {
         .objective
         .map_or(defaults.objective, PlanObjective::from);
     let config = PlanConfig {
-        method: args.planner.into(),
+        method: args.planner.map_or(defaults.method, Method::from),
         horizon: args.horizon.unwrap_or(defaults.horizon),
         population: args.population.unwrap_or(defaults.population),
         iterations: args.iterations.unwrap_or(defaults.iterations),
@@ -159,10 +159,10 @@ pub fn run(args: PlanArgs) -> Result<()> {
         world_model,
         correction: args.correction,
         grow_context: args.grow_context,
-        // The environment's plan-default baseline, unless `--baseline` names one (then
-        // already the model's).
+        // The environment's plan-default baseline for the objective, unless `--baseline`
+        // names one (then already the model's).
         baseline: defaults
-            .baseline
+            .baseline_for(objective)
             .filter(|_| super::load::BASELINE.get().is_none()),
     };
     // Only OSWM reads the model file: the MLP ensemble and the true dynamics plan
@@ -203,9 +203,9 @@ pub fn run(args: PlanArgs) -> Result<()> {
     if let Some(k) = args.grow_context {
         extra += &format!(" grow-context={k}");
     }
-    let planner = match args.planner {
-        PlannerArg::Cem => "cem",
-        PlannerArg::Mppi => "mppi",
+    let planner = match run.config.method {
+        Method::Cem => "cem",
+        Method::Mppi => "mppi",
     };
     crate::outln!(
         "{env} seed {}: {planner} H={} P={} I={}{extra} in {tuned}{}, {:?} objective: real return {m:.1} ± {sd:.1} over {} episodes, {:.1} ms per control step",

@@ -72,8 +72,8 @@ pub struct MpcOptions {
     /// Real test episodes per seed (MPC plans at every real step, so fewer than PPO's
     /// 100).
     pub episodes: usize,
-    /// Whether each environment's plan-default baseline
-    /// ([`crate::protocol::PlanDefaults::baseline`]) replaces the model's, as `oswm plan`
+    /// Whether each environment's plan-default baseline for the objective
+    /// ([`crate::protocol::PlanDefaults::baseline_for`]) replaces the model's, as `oswm plan`
     /// does with no `--baseline` (false where the command line names one).
     pub plan_baselines: bool,
 }
@@ -192,6 +192,7 @@ pub fn run(
                 let run = |world_model: WorldModel, finetune, objective| PlanRun {
                     env: name.clone(),
                     config: oswm_infer::plan::PlanConfig {
+                        method: plan_defaults.method,
                         horizon: plan_defaults.horizon,
                         population: plan_defaults.population,
                         iterations: plan_defaults.iterations,
@@ -204,7 +205,9 @@ pub fn run(
                     world_model,
                     correction: 0.0,
                     grow_context: None,
-                    baseline: plan_defaults.baseline.filter(|_| mpc.plan_baselines),
+                    baseline: plan_defaults
+                        .baseline_for(objective)
+                        .filter(|_| mpc.plan_baselines),
                 };
                 let oswm = |objective| {
                     plan(

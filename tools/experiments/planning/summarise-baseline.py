@@ -1,51 +1,43 @@
-"""The planning baseline's selection table from results/planning/selection-baseline/
-ENV-BASELINE.txt (lines of `oswm plan`, select-baseline.sh): per environment and
-baseline the mean real return over the planning seeds and the mean time of a control
-step, and the choice: the highest mean return, a tie (within 1 % of the return's range
-over the candidates) going to `auto`, the model's own setting, then to the simpler
-basis. Writes results/planning/selection-baseline/summary.md.
+"""The planning baseline's selection table from FOLDER/ENV-BASELINE.txt (lines of `oswm
+plan`, select-baseline.sh; FOLDER results/planning/selection-baseline for the known
+cost, results/planning/selection-baseline-model for the model's reward): per environment
+and baseline the mean real return over the planning seeds and the mean time of a control
+step, and the choice (selection.py's rule): a tie going to `auto`, the model's own
+setting, then to the simpler basis. Writes FOLDER/summary.md.
 
-Usage: python3 tools/experiments/planning/summarise-baseline.py
+Usage: python3 tools/experiments/planning/summarise-baseline.py [FOLDER]
 """
 
-import collections
 import pathlib
 import re
+import sys
 
-LINE = re.compile(r"(\S+) seed (\d+): .*real return (-?[0-9.]+) .*?, ([0-9.]+) ms per control step "
-                  r"\[baseline (\w+)\]")
+import selection
+
+LINE = re.compile(
+    r"(?P<env>\S+) seed (?P<seed>\d+): .*?(?P<obj>\w+) objective: real return "
+    r"(?P<ret>-?[0-9.]+) .*?, (?P<ms>[0-9.]+) ms per control step \[baseline (?P<b>\w+)\]"
+)
 ORDER = ["auto", "none", "linear", "quadratic"]
 
 
 def main():
-    folder = pathlib.Path("results/planning/selection-baseline")
-    runs = collections.defaultdict(lambda: collections.defaultdict(list))
-    for path in sorted(folder.glob("*.txt")):
-        for line in path.read_text().splitlines():
-            m = LINE.match(line)
-            if m:
-                env, seed, ret, ms, b = m.groups()
-                runs[env][b].append((int(seed), float(ret), float(ms)))
+    folder = pathlib.Path(sys.argv[1] if len(sys.argv) > 1 else "results/planning/selection-baseline")
+    runs = selection.read_runs(sorted(folder.glob("*.txt")), LINE, lambda m: m["b"])
+    objective = "the model's reward" if folder.name.endswith("-model") else "the known cost"
     out = ["# `oswm plan`'s per-environment baseline: selection on planning seeds\n",
-           "The default model, each environment's other plan defaults, one episode per seed "
-           "(`bash tools/experiments/planning/select-baseline.sh`).\n",
+           f"The default model, each environment's other plan defaults, planning for {objective}, "
+           "one episode per seed (`bash tools/experiments/planning/select-baseline.sh`).\n",
            "| env | baseline | seeds | returns | mean | ms a control step | chosen |",
            "|---|---|---|---|---|---|---|"]
     for env in sorted(runs):
         by = runs[env]
         if not all(b in by for b in ORDER):
             continue
-        means = {b: sum(r for _, r, _ in v) / len(v) for b, v in by.items()}
-        spread = max(means.values()) - min(means.values())
-        best = max(means.values())
-        chosen = min((b for b, m in means.items() if m >= best - 0.01 * spread), key=ORDER.index)
+        chosen = selection.choose(by, ORDER.index)
         for b in ORDER:
-            v = by[b]
-            out.append(f"| {env} | {b} | {', '.join(str(s) for s, _, _ in v)} | "
-                       f"{' / '.join(f'{r:.1f}' for _, r, _ in v)} | {means[b]:.1f} | "
-                       f"{sum(ms for _, _, ms in v) / len(v):.0f} | {'**yes**' if b == chosen else ''} |")
-    (folder / "summary.md").write_text("\n".join(out) + "\n")
-    print("\n".join(out))
+            out.append(selection.row([env, b], by[b], b == chosen))
+    selection.write(folder, out)
 
 
 if __name__ == "__main__":

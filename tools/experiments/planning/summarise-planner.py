@@ -1,50 +1,45 @@
 """The planner selection table from results/planning/selection-planner/ENV.txt (lines of
-`oswm plan`, select-planner.sh): per environment and planner setting the mean real
-return over the planning seeds and the mean time of a control step, and the choice: the
-highest mean return, a tie (within 1 % of the return's range over the candidates) going
-to the protocol's CEM P=100 I=3, then to the cheaper plan. Writes
+`oswm plan`, select-variants.sh planner): per environment and planner setting the mean real
+return over the planning seeds and the mean time of a control step, and the choice
+(selection.py's rule): a tie going to CEM P=100 I=3, then to the cheaper plan. Writes
 results/planning/selection-planner/summary.md.
 
 Usage: python3 tools/experiments/planning/summarise-planner.py
 """
 
-import collections
 import pathlib
 import re
 
-LINE = re.compile(r"(\S+) seed (\d+): (cem|mppi) H=(\d+) P=(\d+) I=(\d+) in OSWM, \w+ objective: "
-                  r"real return (-?[0-9.]+) .*?, ([0-9.]+) ms per control step")
+import selection
+
+LINE = re.compile(
+    r"(?P<env>\S+) seed (?P<seed>\d+): (?P<method>cem|mppi) H=(?P<h>\d+) P=(?P<p>\d+) "
+    r"I=(?P<i>\d+) in OSWM, \w+ objective: real return (?P<ret>-?[0-9.]+) .*?, "
+    r"(?P<ms>[0-9.]+) ms per control step"
+)
+
+
+def cost(k):
+    """CEM P=100 I=3 first, then by population times iterations."""
+    p, i = (int(re.search(rf"{x}=(\d+)", k).group(1)) for x in "PI")
+    return (0 if k.startswith("CEM") and p == 100 and i == 3 else 1, p * i)
 
 
 def main():
     folder = pathlib.Path("results/planning/selection-planner")
     out = ["# `oswm plan`'s planner, population and iterations: selection on planning seeds\n",
            "Small model, each environment's horizon, objective and baseline, one episode per "
-           "seed (`bash tools/experiments/planning/select-planner.sh`).\n",
+           "seed (`bash tools/experiments/planning/select-variants.sh planner`).\n",
            "| env | planner | seeds | returns | mean | ms a control step | chosen |",
            "|---|---|---|---|---|---|---|"]
     for path in sorted(folder.glob("*.txt")):
-        runs = collections.OrderedDict()
-        for line in path.read_text().splitlines():
-            m = LINE.match(line)
-            if m:
-                env, seed, method, h, p, i, ret, ms = m.groups()
-                key = f"{method.upper()} H={h} P={p} I={i}"
-                runs.setdefault(key, []).append((int(seed), float(ret), float(ms)))
-        if not runs:
-            continue
-        means = {k: sum(r for _, r, _ in v) / len(v) for k, v in runs.items()}
-        spread = max(means.values()) - min(means.values())
-        best = max(means.values())
-        cost = lambda k: (0 if k.startswith("CEM") and "P=100 I=3" in k else 1,
-                          int(re.search(r"P=(\d+)", k).group(1)) * int(re.search(r"I=(\d+)", k).group(1)))
-        chosen = min((k for k, m in means.items() if m >= best - 0.01 * spread), key=cost)
-        for k, v in runs.items():
-            out.append(f"| {env} | {k} | {', '.join(str(s) for s, _, _ in v)} | "
-                       f"{' / '.join(f'{r:.1f}' for _, r, _ in v)} | {means[k]:.1f} | "
-                       f"{sum(ms for _, _, ms in v) / len(v):.0f} | {'**yes**' if k == chosen else ''} |")
-    (folder / "summary.md").write_text("\n".join(out) + "\n")
-    print("\n".join(out))
+        runs = selection.read_runs(
+            [path], LINE, lambda m: f"{m['method'].upper()} H={m['h']} P={m['p']} I={m['i']}")
+        for env, by in runs.items():
+            chosen = selection.choose(by, cost)
+            for k, v in by.items():
+                out.append(selection.row([env, k], v, k == chosen))
+    selection.write(folder, out)
 
 
 if __name__ == "__main__":

@@ -130,6 +130,10 @@ pub fn run(file: &ModelFile, opts: &FinetuneExperiment, out: &Path) -> Result<St
          | env | context | model | s'1 / s'2 / .. / r |\n|---|---|---|---|\n",
     );
     let rf = file.model.config.reward_feature();
+    // Under `auto`, what it chose by: each held-out block's error per output and basis,
+    // and the candidate mixture's (`auto_scores.csv`), so that a rule can be judged
+    // again from the file without encoding anything.
+    let mut auto_scores = String::from(AUTO_SCORES_HEADER);
     for name in &opts.envs {
         let mut env = crate::protocol::make(name)?;
         let mut rng = Rng::new(opts.seed, &[0x7E57]);
@@ -155,6 +159,7 @@ pub fn run(file: &ModelFile, opts: &FinetuneExperiment, out: &Path) -> Result<St
                 Some(b) => (vec![b; tr.state_dims() + 1], String::new()),
                 None => {
                     let sc = Context::basis_scores(&file.model, &tr)?;
+                    write_auto_scores(&mut auto_scores, name, n, &sc);
                     let folds: Vec<String> = sc
                         .folds
                         .iter()
@@ -283,7 +288,42 @@ pub fn run(file: &ModelFile, opts: &FinetuneExperiment, out: &Path) -> Result<St
             .join(","),
         opts.seed
     );
+    if file.model.config.baseline.fixed().is_none() {
+        let csv = out.join("auto_scores.csv");
+        crate::files::write_atomic(&csv, auto_scores.as_bytes())?;
+    }
     let md = out.join(format!("{prefix}.md"));
     crate::files::write_atomic(&md, table.as_bytes())?;
     Ok(table)
+}
+
+/// `auto_scores.csv`'s columns: the environment, the context's transitions, the held-out
+/// block (from 0) and the rows fitted without it, the output (the state dimensions from
+/// 0, then the reward: `r`), each basis's error on the block in units of the output's
+/// variance over the context, and the candidate mixture's error on the block (the
+/// geometric mean over the outputs, the same on each of the block's lines; empty where
+/// the per-output choice is one basis for every output).
+const AUTO_SCORES_HEADER: &str = "env,context,block,rows,output,none,linear,quadratic,mixture\n";
+
+/// Appends `scores`' lines for `env` at `n` transitions to `csv`.
+fn write_auto_scores(csv: &mut String, env: &str, n: usize, scores: &oswm_infer::BasisScores) {
+    let outputs = scores.outputs;
+    for (k, fold) in scores.folds.iter().enumerate() {
+        let mixture = scores
+            .mixture
+            .as_ref()
+            .map_or(String::new(), |(_, e)| format!("{:e}", e[k]));
+        for (j, e) in fold.errors.iter().enumerate() {
+            let output = if j + 1 == outputs {
+                "r".to_string()
+            } else {
+                j.to_string()
+            };
+            let _ = writeln!(
+                csv,
+                "{env},{n},{k},{},{output},{:e},{:e},{:e},{mixture}",
+                fold.rows, e[0], e[1], e[2]
+            );
+        }
+    }
 }

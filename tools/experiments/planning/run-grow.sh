@@ -1,6 +1,6 @@
 #!/bin/bash
 # MPC with a growing context (`--grow-context 50`) on Pendulum-v1 (its planning defaults:
-# the known cost, CEM H=10 P=100 I=3),
+# the known cost, MPPI H=10 P=100 I=3),
 # one episode on each of seeds 0-2, into results/planning/; the one-shot runs of the same
 # episodes, rerun with the same binary, into one-shot-pendulum-known.txt. From the repository
 # root, after `cargo build --release`:  bash tools/experiments/planning/run-grow.sh

@@ -1,11 +1,15 @@
 #!/bin/bash
 # `oswm plan` variants against each environment's defaults (the protocol table,
-# oswm-lab/src/protocol.rs), on planning seeds 100 and 101 (never reported), one episode
-# each, the defaults' own line first. KIND names the candidates:
+# oswm-lab/src/protocol.rs), on planning seeds 100 and 101 (never reported; 100-109 for
+# planner-cost), one episode each. KIND names the candidates:
 # - planner: CEM P=100 I=3 against MPPI P=100 I=3, CEM P=200 I=3 and CEM P=100 I=5 at the
 #   chosen horizon, objective and baseline, with the small model by default (its plans
 #   cost about a tenth of the default's); into results/planning/selection-planner/,
 #   tabled by summarise-planner.py;
+# - planner-cost: CEM and MPPI, each at P=100 I=3 and at the control loop's P=64 I=2, with
+#   the small model on planning seeds 100-109 (two seeds could not separate CEM and MPPI on
+#   Pendulum-v1); into results/planning/selection-planner-cost/, tabled by
+#   `summarise-planner.py results/planning/selection-planner-cost`;
 # - options: offset-free correction (0.5, 1) and a growing context (K=10) beyond the
 #   defaults, with the default model; into results/planning/selection-options/.
 # One line a run into OUT/ENV.txt. From the repository root, after `cargo build --release`:
@@ -13,7 +17,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/../../.."
 bin=${OSWM:-./target/release/oswm}
-kind=${1:?KIND: planner or options}
+kind=${1:?KIND: planner, planner-cost or options}
+seeds="100 101"
 envs=${3:-GridWorld SimpleEnv CartPole-v0 MountainCar-v0 Pendulum-v1 Reacher-v4}
 case $kind in
   planner)
@@ -21,16 +26,22 @@ case $kind in
     out=results/planning/selection-planner
     variants=("--planner cem" "--planner mppi" "--planner cem --population 200"
               "--planner cem --iterations 5") ;;
+  planner-cost)
+    model=${2:-models/small/model.safetensors}
+    out=results/planning/selection-planner-cost
+    seeds="100 101 102 103 104 105 106 107 108 109"
+    variants=("--planner cem" "--planner mppi" "--planner cem --population 64 --iterations 2"
+              "--planner mppi --population 64 --iterations 2") ;;
   options)
     model=${2:-models/default/model.safetensors}
     out=results/planning/selection-options
     variants=("" "--correction 0.5" "--correction 1" "--grow-context 10") ;;
-  *) echo "KIND must be planner or options, not $kind" >&2; exit 1 ;;
+  *) echo "KIND must be planner, planner-cost or options, not $kind" >&2; exit 1 ;;
 esac
 mkdir -p "$out"
 for env in $envs; do
   for opts in "${variants[@]}"; do
-    for s in 100 101; do
+    for s in $seeds; do
       # shellcheck disable=SC2086
       "$bin" plan "$env" --model "$model" --episodes 1 --seed "$s" $opts 2>/dev/null
     done

@@ -1,14 +1,15 @@
-"""The planner selection table from results/planning/selection-planner/ENV.txt (lines of
-`oswm plan`, select-variants.sh planner): per environment and planner setting the mean real
-return over the planning seeds and the mean time of a control step, and the choice
-(selection.py's rule): a tie going to CEM P=100 I=3, then to the cheaper plan. Writes
-results/planning/selection-planner/summary.md.
+"""The planner selection table from FOLDER/ENV.txt (lines of `oswm plan`,
+select-variants.sh planner or planner-cost; FOLDER results/planning/selection-planner
+unless given): per environment and planner setting the mean real return over the
+planning seeds and the mean time of a control step, and the choice (selection.py's
+rule): a tie going to CEM P=100 I=3, then to the cheaper plan. Writes FOLDER/summary.md.
 
-Usage: python3 tools/experiments/planning/summarise-planner.py
+Usage: python3 tools/experiments/planning/summarise-planner.py [FOLDER]
 """
 
 import pathlib
 import re
+import sys
 
 import selection
 
@@ -26,10 +27,11 @@ def cost(k):
 
 
 def main():
-    folder = pathlib.Path("results/planning/selection-planner")
+    folder = pathlib.Path(sys.argv[1] if len(sys.argv) > 1 else "results/planning/selection-planner")
+    kind = "planner-cost" if folder.name.endswith("-cost") else "planner"
     out = ["# `oswm plan`'s planner, population and iterations: selection on planning seeds\n",
            "Small model, each environment's horizon, objective and baseline, one episode per "
-           "seed (`bash tools/experiments/planning/select-variants.sh planner`).\n",
+           f"seed (`bash tools/experiments/planning/select-variants.sh {kind}`).\n",
            "| env | planner | seeds | returns | mean | ms a control step | chosen |",
            "|---|---|---|---|---|---|---|"]
     for path in sorted(folder.glob("*.txt")):

@@ -452,6 +452,8 @@ fn plan_with_no_flags_takes_the_environments_defaults() {
             out.contains(&format!("{:?} objective", d.objective)),
             "{env}: {out}"
         );
+        // Neither row corrects the model's steps; SimpleEnv's does (below).
+        assert!(!out.contains("correction"), "{env}: {out}");
     }
     let o = oswm(&[
         "plan",
@@ -502,6 +504,11 @@ fn plan_with_no_flags_takes_the_environments_defaults() {
                 "encoded with the {expected} baseline ({expected})"
             )),
             "{flags:?}: {err}"
+        );
+        let out = String::from_utf8_lossy(&o.stdout);
+        assert!(
+            out.contains(&format!(" correction={} ", d.correction)),
+            "{flags:?}: {out}"
         );
     }
     // The baseline follows the objective: CartPole-v0's row names one for the model's

@@ -57,6 +57,11 @@ pub struct PlanDefaults {
     /// state (CartPole-v0's 1 inside the termination limits, 0 past them) is shaped by its
     /// fit off the context, where the planner looks, not by its one-step error on it.
     pub model_reward_baseline: Option<BaselineMode>,
+    /// Offset-free MPC's gain: every predicted step is shifted by this share of the
+    /// model's error on the last real transition ([`oswm_infer::plan::Corrected`]); 0
+    /// plans in the model as it is (chosen with the default model on the same seeds,
+    /// `tools/experiments/planning/select-variants.sh options`).
+    pub correction: f32,
 }
 
 impl PlanDefaults {
@@ -79,6 +84,7 @@ pub const PLAN_DEFAULTS: PlanDefaults = PlanDefaults {
     objective: PlanObjective::Model,
     baseline: None,
     model_reward_baseline: None,
+    correction: 0.0,
 };
 
 /// The six environments of the paper, in its order.
@@ -124,6 +130,9 @@ pub const PROTOCOLS: [EnvProtocol; 6] = [
             horizon: 1,
             baseline: Some(BaselineMode::Quadratic),
             model_reward_baseline: Some(BaselineMode::Quadratic),
+            // -0.1 on both planning seeds, against -1.1 / -1.4 uncorrected: the model's
+            // error near the origin is a steady offset, which one real step measures.
+            correction: 1.0,
             objective: PlanObjective::Known,
             ..PLAN_DEFAULTS
         },
@@ -235,6 +244,7 @@ mod tests {
                 ..Default::default()
             };
             assert!(config.validate().is_ok(), "{}", p.name);
+            assert!((0.0..=1.0).contains(&d.correction), "{}", p.name);
             let known = crate::plan::KnownCost::new(p.name).is_some();
             // The known cost wherever one is written: the model's reward is the
             // fall-back, not a choice against it.

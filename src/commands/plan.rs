@@ -32,8 +32,8 @@ impl From<PlannerArg> for Method {
 pub enum ObjectiveArg {
     /// The model's predicted reward (the paper's setting).
     Model,
-    /// A cost written from the environment's definition (CartPole-v0, MountainCar-v0,
-    /// Pendulum-v1, Reacher-v4); the model supplies only the dynamics.
+    /// A cost written from the environment's definition (all six of the paper's); the
+    /// model supplies only the dynamics.
     Known,
 }
 
@@ -88,9 +88,9 @@ pub struct PlanArgs {
     noise_correlation: f32,
     /// Shift every predicted step by this share of the model's error on the last real
     /// transition (offset-free MPC's disturbance estimate), in [0, 1]; 0 plans in the
-    /// model as it is.
-    #[arg(long, default_value_t = 0.0)]
-    correction: f32,
+    /// model as it is [default: the environment's, 0 but SimpleEnv's 1]
+    #[arg(long)]
+    correction: Option<f32>,
     /// Grow the context with the controller's own real transitions, re-encoding it every
     /// K of them (`--world-model oswm` only); without it the context stays the one-shot
     /// 1,000 random transitions.
@@ -157,7 +157,7 @@ pub fn run(args: PlanArgs) -> Result<()> {
         finetune: args.finetune.checked(args.seed)?,
         objective,
         world_model,
-        correction: args.correction,
+        correction: args.correction.unwrap_or(defaults.correction),
         grow_context: args.grow_context,
         // The environment's plan-default baseline for the objective, unless `--baseline`
         // names one (then already the model's).
@@ -194,7 +194,7 @@ pub fn run(args: PlanArgs) -> Result<()> {
         ("keep", args.keep_elites, base.keep_elites),
         ("momentum", args.momentum, base.momentum),
         ("rho", args.noise_correlation, base.noise_correlation),
-        ("correction", args.correction, 0.0),
+        ("correction", run.correction, 0.0),
     ] {
         if value != default {
             extra += &format!(" {name}={value}");

@@ -203,7 +203,7 @@ pub fn run(
                     finetune,
                     objective,
                     world_model,
-                    correction: 0.0,
+                    correction: plan_defaults.correction,
                     grow_context: None,
                     baseline: plan_defaults
                         .baseline_for(objective)

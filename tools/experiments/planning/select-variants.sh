@@ -10,8 +10,9 @@
 #   the small model on planning seeds 100-109 (two seeds could not separate CEM and MPPI on
 #   Pendulum-v1); into results/planning/selection-planner-cost/, tabled by
 #   `summarise-planner.py results/planning/selection-planner-cost`;
-# - options: offset-free correction (0.5, 1) and a growing context (K=10) beyond the
-#   defaults, with the default model; into results/planning/selection-options/.
+# - options: offset-free correction (0, 0.5, 1) and a growing context (K=10), with the
+#   default model; into results/planning/selection-options/, tabled by
+#   `summarise-planner.py results/planning/selection-options`.
 # One line a run into OUT/ENV.txt. From the repository root, after `cargo build --release`:
 #   bash tools/experiments/planning/select-variants.sh KIND [MODEL] [ENVS]
 set -euo pipefail
@@ -35,7 +36,9 @@ case $kind in
   options)
     model=${2:-models/default/model.safetensors}
     out=results/planning/selection-options
-    variants=("" "--correction 0.5" "--correction 1" "--grow-context 10") ;;
+    # Each names its correction: SimpleEnv's row corrects by default.
+    variants=("--correction 0" "--correction 0.5" "--correction 1"
+              "--correction 0 --grow-context 10") ;;
   *) echo "KIND must be planner, planner-cost or options, not $kind" >&2; exit 1 ;;
 esac
 mkdir -p "$out"

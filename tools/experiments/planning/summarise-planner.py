@@ -1,5 +1,5 @@
 """The planner selection table from FOLDER/ENV.txt (lines of `oswm plan`,
-select-variants.sh planner or planner-cost; FOLDER results/planning/selection-planner
+select-variants.sh and select-planner-ceiling.sh; FOLDER results/planning/selection-planner
 unless given): per environment and planner setting the mean real return over the
 planning seeds and the mean time of a control step, and the choice (selection.py's
 rule): a tie going to CEM P=100 I=3, then to the cheaper plan. Writes FOLDER/summary.md.
@@ -15,28 +15,35 @@ import selection
 
 LINE = re.compile(
     r"(?P<env>\S+) seed (?P<seed>\d+): (?P<method>cem|mppi) H=(?P<h>\d+) P=(?P<p>\d+) "
-    r"I=(?P<i>\d+) in OSWM, \w+ objective: real return (?P<ret>-?[0-9.]+) .*?, "
-    r"(?P<ms>[0-9.]+) ms per control step"
+    r"I=(?P<i>\d+)(?P<extra>(?: \S+=\S+)*) in (?:OSWM|the true dynamics), \w+ objective: "
+    r"real return (?P<ret>-?[0-9.]+) .*?, (?P<ms>[0-9.]+) ms per control step"
 )
 
 
 def cost(k):
-    """CEM P=100 I=3 first, then by population times iterations."""
-    p, i = (int(re.search(rf"{x}=(\d+)", k).group(1)) for x in "PI")
-    return (0 if k.startswith("CEM") and p == 100 and i == 3 else 1, p * i)
+    """CEM P=100 I=3 with no other setting first, then by population times iterations,
+    then fewer settings."""
+    p, i = (int(re.search(rf" {x}=(\d+)", k).group(1)) for x in "PI")
+    extra = k.count("=") - 3
+    return (0 if k.startswith("CEM") and p == 100 and i == 3 and not extra else 1, p * i, extra)
 
 
 def main():
     folder = pathlib.Path(sys.argv[1] if len(sys.argv) > 1 else "results/planning/selection-planner")
-    kind = "planner-cost" if folder.name.endswith("-cost") else "planner"
+    where, kind = {
+        "selection-planner-cost": ("Small model", "select-variants.sh planner-cost"),
+        "selection-options": ("The default model", "select-variants.sh options"),
+        "selection-ceiling": ("The true dynamics", "select-planner-ceiling.sh ENV"),
+    }.get(folder.name, ("Small model", "select-variants.sh planner"))
     out = ["# `oswm plan`'s planner, population and iterations: selection on planning seeds\n",
-           "Small model, each environment's horizon, objective and baseline, one episode per "
-           f"seed (`bash tools/experiments/planning/select-variants.sh {kind}`).\n",
+           f"{where}, each environment's horizon, objective and baseline, one episode per "
+           f"seed (`bash tools/experiments/planning/{kind}`).\n",
            "| env | planner | seeds | returns | mean | ms a control step | chosen |",
            "|---|---|---|---|---|---|---|"]
     for path in sorted(folder.glob("*.txt")):
         runs = selection.read_runs(
-            [path], LINE, lambda m: f"{m['method'].upper()} H={m['h']} P={m['p']} I={m['i']}")
+            [path], LINE,
+            lambda m: f"{m['method'].upper()} H={m['h']} P={m['p']} I={m['i']}{m['extra']}")
         for env, by in runs.items():
             chosen = selection.choose(by, cost)
             for k, v in by.items():

@@ -6,9 +6,11 @@
 #   chosen horizon, objective and baseline, with the small model by default (its plans
 #   cost about a tenth of the default's); into results/planning/selection-planner/,
 #   tabled by summarise-planner.py;
-# - planner-cost: CEM and MPPI, each at P=100 I=3 and at the control loop's P=64 I=2, with
-#   the small model on planning seeds 100-109 (two seeds could not separate CEM and MPPI on
-#   Pendulum-v1); into results/planning/selection-planner-cost/, tabled by
+# - planner-cost: CEM and MPPI, each at P=100 I=3 and at the control loop's P=64 I=2, and
+#   MPPI with noise correlated between plan steps (0.9, the best MPPI of the true dynamics'
+#   grid, select-planner-ceiling.sh), with the small model on planning seeds 100-109 (two
+#   seeds could not separate CEM and MPPI on Pendulum-v1); into
+#   results/planning/selection-planner-cost/, tabled by
 #   `summarise-planner.py results/planning/selection-planner-cost`;
 # - options: offset-free correction (0, 0.5, 1) and a growing context (K=10), with the
 #   default model; into results/planning/selection-options/, tabled by
@@ -32,7 +34,8 @@ case $kind in
     out=results/planning/selection-planner-cost
     seeds="100 101 102 103 104 105 106 107 108 109"
     variants=("--planner cem" "--planner mppi" "--planner cem --population 64 --iterations 2"
-              "--planner mppi --population 64 --iterations 2") ;;
+              "--planner mppi --population 64 --iterations 2"
+              "--planner mppi --noise-correlation 0.9") ;;
   options)
     model=${2:-models/default/model.safetensors}
     out=results/planning/selection-options

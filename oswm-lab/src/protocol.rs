@@ -158,8 +158,9 @@ pub const PROTOCOLS: [EnvProtocol; 6] = [
         paper_table1: [(-1185.4, 31.2), (-268.9, 22.2), (-1230.3, 8.6)],
         paper_table3: [0.025, 0.03173, 0.0779, 0.0578, 0.018],
         plan: PlanDefaults {
-            // MPPI by 0.7 of the return over CEM on the planning seeds (-120.8 against
-            // -121.5): the rule's pick, a near tie.
+            // MPPI by 0.7 of the return over CEM on planning seeds 100-101 (-120.8
+            // against -121.5), and by 64 over 100-109 with the small model (-193.2
+            // against -257.7, most of it one seed): `selection-planner-cost/`.
             method: Method::Mppi,
             horizon: 10,
             objective: PlanObjective::Known,

@@ -1,7 +1,9 @@
 #!/bin/bash
 # Selection of `oswm plan`'s per-environment baseline (the protocol table,
 # oswm-lab/src/protocol.rs): the default model with each --baseline (auto, the model's
-# own, then none, linear, quadratic) at the environment's other defaults, on planning
+# own, then none, linear, quadratic) at the environment's other defaults (as the row
+# stands: the committed known-cost runs predate Pendulum-v1's MPPI and SimpleEnv's
+# correction, the model-reward runs SimpleEnv's correction), on planning
 # seeds 100 and 101 (never reported), one episode each, for the known cost (OBJECTIVE=known,
 # the default: the row's `baseline`) or the model's reward (OBJECTIVE=model: the row's
 # `model_reward_baseline`). One line a run into

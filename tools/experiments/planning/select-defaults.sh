@@ -6,7 +6,8 @@
 # episode each, the known cost, and at H=15 the model's reward beside it. Run with
 # the small model (MODEL, default models/small/model.safetensors), whose plans cost a
 # tenth of the default's: the horizon a task needs is the environment's more than the
-# model's. One line a run into results/planning/selection/ENV.txt. From the repository
+# model's. CEM and no correction whatever the row now says, as when they were chosen. One
+# line a run into results/planning/selection/ENV.txt. From the repository
 # root, after `cargo build --release`:
 #   bash tools/experiments/planning/select-defaults.sh [MODEL] [ENVS]
 set -euo pipefail
@@ -25,12 +26,12 @@ for env in $envs; do
     for h in $horizons; do
       for s in 100 101; do
         "$bin" plan "$env" --model "$model" --horizon "$h" --objective known \
-          --episodes 1 --seed "$s" 2>/dev/null
+          --planner cem --correction 0 --episodes 1 --seed "$s" 2>/dev/null
       done
     done
     for s in 100 101; do
       "$bin" plan "$env" --model "$model" --horizon 15 --objective model \
-        --episodes 1 --seed "$s" 2>/dev/null
+        --planner cem --correction 0 --episodes 1 --seed "$s" 2>/dev/null
     done
   } > "$out/$env.txt.partial"
   mv "$out/$env.txt.partial" "$out/$env.txt"

@@ -27,8 +27,10 @@ case $kind in
   planner)
     model=${2:-models/small/model.safetensors}
     out=results/planning/selection-planner
-    variants=("--planner cem" "--planner mppi" "--planner cem --population 200"
-              "--planner cem --iterations 5") ;;
+    # No correction, as when it was chosen (SimpleEnv's row corrects now).
+    variants=("--planner cem --correction 0" "--planner mppi --correction 0"
+              "--planner cem --population 200 --correction 0"
+              "--planner cem --iterations 5 --correction 0") ;;
   planner-cost)
     model=${2:-models/small/model.safetensors}
     out=results/planning/selection-planner-cost

@@ -177,7 +177,9 @@ pub const PROTOCOLS: [EnvProtocol; 6] = [
         plan: PlanDefaults {
             horizon: 25,
             population: 200,
-            baseline: Some(BaselineMode::None),
+            // Linear by 0.1 over none on planning seeds 100-105 at P=200 (-7.9 against
+            // -8.0; auto -9.4, one seed at -21.1): `selection-baseline-reacher/`.
+            baseline: Some(BaselineMode::Linear),
             objective: PlanObjective::Known,
             ..PLAN_DEFAULTS
         },

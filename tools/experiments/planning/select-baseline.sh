@@ -10,7 +10,8 @@
 # results/planning/selection-baseline[-model]/ENV-BASELINE.txt (a pair already there is
 # kept); `python3 tools/experiments/planning/summarise-baseline.py [FOLDER]` tables them
 # and picks. From the repository root, after `cargo build --release`:
-#   [OBJECTIVE=model] bash tools/experiments/planning/select-baseline.sh [MODEL] [ENVS] [BASELINES]
+#   [OBJECTIVE=model] [SEEDS=...] [OUT=DIR] bash tools/experiments/planning/select-baseline.sh \
+#     [MODEL] [ENVS] [BASELINES]
 set -euo pipefail
 cd "$(dirname "$0")/../../.."
 bin=${OSWM:-./target/release/oswm}
@@ -23,12 +24,15 @@ case $objective in
   model) out=results/planning/selection-baseline-model ;;
   *) echo "OBJECTIVE must be known or model, not $objective" >&2; exit 1 ;;
 esac
+# More planning seeds into another folder: SEEDS="100 ... 105" OUT=results/planning/...
+seeds=${SEEDS:-100 101}
+out=${OUT:-$out}
 mkdir -p "$out"
 for env in $envs; do
   for b in $baselines; do
     f=$out/$env-$b.txt
     [ -f "$f" ] && continue
-    for s in 100 101; do
+    for s in $seeds; do
       "$bin" plan "$env" --model "$model" --baseline "$b" --objective "$objective" \
         --episodes 1 --seed "$s" 2>/dev/null |
         sed "s/\$/ [baseline $b]/"

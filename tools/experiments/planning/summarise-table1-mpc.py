@@ -32,7 +32,7 @@ def main():
     out = ["# Table 1's MPC columns: `oswm plan ENV` with no flags, seeds 0 / 1 / 2 (mean)\n",
            "One episode a seed; the planner and baseline are each environment's defaults "
            "(CEM P=100 I=3, Pendulum-v1 MPPI; H=10, SimpleEnv 1, Reacher-v4 25 with P=200; for "
-           "the known cost SimpleEnv quadratic, Reacher-v4 none, for the model's reward "
+           "the known cost SimpleEnv quadratic, Reacher-v4 linear, for the model's reward "
            "CartPole-v0 and SimpleEnv quadratic, else the model's auto; SimpleEnv offset-free, "
            "correction 1); the MLP ensemble "
            "plans for the known cost (`bash tools/experiments/planning/run-table1-mpc.sh`).\n",

@@ -297,21 +297,30 @@ fn context_size_writes_a_table_and_a_plot_per_environment() {
     // Removed when the test ends, passing or failing.
     let dir_tmp = tempfile::tempdir().unwrap();
     let dir = dir_tmp.path().to_path_buf();
-    let o = oswm(&[
-        "experiment",
-        "context-size",
-        "--model",
-        "fixtures/tiny.safetensors",
-        "--envs",
-        "SimpleEnv",
-        "--sizes",
-        "20,80",
-        "--ensemble",
-        "0",
-        "--out",
-        dir.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // The fixture model on SimpleEnv at 20 and 80 transitions, no ensemble, under
+    // `baseline` (None: the model's own, none).
+    let context_size = |baseline: Option<&str>| {
+        let mut args = vec![
+            "experiment",
+            "context-size",
+            "--model",
+            "fixtures/tiny.safetensors",
+            "--envs",
+            "SimpleEnv",
+            "--sizes",
+            "20,80",
+            "--ensemble",
+            "0",
+            "--out",
+            dir.to_str().unwrap(),
+        ];
+        if let Some(b) = baseline {
+            args.extend_from_slice(&["--baseline", b]);
+        }
+        let o = oswm(&args);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    };
+    context_size(None);
     let md = std::fs::read_to_string(dir.join("context_size.md")).unwrap();
     // One row per size, OSWM and least squares measured, the fine-tuning columns empty.
     for n in ["20", "80"] {
@@ -364,23 +373,7 @@ fn context_size_writes_a_table_and_a_plot_per_environment() {
     // transitions (one episode) 5 blocks of rows, at 80 (several episodes) up to 5
     // blocks of whole episodes.
     assert!(!dir.join("auto_scores.csv").exists());
-    let o = oswm(&[
-        "experiment",
-        "context-size",
-        "--model",
-        "fixtures/tiny.safetensors",
-        "--baseline",
-        "auto",
-        "--envs",
-        "SimpleEnv",
-        "--sizes",
-        "20,80",
-        "--ensemble",
-        "0",
-        "--out",
-        dir.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    context_size(Some("auto"));
     let csv = std::fs::read_to_string(dir.join("auto_scores.csv")).unwrap();
     let mut lines = csv.lines();
     assert_eq!(
@@ -439,13 +432,12 @@ fn plan_with_no_flags_takes_the_environments_defaults() {
         let o = oswm(&["plan", env, "--world-model", "true", "--episodes", "1"]);
         let out = String::from_utf8_lossy(&o.stdout);
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        let planner = match d.method {
-            oswm_infer::plan::Method::Cem => "cem",
-            oswm_infer::plan::Method::Mppi => "mppi",
-        };
         let settings = format!(
-            "{planner} H={} P={} I={}",
-            d.horizon, d.population, d.iterations
+            "{} H={} P={} I={}",
+            d.method.name(),
+            d.horizon,
+            d.population,
+            d.iterations
         );
         assert!(out.contains(&settings), "{env}: {out}");
         assert!(

@@ -620,7 +620,7 @@ pub fn planning_report(
 /// for the control-loop setting of `examples/control_loop.rs` (P=64 I=2, the same planner
 /// and horizon).
 pub fn planning_lines(models: &[(&str, &Model)], steps: usize) -> Result<String> {
-    use oswm_infer::plan::{Method, PlanConfig};
+    use oswm_infer::plan::PlanConfig;
     let mut out = format!(
         "planning (1 thread; the engine's planner, known cost, context of {CONTEXT} real random transitions; median of {steps} control steps):\n"
     );
@@ -635,13 +635,12 @@ pub fn planning_lines(models: &[(&str, &Model)], steps: usize) -> Result<String>
                 ..PlanConfig::default()
             });
         for config in settings {
-            let method = match config.method {
-                Method::Cem => "CEM",
-                Method::Mppi => "MPPI",
-            };
             let setting = format!(
-                "{method} H={} P={} I={}",
-                config.horizon, config.population, config.iterations
+                "{} H={} P={} I={}",
+                config.method.name().to_uppercase(),
+                config.horizon,
+                config.population,
+                config.iterations
             );
             for (label, model) in models {
                 let r = planning_report(model, env, config, steps)?;

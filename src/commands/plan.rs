@@ -203,10 +203,7 @@ pub fn run(args: PlanArgs) -> Result<()> {
     if let Some(k) = args.grow_context {
         extra += &format!(" grow-context={k}");
     }
-    let planner = match run.config.method {
-        Method::Cem => "cem",
-        Method::Mppi => "mppi",
-    };
+    let planner = run.config.method.name();
     crate::outln!(
         "{env} seed {}: {planner} H={} P={} I={}{extra} in {tuned}{}, {:?} objective: real return {m:.1} ± {sd:.1} over {} episodes, {:.1} ms per control step",
         args.seed,

@@ -42,6 +42,16 @@ pub enum Method {
     Mppi,
 }
 
+impl Method {
+    /// The planner's name as the CLI spells it (`--planner cem|mppi`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Cem => "cem",
+            Method::Mppi => "mppi",
+        }
+    }
+}
+
 /// The planner's settings.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PlanConfig {

@@ -32,6 +32,8 @@ def main():
     folder = pathlib.Path(sys.argv[1] if len(sys.argv) > 1 else "results/planning/selection-planner")
     where, kind = {
         "selection-planner-cost": ("Small model", "select-variants.sh planner-cost"),
+        "selection-planner-default": ("The default model",
+                                      "select-variants.sh planner-default"),
         "selection-options": ("The default model", "select-variants.sh options"),
         "selection-ceiling": ("The true dynamics", "select-planner-ceiling.sh ENV"),
     }.get(folder.name, ("Small model", "select-variants.sh planner"))

@@ -2,8 +2,9 @@
 # Training for a fixed basis against training for auto: configs/small-look.toml run once
 # for each BASELINE (default "auto linear quadratic") into runs/small-look-BASELINE/, then
 # each export's one-step table on the selection seeds (default "100 101 102") under the
-# basis it was trained for, through run.sh (results/small/seed-SEED-look-BASELINE/ and
-# compare-seed-SEED-look-BASELINE.md against the default under auto). From the repository
+# basis it was trained for, through run.sh (results/small/look-baselines/
+# seed-SEED-look-BASELINE/ and compare-seed-SEED-look-BASELINE.md against the default
+# under auto). From the repository
 # root, after `cargo build --release`:
 #   bash tools/experiments/small/look-baselines.sh ["auto linear quadratic"] ["100 101 102"]
 set -euo pipefail
@@ -23,5 +24,5 @@ for b in $bases; do
 done
 for b in $bases; do
   # The table under the basis the model was trained for: its exported `oswm.baseline`.
-  MODEL=runs/small-look-$b/model.safetensors NAME=look-$b bash tools/experiments/small/run.sh "$seeds"
+  OUT=results/small/look-baselines MODEL=runs/small-look-$b/model.safetensors NAME=look-$b bash tools/experiments/small/run.sh "$seeds"
 done

@@ -2,9 +2,9 @@
 # A small model against the default on the one-step table (50 / 200 / 1,000 random
 # transitions, the six environments, no MLP ensembles), on the seeds given (selection
 # seeds are 100 and up). MODEL (default models/small/model.safetensors) names the
-# candidate and NAME (default small) its files: results/small/seed-SEED-NAME/ and
-# compare-seed-SEED[-NAME].md. The default's table of a seed is reused when it is there
-# (DEFAULT_AGAIN=1 reruns it). From the repository root, after `cargo build --release`:
+# candidate and NAME (default small) its files in OUT (default results/small):
+# seed-SEED-NAME/ and compare-seed-SEED[-NAME].md. The default's table of a seed in OUT
+# is reused when it is there (DEFAULT_AGAIN=1 reruns it). From the repository root, after `cargo build --release`:
 #   bash tools/experiments/small/run.sh "100 101"
 #   MODEL=runs/small-continued/model.safetensors NAME=small-continued \
 #     bash tools/experiments/small/run.sh "100 101 102"
@@ -14,7 +14,7 @@ bin=${OSWM:-./target/release/oswm}
 seeds=${1:-100}
 model=${MODEL:-models/small/model.safetensors}
 name=${NAME:-small}
-out=results/small
+out=${OUT:-results/small}
 mkdir -p "$out"
 table() {
   "$bin" experiment context-size --model "$1" --sizes 50,200,1000 --ensemble 0 \

@@ -15,6 +15,10 @@
 # - planner-default: CEM against MPPI, both P=100 I=3, with the default model on planning
 #   seeds 100-109 (the small model's ten seeds and the true dynamics' forty disagreed on
 #   Pendulum-v1); into results/planning/selection-planner-default/;
+# - planner-speed: MPPI at P=100 I=2 and P=64 I=3 (about two thirds of the row's 3,000
+#   queries a control step, the small model's 50 ms) with the default model on planning
+#   seeds 100-109, against the row's MPPI P=100 I=3 of planner-default; into
+#   results/planning/selection-planner-speed/;
 # - options: offset-free correction (0, 0.5, 1) and a growing context (K=10), with the
 #   default model; into results/planning/selection-options/, tabled by
 #   `summarise-planner.py results/planning/selection-options`.
@@ -23,7 +27,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/../../.."
 bin=${OSWM:-./target/release/oswm}
-kind=${1:?KIND: planner, planner-cost, planner-default or options}
+kind=${1:?KIND: planner, planner-cost, planner-default, planner-speed or options}
 seeds="100 101"
 envs=${3:-GridWorld SimpleEnv CartPole-v0 MountainCar-v0 Pendulum-v1 Reacher-v4}
 case $kind in
@@ -46,13 +50,18 @@ case $kind in
     out=results/planning/selection-planner-default
     seeds="100 101 102 103 104 105 106 107 108 109"
     variants=("--planner cem" "--planner mppi") ;;
+  planner-speed)
+    model=${2:-models/default/model.safetensors}
+    out=results/planning/selection-planner-speed
+    seeds="100 101 102 103 104 105 106 107 108 109"
+    variants=("--planner mppi --iterations 2" "--planner mppi --population 64") ;;
   options)
     model=${2:-models/default/model.safetensors}
     out=results/planning/selection-options
     # Each names its correction: SimpleEnv's row corrects by default.
     variants=("--correction 0" "--correction 0.5" "--correction 1"
               "--correction 0 --grow-context 10") ;;
-  *) echo "KIND must be planner, planner-cost, planner-default or options, not $kind" >&2; exit 1 ;;
+  *) echo "KIND must be planner, planner-cost, planner-default, planner-speed or options, not $kind" >&2; exit 1 ;;
 esac
 mkdir -p "$out"
 for env in $envs; do

@@ -16,9 +16,10 @@
 #   seeds 100-109 (the small model's ten seeds and the true dynamics' forty disagreed on
 #   Pendulum-v1); into results/planning/selection-planner-default/;
 # - planner-speed: MPPI at P=100 I=2 and P=64 I=3 (about two thirds of the row's 3,000
-#   queries a control step, the small model's 50 ms) with the default model on planning
-#   seeds 100-109, against the row's MPPI P=100 I=3 of planner-default; into
-#   results/planning/selection-planner-speed/;
+#   queries a control step, the small model's 50 ms) against the row's MPPI P=100 I=3,
+#   with the default model on planning seeds 100-109; into
+#   results/planning/selection-planner-speed/, tabled by
+#   `summarise-planner.py results/planning/selection-planner-speed`;
 # - options: offset-free correction (0, 0.5, 1) and a growing context (K=10), with the
 #   default model; into results/planning/selection-options/, tabled by
 #   `summarise-planner.py results/planning/selection-options`.
@@ -54,7 +55,8 @@ case $kind in
     model=${2:-models/default/model.safetensors}
     out=results/planning/selection-planner-speed
     seeds="100 101 102 103 104 105 106 107 108 109"
-    variants=("--planner mppi --iterations 2" "--planner mppi --population 64") ;;
+    variants=("--planner mppi" "--planner mppi --iterations 2"
+              "--planner mppi --population 64") ;;
   options)
     model=${2:-models/default/model.safetensors}
     out=results/planning/selection-options

@@ -34,6 +34,7 @@ def main():
         "selection-planner-cost": ("Small model", "select-variants.sh planner-cost"),
         "selection-planner-default": ("The default model",
                                       "select-variants.sh planner-default"),
+        "selection-planner-speed": ("The default model", "select-variants.sh planner-speed"),
         "selection-options": ("The default model", "select-variants.sh options"),
         "selection-ceiling": ("The true dynamics", "select-planner-ceiling.sh ENV"),
     }.get(folder.name, ("Small model", "select-variants.sh planner"))

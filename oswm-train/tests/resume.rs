@@ -375,6 +375,16 @@ fn a_warm_start_begins_from_the_other_runs_parameters_under_its_own_prior() {
     from_model.init_from = Some(model_file.to_str().unwrap().into());
     let start_model = oswm_train::train::Trainer::new(from_model.clone()).unwrap();
     assert_eq!(start_model.params, first.params);
+    // A run for another baseline starts from them too: the fit changes the targets, not
+    // the network (a run's export names its baseline, so without this the exported
+    // model of an `auto` run could not seed a `linear` one).
+    for baseline in ["linear", "auto"] {
+        let mut other_fit = from_model.clone();
+        other_fit.model.baseline = baseline.into();
+        let t = oswm_train::train::Trainer::new(other_fit).unwrap();
+        assert_eq!(t.params, first.params, "{baseline}");
+        assert_eq!(t.net.config.baseline.name(), baseline);
+    }
     from_model.model.nhid += 8;
     let e = oswm_train::train::Trainer::new(from_model)
         .err()

@@ -152,10 +152,23 @@ fn f32_tensor(st: &safetensors::SafeTensors, name: &str, n: usize) -> Result<Vec
         .collect())
 }
 
+/// Whether a run of model `to` can start from parameters trained as model `from`: the
+/// same network, whatever baseline each fits. The baseline changes what the targets are
+/// (the residuals of another fit), not one parameter's shape or meaning, so a run may go
+/// on from a model trained for another basis (as the default's fifth piece went from
+/// whole deltas to residuals).
+fn same_network(from: &ModelConfig, to: &ModelConfig) -> bool {
+    ModelConfig {
+        baseline: to.baseline,
+        ..from.clone()
+    } == *to
+}
+
 /// The parameters to start `t` from (`init_from`): `bytes` is another run's checkpoint or
 /// a model file in the engine's format with f32 weights (an export such as
 /// `models/default/model.safetensors`, whose run kept no checkpoint at that step). Its
-/// model, with its prior's feature sizes, must be `t`'s.
+/// network, with its prior's feature sizes, must be `t`'s; its baseline may differ
+/// ([`same_network`]).
 pub(super) fn warm_start_params(t: &Trainer, bytes: &[u8]) -> Result<Vec<f32>, TrainError> {
     let bad = |m: &str| TrainError::Checkpoint(m.to_string());
     let differs =
@@ -163,13 +176,13 @@ pub(super) fn warm_start_params(t: &Trainer, bytes: &[u8]) -> Result<Vec<f32>, T
     let st = safetensors::SafeTensors::deserialize(bytes).map_err(|e| bad(&e.to_string()))?;
     let params = if st.names().contains(&"params") {
         let (stored, _) = stored_config(bytes)?;
-        if stored.model.to_config(&stored.prior)? != t.net.config {
+        if !same_network(&stored.model.to_config(&stored.prior)?, &t.net.config) {
             return Err(differs());
         }
         f32_tensor(&st, "params", t.net.n_params)?
     } else {
         let (net, params) = crate::export::from_safetensors(bytes)?;
-        if net.config != t.net.config {
+        if !same_network(&net.config, &t.net.config) {
             return Err(differs());
         }
         params

@@ -14,13 +14,12 @@ bases=${1:-auto linear quadratic}
 seeds=${2:-100 101 102}
 for b in $bases; do
   run=runs/small-look-$b
-  if [ ! -f "$run/model.safetensors" ]; then
-    cfg=$(mktemp --suffix=.toml)
-    sed "s/^baseline = .*/baseline = \"$b\"/" configs/small-look.toml > "$cfg"
-    if [ -f "$run/checkpoint.safetensors" ]; then resume=--resume; else resume=; fi
-    "$bin" train --config "$cfg" --out "$run" $resume > /dev/null
-    rm -f "$cfg"
-  fi
+  cfg=$(mktemp --suffix=.toml)
+  sed "s/^baseline = .*/baseline = \"$b\"/" configs/small-look.toml > "$cfg"
+  # A run cut short goes on from its checkpoint (a finished one only exports again).
+  if [ -f "$run/checkpoint.safetensors" ]; then resume=--resume; else resume=; fi
+  "$bin" train --config "$cfg" --out "$run" $resume > /dev/null
+  rm -f "$cfg"
 done
 for b in $bases; do
   # The table under the basis the model was trained for: its exported `oswm.baseline`.

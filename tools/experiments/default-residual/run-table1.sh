@@ -3,20 +3,23 @@
 # model on the reported seeds 0-2, one environment at a time so that a run cut short
 # keeps the environments it finished: results/default-residual/table1/ENV/ holds that
 # environment's table1.md, plot and log. `python3
-# tools/experiments/default-residual/summarise-table1.py` joins them. From the
-# repository root, after `cargo build --release`:
+# tools/experiments/default-residual/summarise-table1.py` joins them. BASELINE (none,
+# linear, quadratic or auto) runs it under that baseline in place of the model's, into
+# results/default-residual/table1-BASELINE/ (`summarise-table1.py` with that folder).
+# From the repository root, after `cargo build --release`:
 #   bash tools/experiments/default-residual/run-table1.sh [ENVS]
+#   BASELINE=linear bash tools/experiments/default-residual/run-table1.sh "GridWorld CartPole-v0"
 set -euo pipefail
 cd "$(dirname "$0")/../../.."
 bin=${OSWM:-./target/release/oswm}
 model=${MODEL:-models/default/model.safetensors}
 envs=${1:-CartPole-v0 Pendulum-v1 GridWorld SimpleEnv Reacher-v4 MountainCar-v0}
-root=results/default-residual/table1
+root=results/default-residual/table1${BASELINE:+-$BASELINE}
 for env in $envs; do
   out=$root/$env
   [ -f "$out/table1.md" ] && continue
   mkdir -p "$out.partial"
-  "$bin" experiment table1 --model "$model" --envs "$env" --out "$out.partial" 2> "$out.partial/log.txt"
+  "$bin" ${BASELINE:+--baseline "$BASELINE"} experiment table1 --model "$model" --envs "$env" --out "$out.partial" 2> "$out.partial/log.txt"
   rm -rf "$out"
   mv "$out.partial" "$out"
 done

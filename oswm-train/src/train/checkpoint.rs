@@ -160,7 +160,7 @@ fn f32_tensor(st: &safetensors::SafeTensors, name: &str, n: usize) -> Result<Vec
 fn same_network(from: &ModelConfig, to: &ModelConfig) -> bool {
     ModelConfig {
         baseline: to.baseline,
-        ..from.clone()
+        ..*from
     } == *to
 }
 

@@ -27,6 +27,22 @@ impl From<PlannerArg> for Method {
     }
 }
 
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::ValueEnum;
+
+    /// `oswm plan` prints `Method::name`, and the CLI tests read the settings back through
+    /// it: it must be the spelling `--planner` takes, which clap derives on its own.
+    #[test]
+    fn method_names_are_the_flags_spellings() {
+        for p in PlannerArg::value_variants() {
+            let flag = p.to_possible_value().unwrap();
+            assert_eq!(Method::from(*p).name(), flag.get_name());
+        }
+    }
+}
+
 /// `--objective`: what the plan maximises.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum ObjectiveArg {

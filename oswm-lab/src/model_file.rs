@@ -45,6 +45,18 @@ impl ModelFile {
         opts: &FinetuneOptions,
         label: &str,
     ) -> Result<(Vec<u8>, FinetuneReport)> {
+        self.finetuned_bytes_for(&self.net, tr, opts, label)
+    }
+
+    /// [`Self::finetuned_bytes`] for `net`: this file's, or a copy that names another
+    /// baseline.
+    fn finetuned_bytes_for(
+        &self,
+        net: &Network,
+        tr: &Transitions,
+        opts: &FinetuneOptions,
+        label: &str,
+    ) -> Result<(Vec<u8>, FinetuneReport)> {
         let tty = std::io::stderr().is_terminal();
         let mut last_print = 0.0f64;
         let mut show = |r: &FinetuneRow| {
@@ -68,7 +80,7 @@ impl ModelFile {
                 }
             }
         };
-        let (params, report) = finetune(&self.net, &self.params, tr, opts, &mut show)?;
+        let (params, report) = finetune(net, &self.params, tr, opts, &mut show)?;
         if tty {
             crate::errln!();
         }
@@ -88,8 +100,7 @@ impl ModelFile {
             chosen.map_or("-".into(), |v| format!("{v:.5}")),
             report.best_step
         );
-        let bytes =
-            to_safetensors_with(&self.net, &params, ExportDtype::F32, &report.metadata(opts));
+        let bytes = to_safetensors_with(net, &params, ExportDtype::F32, &report.metadata(opts));
         Ok((bytes, report))
     }
 
@@ -105,7 +116,31 @@ impl ModelFile {
             return Ok(None);
         };
         let (bytes, _) = self.finetuned_bytes(tr, opts, label)?;
-        Model::from_safetensors(&bytes)
+        Self::tuned_model(&bytes)
+    }
+
+    /// [`Self::for_context`] with contexts encoded under `mode` in place of the file's
+    /// `oswm.baseline`, so that fine-tuning fits the residuals the tuned model will read
+    /// (tuned under one baseline and encoded under another, it would read residuals it was
+    /// not tuned for). The model returned names `mode`.
+    pub fn for_context_under(
+        &self,
+        mode: BaselineMode,
+        tr: &Transitions,
+        finetune: Option<&FinetuneOptions>,
+        label: &str,
+    ) -> Result<Option<Model>> {
+        let Some(opts) = finetune else {
+            return Ok(None);
+        };
+        let mut net = self.net.clone();
+        net.config.baseline = mode;
+        let (bytes, _) = self.finetuned_bytes_for(&net, tr, opts, label)?;
+        Self::tuned_model(&bytes)
+    }
+
+    fn tuned_model(bytes: &[u8]) -> Result<Option<Model>> {
+        Model::from_safetensors(bytes)
             .map(Some)
             .map_err(|source| Error::Engine {
                 context: "the fine-tuned model: ".into(),

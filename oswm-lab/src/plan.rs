@@ -43,7 +43,7 @@ pub struct PlanRun {
     pub grow_context: Option<usize>,
     /// The closed-form baseline the context is encoded with in place of the model's
     /// `oswm.baseline` (an environment's plan default, [`crate::protocol::PlanDefaults`]);
-    /// None keeps the model's. A model fine-tuned first is tuned under its own.
+    /// None keeps the model's. A model fine-tuned first is tuned under this baseline too.
     pub baseline: Option<BaselineMode>,
 }
 
@@ -299,7 +299,10 @@ pub fn plan(file: Option<&ModelFile>, run: &PlanRun) -> Result<PlanResult> {
                 seed: run.seed,
                 ..f
             });
-            let tuned = file.for_context(&tr, finetune.as_ref(), &label)?;
+            let tuned = match run.baseline {
+                Some(mode) => file.for_context_under(mode, &tr, finetune.as_ref(), &label)?,
+                None => file.for_context(&tr, finetune.as_ref(), &label)?,
+            };
             let mut model = tuned.map_or(Cow::Borrowed(&file.model), Cow::Owned);
             // A copy of the weights only where the baseline differs from the model's.
             if let Some(b) = run.baseline.filter(|b| *b != model.config.baseline) {

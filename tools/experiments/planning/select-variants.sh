@@ -22,13 +22,19 @@
 #   `summarise-planner.py results/planning/selection-planner-speed`;
 # - options: offset-free correction (0, 0.5, 1) and a growing context (K=10), with the
 #   default model; into results/planning/selection-options/, tabled by
-#   `summarise-planner.py results/planning/selection-options`.
+#   `summarise-planner.py results/planning/selection-options`;
+# - finetune: the row against the row with the model fine-tuned on the context first (300
+#   AdamW steps, no wall-clock limit, so that the tuning does not depend on the machine's
+#   load), with the default model on planning seeds 100-105, for OBJECTIVE (known unless
+#   set; `model` plans for the model's own reward); into
+#   results/planning/selection-finetune-OBJECTIVE/, tabled by `summarise-planner.py
+#   results/planning/selection-finetune-OBJECTIVE`.
 # One line a run into OUT/ENV.txt. From the repository root, after `cargo build --release`:
 #   bash tools/experiments/planning/select-variants.sh KIND [MODEL] [ENVS]
 set -euo pipefail
 cd "$(dirname "$0")/../../.."
 bin=${OSWM:-./target/release/oswm}
-kind=${1:?KIND: planner, planner-cost, planner-default, planner-speed or options}
+kind=${1:?KIND: planner, planner-cost, planner-default, planner-speed, options or finetune}
 seeds="100 101"
 envs=${3:-GridWorld SimpleEnv CartPole-v0 MountainCar-v0 Pendulum-v1 Reacher-v4}
 case $kind in
@@ -63,7 +69,14 @@ case $kind in
     # Each names its correction: SimpleEnv's row corrects by default.
     variants=("--correction 0" "--correction 0.5" "--correction 1"
               "--correction 0 --grow-context 10") ;;
-  *) echo "KIND must be planner, planner-cost, planner-default, planner-speed or options, not $kind" >&2; exit 1 ;;
+  finetune)
+    model=${2:-models/default/model.safetensors}
+    objective=${OBJECTIVE:-known}
+    out=results/planning/selection-finetune-$objective
+    seeds="100 101 102 103 104 105"
+    variants=("--objective $objective"
+              "--objective $objective --finetune --finetune-seconds 1000000") ;;
+  *) echo "KIND must be planner, planner-cost, planner-default, planner-speed, options or finetune, not $kind" >&2; exit 1 ;;
 esac
 mkdir -p "$out"
 for env in $envs; do

@@ -15,16 +15,24 @@ import selection
 
 LINE = re.compile(
     r"(?P<env>\S+) seed (?P<seed>\d+): (?P<method>cem|mppi) H=(?P<h>\d+) P=(?P<p>\d+) "
-    r"I=(?P<i>\d+)(?P<extra>(?: \S+=\S+)*) in (?:OSWM|the true dynamics), \w+ objective: "
+    r"I=(?P<i>\d+)(?P<extra>(?: \S+=\S+)*) in (?P<world>fine-tuned OSWM|OSWM|the true dynamics), "
+    r"\w+ objective: "
     r"real return (?P<ret>-?[0-9.]+) .*?, (?P<ms>[0-9.]+) ms per control step"
 )
+
+FINE_TUNED = ", fine-tuned"
+
+
+def candidate(m):
+    tuned = FINE_TUNED if m["world"] == "fine-tuned OSWM" else ""
+    return f"{m['method'].upper()} H={m['h']} P={m['p']} I={m['i']}{m['extra']}{tuned}"
 
 
 def cost(k):
     """CEM P=100 I=3 with no other setting first, then by population times iterations,
-    then fewer settings."""
+    then fewer settings (fine-tuning counts as one)."""
     p, i = (int(re.search(rf" {x}=(\d+)", k).group(1)) for x in "PI")
-    extra = k.count("=") - 3
+    extra = k.count("=") - 3 + k.endswith(FINE_TUNED)
     return (0 if k.startswith("CEM") and p == 100 and i == 3 and not extra else 1, p * i, extra)
 
 
@@ -37,6 +45,9 @@ def main():
         "selection-planner-speed": ("The default model", "select-variants.sh planner-speed"),
         "selection-options": ("The default model", "select-variants.sh options"),
         "selection-ceiling": ("The true dynamics", "select-planner-ceiling.sh ENV"),
+        "selection-finetune-known": ("The default model", "select-variants.sh finetune"),
+        "selection-finetune-model": ("The default model, the model's own reward,",
+                                     "select-variants.sh finetune` with `OBJECTIVE=model"),
     }.get(folder.name, ("Small model", "select-variants.sh planner"))
     out = ["# `oswm plan`'s planner, population and iterations: selection on planning seeds\n",
            f"{where}, each environment's horizon, objective and baseline, one episode per "
@@ -44,9 +55,7 @@ def main():
            "| env | planner | seeds | returns | mean | ms a control step | chosen |",
            "|---|---|---|---|---|---|---|"]
     for path in sorted(folder.glob("*.txt")):
-        runs = selection.read_runs(
-            [path], LINE,
-            lambda m: f"{m['method'].upper()} H={m['h']} P={m['p']} I={m['i']}{m['extra']}")
+        runs = selection.read_runs([path], LINE, candidate)
         for env, by in runs.items():
             chosen = selection.choose(by, cost)
             for k, v in by.items():

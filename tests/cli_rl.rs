@@ -473,8 +473,13 @@ fn plan_with_no_flags_takes_the_environments_defaults() {
     // An environment whose row names a baseline plans under it in place of the model's
     // (the fixture's is none); `--baseline` overrides the row.
     let d = oswm_lab::protocol::plan_defaults("SimpleEnv");
-    let named = d.baseline.expect("SimpleEnv's row names a baseline").name();
+    let named = d
+        .known
+        .baseline
+        .expect("SimpleEnv's row names a baseline")
+        .name();
     for (flags, expected) in [(&[][..], named), (&["--baseline", "linear"][..], "linear")] {
+        // The row fine-tunes too: two steps, so that the test stays quick.
         let mut args = vec![
             "plan",
             "SimpleEnv",
@@ -486,6 +491,8 @@ fn plan_with_no_flags_takes_the_environments_defaults() {
             "8",
             "--iterations",
             "1",
+            "--finetune-steps",
+            "2",
         ];
         args.extend_from_slice(flags);
         let o = oswm(&args);
@@ -502,12 +509,39 @@ fn plan_with_no_flags_takes_the_environments_defaults() {
             out.contains(&format!(" correction={} ", d.correction)),
             "{flags:?}: {out}"
         );
+        assert!(
+            d.known.finetune && out.contains(" in fine-tuned OSWM,"),
+            "{out}"
+        );
+        assert!(err.contains("fine-tuned 2 steps"), "{err}");
     }
+    // `--no-finetune` plans in the model as it is; elsewhere it is refused.
+    let o = oswm(&[
+        "plan",
+        "SimpleEnv",
+        "--model",
+        "fixtures/tiny.safetensors",
+        "--episodes",
+        "1",
+        "--population",
+        "8",
+        "--iterations",
+        "1",
+        "--no-finetune",
+    ]);
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success() && out.contains(" in OSWM,"), "{out}");
+    let o = oswm(&["solve", "CartPole-v0", "--no-finetune"]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--no-finetune is `oswm plan`'s"));
     // The baseline follows the objective: CartPole-v0's row names one for the model's
     // reward apart from the known cost's (the fixture's own is none).
     let d = oswm_lab::protocol::plan_defaults("CartPole-v0");
-    assert_ne!(d.baseline, d.model_reward_baseline);
-    for (objective, mode) in [("known", d.baseline), ("model", d.model_reward_baseline)] {
+    assert_ne!(d.known.baseline, d.model_reward.baseline);
+    for (objective, mode) in [
+        ("known", d.known.baseline),
+        ("model", d.model_reward.baseline),
+    ] {
         let expected = mode.map_or("none", |m| m.name());
         let o = oswm(&[
             "plan",

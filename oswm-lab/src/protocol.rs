@@ -4,6 +4,7 @@
 use crate::plan::PlanObjective;
 use oswm_infer::plan::Method;
 use oswm_infer::BaselineMode;
+use oswm_train::finetune::FinetuneOptions;
 
 /// One environment's row.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -46,17 +47,17 @@ pub struct PlanDefaults {
     /// What the plan maximises: the known cost where one is written for the
     /// environment ([`crate::plan::KnownCost`]), else the model's reward.
     pub objective: PlanObjective,
-    /// The closed-form baseline the plan's context is encoded with; None keeps the
-    /// model's `oswm.baseline` (chosen on the same planning seeds with the default model,
-    /// `tools/experiments/planning/select-baseline.sh`,
-    /// `results/planning/selection-baseline/`; a `--baseline` flag overrides it).
-    pub baseline: Option<BaselineMode>,
+    /// How the model is set up for a plan of the known cost ([`crate::plan::KnownCost`];
+    /// chosen on the same planning seeds with the default model,
+    /// `tools/experiments/planning/select-baseline.sh` and `select-variants.sh finetune`,
+    /// `results/planning/selection-baseline/` and `selection-finetune-known/`).
+    pub known: ModelSetup,
     /// The same for a plan of the model's own reward (`--objective model`), chosen apart
-    /// (`OBJECTIVE=model tools/experiments/planning/select-baseline.sh`,
-    /// `results/planning/selection-baseline-model/`): a reward that is a function of the
-    /// state (CartPole-v0's 1 inside the termination limits, 0 past them) is shaped by its
-    /// fit off the context, where the planner looks, not by its one-step error on it.
-    pub model_reward_baseline: Option<BaselineMode>,
+    /// (`OBJECTIVE=model` to the same scripts, `results/planning/selection-baseline-model/`
+    /// and `selection-finetune-model/`): a reward that is a function of the state
+    /// (CartPole-v0's 1 inside the termination limits, 0 past them) is shaped by its fit
+    /// off the context, where the planner looks, not by its one-step error on it.
+    pub model_reward: ModelSetup,
     /// Offset-free MPC's gain: every predicted step is shifted by this share of the
     /// model's error on the last real transition ([`oswm_infer::plan::Corrected`]); 0
     /// plans in the model as it is (chosen with the default model on the same seeds,
@@ -64,12 +65,40 @@ pub struct PlanDefaults {
     pub correction: f32,
 }
 
+/// How the model is set up before a plan of one objective.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ModelSetup {
+    /// The closed-form baseline the plan's context is encoded with; None keeps the
+    /// model's `oswm.baseline` (a `--baseline` flag overrides it).
+    pub baseline: Option<BaselineMode>,
+    /// Fine-tune the model on the context first, with [`row_finetune`]'s options
+    /// (`--no-finetune` turns it off, `--finetune`'s flags replace the options).
+    pub finetune: bool,
+}
+
+/// A setup that keeps the model's baseline and does not fine-tune.
+pub const MODEL_AS_IT_IS: ModelSetup = ModelSetup {
+    baseline: None,
+    finetune: false,
+};
+
+/// The fine-tuning of a row that fine-tunes: the engine's defaults (300 AdamW steps)
+/// with no wall-clock limit, so that a row's plan is the same on any machine and under
+/// any load.
+pub fn row_finetune(seed: u64) -> FinetuneOptions {
+    FinetuneOptions {
+        seconds: f64::INFINITY,
+        seed,
+        ..FinetuneOptions::default()
+    }
+}
+
 impl PlanDefaults {
-    /// The baseline a plan for `objective` is encoded with (None: the model's own).
-    pub fn baseline_for(&self, objective: PlanObjective) -> Option<BaselineMode> {
+    /// The setup of a plan for `objective`.
+    pub fn setup_for(&self, objective: PlanObjective) -> ModelSetup {
         match objective {
-            PlanObjective::Known => self.baseline,
-            PlanObjective::Model => self.model_reward_baseline,
+            PlanObjective::Known => self.known,
+            PlanObjective::Model => self.model_reward,
         }
     }
 }
@@ -82,8 +111,8 @@ pub const PLAN_DEFAULTS: PlanDefaults = PlanDefaults {
     population: 100,
     iterations: 3,
     objective: PlanObjective::Model,
-    baseline: None,
-    model_reward_baseline: None,
+    known: MODEL_AS_IT_IS,
+    model_reward: MODEL_AS_IT_IS,
     correction: 0.0,
 };
 
@@ -115,7 +144,10 @@ pub const PROTOCOLS: [EnvProtocol; 6] = [
             // 200.0 on both planning seeds for the model's reward, where auto got 128.5,
             // linear 96.5 and none 92.5: the quadratic fit is what bends the reward down
             // towards the termination limits.
-            model_reward_baseline: Some(BaselineMode::Quadratic),
+            model_reward: ModelSetup {
+                baseline: Some(BaselineMode::Quadratic),
+                finetune: false,
+            },
             ..PLAN_DEFAULTS
         },
     },
@@ -128,8 +160,17 @@ pub const PROTOCOLS: [EnvProtocol; 6] = [
         paper_table3: [0.38, 0.701, 9.614, 0.103, 0.139],
         plan: PlanDefaults {
             horizon: 1,
-            baseline: Some(BaselineMode::Quadratic),
-            model_reward_baseline: Some(BaselineMode::Quadratic),
+            // Fine-tuned, both objectives, on planning seeds 100-105: the known cost
+            // -0.05 against -0.12 (returns as the lines round them, to 0.1), the model's
+            // reward -3.9 against -5.3: `selection-finetune-*/`.
+            known: ModelSetup {
+                baseline: Some(BaselineMode::Quadratic),
+                finetune: true,
+            },
+            model_reward: ModelSetup {
+                baseline: Some(BaselineMode::Quadratic),
+                finetune: true,
+            },
             // -0.1 on both planning seeds, against -1.1 / -1.4 uncorrected: the model's
             // error near the origin is a steady offset, which one real step measures.
             correction: 1.0,
@@ -179,7 +220,10 @@ pub const PROTOCOLS: [EnvProtocol; 6] = [
             population: 200,
             // Linear by 0.1 over none on planning seeds 100-105 at P=200 (-7.9 against
             // -8.0; auto -9.4, one seed at -21.1): `selection-baseline-reacher/`.
-            baseline: Some(BaselineMode::Linear),
+            known: ModelSetup {
+                baseline: Some(BaselineMode::Linear),
+                finetune: false,
+            },
             objective: PlanObjective::Known,
             ..PLAN_DEFAULTS
         },

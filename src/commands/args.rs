@@ -240,9 +240,10 @@ pub struct FinetuneSettings {
     /// Fine-tuning: at most this many AdamW steps.
     #[arg(long, default_value_t = 300)]
     finetune_steps: u64,
-    /// Fine-tuning: wall-clock budget in seconds.
-    #[arg(long, default_value_t = 15.0)]
-    finetune_seconds: f64,
+    /// Fine-tuning: wall-clock budget in seconds [default: 15; none where an environment's
+    /// plan row fine-tunes unasked, so that its plan is the same on any machine]
+    #[arg(long)]
+    finetune_seconds: Option<f64>,
     /// Fine-tuning: learning rate.
     #[arg(long, default_value_t = 1e-4)]
     finetune_lr: f64,
@@ -254,13 +255,21 @@ pub struct FinetuneSettings {
     finetune_trainable: TrainableArg,
 }
 
+/// `--finetune-seconds` where it is not given.
+const FINETUNE_SECONDS: f64 = 15.0;
+
 impl FinetuneSettings {
     /// The options, checked; `seed` seeds the splits.
     pub fn checked(&self, seed: u64) -> Result<FinetuneOptions> {
+        self.checked_within(seed, FINETUNE_SECONDS)
+    }
+
+    /// [`Self::checked`] with `seconds` the wall-clock budget unless one is given.
+    fn checked_within(&self, seed: u64, seconds: f64) -> Result<FinetuneOptions> {
         finetune_options(
             FinetuneFlags {
                 steps: self.finetune_steps,
-                seconds: self.finetune_seconds,
+                seconds: self.finetune_seconds.unwrap_or(seconds),
                 lr: self.finetune_lr,
                 l2: self.finetune_l2,
                 trainable: self.finetune_trainable,
@@ -283,6 +292,10 @@ pub struct FinetuneChoice {
     /// plans inside it).
     #[arg(long)]
     finetune: bool,
+    /// `oswm plan`: plan in the model as it is where the environment's row fine-tunes it
+    /// (docs/planning.md).
+    #[arg(long, conflicts_with = "finetune")]
+    no_finetune: bool,
     #[command(flatten)]
     settings: FinetuneSettings,
 }
@@ -291,11 +304,31 @@ impl FinetuneChoice {
     /// The options, checked, or None without `--finetune` (the settings are checked
     /// either way).
     pub fn checked(&self, seed: u64) -> Result<Option<FinetuneOptions>> {
-        if !self.finetune {
+        if self.no_finetune {
+            return Err(CliError::usage(
+                "--no-finetune is `oswm plan`'s: nothing else fine-tunes unasked",
+            ));
+        }
+        self.checked_for_row(seed, false)
+    }
+
+    /// `oswm plan`'s: as [`Self::checked`], but where the environment's row fine-tunes
+    /// (`row`) and neither `--finetune` nor `--no-finetune` is given, the row's
+    /// fine-tuning ([`oswm_lab::protocol::row_finetune`]) with any `--finetune-*` flag
+    /// given in place of its value.
+    pub fn checked_for_row(&self, seed: u64, row: bool) -> Result<Option<FinetuneOptions>> {
+        let row = row && !self.no_finetune;
+        if !self.finetune && !row {
             self.settings.check_unused()?;
             return Ok(None);
         }
-        self.settings.checked(seed).map(Some)
+        let unlimited = oswm_lab::protocol::row_finetune(seed).seconds;
+        let seconds = if self.finetune {
+            FINETUNE_SECONDS
+        } else {
+            unlimited
+        };
+        self.settings.checked_within(seed, seconds).map(Some)
     }
 }
 
@@ -408,5 +441,47 @@ pub fn check_members(members: usize) -> Result<()> {
         Err(CliError::usage(format!(
             "--members must lie in 2..=64, not {members}"
         )))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Flags {
+        #[command(flatten)]
+        finetune: FinetuneChoice,
+    }
+
+    fn choice(flags: &[&str]) -> FinetuneChoice {
+        let argv = std::iter::once("oswm").chain(flags.iter().copied());
+        Flags::try_parse_from(argv).unwrap().finetune
+    }
+
+    /// A row that fine-tunes gets `row_finetune`'s options from no flags at all: the
+    /// flags' defaults must be the engine's, the time limit lifted.
+    #[test]
+    fn a_rows_fine_tuning_is_row_finetune_and_flags_replace_its_values() {
+        let row = oswm_lab::protocol::row_finetune(7);
+        assert_eq!(choice(&[]).checked_for_row(7, true).unwrap(), Some(row));
+        assert_eq!(choice(&[]).checked_for_row(7, false).unwrap(), None);
+        assert_eq!(
+            choice(&["--no-finetune"]).checked_for_row(7, true).unwrap(),
+            None
+        );
+        let steps = choice(&["--finetune-steps", "9"]).checked_for_row(7, true);
+        assert_eq!(
+            steps.unwrap().map(|o| (o.steps, o.seconds)),
+            Some((9, f64::INFINITY))
+        );
+        // Asked for on the command line, fine-tuning keeps its 15 s budget.
+        let asked = choice(&["--finetune"])
+            .checked_for_row(7, true)
+            .unwrap()
+            .unwrap();
+        assert_eq!(asked.seconds, FINETUNE_SECONDS);
+        assert!(Flags::try_parse_from(["oswm", "--finetune", "--no-finetune"]).is_err());
     }
 }

@@ -150,6 +150,7 @@ pub fn run(args: PlanArgs) -> Result<()> {
     let objective = args
         .objective
         .map_or(defaults.objective, PlanObjective::from);
+    let setup = defaults.setup_for(objective);
     let config = PlanConfig {
         method: args.planner.map_or(defaults.method, Method::from),
         horizon: args.horizon.unwrap_or(defaults.horizon),
@@ -170,15 +171,15 @@ pub fn run(args: PlanArgs) -> Result<()> {
         config,
         episodes: args.episodes,
         seed: args.seed,
-        finetune: args.finetune.checked(args.seed)?,
+        finetune: args.finetune.checked_for_row(args.seed, setup.finetune)?,
         objective,
         world_model,
         correction: args.correction.unwrap_or(defaults.correction),
         grow_context: args.grow_context,
         // The environment's plan-default baseline for the objective, unless `--baseline`
         // names one (then already the model's).
-        baseline: defaults
-            .baseline_for(objective)
+        baseline: setup
+            .baseline
             .filter(|_| super::load::BASELINE.get().is_none()),
     };
     // Only OSWM reads the model file: the MLP ensemble and the true dynamics plan

@@ -73,8 +73,9 @@ pub struct MpcOptions {
     /// 100).
     pub episodes: usize,
     /// Whether each environment's plan-default baseline for the objective
-    /// ([`crate::protocol::PlanDefaults::baseline_for`]) replaces the model's, as `oswm plan`
-    /// does with no `--baseline` (false where the command line names one).
+    /// ([`crate::protocol::PlanDefaults::setup_for`]) replaces the model's, as `oswm plan`
+    /// does with no `--baseline` (false where the command line names one). A row's
+    /// fine-tuning applies where the run fine-tunes with no options of its own.
     pub plan_baselines: bool,
 }
 
@@ -206,15 +207,18 @@ pub fn run(
                     correction: plan_defaults.correction,
                     grow_context: None,
                     baseline: plan_defaults
-                        .baseline_for(objective)
+                        .setup_for(objective)
+                        .baseline
                         .filter(|_| mpc.plan_baselines),
                 };
                 let oswm = |objective| {
-                    plan(
-                        Some(model),
-                        &run(WorldModel::Oswm, opts.finetune, objective),
-                    )
-                    .map(|r| (mean_std(&r.returns).0, r.ms_per_step))
+                    // The row's fine-tuning where the run asks for none, as `oswm plan`.
+                    let row = plan_defaults.setup_for(objective).finetune;
+                    let finetune = opts
+                        .finetune
+                        .or_else(|| row.then(|| crate::protocol::row_finetune(seed)));
+                    plan(Some(model), &run(WorldModel::Oswm, finetune, objective))
+                        .map(|r| (mean_std(&r.returns).0, r.ms_per_step))
                 };
                 mpc_oswm.push(oswm(PlanObjective::Model)?);
                 if has_known_cost {

@@ -47,7 +47,7 @@ def joined_row(env, folders):
 
 
 def main():
-    header, rows, seeds = None, [], []
+    header, rows, seeds, partial = None, [], [], []
     for env in ORDER:
         path = ROOT / env / "table1.md"
         if path.exists():
@@ -62,6 +62,9 @@ def main():
             row, env_seeds = joined_row(env, folders)
             rows.append(row)
             seeds += env_seeds
+            ran = [s[1] for s in env_seeds]
+            if ran != ["0", "1", "2"]:
+                partial.append(f"{env}: seeds {', '.join(ran)} only (the others not run).")
     baseline = ROOT.name.removeprefix("table1-") if ROOT.name.startswith("table1-") else None
     title = "# Table 1 with the default model" + (
         f" under `--baseline {baseline}`" if baseline else "")
@@ -72,6 +75,7 @@ def main():
            "the seeds; each environment's folder has its table, plot and log. Missing rows "
            "were not run.", ""]
     out += (header or []) + rows
+    out += [""] + partial if partial else []
     out += ["", "Per seed (OSWM-PPO best / last checkpoint, PPO on the real environment best / "
             "last, random):", "", "| env | seed | OSWM-PPO | last | PPO (real env) | last | random |",
             "|---|---|---|---|---|---|---|"]

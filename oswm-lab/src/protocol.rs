@@ -219,10 +219,12 @@ pub const PROTOCOLS: [EnvProtocol; 6] = [
             horizon: 25,
             population: 200,
             // Linear by 0.1 over none on planning seeds 100-105 at P=200 (-7.9 against
-            // -8.0; auto -9.4, one seed at -21.1): `selection-baseline-reacher/`.
+            // -8.0; auto -9.4, one seed at -21.1): `selection-baseline-reacher/`; then
+            // fine-tuned under it, -6.6 against -7.9 on the same seeds, better on five of
+            // six: `selection-finetune-known/`.
             known: ModelSetup {
                 baseline: Some(BaselineMode::Linear),
-                finetune: false,
+                finetune: true,
             },
             objective: PlanObjective::Known,
             ..PLAN_DEFAULTS

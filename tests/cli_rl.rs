@@ -515,6 +515,21 @@ fn plan_with_no_flags_takes_the_environments_defaults() {
         );
         assert!(err.contains("fine-tuned 2 steps"), "{err}");
     }
+    // The row fine-tunes OSWM only: the true dynamics (and the MLP ensemble, the same
+    // test of the world model, too slow to fit here) plan with nothing to tune.
+    let o = oswm(&[
+        "plan",
+        "SimpleEnv",
+        "--world-model",
+        "true",
+        "--episodes",
+        "1",
+        "--population",
+        "8",
+        "--iterations",
+        "1",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     // `--no-finetune` plans in the model as it is; elsewhere it is refused.
     let o = oswm(&[
         "plan",

@@ -171,7 +171,11 @@ pub fn run(args: PlanArgs) -> Result<()> {
         config,
         episodes: args.episodes,
         seed: args.seed,
-        finetune: args.finetune.checked_for_row(args.seed, setup.finetune)?,
+        // A row fine-tunes OSWM only: the MLP ensemble and the true dynamics have nothing
+        // to tune.
+        finetune: args
+            .finetune
+            .checked_for_row(args.seed, setup.finetune && world_model == WorldModel::Oswm)?,
         objective,
         world_model,
         correction: args.correction.unwrap_or(defaults.correction),

@@ -15,7 +15,7 @@ ENVS = ["GridWorld", "SimpleEnv", "CartPole-v0", "MountainCar-v0", "Pendulum-v1"
 PAPER = {"GridWorld": (5.2, 5.2), "SimpleEnv": (-4.7, -0.8), "CartPole-v0": (196.5, 200.0),
          "MountainCar-v0": (-200.0, -110.5), "Pendulum-v1": (-1185.4, -268.9),
          "Reacher-v4": (-10.2, -4.6)}
-LINE = re.compile(r"(\S+) seed (\d+): (?:cem|mppi) H=(\d+) P=(\d+) I=(\d+)(?: \S+=\S+)* in (OSWM|the MLP ensemble), "
+LINE = re.compile(r"(\S+) seed (\d+): (?:cem|mppi) H=(\d+) P=(\d+) I=(\d+)(?: \S+=\S+)* in (OSWM|fine-tuned OSWM|the MLP ensemble), "
                   r"(\w+) objective: real return (-?[0-9.]+) .*?, ([0-9.]+) ms per control step")
 
 
@@ -34,7 +34,8 @@ def main():
            "(CEM P=100 I=3, Pendulum-v1 MPPI; H=10, SimpleEnv 1, Reacher-v4 25 with P=200; for "
            "the known cost SimpleEnv quadratic, Reacher-v4 linear, for the model's reward "
            "CartPole-v0 and SimpleEnv quadratic, else the model's auto; SimpleEnv offset-free, "
-           "correction 1); the MLP ensemble "
+           "correction 1; SimpleEnv for both objectives and Reacher-v4 for the known cost "
+           "fine-tuned on the context first, 300 steps); the MLP ensemble "
            "plans for the known cost (`bash tools/experiments/planning/run-table1-mpc.sh`).\n",
            "| env | OSWM-R-MPC, known cost | OSWM-R-MPC, model's reward | MLP-ensemble-MPC | "
            "ms a control step (OSWM, known cost) | paper PPO (real env) | paper OSWM-PPO |",
@@ -52,9 +53,10 @@ def main():
                 continue
             seed, where, objective = int(m.group(2)), m.group(6), m.group(7).lower()
             ret, t = float(m.group(8)), float(m.group(9))
-            key = "mlp" if where != "OSWM" else objective
+            oswm = where.endswith("OSWM")
+            key = objective if oswm else "mlp"
             runs[key].append((seed, ret, t))
-            if where == "OSWM" and objective == "known":
+            if oswm and objective == "known":
                 ms.append(t)
         oswm_ppo, ppo = PAPER[env]
         for k in ("known", "model"):

@@ -128,6 +128,12 @@ pub const PROTOCOLS: [EnvProtocol; 6] = [
         plan: PlanDefaults {
             horizon: 10,
             objective: PlanObjective::Known,
+            // The model's reward fine-tuned, 5.2 on each of planning seeds 100-105
+            // against -4.1 (one seed at -23.9): `selection-finetune-model/`.
+            model_reward: ModelSetup {
+                baseline: None,
+                finetune: true,
+            },
             ..PLAN_DEFAULTS
         },
     },

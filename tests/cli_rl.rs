@@ -423,6 +423,25 @@ fn context_size_writes_a_table_and_a_plot_per_environment() {
     assert_eq!(o.status.code(), Some(1));
 }
 
+/// One quick episode of `oswm plan SimpleEnv` in the tiny fixture model (a small plan),
+/// with `flags` after.
+fn plan_simple_env(flags: &[&str]) -> std::process::Output {
+    let mut args = vec![
+        "plan",
+        "SimpleEnv",
+        "--model",
+        "fixtures/tiny.safetensors",
+        "--episodes",
+        "1",
+        "--population",
+        "8",
+        "--iterations",
+        "1",
+    ];
+    args.extend_from_slice(flags);
+    oswm(&args)
+}
+
 #[test]
 fn plan_with_no_flags_takes_the_environments_defaults() {
     // The planner, horizon, population, iterations and objective of each environment's
@@ -480,22 +499,7 @@ fn plan_with_no_flags_takes_the_environments_defaults() {
         .name();
     for (flags, expected) in [(&[][..], named), (&["--baseline", "linear"][..], "linear")] {
         // The row fine-tunes too: two steps, so that the test stays quick.
-        let mut args = vec![
-            "plan",
-            "SimpleEnv",
-            "--model",
-            "fixtures/tiny.safetensors",
-            "--episodes",
-            "1",
-            "--population",
-            "8",
-            "--iterations",
-            "1",
-            "--finetune-steps",
-            "2",
-        ];
-        args.extend_from_slice(flags);
-        let o = oswm(&args);
+        let o = plan_simple_env(&[&["--finetune-steps", "2"], flags].concat());
         let err = String::from_utf8_lossy(&o.stderr);
         assert!(o.status.success(), "{err}");
         assert!(
@@ -517,33 +521,10 @@ fn plan_with_no_flags_takes_the_environments_defaults() {
     }
     // The row fine-tunes OSWM only: the true dynamics (and the MLP ensemble, the same
     // test of the world model, too slow to fit here) plan with nothing to tune.
-    let o = oswm(&[
-        "plan",
-        "SimpleEnv",
-        "--world-model",
-        "true",
-        "--episodes",
-        "1",
-        "--population",
-        "8",
-        "--iterations",
-        "1",
-    ]);
+    let o = plan_simple_env(&["--world-model", "true"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     // `--no-finetune` plans in the model as it is; elsewhere it is refused.
-    let o = oswm(&[
-        "plan",
-        "SimpleEnv",
-        "--model",
-        "fixtures/tiny.safetensors",
-        "--episodes",
-        "1",
-        "--population",
-        "8",
-        "--iterations",
-        "1",
-        "--no-finetune",
-    ]);
+    let o = plan_simple_env(&["--no-finetune"]);
     let out = String::from_utf8_lossy(&o.stdout);
     assert!(o.status.success() && out.contains(" in OSWM,"), "{out}");
     let o = oswm(&["solve", "CartPole-v0", "--no-finetune"]);

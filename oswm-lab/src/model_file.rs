@@ -112,11 +112,7 @@ impl ModelFile {
         finetune: Option<&FinetuneOptions>,
         label: &str,
     ) -> Result<Option<Model>> {
-        let Some(opts) = finetune else {
-            return Ok(None);
-        };
-        let (bytes, _) = self.finetuned_bytes(tr, opts, label)?;
-        Self::tuned_model(&bytes)
+        self.for_context_under(self.net.config.baseline, tr, finetune, label)
     }
 
     /// [`Self::for_context`] with contexts encoded under `mode` in place of the file's
@@ -136,11 +132,7 @@ impl ModelFile {
         let mut net = self.net.clone();
         net.config.baseline = mode;
         let (bytes, _) = self.finetuned_bytes_for(&net, tr, opts, label)?;
-        Self::tuned_model(&bytes)
-    }
-
-    fn tuned_model(bytes: &[u8]) -> Result<Option<Model>> {
-        Model::from_safetensors(bytes)
+        Model::from_safetensors(&bytes)
             .map(Some)
             .map_err(|source| Error::Engine {
                 context: "the fine-tuned model: ".into(),

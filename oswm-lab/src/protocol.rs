@@ -232,6 +232,12 @@ pub const PROTOCOLS: [EnvProtocol; 6] = [
                 baseline: Some(BaselineMode::Linear),
                 finetune: true,
             },
+            // The model's reward fine-tuned under the model's auto: -7.6 against -9.0 on
+            // the same seeds, better on five of six: `selection-finetune-model/`.
+            model_reward: ModelSetup {
+                baseline: None,
+                finetune: true,
+            },
             objective: PlanObjective::Known,
             ..PLAN_DEFAULTS
         },

@@ -34,8 +34,8 @@ def main():
            "(CEM P=100 I=3, Pendulum-v1 MPPI; H=10, SimpleEnv 1, Reacher-v4 25 with P=200; for "
            "the known cost SimpleEnv quadratic, Reacher-v4 linear, for the model's reward "
            "CartPole-v0 and SimpleEnv quadratic, else the model's auto; SimpleEnv offset-free, "
-           "correction 1; SimpleEnv for both objectives, Reacher-v4 for the known cost and "
-           "GridWorld for the model's reward fine-tuned on the context first, 300 steps); "
+           "correction 1; SimpleEnv and Reacher-v4 for both objectives and GridWorld for the "
+           "model's reward fine-tuned on the context first, 300 steps); "
            "the MLP ensemble "
            "plans for the known cost (`bash tools/experiments/planning/run-table1-mpc.sh`).\n",
            "| env | OSWM-R-MPC, known cost | OSWM-R-MPC, model's reward | MLP-ensemble-MPC | "

@@ -299,10 +299,8 @@ pub fn plan(file: Option<&ModelFile>, run: &PlanRun) -> Result<PlanResult> {
                 seed: run.seed,
                 ..f
             });
-            let tuned = match run.baseline {
-                Some(mode) => file.for_context_under(mode, &tr, finetune.as_ref(), &label)?,
-                None => file.for_context(&tr, finetune.as_ref(), &label)?,
-            };
+            let mode = run.baseline.unwrap_or(file.net.config.baseline);
+            let tuned = file.for_context_under(mode, &tr, finetune.as_ref(), &label)?;
             let mut model = tuned.map_or(Cow::Borrowed(&file.model), Cow::Owned);
             // A copy of the weights only where the baseline differs from the model's.
             if let Some(b) = run.baseline.filter(|b| *b != model.config.baseline) {

@@ -93,6 +93,13 @@ pub fn row_finetune(seed: u64) -> FinetuneOptions {
     }
 }
 
+impl ModelSetup {
+    /// The fine-tuning this setup asks for: [`row_finetune`]'s where it fine-tunes.
+    pub fn finetune_options(&self, seed: u64) -> Option<FinetuneOptions> {
+        self.finetune.then(|| row_finetune(seed))
+    }
+}
+
 impl PlanDefaults {
     /// The setup of a plan for `objective`.
     pub fn setup_for(&self, objective: PlanObjective) -> ModelSetup {

@@ -213,10 +213,8 @@ pub fn run(
                 };
                 let oswm = |objective| {
                     // The row's fine-tuning where the run asks for none, as `oswm plan`.
-                    let row = plan_defaults.setup_for(objective).finetune;
-                    let finetune = opts
-                        .finetune
-                        .or_else(|| row.then(|| crate::protocol::row_finetune(seed)));
+                    let setup = plan_defaults.setup_for(objective);
+                    let finetune = opts.finetune.or_else(|| setup.finetune_options(seed));
                     plan(Some(model), &run(WorldModel::Oswm, finetune, objective))
                         .map(|r| (mean_std(&r.returns).0, r.ms_per_step))
                 };

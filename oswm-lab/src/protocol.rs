@@ -217,6 +217,12 @@ pub const PROTOCOLS: [EnvProtocol; 6] = [
             // against -257.7, most of it one seed): `selection-planner-cost/`.
             method: Method::Mppi,
             horizon: 10,
+            // Fine-tuned: -238.3 against -281.3 on planning seeds 100-105, all of it seed
+            // 104 (-240.3 against -493.7; the other five within 5): `selection-finetune-known/`.
+            known: ModelSetup {
+                baseline: None,
+                finetune: true,
+            },
             objective: PlanObjective::Known,
             ..PLAN_DEFAULTS
         },

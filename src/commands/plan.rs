@@ -7,6 +7,7 @@ use crate::error::{CliError, Result};
 use oswm_infer::plan::{Method, PlanConfig};
 use oswm_lab::plan::{self as lab_plan, PlanObjective};
 use oswm_lab::solve::WorldModel;
+use oswm_train::finetune::FinetuneOptions;
 use std::path::PathBuf;
 
 /// `--planner`.
@@ -223,6 +224,14 @@ pub fn run(args: PlanArgs) -> Result<()> {
     }
     if let Some(k) = args.grow_context {
         extra += &format!(" grow-context={k}");
+    }
+    // Fine-tuning other than the engine's step count is a setting of its own.
+    if let Some(f) = run
+        .finetune
+        .as_ref()
+        .filter(|f| f.steps != FinetuneOptions::default().steps)
+    {
+        extra += &format!(" finetune-steps={}", f.steps);
     }
     let planner = run.config.method.name();
     crate::outln!(

@@ -28,13 +28,19 @@
 #   load), with the default model on planning seeds 100-105, for OBJECTIVE (known unless
 #   set; `model` plans for the model's own reward); into
 #   results/planning/selection-finetune-OBJECTIVE/, tabled by `summarise-planner.py
-#   results/planning/selection-finetune-OBJECTIVE`.
+#   results/planning/selection-finetune-OBJECTIVE`;
+# - finetune-steps: a fine-tuning row (300 steps) against the same with 1,000 steps, with
+#   the default model on planning seeds 100-105, for OBJECTIVE (known unless set): on
+#   Reacher-v4's 1,000 transitions the held-out loss was still falling at the end of its
+#   fine-tuning (docs/finetuning.md). The rule, written before the run: the higher mean
+#   return takes the row, a tie (within 1 % of the two means' gap, summarise-planner's)
+#   keeping 300 steps; into results/planning/selection-finetune-steps-OBJECTIVE/.
 # One line a run into OUT/ENV.txt. From the repository root, after `cargo build --release`:
 #   bash tools/experiments/planning/select-variants.sh KIND [MODEL] [ENVS]
 set -euo pipefail
 cd "$(dirname "$0")/../../.."
 bin=${OSWM:-./target/release/oswm}
-kind=${1:?KIND: planner, planner-cost, planner-default, planner-speed, options or finetune}
+kind=${1:?KIND: planner, planner-cost, planner-default, planner-speed, options, finetune or finetune-steps}
 seeds="100 101"
 envs=${3:-GridWorld SimpleEnv CartPole-v0 MountainCar-v0 Pendulum-v1 Reacher-v4}
 case $kind in
@@ -76,7 +82,13 @@ case $kind in
     seeds="100 101 102 103 104 105"
     variants=("--objective $objective"
               "--objective $objective --finetune --finetune-seconds 1000000") ;;
-  *) echo "KIND must be planner, planner-cost, planner-default, planner-speed, options or finetune, not $kind" >&2; exit 1 ;;
+  finetune-steps)
+    model=${2:-models/default/model.safetensors}
+    objective=${OBJECTIVE:-known}
+    out=results/planning/selection-finetune-steps-$objective
+    seeds="100 101 102 103 104 105"
+    variants=("--objective $objective" "--objective $objective --finetune-steps 1000") ;;
+  *) echo "KIND must be planner, planner-cost, planner-default, planner-speed, options, finetune or finetune-steps, not $kind" >&2; exit 1 ;;
 esac
 mkdir -p "$out"
 for env in $envs; do

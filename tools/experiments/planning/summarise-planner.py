@@ -48,6 +48,11 @@ def main():
         "selection-finetune-known": ("The default model", "select-variants.sh finetune"),
         "selection-finetune-model": ("The default model, the model's own reward,",
                                      "select-variants.sh finetune` with `OBJECTIVE=model"),
+        "selection-finetune-steps-known": ("The default model",
+                                           "select-variants.sh finetune-steps"),
+        "selection-finetune-steps-model": ("The default model, the model's own reward,",
+                                           "select-variants.sh finetune-steps` with "
+                                           "`OBJECTIVE=model"),
     }.get(folder.name, ("Small model", "select-variants.sh planner"))
     out = ["# `oswm plan`'s planner, population and iterations: selection on planning seeds\n",
            f"{where}, each environment's horizon, objective and baseline, one episode per "

@@ -7,6 +7,7 @@
 
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
 use oswm_infer::{config::ModelConfig, predict_naive, Context, Model, Workspace};
+use oswm_infer::{Predictions, Queries};
 use oswm_lab::bench::{format, measure, transitions, CONTEXT};
 use oswm_train::export::{to_safetensors, ExportDtype};
 use oswm_train::network::Network;
@@ -57,10 +58,8 @@ fn stepping(c: &mut Criterion) {
                     ws.predict(
                         model,
                         &ctx,
-                        &states[..4 * b],
-                        &actions[..b],
-                        &mut ns[..4 * b],
-                        &mut r[..b],
+                        Queries::new(&states[..4 * b], &actions[..b]),
+                        Predictions::new(&mut ns[..4 * b], &mut r[..b]),
                     )
                     .unwrap()
                 })
@@ -74,10 +73,8 @@ fn stepping(c: &mut Criterion) {
                     predict_naive(
                         model,
                         &ctx,
-                        &states[..4],
-                        &actions[..1],
-                        &mut ns[..4],
-                        &mut r[..1],
+                        Queries::new(&states[..4], &actions[..1]),
+                        Predictions::new(&mut ns[..4], &mut r[..1]),
                     )
                     .unwrap()
                 },

@@ -1,6 +1,7 @@
 //! One-step prediction error of a model on an environment (normalised by the context's
 //! target std), random-action transitions. `cargo run --release --example diagnose -- MODEL ENV`
 use oswm_infer::{Context, Model, Workspace};
+use oswm_infer::{Predictions, Queries};
 use oswm_lab::world_model::{collect_context, Strategy};
 use oswm_rng::Rng;
 
@@ -27,8 +28,13 @@ fn main() {
     let mut base = vec![0.0f64; ds + 1];
     for i in 0..test.len() {
         let (mut ns, mut r) = (vec![0.0; ds], [0.0]);
-        ws.predict(&model, &ctx, test.state(i), test.action(i), &mut ns, &mut r)
-            .unwrap();
+        ws.predict(
+            &model,
+            &ctx,
+            Queries::new(test.state(i), test.action(i)),
+            Predictions::new(&mut ns, &mut r),
+        )
+        .unwrap();
         for j in 0..ds {
             let sd = ctx.y_stats().std[j].max(1e-12) as f64;
             err[j] += ((ns[j] - test.next_state(i)[j]) as f64 / sd).powi(2);

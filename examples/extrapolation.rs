@@ -6,6 +6,7 @@
 //! `cargo run --release --example extrapolation [-- MODEL]`
 use oswm_env::Env;
 use oswm_infer::{Context, Model, Workspace};
+use oswm_infer::{Predictions, Queries};
 use oswm_lab::solve::context_stream;
 use oswm_lab::world_model::paper_context;
 
@@ -26,7 +27,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         for x in [-2.0f32, -1.0, -0.5, 0.0, 0.5, 1.0, 2.0] {
             let s = [x, 0.0, 0.0, 0.0];
             let (mut ns, mut r) = ([0.0f32; 4], [0.0f32]);
-            ws.predict(&model, &ctx, &s, &[1.0], &mut ns, &mut r)?;
+            ws.predict(
+                &model,
+                &ctx,
+                Queries::new(&s, &[1.0]),
+                Predictions::new(&mut ns, &mut r),
+            )?;
             real.set_state(&s.map(f64::from), 0)?;
             let step = real.step(&[1.0])?;
             println!(

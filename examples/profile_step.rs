@@ -4,6 +4,7 @@
 //! kernel level than this CPU's best.
 //! `N=200 cargo run --release --example profile_step -- 64`
 use oswm_infer::{config::ModelConfig, Context, Model, Workspace};
+use oswm_infer::{Predictions, Queries};
 use oswm_train::export::{to_safetensors, ExportDtype};
 use oswm_train::network::Network;
 use oswm_train::params::{init_params, Init};
@@ -39,7 +40,13 @@ fn main() {
         .and_then(|v| v.parse().ok())
         .unwrap_or((2000 / b).max(20))
     {
-        ws.predict(&model, &ctx, &s, &a, &mut ns, &mut r).unwrap();
+        ws.predict(
+            &model,
+            &ctx,
+            Queries::new(&s, &a),
+            Predictions::new(&mut ns, &mut r),
+        )
+        .unwrap();
     }
     println!("{:?}", t.elapsed());
 }

@@ -10,6 +10,7 @@
 
 use oswm_infer::plan::{ContextDynamics, PlanActions, PlanConfig, Planner};
 use oswm_infer::{Context, Model, Workspace};
+use oswm_infer::{Predictions, Queries};
 use oswm_lab::model_file::ModelFile;
 use oswm_lab::plan::KnownCost;
 use oswm_lab::world_model::paper_context;
@@ -76,10 +77,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         ws.predict(
             &tuned,
             &ctx,
-            held.state(i),
-            held.action(i),
-            &mut next,
-            &mut reward,
+            Queries::new(held.state(i), held.action(i)),
+            Predictions::new(&mut next, &mut reward),
         )?;
         random.add(&next, held.next_state(i));
     }
@@ -117,7 +116,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     &mut plan_rng,
                 )?
                 .to_vec();
-            ws.predict(&tuned, &ctx, &obs, &a, &mut next, &mut reward)?;
+            ws.predict(
+                &tuned,
+                &ctx,
+                Queries::new(&obs, &a),
+                Predictions::new(&mut next, &mut reward),
+            )?;
             let step = real.step(&a)?;
             mpc.add(&next, &step.observation);
             let o = &step.observation;

@@ -8,6 +8,7 @@ mod cli;
 
 use cli::oswm;
 use oswm_infer::{ActionSpace, BaselineMode, Context, Model, Transitions, Workspace};
+use oswm_infer::{Predictions, Queries};
 use oswm_lab::csv;
 use std::path::PathBuf;
 
@@ -64,8 +65,13 @@ fn predict_library(mode: BaselineMode) -> Vec<Vec<f32>> {
         .iter()
         .map(|r| {
             let (mut ns, mut rew) = (vec![0.0; 3], vec![0.0; 1]);
-            ws.predict(&model, &ctx, &r[0..3], &r[3..4], &mut ns, &mut rew)
-                .unwrap();
+            ws.predict(
+                &model,
+                &ctx,
+                Queries::new(&r[0..3], &r[3..4]),
+                Predictions::new(&mut ns, &mut rew),
+            )
+            .unwrap();
             ns.push(rew[0]);
             ns
         })

@@ -3,6 +3,7 @@
 //! quantize` writes the int8 fixture's tensors and refuses what is not a model.
 
 use oswm_infer::{ActionSpace, Context, Model, Transitions, WeightDtype, Workspace};
+use oswm_infer::{Predictions, Queries};
 use oswm_lab::csv;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -43,7 +44,12 @@ fn predict(model: &Model) -> Vec<f32> {
     let qa: Vec<f32> = rows.iter().map(|r| r[3]).collect();
     let (mut ns, mut r) = (vec![0.0; qs.len()], vec![0.0; qa.len()]);
     Workspace::new()
-        .predict(model, &ctx, &qs, &qa, &mut ns, &mut r)
+        .predict(
+            model,
+            &ctx,
+            Queries::new(&qs, &qa),
+            Predictions::new(&mut ns, &mut r),
+        )
         .unwrap();
     ns.extend(r);
     ns

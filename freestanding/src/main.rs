@@ -17,6 +17,7 @@ use core::alloc::{GlobalAlloc, Layout};
 use core::fmt::Write;
 use core::sync::atomic::{AtomicUsize, Ordering};
 use oswm_infer::{Context, Model, NeverTerminates, Simulator, SimulatorOptions, Workspace};
+use oswm_infer::{Predictions, Queries};
 use talc::source::Claim;
 use talc::TalcLock;
 
@@ -310,7 +311,12 @@ fn check(model: &Model, name: &str, snapshot: &[u8], expected: &str) -> bool {
     say!("ns0,ns1,ns2,r\n");
     while row(QUERIES, rows, &mut q) == ds + 1 {
         let (mut ns, mut r) = ([0.0f32; 3], [0.0f32; 1]);
-        if let Err(e) = ws.predict(model, &ctx, &q[..ds], &q[ds..ds + 1], &mut ns, &mut r) {
+        if let Err(e) = ws.predict(
+            model,
+            &ctx,
+            Queries::new(&q[..ds], &q[ds..ds + 1]),
+            Predictions::new(&mut ns, &mut r),
+        ) {
             say!("query {rows}: {e}\n");
             exit(1)
         }

@@ -7,6 +7,7 @@ use crate::error::Error;
 use crate::kv_cache::{head_keys_len, head_values_len, KvCache, KvSlices};
 use crate::model::{BranchScratch, LayerScratch, Model};
 use crate::normalisation::FeatureStats;
+use crate::{Predictions, Queries};
 use alloc::vec::Vec;
 
 /// The action space of the environment the context comes from.
@@ -589,7 +590,12 @@ impl Context {
             let mut next = alloc::vec![0.0; h * ds];
             let mut rewards = alloc::vec![0.0; h];
             if ws
-                .predict(model, &ctx, &states, &actions, &mut next, &mut rewards)
+                .predict(
+                    model,
+                    &ctx,
+                    Queries::new(&states, &actions),
+                    Predictions::new(&mut next, &mut rewards),
+                )
                 .is_err()
             {
                 return Ok((alloc::vec![f64::INFINITY; ds + 1], ctx.baseline.terms()));

@@ -10,7 +10,7 @@ use crate::baseline::BaselineMode;
 use crate::context::{Context, Transitions};
 use crate::error::Error;
 use crate::model::Model;
-use crate::query::Workspace;
+use crate::query::{Predictions, Queries, Workspace};
 use crate::FeatureStats;
 use alloc::vec::Vec;
 use rand_core::RngCore;
@@ -208,14 +208,13 @@ impl EnsembleWorkspace {
         }
     }
 
-    /// Predicts `b` queries (`states` `[b, d_s]`, `actions` `[b, d_a]`, raw units) with
-    /// every member and writes the members' mean and sample standard deviation.
+    /// Predicts a batch of queries with every member and writes the members' mean and
+    /// sample standard deviation.
     pub fn predict(
         &mut self,
         model: &Model,
         ens: &ContextEnsemble,
-        states: &[f32],
-        actions: &[f32],
+        queries: Queries<'_>,
         out: &mut EnsemblePrediction<'_>,
     ) -> Result<(), Error> {
         let ds = ens.state_dims;
@@ -239,7 +238,11 @@ impl EnsembleWorkspace {
         for (m, ctx) in ens.members.iter().enumerate() {
             let ns = &mut self.ns[m * b * ds..(m + 1) * b * ds];
             let r = &mut self.r[m * b..(m + 1) * b];
-            self.query.predict(model, ctx, states, actions, ns, r)?;
+            let member = Predictions {
+                next_states: ns,
+                rewards: r,
+            };
+            self.query.predict(model, ctx, queries, member)?;
         }
         for i in 0..b * ds {
             (out.next_states[i], out.next_state_std[i]) = mean_std(&self.ns, k, b * ds, i);

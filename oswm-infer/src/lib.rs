@@ -17,7 +17,8 @@
 //!
 //! ```
 //! use oswm_infer::{
-//!     ActionSpace, Context, Model, Simulator, SimulatorOptions, Transitions, Workspace,
+//!     ActionSpace, Context, Model, Predictions, Queries, Simulator, SimulatorOptions,
+//!     Transitions, Workspace,
 //! };
 //! # fn main() -> Result<(), oswm_infer::Error> {
 //! // The repository's tiny fixture model (random weights; any model file loads the same).
@@ -39,7 +40,8 @@
 //! let (states, actions) = ([0.5f32, 0.1, -0.3, 0.2], [0.0f32, 1.0]);
 //! let (mut next, mut rewards) = ([0.0f32; 4], [0.0f32; 2]);
 //! let mut workspace = Workspace::new();
-//! workspace.predict(&model, &ctx, &states, &actions, &mut next, &mut rewards)?;
+//! let queries = Queries::new(&states, &actions);
+//! workspace.predict(&model, &ctx, queries, Predictions::new(&mut next, &mut rewards))?;
 //! assert!(next.iter().chain(&rewards).all(|v| v.is_finite()));
 //!
 //! // The learned simulator, with a known termination rule.
@@ -54,7 +56,7 @@
 //! let snapshot = ctx.to_snapshot();
 //! let loaded = Context::from_snapshot(&model, &snapshot)?;
 //! let (mut again, mut again_r) = ([0.0f32; 4], [0.0f32; 2]);
-//! workspace.predict(&model, &loaded, &states, &actions, &mut again, &mut again_r)?;
+//! workspace.predict(&model, &loaded, queries, Predictions::new(&mut again, &mut again_r))?;
 //! assert_eq!((next, rewards), (again, again_r));
 //! # Ok(())
 //! # }
@@ -100,5 +102,5 @@ pub use error::Error;
 pub use matmul::WeightDtype;
 pub use model::Model;
 pub use normalisation::FeatureStats;
-pub use query::{predict_naive, Workspace};
+pub use query::{predict_naive, Predictions, Queries, Workspace};
 pub use simulator::{NeverTerminates, Simulator, SimulatorOptions, Step, Termination};

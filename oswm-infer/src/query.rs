@@ -11,6 +11,45 @@ use crate::error::Error;
 use crate::model::{BranchScratch, LayerScratch, Model};
 use alloc::vec::Vec;
 
+/// A batch of `b` queries, in the environment's units: states `[b, d_s]` and actions
+/// `[b, d_a]` (a discrete action as its index).
+#[derive(Debug, Clone, Copy)]
+pub struct Queries<'a> {
+    pub states: &'a [f32],
+    pub actions: &'a [f32],
+}
+
+/// Where a batch's predictions are written: next states `[b, d_s]` and rewards `[b]`,
+/// in the environment's units.
+#[derive(Debug)]
+pub struct Predictions<'a> {
+    pub next_states: &'a mut [f32],
+    pub rewards: &'a mut [f32],
+}
+
+impl<'a> Queries<'a> {
+    pub fn new(states: &'a [f32], actions: &'a [f32]) -> Self {
+        Queries { states, actions }
+    }
+}
+
+impl<'a> Predictions<'a> {
+    pub fn new(next_states: &'a mut [f32], rewards: &'a mut [f32]) -> Self {
+        Predictions {
+            next_states,
+            rewards,
+        }
+    }
+
+    /// The same buffers, borrowed again (to pass on without giving them up).
+    pub fn reborrow(&mut self) -> Predictions<'_> {
+        Predictions {
+            next_states: self.next_states,
+            rewards: self.rewards,
+        }
+    }
+}
+
 /// Reusable buffers of the query path.
 #[derive(Debug, Clone, Default)]
 pub struct Workspace {
@@ -24,13 +63,9 @@ pub struct Workspace {
 }
 
 /// Checks a batch of queries and its outputs; returns the batch size.
-fn check_batch(
-    ctx: &Context,
-    states: &[f32],
-    actions: &[f32],
-    next_states: &[f32],
-    rewards: &[f32],
-) -> Result<usize, Error> {
+fn check_batch(ctx: &Context, q: Queries<'_>, out: &Predictions<'_>) -> Result<usize, Error> {
+    let Queries { states, actions } = q;
+    let (next_states, rewards) = (&*out.next_states, &*out.rewards);
     let ds = ctx.state_dims;
     let da = ctx.action_space.dims();
     let b = states.len() / ds;
@@ -166,19 +201,21 @@ impl Workspace {
         self.layer.reserve(c, b, ctx.len, false);
     }
 
-    /// Predicts next states (`[b, d_s]`) and rewards (`[b]`) for `b` queries (`states`
-    /// `[b, d_s]`, `actions` `[b, d_a]`, raw units) against `ctx`.
+    /// Predicts the next states and rewards of a batch of queries against `ctx`.
     pub fn predict(
         &mut self,
         model: &Model,
         ctx: &Context,
-        states: &[f32],
-        actions: &[f32],
-        next_states: &mut [f32],
-        rewards: &mut [f32],
+        queries: Queries<'_>,
+        out: Predictions<'_>,
     ) -> Result<(), Error> {
         ctx.check_model(model)?;
-        let b = check_batch(ctx, states, actions, next_states, rewards)?;
+        let b = check_batch(ctx, queries, &out)?;
+        let Queries { states, actions } = queries;
+        let Predictions {
+            next_states,
+            rewards,
+        } = out;
         self.reserve(model, ctx, b);
         let c = &model.config;
         let f = c.features();
@@ -208,13 +245,16 @@ impl Workspace {
 pub fn predict_naive(
     model: &Model,
     ctx: &Context,
-    states: &[f32],
-    actions: &[f32],
-    next_states: &mut [f32],
-    rewards: &mut [f32],
+    queries: Queries<'_>,
+    out: Predictions<'_>,
 ) -> Result<(), Error> {
     ctx.check_model(model)?;
-    let b = check_batch(ctx, states, actions, next_states, rewards)?;
+    let b = check_batch(ctx, queries, &out)?;
+    let Queries { states, actions } = queries;
+    let Predictions {
+        next_states,
+        rewards,
+    } = out;
     let c = &model.config;
     let (f, e, n) = (c.features(), c.emsize, ctx.len);
     let rows = n + b;

@@ -5,6 +5,7 @@ use crate::context::{check_state, Context};
 use crate::error::Error;
 use crate::model::Model;
 use crate::query::Workspace;
+use crate::{Predictions, Queries};
 use alloc::vec::Vec;
 use rand_core::RngCore;
 
@@ -136,10 +137,8 @@ impl<'a, T: Termination> Simulator<'a, T> {
         self.workspace.predict(
             self.model,
             self.context,
-            &self.state,
-            action,
-            &mut self.next,
-            &mut reward,
+            Queries::new(&self.state, action),
+            Predictions::new(&mut self.next, &mut reward),
         )?;
         if self.options.round_states {
             self.next.iter_mut().for_each(|v| *v = libm::roundf(*v));

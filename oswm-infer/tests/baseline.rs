@@ -7,6 +7,7 @@ use oswm_infer::{
     predict_naive, ActionSpace, BaselineMode, Basis, BasisScores, Context, Error, FoldScore, Model,
     NeverTerminates, Simulator, SimulatorOptions, Transitions, Workspace,
 };
+use oswm_infer::{Predictions, Queries};
 use std::path::PathBuf;
 
 fn fixture(name: &str) -> PathBuf {
@@ -91,7 +92,12 @@ fn predict(model: &Model, ctx: &Context, s: &[f32], a: &[f32]) -> (Vec<f32>, Vec
     let b = a.len();
     let (mut ns, mut r) = (vec![0.0; 3 * b], vec![0.0; b]);
     Workspace::new()
-        .predict(model, ctx, s, a, &mut ns, &mut r)
+        .predict(
+            model,
+            ctx,
+            Queries::new(s, a),
+            Predictions::new(&mut ns, &mut r),
+        )
         .unwrap();
     (ns, r)
 }
@@ -136,7 +142,13 @@ fn none_encodes_bit_for_bit_what_the_engine_wrote_before_the_baseline() {
     let (s, a) = queries(12, 5);
     let naive = |ctx: &Context| {
         let (mut ns, mut r) = (vec![0.0; 36], vec![0.0; 12]);
-        predict_naive(&m, ctx, &s, &a, &mut ns, &mut r).unwrap();
+        predict_naive(
+            &m,
+            ctx,
+            Queries::new(&s, &a),
+            Predictions::new(&mut ns, &mut r),
+        )
+        .unwrap();
         (ns, r)
     };
     assert_eq!(naive(&loaded), naive(&fresh));
@@ -215,7 +227,13 @@ fn every_query_path_adds_the_baseline_back() {
         let (s, a) = queries(8, 8);
         let (ns, r) = predict(&m, &ctx, &s, &a);
         let (mut ns2, mut r2) = (vec![0.0; 24], vec![0.0; 8]);
-        predict_naive(&m, &ctx, &s, &a, &mut ns2, &mut r2).unwrap();
+        predict_naive(
+            &m,
+            &ctx,
+            Queries::new(&s, &a),
+            Predictions::new(&mut ns2, &mut r2),
+        )
+        .unwrap();
         for (x, y) in ns.iter().chain(&r).zip(ns2.iter().chain(&r2)) {
             assert!((x - y).abs() < 1e-5, "{file}: cached {x} naive {y}");
         }
@@ -370,7 +388,13 @@ fn a_linear_baseline_reproduces_the_trainers_forward_with_it() {
     let a: Vec<f32> = q.iter().map(|r| r[3]).collect();
     let (ns, r) = predict(&m, &ctx, &s, &a);
     let (mut ns2, mut r2) = (vec![0.0; ns.len()], vec![0.0; r.len()]);
-    predict_naive(&m, &ctx, &s, &a, &mut ns2, &mut r2).unwrap();
+    predict_naive(
+        &m,
+        &ctx,
+        Queries::new(&s, &a),
+        Predictions::new(&mut ns2, &mut r2),
+    )
+    .unwrap();
     for (i, w) in want.iter().enumerate() {
         for (path, (ns, r)) in [("cached", (&ns, &r)), ("naive", (&ns2, &r2))] {
             let got = [ns[3 * i], ns[3 * i + 1], ns[3 * i + 2], r[i]];

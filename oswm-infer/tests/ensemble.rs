@@ -6,6 +6,7 @@ use oswm_infer::{
     ActionSpace, Context, ContextEnsemble, EnsemblePrediction, EnsembleWorkspace, Error, Model,
     Resample, Transitions, Workspace,
 };
+use oswm_infer::{Predictions, Queries};
 mod support;
 use std::path::Path;
 use support::csv;
@@ -53,7 +54,7 @@ fn predict(model: &Model, ens: &ContextEnsemble, qs: &[f32], qa: &[f32]) -> Out 
         reward_std: &mut o.r_std,
     };
     EnsembleWorkspace::with_capacity(model, ens, b)
-        .predict(model, ens, qs, qa, &mut p)
+        .predict(model, ens, Queries::new(qs, qa), &mut p)
         .unwrap();
     o
 }
@@ -70,7 +71,12 @@ fn mean_and_std_are_the_members_mean_and_sample_std() {
     for ctx in ens.members() {
         let (mut ns, mut r) = (vec![0.0; 3 * b], vec![0.0; b]);
         Workspace::new()
-            .predict(&model, ctx, &qs, &qa, &mut ns, &mut r)
+            .predict(
+                &model,
+                ctx,
+                Queries::new(&qs, &qa),
+                Predictions::new(&mut ns, &mut r),
+            )
             .unwrap();
         per.push((ns, r));
     }
@@ -106,7 +112,12 @@ fn one_member_over_the_whole_set_is_the_plain_context() {
     let ctx = Context::encode(&model, &tr).unwrap();
     let (mut ns, mut r) = (vec![0.0; qs.len()], vec![0.0; qa.len()]);
     Workspace::new()
-        .predict(&model, &ctx, &qs, &qa, &mut ns, &mut r)
+        .predict(
+            &model,
+            &ctx,
+            Queries::new(&qs, &qa),
+            Predictions::new(&mut ns, &mut r),
+        )
         .unwrap();
     // The member holds the same set in another order: a context is a set.
     for (a, b) in o.ns.iter().zip(&ns).chain(o.r.iter().zip(&r)) {
@@ -139,7 +150,12 @@ fn bad_sizes_are_typed_errors() {
         reward_std: &mut d,
     };
     assert!(matches!(
-        EnsembleWorkspace::default().predict(&model, &ens, &qs[..6], &qa[..2], &mut p),
+        EnsembleWorkspace::default().predict(
+            &model,
+            &ens,
+            Queries::new(&qs[..6], &qa[..2]),
+            &mut p
+        ),
         Err(Error::OutputLength { .. })
     ));
 }

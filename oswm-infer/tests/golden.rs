@@ -5,6 +5,7 @@
 //! implementations share (the layout of `x` and `y`, the normalisation) shows.
 
 use oswm_infer::{predict_naive, ActionSpace, Context, Model, Transitions, Workspace};
+use oswm_infer::{Predictions, Queries};
 
 mod support;
 use support::{csv, fixture};
@@ -41,10 +42,21 @@ fn predict(model_file: &str, naive: bool) -> Vec<Vec<f32>> {
     let (qs, qa) = queries();
     let (mut ns, mut r) = (vec![0.0; qs.len()], vec![0.0; qa.len()]);
     if naive {
-        predict_naive(&model, &ctx, &qs, &qa, &mut ns, &mut r).unwrap();
+        predict_naive(
+            &model,
+            &ctx,
+            Queries::new(&qs, &qa),
+            Predictions::new(&mut ns, &mut r),
+        )
+        .unwrap();
     } else {
         Workspace::new()
-            .predict(&model, &ctx, &qs, &qa, &mut ns, &mut r)
+            .predict(
+                &model,
+                &ctx,
+                Queries::new(&qs, &qa),
+                Predictions::new(&mut ns, &mut r),
+            )
             .unwrap();
     }
     (0..qa.len())
@@ -159,7 +171,12 @@ fn bf16_copy_loads_and_agrees_within_5e2() {
     let (qs, qa) = queries();
     let (mut ns, mut r) = (vec![0.0; qs.len()], vec![0.0; qa.len()]);
     Workspace::new()
-        .predict(&model, &ctx, &qs, &qa, &mut ns, &mut r)
+        .predict(
+            &model,
+            &ctx,
+            Queries::new(&qs, &qa),
+            Predictions::new(&mut ns, &mut r),
+        )
         .unwrap();
     let got: Vec<Vec<f32>> = (0..qa.len())
         .map(|i| vec![ns[3 * i], ns[3 * i + 1], ns[3 * i + 2], r[i]])

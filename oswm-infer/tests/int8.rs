@@ -5,6 +5,7 @@ use oswm_files::safetensors_bytes;
 use oswm_infer::{
     predict_naive, ActionSpace, Context, Error, Model, Transitions, WeightDtype, Workspace,
 };
+use oswm_infer::{Predictions, Queries};
 use proptest::prelude::*;
 
 mod support;
@@ -33,10 +34,21 @@ fn predict(model: &Model, naive: bool) -> Vec<f32> {
     let qa: Vec<f32> = rows.iter().map(|r| r[3]).collect();
     let (mut ns, mut r) = (vec![0.0; qs.len()], vec![0.0; qa.len()]);
     if naive {
-        predict_naive(model, &ctx, &qs, &qa, &mut ns, &mut r).unwrap();
+        predict_naive(
+            model,
+            &ctx,
+            Queries::new(&qs, &qa),
+            Predictions::new(&mut ns, &mut r),
+        )
+        .unwrap();
     } else {
         Workspace::new()
-            .predict(model, &ctx, &qs, &qa, &mut ns, &mut r)
+            .predict(
+                model,
+                &ctx,
+                Queries::new(&qs, &qa),
+                Predictions::new(&mut ns, &mut r),
+            )
             .unwrap();
     }
     ns.extend(r);

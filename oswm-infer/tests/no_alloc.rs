@@ -6,6 +6,7 @@ use oswm_infer::{
     ActionSpace, Context, ContextEnsemble, EnsemblePrediction, EnsembleWorkspace, Model,
     NeverTerminates, Resample, Simulator, SimulatorOptions, Transitions, Workspace,
 };
+use oswm_infer::{Predictions, Queries};
 use std::alloc::{GlobalAlloc, Layout, System};
 
 struct Counting;
@@ -93,8 +94,13 @@ fn check_no_alloc(file: &str, baseline: oswm_infer::BaselineMode) {
     let states = [0.1f32, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8];
     let actions = [0.5f32, -0.5, 1.0, 0.0];
     let (mut ns, mut r) = ([0.0f32; 8], [0.0f32; 4]);
-    ws.predict(&model, &ctx, &states, &actions, &mut ns, &mut r)
-        .unwrap();
+    ws.predict(
+        &model,
+        &ctx,
+        Queries::new(&states, &actions),
+        Predictions::new(&mut ns, &mut r),
+    )
+    .unwrap();
     let mut sim = Simulator::new(
         &model,
         &ctx,
@@ -150,10 +156,8 @@ fn check_no_alloc(file: &str, baseline: oswm_infer::BaselineMode) {
         ws.predict(
             &model,
             &ctx,
-            &states[..2 * b],
-            &actions[..b],
-            &mut ns[..2 * b],
-            &mut r[..b],
+            Queries::new(&states[..2 * b], &actions[..b]),
+            Predictions::new(&mut ns[..2 * b], &mut r[..b]),
         )
         .unwrap();
         let mut p = EnsemblePrediction {
@@ -162,8 +166,13 @@ fn check_no_alloc(file: &str, baseline: oswm_infer::BaselineMode) {
             rewards: &mut ens_r[..b],
             reward_std: &mut ens_rstd[..b],
         };
-        ews.predict(&model, &ens, &states[..2 * b], &actions[..b], &mut p)
-            .unwrap();
+        ews.predict(
+            &model,
+            &ens,
+            Queries::new(&states[..2 * b], &actions[..b]),
+            &mut p,
+        )
+        .unwrap();
         let a = planner
             .plan(
                 &mut dynamics,

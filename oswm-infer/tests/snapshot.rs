@@ -4,6 +4,7 @@
 
 use oswm_infer::snapshot::MAGIC;
 use oswm_infer::{predict_naive, ActionSpace, Context, Error, Model, Transitions, Workspace};
+use oswm_infer::{Predictions, Queries};
 use proptest::prelude::*;
 
 mod support;
@@ -39,10 +40,21 @@ fn predictions(model: &Model, ctx: &Context) -> (Vec<f32>, Vec<f32>) {
     let b = a.len();
     let (mut ns, mut r) = (vec![0.0; 3 * b], vec![0.0; b]);
     Workspace::new()
-        .predict(model, ctx, &s, &a, &mut ns, &mut r)
+        .predict(
+            model,
+            ctx,
+            Queries::new(&s, &a),
+            Predictions::new(&mut ns, &mut r),
+        )
         .unwrap();
     let (mut ns2, mut r2) = (vec![0.0; 3 * b], vec![0.0; b]);
-    predict_naive(model, ctx, &s, &a, &mut ns2, &mut r2).unwrap();
+    predict_naive(
+        model,
+        ctx,
+        Queries::new(&s, &a),
+        Predictions::new(&mut ns2, &mut r2),
+    )
+    .unwrap();
     ns.extend(ns2);
     r.extend(r2);
     (ns, r)
@@ -152,7 +164,7 @@ proptest! {
         if let Ok(ctx) = Context::from_snapshot(&m, &bytes) {
             let (s, a) = ([0.1f32, -0.2, 0.3], [0.5f32]);
             let (mut ns, mut r) = ([0.0f32; 3], [0.0f32]);
-            if Workspace::new().predict(&m, &ctx, &s, &a, &mut ns, &mut r).is_ok() {
+            if Workspace::new().predict(&m, &ctx, Queries::new(&s, &a), Predictions::new(&mut ns, &mut r)).is_ok() {
                 prop_assert!(ns.iter().chain(&r).all(|v| v.is_finite()));
             }
         }

@@ -5,6 +5,7 @@
 //! was treated as constant: states in kilometres predicted the context's mean.)
 
 use oswm_infer::{ActionSpace, BaselineMode, Context, FeatureStats, Model, Transitions, Workspace};
+use oswm_infer::{Predictions, Queries};
 use proptest::prelude::*;
 
 mod support;
@@ -51,7 +52,12 @@ fn predict(model: &Model, baseline: BaselineMode, u: &Units) -> Vec<[f64; 4]> {
     let qa: Vec<f32> = q.iter().map(|r| u.plain(r[3])).collect();
     let (mut ns, mut rw) = (vec![0.0; qs.len()], vec![0.0; qa.len()]);
     Workspace::new()
-        .predict(model, &ctx, &qs, &qa, &mut ns, &mut rw)
+        .predict(
+            model,
+            &ctx,
+            Queries::new(&qs, &qa),
+            Predictions::new(&mut ns, &mut rw),
+        )
         .unwrap();
     (0..qa.len())
         .map(|k| {

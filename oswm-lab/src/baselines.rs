@@ -3,6 +3,7 @@
 //! early stopping on a held-out tenth), as a model-based-RL user would fit one.
 #![allow(clippy::needless_range_loop)] // layer-indexed dense algebra reads clearer indexed
 use crate::Result;
+use oswm_infer::{Predictions, Queries};
 
 use oswm_infer::Target;
 use oswm_infer::Transitions;
@@ -202,10 +203,11 @@ impl oswm_infer::plan::Dynamics for Ensemble {
 
     fn step_batch(
         &mut self,
-        states: &[f32],
-        actions: &[f32],
-        next: &mut [f32],
-        rewards: &mut [f32],
+        Queries { states, actions }: Queries<'_>,
+        Predictions {
+            next_states: next,
+            rewards,
+        }: Predictions<'_>,
     ) -> Result<(), oswm_infer::Error> {
         self.predict_rows(states, actions, next, rewards);
         Ok(())

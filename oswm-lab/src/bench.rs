@@ -9,6 +9,7 @@
 use crate::Result;
 use oswm_infer::plan::Dynamics;
 use oswm_infer::{predict_naive, ActionSpace, Context, Model, Transitions, Workspace};
+use oswm_infer::{Predictions, Queries};
 use oswm_rng::Rng;
 use std::time::Instant;
 
@@ -237,10 +238,8 @@ pub fn measure(name: &str, model: &Model, naive_reps: usize) -> Report {
         ws.predict(
             model,
             &ctx,
-            &states[..b * STATE_DIMS],
-            &actions[..b],
-            &mut ns[..b * STATE_DIMS],
-            &mut r[..b],
+            Queries::new(&states[..b * STATE_DIMS], &actions[..b]),
+            Predictions::new(&mut ns[..b * STATE_DIMS], &mut r[..b]),
         )
         .expect("valid queries");
     };
@@ -255,10 +254,8 @@ pub fn measure(name: &str, model: &Model, naive_reps: usize) -> Report {
         predict_naive(
             model,
             &ctx,
-            &states[..STATE_DIMS],
-            &actions[..1],
-            &mut ns[..STATE_DIMS],
-            &mut r[..1],
+            Queries::new(&states[..STATE_DIMS], &actions[..1]),
+            Predictions::new(&mut ns[..STATE_DIMS], &mut r[..1]),
         )
         .expect("valid query");
     });
@@ -393,8 +390,13 @@ pub fn baseline_lines(model: &Model) -> Result<String> {
             for k in order {
                 let ctx = &ctxs[k];
                 rounds[k].push(median_seconds(20, || {
-                    ws.predict(model, ctx, &qs, &qa, &mut ns, &mut r)
-                        .expect("a context row is a valid query");
+                    ws.predict(
+                        model,
+                        ctx,
+                        Queries::new(&qs, &qa),
+                        Predictions::new(&mut ns, &mut r),
+                    )
+                    .expect("a context row is a valid query");
                 }));
             }
         }
@@ -478,7 +480,7 @@ pub fn ensemble_lines(model: &Model, members: &[usize]) -> Result<String> {
                     rewards: &mut r,
                     reward_std: &mut rs,
                 };
-                if let Err(e) = ws.predict(model, &ens, &s, &a, &mut p) {
+                if let Err(e) = ws.predict(model, &ens, Queries::new(&s, &a), &mut p) {
                     failed = Some(e);
                 }
             });
@@ -517,13 +519,17 @@ impl<D: Dynamics> Dynamics for Counted<D> {
     }
     fn step_batch(
         &mut self,
-        states: &[f32],
-        actions: &[f32],
-        next: &mut [f32],
-        rewards: &mut [f32],
+        Queries { states, actions }: Queries<'_>,
+        Predictions {
+            next_states: next,
+            rewards,
+        }: Predictions<'_>,
     ) -> core::result::Result<(), oswm_infer::Error> {
         self.queries += rewards.len();
-        self.inner.step_batch(states, actions, next, rewards)
+        self.inner.step_batch(
+            Queries::new(states, actions),
+            Predictions::new(next, rewards),
+        )
     }
 }
 

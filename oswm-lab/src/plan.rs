@@ -13,6 +13,7 @@ use oswm_infer::plan::{
     PredictedReward,
 };
 use oswm_infer::{BaselineMode, Context, Model, Target, Transitions, Workspace};
+use oswm_infer::{Predictions, Queries};
 use oswm_rng::Rng;
 use oswm_train::finetune::FinetuneOptions;
 use std::borrow::Cow;
@@ -115,13 +116,18 @@ impl Dynamics for GrowingContext<'_> {
 
     fn step_batch(
         &mut self,
-        states: &[f32],
-        actions: &[f32],
-        next: &mut [f32],
-        rewards: &mut [f32],
+        Queries { states, actions }: Queries<'_>,
+        Predictions {
+            next_states: next,
+            rewards,
+        }: Predictions<'_>,
     ) -> std::result::Result<(), oswm_infer::Error> {
-        self.workspace
-            .predict(self.model, &self.ctx, states, actions, next, rewards)
+        self.workspace.predict(
+            self.model,
+            &self.ctx,
+            Queries::new(states, actions),
+            Predictions::new(next, rewards),
+        )
     }
 
     fn observe(

@@ -6,6 +6,7 @@
 use crate::Result;
 use oswm_infer::plan::Dynamics;
 use oswm_infer::{ActionSpace, Error};
+use oswm_infer::{Predictions, Queries};
 
 /// The simulator's state from one of its observations: each environment's observation
 /// is its state except Pendulum-v1's `(cos θ, sin θ, θ')` and Reacher-v4's
@@ -77,10 +78,11 @@ impl Dynamics for TrueDynamics {
     }
     fn step_batch(
         &mut self,
-        states: &[f32],
-        actions: &[f32],
-        next: &mut [f32],
-        rewards: &mut [f32],
+        Queries { states, actions }: Queries<'_>,
+        Predictions {
+            next_states: next,
+            rewards,
+        }: Predictions<'_>,
     ) -> core::result::Result<(), Error> {
         let (d, da) = (self.dims, self.space.dims());
         let bad = || Error::BadPlan("the true dynamics cannot step this state or action");

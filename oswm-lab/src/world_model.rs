@@ -4,6 +4,7 @@
 
 use crate::Result;
 use oswm_env::{Env, EnvError, Observation, Space, Step};
+use oswm_infer::Queries;
 use oswm_infer::{
     ActionSpace, Context, ContextEnsemble, EnsemblePrediction, EnsembleWorkspace, Model, Simulator,
     SimulatorOptions, Transitions,
@@ -378,7 +379,12 @@ impl Env for OswmEnv<'_> {
                     reward_std: &mut u.r_std,
                 };
                 u.workspace
-                    .predict(self.model, u.ensemble, &u.state, action, &mut p)
+                    .predict(
+                        self.model,
+                        u.ensemble,
+                        Queries::new(&u.state, action),
+                        &mut p,
+                    )
                     .map_err(simulator)?;
                 p.spread(u.ensemble, 0) as f64
             } else {

@@ -2,6 +2,7 @@
 //! on that baseline's residuals, as the whole file switched to it would.
 
 use oswm_infer::{ActionSpace, BaselineMode, Context, Model, Transitions};
+use oswm_infer::{Predictions, Queries};
 use oswm_lab::model_file::ModelFile;
 use oswm_train::finetune::FinetuneOptions;
 use std::path::Path;
@@ -40,8 +41,13 @@ fn predictions(model: &Model, tr: &Transitions) -> Vec<f32> {
     let actions: Vec<f32> = (0..n).map(|i| (i as f32 * 0.21).cos()).collect();
     let (mut next, mut rewards) = (vec![0.0; n * ds], vec![0.0; n]);
     let mut ws = oswm_infer::Workspace::with_capacity(model, &ctx, n);
-    ws.predict(model, &ctx, &states, &actions, &mut next, &mut rewards)
-        .unwrap();
+    ws.predict(
+        model,
+        &ctx,
+        Queries::new(&states, &actions),
+        Predictions::new(&mut next, &mut rewards),
+    )
+    .unwrap();
     next.extend(rewards);
     next
 }

@@ -7,6 +7,7 @@ use oswm_infer::plan::{
     ContextDynamics, Dynamics, Method, Objective, PlanActions, PlanConfig, Planner,
 };
 use oswm_infer::{ActionSpace, Context, Error, Model, NeverTerminates, Transitions};
+use oswm_infer::{Predictions, Queries};
 use oswm_lab::csv;
 use oswm_lab::plan::KnownCost;
 use oswm_lab::true_dynamics::TrueDynamics;
@@ -255,10 +256,11 @@ impl Dynamics for Integrator {
     }
     fn step_batch(
         &mut self,
-        states: &[f32],
-        actions: &[f32],
-        next: &mut [f32],
-        rewards: &mut [f32],
+        Queries { states, actions }: Queries<'_>,
+        Predictions {
+            next_states: next,
+            rewards,
+        }: Predictions<'_>,
     ) -> Result<(), Error> {
         for i in 0..states.len() {
             next[i] = states[i] + actions[i] + self.0;
@@ -581,7 +583,8 @@ fn the_correction_removes_a_constant_model_error_after_one_real_transition() {
     // is untouched.
     let predict = |c: &mut Corrected<Integrator>, s: &[f32], a: &[f32]| {
         let (mut next, mut r) = (vec![0.0; s.len()], vec![0.0; s.len()]);
-        c.step_batch(s, a, &mut next, &mut r).unwrap();
+        c.step_batch(Queries::new(s, a), Predictions::new(&mut next, &mut r))
+            .unwrap();
         (next, r)
     };
     for (gain, left) in [(1.0f32, 0.0f32), (0.5, 0.15), (0.0, 0.3)] {
@@ -631,8 +634,11 @@ fn a_growing_context_takes_in_the_controllers_transitions_every_k_of_them() {
     let mut g = GrowingContext::new(&m, tr, 4, 3).unwrap();
     let query = |g: &mut GrowingContext| {
         let (mut next, mut r) = ([0.0f32; 3], [0.0f32]);
-        g.step_batch(&[0.2, -0.1, 0.4], &[0.3], &mut next, &mut r)
-            .unwrap();
+        g.step_batch(
+            Queries::new(&[0.2, -0.1, 0.4], &[0.3]),
+            Predictions::new(&mut next, &mut r),
+        )
+        .unwrap();
         (next, r)
     };
     let before = query(&mut g);

@@ -5,6 +5,7 @@ use oswm_infer::{
     predict_naive, ActionSpace, Context, Error, Model, Simulator, SimulatorOptions, Transitions,
     Workspace,
 };
+use oswm_infer::{Predictions, Queries};
 use oswm_rng::Rng;
 use oswm_train::export::{to_safetensors, ExportDtype};
 use oswm_train::network::Network;
@@ -107,7 +108,12 @@ fn a_constant_feature_normalises_to_zero_and_predicts_its_value() {
     assert_eq!(ctx.x_stats().std[1], 0.0);
     let (mut ns, mut r) = ([0.0; 2], [0.0]);
     Workspace::new()
-        .predict(&model, &ctx, &[3.0, 7.0], &[0.0], &mut ns, &mut r)
+        .predict(
+            &model,
+            &ctx,
+            Queries::new(&[3.0, 7.0], &[0.0]),
+            Predictions::new(&mut ns, &mut r),
+        )
         .unwrap();
     assert_eq!(
         ns[1], 5.0,
@@ -136,9 +142,20 @@ fn cached_equals_naive_for_many_shapes() {
         let (mut a, mut ra) = (vec![0.0; qs.len()], vec![0.0; 9]);
         let (mut b, mut rb) = (vec![0.0; qs.len()], vec![0.0; 9]);
         Workspace::new()
-            .predict(&model, &ctx, &qs, &qa, &mut a, &mut ra)
+            .predict(
+                &model,
+                &ctx,
+                Queries::new(&qs, &qa),
+                Predictions::new(&mut a, &mut ra),
+            )
             .unwrap();
-        predict_naive(&model, &ctx, &qs, &qa, &mut b, &mut rb).unwrap();
+        predict_naive(
+            &model,
+            &ctx,
+            Queries::new(&qs, &qa),
+            Predictions::new(&mut b, &mut rb),
+        )
+        .unwrap();
         for (x, y) in a.iter().chain(&ra).zip(b.iter().chain(&rb)) {
             assert!((x - y).abs() <= 1e-5, "{x} vs {y}");
         }
@@ -156,15 +173,30 @@ fn query_errors_are_typed() {
     let mut ws = Workspace::new();
     let (mut ns, mut r) = ([0.0; 2], [0.0]);
     assert!(matches!(
-        ws.predict(&model, &ctx, &[0.0, 0.0], &[0.0, 1.0], &mut ns, &mut r),
+        ws.predict(
+            &model,
+            &ctx,
+            Queries::new(&[0.0, 0.0], &[0.0, 1.0]),
+            Predictions::new(&mut ns, &mut r)
+        ),
         Err(Error::RowLength { .. })
     ));
     assert!(matches!(
-        ws.predict(&model, &ctx, &[0.0, 0.0], &[0.0], &mut ns[..1], &mut r),
+        ws.predict(
+            &model,
+            &ctx,
+            Queries::new(&[0.0, 0.0], &[0.0]),
+            Predictions::new(&mut ns[..1], &mut r)
+        ),
         Err(Error::OutputLength { .. })
     ));
     assert!(matches!(
-        ws.predict(&model, &ctx, &[0.0, f32::NAN], &[0.0], &mut ns, &mut r),
+        ws.predict(
+            &model,
+            &ctx,
+            Queries::new(&[0.0, f32::NAN], &[0.0]),
+            Predictions::new(&mut ns, &mut r)
+        ),
         Err(Error::NonFinite { .. })
     ));
     let other = {
@@ -179,7 +211,12 @@ fn query_errors_are_typed() {
         .unwrap()
     };
     assert_eq!(
-        ws.predict(&other, &ctx, &[0.0, 0.0], &[0.0], &mut ns, &mut r),
+        ws.predict(
+            &other,
+            &ctx,
+            Queries::new(&[0.0, 0.0], &[0.0]),
+            Predictions::new(&mut ns, &mut r)
+        ),
         Err(Error::ContextModelMismatch)
     );
 }
@@ -267,7 +304,12 @@ fn a_paper_size_model_loads_and_runs() {
     let ctx = Context::encode(&model, &tr).unwrap();
     let (mut ns, mut r) = ([0.0; 4], [0.0]);
     Workspace::new()
-        .predict(&model, &ctx, &[0.1, 0.2, 0.3, 0.4], &[0.5], &mut ns, &mut r)
+        .predict(
+            &model,
+            &ctx,
+            Queries::new(&[0.1, 0.2, 0.3, 0.4], &[0.5]),
+            Predictions::new(&mut ns, &mut r),
+        )
         .unwrap();
     assert!(ns.iter().chain(&r).all(|v| v.is_finite()));
 }
@@ -300,10 +342,20 @@ fn a_context_refuses_a_model_with_other_weights_of_the_same_shape() {
     assert_eq!(ctx.model_fingerprint(), a.fingerprint);
     let (mut ns, mut r) = ([0.0f32], [0.0f32]);
     let mut ws = oswm_infer::Workspace::new();
-    ws.predict(&again, &ctx, &[0.2], &[0.5], &mut ns, &mut r)
-        .unwrap();
+    ws.predict(
+        &again,
+        &ctx,
+        Queries::new(&[0.2], &[0.5]),
+        Predictions::new(&mut ns, &mut r),
+    )
+    .unwrap();
     assert!(matches!(
-        ws.predict(&b, &ctx, &[0.2], &[0.5], &mut ns, &mut r),
+        ws.predict(
+            &b,
+            &ctx,
+            Queries::new(&[0.2], &[0.5]),
+            Predictions::new(&mut ns, &mut r)
+        ),
         Err(oswm_infer::Error::ContextModelMismatch)
     ));
 }

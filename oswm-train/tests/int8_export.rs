@@ -2,6 +2,7 @@
 //! int8 file does, and exporting an int8 file's parameters again gives its bytes.
 
 use oswm_infer::{ActionSpace, Context, Model, Transitions, Workspace};
+use oswm_infer::{Predictions, Queries};
 use oswm_rng::Rng;
 use oswm_train::export::{from_safetensors, to_safetensors, ExportDtype};
 
@@ -29,7 +30,12 @@ fn predict(model: &Model) -> Vec<f32> {
     let qa: Vec<f32> = (0..20).map(|_| u()).collect();
     let (mut ns, mut r) = (vec![0.0; qs.len()], vec![0.0; qa.len()]);
     Workspace::new()
-        .predict(model, &ctx, &qs, &qa, &mut ns, &mut r)
+        .predict(
+            model,
+            &ctx,
+            Queries::new(&qs, &qa),
+            Predictions::new(&mut ns, &mut r),
+        )
         .unwrap();
     ns.extend(r);
     ns

@@ -4,6 +4,7 @@
 
 use oswm_infer::config::{Activation, BranchConfig, ModelConfig, Target};
 use oswm_infer::{predict_naive, ActionSpace, Context, Model, Transitions, Workspace};
+use oswm_infer::{Predictions, Queries};
 use oswm_rng::Rng;
 use oswm_train::export::{to_safetensors, ExportDtype};
 use oswm_train::network::Network;
@@ -109,10 +110,21 @@ fn check_target(c: &Case, target: Target, baseline: oswm_infer::BaselineMode) {
     let nq = c.qs.len() / c.ds;
     let (mut ns, mut r) = (vec![0.0; nq * c.ds], vec![0.0; nq]);
     Workspace::new()
-        .predict(&model, &ctx, &c.qs, &c.qa, &mut ns, &mut r)
+        .predict(
+            &model,
+            &ctx,
+            Queries::new(&c.qs, &c.qa),
+            Predictions::new(&mut ns, &mut r),
+        )
         .unwrap();
     let (mut ns2, mut r2) = (vec![0.0; nq * c.ds], vec![0.0; nq]);
-    predict_naive(&model, &ctx, &c.qs, &c.qa, &mut ns2, &mut r2).unwrap();
+    predict_naive(
+        &model,
+        &ctx,
+        Queries::new(&c.qs, &c.qa),
+        Predictions::new(&mut ns2, &mut r2),
+    )
+    .unwrap();
     let (tns, tr) = net.predict_raw(&p, &c.transitions, &c.qs, &c.qa);
     assert!(
         max_abs_diff(&ns, &ns2) <= 1e-5,
@@ -136,10 +148,8 @@ fn check_target(c: &Case, target: Target, baseline: oswm_infer::BaselineMode) {
         .predict(
             &model,
             &ctx,
-            &c.qs[..c.ds],
-            &c.qa[..c.da],
-            &mut one,
-            &mut r1,
+            Queries::new(&c.qs[..c.ds], &c.qa[..c.da]),
+            Predictions::new(&mut one, &mut r1),
         )
         .unwrap();
     assert!(max_abs_diff(&one, &ns[..c.ds]) <= 1e-6);
@@ -193,7 +203,12 @@ fn a_delta_model_predicts_state_plus_the_relabelled_next_state_model() {
         let ctx = Context::encode(m, tr).unwrap();
         let (mut ns, mut r) = (vec![0.0; nq * c.ds], vec![0.0; nq]);
         Workspace::new()
-            .predict(m, &ctx, &c.qs, &c.qa, &mut ns, &mut r)
+            .predict(
+                m,
+                &ctx,
+                Queries::new(&c.qs, &c.qa),
+                Predictions::new(&mut ns, &mut r),
+            )
             .unwrap();
         (ns, r)
     };

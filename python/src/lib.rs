@@ -12,6 +12,7 @@ use oswm_infer::{
     ActionSpace, BaselineMode, BranchConfig, Context, ContextEnsemble, EnsemblePrediction,
     EnsembleWorkspace, Model, Resample, Target, Transitions, Workspace,
 };
+use oswm_infer::{Predictions, Queries};
 use oswm_rng::Rng;
 use oswm_train::export::{to_safetensors, ExportDtype};
 use oswm_train::prior::{sample_batch, Batch, PriorConfig};
@@ -275,8 +276,15 @@ impl PyContext {
             ctx,
             workspace,
         } = self;
-        py.detach(|| workspace.predict(model, ctx, &s, &a, &mut ns, &mut r))
-            .map_err(value_error)?;
+        py.detach(|| {
+            workspace.predict(
+                model,
+                ctx,
+                Queries::new(&s, &a),
+                Predictions::new(&mut ns, &mut r),
+            )
+        })
+        .map_err(value_error)?;
         Ok((bytearray(py, &ns)?, bytearray(py, &r)?))
     }
 
@@ -398,7 +406,7 @@ impl PyContextEnsemble {
                     rewards: &mut r,
                     reward_std: &mut r_std,
                 };
-                workspace.predict(model, ensemble, &s, &a, &mut out)?;
+                workspace.predict(model, ensemble, Queries::new(&s, &a), &mut out)?;
                 Ok::<_, oswm_infer::Error>(
                     (0..b)
                         .map(|i| out.spread(ensemble, i))

@@ -3,6 +3,7 @@
 use super::load::{encode_csv, load_model};
 use crate::error::{CliError, Result};
 use oswm_infer::{Context, Error, Workspace};
+use oswm_infer::{Predictions, Queries};
 use oswm_lab::csv;
 use std::path::{Path, PathBuf};
 
@@ -108,10 +109,8 @@ fn run(model: &Path, source: &ContextSource, queries: &Path, out: Option<&Path>)
         ws.predict(
             &model,
             &ctx,
-            &states[i * n..(i + 1) * n],
-            &actions[i * m..(i + 1) * m],
-            &mut next[i * n..(i + 1) * n],
-            &mut rewards[i..i + 1],
+            Queries::new(&states[i * n..(i + 1) * n], &actions[i * m..(i + 1) * m]),
+            Predictions::new(&mut next[i * n..(i + 1) * n], &mut rewards[i..i + 1]),
         )
         .map_err(|e| CliError::input(format_args!("{qname}:{}", q.lines[i]), at_row(e, i)))?;
     }

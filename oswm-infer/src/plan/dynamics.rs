@@ -5,7 +5,7 @@
 use crate::context::{ActionSpace, Context};
 use crate::error::Error;
 use crate::model::Model;
-use crate::query::Workspace;
+use crate::query::{Predictions, Queries, Workspace};
 use alloc::vec::Vec;
 
 pub trait Dynamics {
@@ -13,17 +13,11 @@ pub trait Dynamics {
     fn state_dims(&self) -> usize;
     /// The action space it was built for.
     fn action_space(&self) -> ActionSpace;
-    /// Next states `[B, d_s]` and rewards `[B]` of `states` `[B, d_s]` under `actions`
-    /// `[B, d_a]` (a discrete action is its index). Each row's answer must depend on
-    /// that row alone, not on the batch around it: the planner asks only for the
-    /// distinct rows of a step and shares each answer among the sequences that asked it.
-    fn step_batch(
-        &mut self,
-        states: &[f32],
-        actions: &[f32],
-        next: &mut [f32],
-        rewards: &mut [f32],
-    ) -> Result<(), Error>;
+    /// The next states and rewards of a batch of states under its actions. Each row's
+    /// answer must depend on that row alone, not on the batch around it: the planner asks
+    /// only for the distinct rows of a step and shares each answer among the sequences
+    /// that asked it.
+    fn step_batch(&mut self, queries: Queries<'_>, out: Predictions<'_>) -> Result<(), Error>;
 
     /// A real transition the controller has just seen, `state --action--> next` earning
     /// `reward`: a model that learns from the controller's own experience (a growing
@@ -96,14 +90,12 @@ impl<D: Dynamics> Dynamics for Corrected<D> {
         self.inner.action_space()
     }
 
-    fn step_batch(
-        &mut self,
-        states: &[f32],
-        actions: &[f32],
-        next: &mut [f32],
-        rewards: &mut [f32],
-    ) -> Result<(), Error> {
-        self.inner.step_batch(states, actions, next, rewards)?;
+    fn step_batch(&mut self, queries: Queries<'_>, mut out: Predictions<'_>) -> Result<(), Error> {
+        self.inner.step_batch(queries, out.reborrow())?;
+        let Predictions {
+            next_states: next,
+            rewards,
+        } = out;
         if self.gain != 0.0 {
             let ds = self.offset.len();
             for row in next.chunks_exact_mut(ds) {
@@ -130,8 +122,15 @@ impl<D: Dynamics> Dynamics for Corrected<D> {
             return Ok(());
         }
         let mut r = [0.0f32];
-        self.inner
-            .step_batch(state, action, &mut self.predicted, &mut r)?;
+        let seen = Queries {
+            states: state,
+            actions: action,
+        };
+        let predicted = Predictions {
+            next_states: &mut self.predicted,
+            rewards: &mut r,
+        };
+        self.inner.step_batch(seen, predicted)?;
         let finite = self.predicted.iter().chain(next).all(|v| v.is_finite());
         for ((o, real), predicted) in self.offset.iter_mut().zip(next).zip(&self.predicted) {
             *o = if finite {
@@ -178,14 +177,7 @@ impl Dynamics for ContextDynamics<'_> {
         self.ctx.action_space()
     }
 
-    fn step_batch(
-        &mut self,
-        states: &[f32],
-        actions: &[f32],
-        next: &mut [f32],
-        rewards: &mut [f32],
-    ) -> Result<(), Error> {
-        self.workspace
-            .predict(self.model, self.ctx, states, actions, next, rewards)
+    fn step_batch(&mut self, queries: Queries<'_>, out: Predictions<'_>) -> Result<(), Error> {
+        self.workspace.predict(self.model, self.ctx, queries, out)
     }
 }

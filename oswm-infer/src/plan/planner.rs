@@ -5,6 +5,7 @@
 use super::{Dynamics, Method, Objective, PlanActions, PlanConfig};
 use crate::context::ActionSpace;
 use crate::error::Error;
+use crate::{Predictions, Queries};
 use alloc::vec::Vec;
 use rand_core::RngCore;
 
@@ -270,10 +271,14 @@ impl Planner {
             let rows = self.gather_queries();
             if rows > 0 {
                 dynamics.step_batch(
-                    &self.query_states[..rows * ds],
-                    &self.query_actions[..rows * da],
-                    &mut self.query_next[..rows * ds],
-                    &mut self.query_rewards[..rows],
+                    Queries::new(
+                        &self.query_states[..rows * ds],
+                        &self.query_actions[..rows * da],
+                    ),
+                    Predictions::new(
+                        &mut self.query_next[..rows * ds],
+                        &mut self.query_rewards[..rows],
+                    ),
                 )?;
             }
             for i in 0..p {
@@ -476,10 +481,14 @@ mod tests {
         }
         fn step_batch(
             &mut self,
-            s: &[f32],
-            a: &[f32],
-            n: &mut [f32],
-            r: &mut [f32],
+            Queries {
+                states: s,
+                actions: a,
+            }: Queries<'_>,
+            Predictions {
+                next_states: n,
+                rewards: r,
+            }: Predictions<'_>,
         ) -> Result<(), Error> {
             for i in 0..r.len() {
                 n[i] = s[i] + a[2 * i];
@@ -566,10 +575,14 @@ mod tests {
         }
         fn step_batch(
             &mut self,
-            s: &[f32],
-            a: &[f32],
-            n: &mut [f32],
-            r: &mut [f32],
+            Queries {
+                states: s,
+                actions: a,
+            }: Queries<'_>,
+            Predictions {
+                next_states: n,
+                rewards: r,
+            }: Predictions<'_>,
         ) -> Result<(), Error> {
             self.batches.push(r.len());
             for i in 0..r.len() {

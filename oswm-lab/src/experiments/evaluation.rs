@@ -6,6 +6,7 @@ use crate::world_model::collect_with_random_fraction;
 use crate::Result;
 use oswm_infer::context::layout_y;
 use oswm_infer::{Context, FeatureStats, Model, ModelConfig, Target, Transitions, Workspace};
+use oswm_infer::{Predictions, Queries};
 use oswm_rl::ppo::Policy;
 use oswm_rng::Rng;
 use std::path::Path;
@@ -191,7 +192,12 @@ pub fn oswm_predictor<'a>(model: &'a Model, ctx: &'a Context) -> Box<Predictor<'
     let mut ws = Workspace::new();
     Box::new(move |s: &[f32], a: &[f32]| {
         let (mut ns, mut r) = (vec![0.0; s.len()], [0.0]);
-        ws.predict(model, ctx, s, a, &mut ns, &mut r)?;
+        ws.predict(
+            model,
+            ctx,
+            Queries::new(s, a),
+            Predictions::new(&mut ns, &mut r),
+        )?;
         Ok((ns, r[0]))
     })
 }

@@ -6,6 +6,7 @@ use crate::world_model::paper_context;
 use crate::Result;
 use oswm_env::Env;
 use oswm_infer::{Context, Model, Workspace};
+use oswm_infer::{Predictions, Queries};
 use oswm_plot::{heatmaps, line_chart, Labels, Series, PALETTE};
 use oswm_rng::Rng;
 use std::fmt::Write as _;
@@ -19,7 +20,12 @@ fn model_reward(
     a: &[f32],
 ) -> Result<f64> {
     let (mut ns, mut r) = (vec![0.0; s.len()], [0.0]);
-    ws.predict(model, ctx, s, a, &mut ns, &mut r)?;
+    ws.predict(
+        model,
+        ctx,
+        Queries::new(s, a),
+        Predictions::new(&mut ns, &mut r),
+    )?;
     Ok(r[0] as f64)
 }
 

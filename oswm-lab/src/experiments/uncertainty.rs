@@ -14,6 +14,7 @@ use oswm_infer::{
     Context, ContextEnsemble, EnsemblePrediction, EnsembleWorkspace, Model, Resample, Transitions,
     Workspace,
 };
+use oswm_infer::{Predictions, Queries};
 use oswm_rng::Rng;
 use std::fmt::Write as _;
 use std::path::Path;
@@ -69,14 +70,19 @@ fn spreads_and_errors(
     for t in tests {
         for i in 0..t.len() {
             let (s, a) = (t.state(i), t.action(i));
-            ws.predict(model, &ctx, s, a, &mut ns, &mut r)?;
+            ws.predict(
+                model,
+                &ctx,
+                Queries::new(s, a),
+                Predictions::new(&mut ns, &mut r),
+            )?;
             let mut p = EnsemblePrediction {
                 next_states: &mut ens_ns,
                 next_state_std: &mut ens_std,
                 rewards: &mut ens_r,
                 reward_std: &mut ens_rstd,
             };
-            ews.predict(model, ens, s, a, &mut p)?;
+            ews.predict(model, ens, Queries::new(s, a), &mut p)?;
             spreads.push(p.spread(ens, 0) as f64);
             let mut se = 0.0;
             for (j, (p, y)) in ns.iter().zip(t.next_state(i)).enumerate() {

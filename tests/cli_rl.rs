@@ -514,7 +514,7 @@ fn plan_with_no_flags_takes_the_environments_defaults() {
             "{flags:?}: {out}"
         );
         assert!(
-            d.known.finetune && out.contains(" in fine-tuned OSWM,"),
+            d.known.finetune.is_some() && out.contains(" in fine-tuned OSWM,"),
             "{out}"
         );
         // A step count other than the engine's is named on the line, as any setting.

@@ -71,22 +71,28 @@ pub struct ModelSetup {
     /// The closed-form baseline the plan's context is encoded with; None keeps the
     /// model's `oswm.baseline` (a `--baseline` flag overrides it).
     pub baseline: Option<BaselineMode>,
-    /// Fine-tune the model on the context first, with [`row_finetune`]'s options
-    /// (`--no-finetune` turns it off, `--finetune`'s flags replace the options).
-    pub finetune: bool,
+    /// Fine-tune the model on the context first for this many AdamW steps, with
+    /// [`row_finetune`]'s options (`--no-finetune` turns it off, `--finetune`'s flags
+    /// replace the options); None plans in the model as it is.
+    pub finetune: Option<u64>,
 }
+
+/// The fine-tuning steps of most rows that fine-tune: the engine's default
+/// (`FinetuneOptions::default().steps`).
+pub const ROW_FINETUNE_STEPS: u64 = 300;
 
 /// A setup that keeps the model's baseline and does not fine-tune.
 pub const MODEL_AS_IT_IS: ModelSetup = ModelSetup {
     baseline: None,
-    finetune: false,
+    finetune: None,
 };
 
-/// The fine-tuning of a row that fine-tunes: the engine's defaults (300 AdamW steps)
-/// with no wall-clock limit, so that a row's plan is the same on any machine and under
-/// any load.
-pub fn row_finetune(seed: u64) -> FinetuneOptions {
+/// The fine-tuning of a row that fine-tunes for `steps` AdamW steps: the engine's other
+/// defaults with no wall-clock limit, so that a row's plan is the same on any machine and
+/// under any load.
+pub fn row_finetune(seed: u64, steps: u64) -> FinetuneOptions {
     FinetuneOptions {
+        steps,
         seconds: f64::INFINITY,
         seed,
         ..FinetuneOptions::default()
@@ -96,7 +102,7 @@ pub fn row_finetune(seed: u64) -> FinetuneOptions {
 impl ModelSetup {
     /// The fine-tuning this setup asks for: [`row_finetune`]'s where it fine-tunes.
     pub fn finetune_options(&self, seed: u64) -> Option<FinetuneOptions> {
-        self.finetune.then(|| row_finetune(seed))
+        self.finetune.map(|steps| row_finetune(seed, steps))
     }
 }
 
@@ -139,7 +145,7 @@ pub const PROTOCOLS: [EnvProtocol; 6] = [
             // against -4.1 (one seed at -23.9): `selection-finetune-model/`.
             model_reward: ModelSetup {
                 baseline: None,
-                finetune: true,
+                finetune: Some(ROW_FINETUNE_STEPS),
             },
             ..PLAN_DEFAULTS
         },
@@ -159,7 +165,7 @@ pub const PROTOCOLS: [EnvProtocol; 6] = [
             // towards the termination limits.
             model_reward: ModelSetup {
                 baseline: Some(BaselineMode::Quadratic),
-                finetune: false,
+                finetune: None,
             },
             ..PLAN_DEFAULTS
         },
@@ -178,11 +184,11 @@ pub const PROTOCOLS: [EnvProtocol; 6] = [
             // reward -3.9 against -5.3: `selection-finetune-*/`.
             known: ModelSetup {
                 baseline: Some(BaselineMode::Quadratic),
-                finetune: true,
+                finetune: Some(ROW_FINETUNE_STEPS),
             },
             model_reward: ModelSetup {
                 baseline: Some(BaselineMode::Quadratic),
-                finetune: true,
+                finetune: Some(ROW_FINETUNE_STEPS),
             },
             // -0.1 on both planning seeds, against -1.1 / -1.4 uncorrected: the model's
             // error near the origin is a steady offset, which one real step measures.
@@ -221,7 +227,7 @@ pub const PROTOCOLS: [EnvProtocol; 6] = [
             // 104 (-240.3 against -493.7; the other five within 5): `selection-finetune-known/`.
             known: ModelSetup {
                 baseline: None,
-                finetune: true,
+                finetune: Some(ROW_FINETUNE_STEPS),
             },
             objective: PlanObjective::Known,
             ..PLAN_DEFAULTS
@@ -240,16 +246,17 @@ pub const PROTOCOLS: [EnvProtocol; 6] = [
             // Linear by 0.1 over none on planning seeds 100-105 at P=200 (-7.9 against
             // -8.0; auto -9.4, one seed at -21.1): `selection-baseline-reacher/`; then
             // fine-tuned under it, -6.6 against -7.9 on the same seeds, better on five of
-            // six: `selection-finetune-known/`.
+            // six: `selection-finetune-known/`; then for 1,000 steps, -6.2 against -6.6,
+            // better on four of six: `selection-finetune-steps-known/`.
             known: ModelSetup {
                 baseline: Some(BaselineMode::Linear),
-                finetune: true,
+                finetune: Some(1000),
             },
             // The model's reward fine-tuned under the model's auto: -7.6 against -9.0 on
             // the same seeds, better on five of six: `selection-finetune-model/`.
             model_reward: ModelSetup {
                 baseline: None,
-                finetune: true,
+                finetune: Some(ROW_FINETUNE_STEPS),
             },
             objective: PlanObjective::Known,
             ..PLAN_DEFAULTS
@@ -323,7 +330,15 @@ mod tests {
             // The known cost wherever one is written: the model's reward is the
             // fall-back, not a choice against it.
             assert_eq!(d.objective == PlanObjective::Known, known, "{}", p.name);
+            // A row's fine-tuning is a valid fine-tuning.
+            for setup in [d.known, d.model_reward] {
+                if let Some(o) = setup.finetune_options(7) {
+                    assert!(o.steps > 0 && o.seconds.is_infinite(), "{}", p.name);
+                }
+            }
         }
         assert_eq!(plan_defaults("Nope"), PLAN_DEFAULTS);
+        // Most rows fine-tune for the engine's own step count.
+        assert_eq!(ROW_FINETUNE_STEPS, FinetuneOptions::default().steps);
     }
 }

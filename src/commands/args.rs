@@ -237,9 +237,10 @@ impl PpoArgs {
 /// How to fine-tune, as flags (`solve`, `plan`, `table1`, `experiment finetune`).
 #[derive(Debug, Args)]
 pub struct FinetuneSettings {
-    /// Fine-tuning: at most this many AdamW steps.
-    #[arg(long, default_value_t = 300)]
-    finetune_steps: u64,
+    /// Fine-tuning: at most this many AdamW steps [default: 300, or as many as an
+    /// environment's plan row names where it fine-tunes unasked]
+    #[arg(long)]
+    finetune_steps: Option<u64>,
     /// Fine-tuning: wall-clock budget in seconds [default: 15; none where an environment's
     /// plan row fine-tunes unasked, so that its plan is the same on any machine]
     #[arg(long)]
@@ -261,14 +262,15 @@ const FINETUNE_SECONDS: f64 = 15.0;
 impl FinetuneSettings {
     /// The options, checked; `seed` seeds the splits.
     pub fn checked(&self, seed: u64) -> Result<FinetuneOptions> {
-        self.checked_within(seed, FINETUNE_SECONDS)
+        self.checked_within(seed, FINETUNE_SECONDS, FinetuneOptions::default().steps)
     }
 
-    /// [`Self::checked`] with `seconds` the wall-clock budget unless one is given.
-    fn checked_within(&self, seed: u64, seconds: f64) -> Result<FinetuneOptions> {
+    /// [`Self::checked`] with `seconds` the wall-clock budget and `steps` the step count
+    /// unless one is given.
+    fn checked_within(&self, seed: u64, seconds: f64, steps: u64) -> Result<FinetuneOptions> {
         finetune_options(
             FinetuneFlags {
-                steps: self.finetune_steps,
+                steps: self.finetune_steps.unwrap_or(steps),
                 seconds: self.finetune_seconds.unwrap_or(seconds),
                 lr: self.finetune_lr,
                 l2: self.finetune_l2,
@@ -309,26 +311,33 @@ impl FinetuneChoice {
                 "--no-finetune is `oswm plan`'s: nothing else fine-tunes unasked",
             ));
         }
-        self.checked_for_row(seed, false)
+        self.checked_for_row(seed, None)
     }
 
     /// `oswm plan`'s: as [`Self::checked`], but where the environment's row fine-tunes
-    /// (`row`) and neither `--finetune` nor `--no-finetune` is given, the row's
-    /// fine-tuning ([`oswm_lab::protocol::row_finetune`]) with any `--finetune-*` flag
-    /// given in place of its value.
-    pub fn checked_for_row(&self, seed: u64, row: bool) -> Result<Option<FinetuneOptions>> {
-        let row = row && !self.no_finetune;
-        if !self.finetune && !row {
+    /// (`row_steps`, its step count) and neither `--finetune` nor `--no-finetune` is
+    /// given, the row's fine-tuning ([`oswm_lab::protocol::row_finetune`]) with any
+    /// `--finetune-*` flag given in place of its value.
+    pub fn checked_for_row(
+        &self,
+        seed: u64,
+        row_steps: Option<u64>,
+    ) -> Result<Option<FinetuneOptions>> {
+        let row = row_steps.filter(|_| !self.no_finetune && !self.finetune);
+        if !self.finetune && row.is_none() {
             self.settings.check_unused()?;
             return Ok(None);
         }
-        let unlimited = oswm_lab::protocol::row_finetune(seed).seconds;
-        let seconds = if self.finetune {
-            FINETUNE_SECONDS
-        } else {
-            unlimited
+        let options = match row {
+            Some(steps) => oswm_lab::protocol::row_finetune(seed, steps),
+            None => FinetuneOptions {
+                seconds: FINETUNE_SECONDS,
+                ..FinetuneOptions::default()
+            },
         };
-        self.settings.checked_within(seed, seconds).map(Some)
+        self.settings
+            .checked_within(seed, options.seconds, options.steps)
+            .map(Some)
     }
 }
 
@@ -464,24 +473,34 @@ mod tests {
     /// flags' defaults must be the engine's, the time limit lifted.
     #[test]
     fn a_rows_fine_tuning_is_row_finetune_and_flags_replace_its_values() {
-        let row = oswm_lab::protocol::row_finetune(7);
-        assert_eq!(choice(&[]).checked_for_row(7, true).unwrap(), Some(row));
-        assert_eq!(choice(&[]).checked_for_row(7, false).unwrap(), None);
+        let row = oswm_lab::protocol::row_finetune(7, 1000);
+        assert_eq!(row.steps, 1000);
         assert_eq!(
-            choice(&["--no-finetune"]).checked_for_row(7, true).unwrap(),
+            choice(&[]).checked_for_row(7, Some(1000)).unwrap(),
+            Some(row)
+        );
+        assert_eq!(choice(&[]).checked_for_row(7, None).unwrap(), None);
+        assert_eq!(
+            choice(&["--no-finetune"])
+                .checked_for_row(7, Some(1000))
+                .unwrap(),
             None
         );
-        let steps = choice(&["--finetune-steps", "9"]).checked_for_row(7, true);
+        let steps = choice(&["--finetune-steps", "9"]).checked_for_row(7, Some(1000));
         assert_eq!(
             steps.unwrap().map(|o| (o.steps, o.seconds)),
             Some((9, f64::INFINITY))
         );
-        // Asked for on the command line, fine-tuning keeps its 15 s budget.
+        // Asked for on the command line, fine-tuning keeps the engine's steps and its
+        // 15 s budget, whatever the row's.
         let asked = choice(&["--finetune"])
-            .checked_for_row(7, true)
+            .checked_for_row(7, Some(1000))
             .unwrap()
             .unwrap();
-        assert_eq!(asked.seconds, FINETUNE_SECONDS);
+        assert_eq!(
+            (asked.steps, asked.seconds),
+            (FinetuneOptions::default().steps, FINETUNE_SECONDS)
+        );
         assert!(Flags::try_parse_from(["oswm", "--finetune", "--no-finetune"]).is_err());
     }
 }

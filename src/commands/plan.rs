@@ -174,9 +174,10 @@ pub fn run(args: PlanArgs) -> Result<()> {
         seed: args.seed,
         // A row fine-tunes OSWM only: the MLP ensemble and the true dynamics have nothing
         // to tune.
-        finetune: args
-            .finetune
-            .checked_for_row(args.seed, setup.finetune && world_model == WorldModel::Oswm)?,
+        finetune: args.finetune.checked_for_row(
+            args.seed,
+            setup.finetune.filter(|_| world_model == WorldModel::Oswm),
+        )?,
         objective,
         world_model,
         correction: args.correction.unwrap_or(defaults.correction),

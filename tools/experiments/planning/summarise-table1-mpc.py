@@ -61,7 +61,7 @@ def main():
            "CartPole-v0 and SimpleEnv quadratic, else the model's auto; SimpleEnv offset-free, "
            "correction 1; SimpleEnv and Reacher-v4 for both objectives, Pendulum-v1 for the known "
            "cost and GridWorld for the model's reward fine-tuned on the context first, 300 "
-           "steps); "
+           "steps, Reacher-v4's known cost 1,000); "
            "the MLP ensemble "
            "plans for the known cost (`bash tools/experiments/planning/run-table1-mpc.sh`).\n",
            "OSWM-PPO (best / last checkpoint) and PPO on the real environment are this "
@@ -94,12 +94,15 @@ def main():
         for k in ("known", "model"):
             if runs[k]:
                 mean = sum(r for _, r, _ in runs[k]) / len(runs[k])
-                beat[k] += mean >= ppo
+                # At the one decimal that `oswm plan` prints and the paper gives: a
+                # float's last bit must not decide a tie.
+                beat[k] += round(mean, 1) >= ppo
         out.append(f"| {env} | {cell(runs['known'])} | {cell(runs['model'])} | {cell(runs['mlp'])} | "
                    f"{min(ms):.0f}-{max(ms):.0f} | {ours} | {ppo} | {oswm_ppo} |" if ms
                    else f"| {env} | - | - | - | - | {ours} | {ppo} | {oswm_ppo} |")
     out.append("")
-    out.append(f"At or above the paper's PPO on the real environment (mean over the seeds): "
+    out.append(f"At or above the paper's PPO on the real environment (mean over the seeds, "
+               f"at one decimal): "
                f"{beat['known']} environments with the known cost, {beat['model']} with the model's reward.")
     text = "\n".join(out) + "\n"
     (folder / "summary.md").write_text(text)

@@ -238,11 +238,8 @@ impl EnsembleWorkspace {
         for (m, ctx) in ens.members.iter().enumerate() {
             let ns = &mut self.ns[m * b * ds..(m + 1) * b * ds];
             let r = &mut self.r[m * b..(m + 1) * b];
-            let member = Predictions {
-                next_states: ns,
-                rewards: r,
-            };
-            self.query.predict(model, ctx, queries, member)?;
+            self.query
+                .predict(model, ctx, queries, Predictions::new(ns, r))?;
         }
         for i in 0..b * ds {
             (out.next_states[i], out.next_state_std[i]) = mean_std(&self.ns, k, b * ds, i);

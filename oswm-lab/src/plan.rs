@@ -116,18 +116,10 @@ impl Dynamics for GrowingContext<'_> {
 
     fn step_batch(
         &mut self,
-        Queries { states, actions }: Queries<'_>,
-        Predictions {
-            next_states: next,
-            rewards,
-        }: Predictions<'_>,
+        queries: Queries<'_>,
+        out: Predictions<'_>,
     ) -> std::result::Result<(), oswm_infer::Error> {
-        self.workspace.predict(
-            self.model,
-            &self.ctx,
-            Queries::new(states, actions),
-            Predictions::new(next, rewards),
-        )
+        self.workspace.predict(self.model, &self.ctx, queries, out)
     }
 
     fn observe(

@@ -122,15 +122,9 @@ impl<D: Dynamics> Dynamics for Corrected<D> {
             return Ok(());
         }
         let mut r = [0.0f32];
-        let seen = Queries {
-            states: state,
-            actions: action,
-        };
-        let predicted = Predictions {
-            next_states: &mut self.predicted,
-            rewards: &mut r,
-        };
-        self.inner.step_batch(seen, predicted)?;
+        let predicted = Predictions::new(&mut self.predicted, &mut r);
+        self.inner
+            .step_batch(Queries::new(state, action), predicted)?;
         let finite = self.predicted.iter().chain(next).all(|v| v.is_finite());
         for ((o, real), predicted) in self.offset.iter_mut().zip(next).zip(&self.predicted) {
             *o = if finite {

@@ -29,6 +29,21 @@ def ppo_columns(path):
         return rows
     header = None
     for line in path.read_text().splitlines():
+        if not line.startswith("|"):
+            if header is not None:
+                break  # the first table with the columns ends here
+            continue
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if header is None:
+            if cells[0] == "env" and "OSWM-PPO" in cells:
+                header = cells
+        elif len(cells) == len(header) and cells[0] in ENVS:
+            col = dict(zip(header, cells))
+            rows[cells[0]] = tuple(col.get(k, "-").split(" ")[0]
+                                   for k in ("OSWM-PPO", "OSWM-PPO, last checkpoint", "PPO (real env)"))
+    return rows
+    header = None
+    for line in path.read_text().splitlines():
         cells = [c.strip() for c in line.strip().strip("|").split("|")]
         if header is None and cells and cells[0] == "env" and "OSWM-PPO" in cells:
             header = cells

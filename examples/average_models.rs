@@ -37,12 +37,8 @@ fn run() -> Result<(), String> {
             b.display()
         ));
     }
-    let mean: Vec<f32> = fa
-        .params
-        .iter()
-        .zip(&fb.params)
-        .map(|(x, y)| 0.5 * (x + y))
-        .collect();
+    let mean =
+        oswm_train::weights::mean_of(&fa.net, &fa.params, &fb.params).map_err(|e| e.to_string())?;
     let bytes = to_safetensors(&fa.net, &mean, ExportDtype::F32);
     oswm_files::write_atomic(out, &bytes).map_err(|e| format!("{}: {e}", out.display()))
 }

@@ -11,3 +11,4 @@ pub mod prior;
 pub mod reference;
 pub mod simd;
 pub mod train;
+pub mod weights;

@@ -38,7 +38,7 @@ pub fn stack_layers(
     nlayers: usize,
 ) -> Result<(Network, Vec<f32>), TrainError> {
     let old = net.config.nlayers;
-    if nlayers == 0 || nlayers % old != 0 {
+    if nlayers == 0 || !nlayers.is_multiple_of(old) {
         return Err(TrainError::Config(format!(
             "stacking {old} layers into {nlayers}: the new depth must be a positive multiple"
         )));

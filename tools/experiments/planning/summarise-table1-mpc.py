@@ -42,20 +42,6 @@ def ppo_columns(path):
             rows[cells[0]] = tuple(col.get(k, "-").split(" ")[0]
                                    for k in ("OSWM-PPO", "OSWM-PPO, last checkpoint", "PPO (real env)"))
     return rows
-    header = None
-    for line in path.read_text().splitlines():
-        cells = [c.strip() for c in line.strip().strip("|").split("|")]
-        if header is None and cells and cells[0] == "env" and "OSWM-PPO" in cells:
-            header = cells
-            continue
-        if header is None or len(cells) != len(header) or cells[0] not in ENVS:
-            if header is not None and not line.startswith("|"):
-                break
-            continue
-        col = dict(zip(header, cells))
-        rows[cells[0]] = tuple(col.get(k, "-").split(" ")[0]
-                               for k in ("OSWM-PPO", "OSWM-PPO, last checkpoint", "PPO (real env)"))
-    return rows
 
 
 def cell(runs):

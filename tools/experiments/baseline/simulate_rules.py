@@ -57,24 +57,30 @@ def scores(path):
     return {k: (b, m or None) for k, (b, m) in cells.items()}
 
 
-def pick(blocks, error, rule):
-    """The engine's `BasisScores::pick` on `error(block, basis index)`."""
+def pick(blocks, error, rule, n=0):
+    """The engine's `BasisScores::pick` on `error(block, basis index)`; a rule with
+    `large` and `quadratic_large` takes the latter as quadratic's ratio in contexts of
+    `large` rows or more (`n`)."""
     if not blocks:
         return "none"
     med = lambda k: statistics.median(error(b, k) for b in blocks)
     basis, err = "none", med(0)
     if med(1) < rule["linear"] * err:
         basis, err = "linear", med(1)
-    if len(blocks) >= rule["folds"] and med(2) < rule["quadratic"] * err:
+    quadratic = rule["quadratic"]
+    if n >= rule.get("large", math.inf):
+        quadratic = rule["quadratic_large"]
+    if len(blocks) >= rule["folds"] and med(2) < quadratic * err:
         basis = "quadratic"
     return basis
 
 
-def choice(blocks, mixture, rule):
-    """(bases per output, whether the mixture was taken) as `BasisScores::choice`."""
+def choice(blocks, mixture, rule, n=0):
+    """(bases per output, whether the mixture was taken) as `BasisScores::choice`, for a
+    context of `n` rows."""
     outputs = len(blocks[0]) if blocks else 0
-    uniform = pick(blocks, lambda b, k: geometric_mean([e[k] for e in b]), rule)
-    per_output = [pick(blocks, lambda b, k, j=j: b[j][k], rule) for j in range(outputs)]
+    uniform = pick(blocks, lambda b, k: geometric_mean([e[k] for e in b]), rule, n)
+    per_output = [pick(blocks, lambda b, k, j=j: b[j][k], rule, n) for j in range(outputs)]
     if mixture is None or len(set(per_output)) == 1:
         return [uniform] * max(outputs, 1), False
     k = BASES.index(uniform)
@@ -99,7 +105,7 @@ def judge(root, rule_dir, rule, check=False, show=False):
         if not path.exists():
             continue
         for key, (blocks, mixture) in scores(path).items():
-            bases, mixed = choice(blocks, mixture, rule)
+            bases, mixed = choice(blocks, mixture, rule, key[1])
             if check and name(bases) != auto_bases.get(key):
                 mismatches.append((seed.name, key, name(bases), auto_bases.get(key)))
             best = min(fixed[key][b] for b in BASES)
@@ -114,6 +120,28 @@ def judge(root, rule_dir, rule, check=False, show=False):
             if show and err / best > 1.1:
                 print(f"  {seed.name} {key[0]} {key[1]}: {err / best:.2f}x ({name(bases)})")
     return ratios, unknown, mismatches
+
+
+def ranking(root, rule_dir):
+    """What no threshold can fix: the cells where the basis with the lowest median block
+    error (no margins) is over 1.1x the best fixed basis on the test transitions, and the
+    cells where two bases are within 1.1x of the best there."""
+    cells = wrong = two = 0
+    for seed in sorted((root / "selection").glob("seed-*")):
+        fixed, _ = summarise.oswm(seed)
+        path = rule_dir / seed.name / "context-size-auto" / "auto_scores.csv"
+        if not path.exists():
+            continue
+        for key, (blocks, _) in scores(path).items():
+            if not blocks:
+                continue
+            test = [fixed[key][b] for b in BASES]
+            cv = [statistics.median(geometric_mean([e[k] for e in b]) for b in blocks)
+                  for k in range(len(BASES))]
+            cells += 1
+            wrong += test[cv.index(min(cv))] > 1.1 * min(test)
+            two += sorted(test)[1] <= 1.1 * min(test)
+    return cells, wrong, two
 
 
 def main():
@@ -135,6 +163,16 @@ def main():
         mark = " (the engine's)" if rule == ENGINE else ""
         print(f"{lin} | {quad} | {folds} | {mix}{mark} | {len(r)} | {sum(x > 1.1 for x in r)} | "
               f"{unknown} | {statistics.geometric_mean(r):.3f} | {max(r):.2f}")
+    cells, wrong, two = ranking(root, rule_dir)
+    print(f"\nthe lowest median block error alone (no margins): over 1.1x the best fixed basis in "
+          f"{wrong} of {cells} cells; two bases within 1.1x of the best in {two}")
+    # Long contexts judge each block on hundreds of rows: does quadratic need its margin there?
+    print("\nthe engine's rule with quadratic's ratio changed in contexts of N rows or more\n")
+    print("N | quadratic ratio there | cells | over 1.1x | unknown | geometric mean | worst")
+    for large, q in itertools.product([200, 500, 1000], [0.7, 0.8, 0.9, 1.0]):
+        r, unknown, _ = judge(root, rule_dir, dict(ENGINE, large=large, quadratic_large=q))
+        print(f"{large} | {q} | {len(r)} | {sum(x > 1.1 for x in r)} | {unknown} | "
+              f"{statistics.geometric_mean(r):.3f} | {max(r):.2f}")
 
 
 if __name__ == "__main__":

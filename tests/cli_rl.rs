@@ -518,7 +518,10 @@ fn plan_with_no_flags_takes_the_environments_defaults() {
             "{out}"
         );
         // A step count other than the engine's is named on the line, as any setting.
-        assert!(out.contains(" finetune-steps=2 in "), "{out}");
+        assert!(
+            out.contains(&format!(" finetune-steps=2 baseline={expected} in ")),
+            "{out}"
+        );
         assert!(err.contains("fine-tuned 2 steps"), "{err}");
     }
     // The row fine-tunes OSWM only: the true dynamics (and the MLP ensemble, the same

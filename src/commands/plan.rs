@@ -234,6 +234,12 @@ pub fn run(args: PlanArgs) -> Result<()> {
     {
         extra += &format!(" finetune-steps={}", f.steps);
     }
+    // The baseline OSWM's contexts were encoded with (the row's, `--baseline`'s or the
+    // file's), so that a result file says what it measured without the protocol beside it.
+    if let Some(f) = &file {
+        let mode = run.baseline.unwrap_or(f.model.config.baseline);
+        extra += &format!(" baseline={}", mode.name());
+    }
     let planner = run.config.method.name();
     crate::outln!(
         "{env} seed {}: {planner} H={} P={} I={}{extra} in {tuned}{}, {:?} objective: real return {m:.1} ± {sd:.1} over {} episodes, {:.1} ms per control step",

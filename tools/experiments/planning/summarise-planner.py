@@ -25,7 +25,9 @@ FINE_TUNED = ", fine-tuned"
 
 def candidate(m):
     tuned = FINE_TUNED if m["world"] == "fine-tuned OSWM" else ""
-    return f"{m['method'].upper()} H={m['h']} P={m['p']} I={m['i']}{m['extra']}{tuned}"
+    # `oswm plan` names OSWM's baseline on every line since 2026-12-25: not a planner setting.
+    extra = re.sub(r" baseline=\S+", "", m["extra"])
+    return f"{m['method'].upper()} H={m['h']} P={m['p']} I={m['i']}{extra}{tuned}"
 
 
 def cost(k):

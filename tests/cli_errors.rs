@@ -156,6 +156,8 @@ fn bench_prints_every_figure_and_ratio() {
         "context encoding against context size",
         "     50 transitions",
         "    400 transitions",
+        "batch-1 step none",
+        "the baseline alone a query",
     ] {
         assert!(s.contains(want), "missing `{want}` in\n{s}");
     }

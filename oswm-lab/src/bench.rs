@@ -401,6 +401,31 @@ pub fn baseline_lines(model: &Model) -> Result<String> {
             }
         }
         let step: Vec<f64> = rounds.into_iter().map(median).collect();
+        // The baseline's own work a query (its terms and every output's dot product), timed
+        // alone: the A/B of whole steps above moves by more than this between rounds.
+        let f = c.features();
+        let z: Vec<f32> = (0..f).map(|i| 0.1 * (i as f32 + 1.0)).collect();
+        let mut y = vec![0.0f32; f];
+        let own: Vec<f64> = ctxs[1..]
+            .iter()
+            .map(|ctx| {
+                let b = ctx.baseline();
+                let mut terms = vec![0.0f64; b.terms()];
+                median_seconds(20, || {
+                    for _ in 0..BASELINE_REPEATS {
+                        b.add_to(std::hint::black_box(&z), &mut terms, &mut y);
+                    }
+                    std::hint::black_box(&y);
+                }) / BASELINE_REPEATS as f64
+            })
+            .collect();
+        let own_line = format!(
+            "  {label}: the baseline alone a query, linear {:.2} us ({:.2} % of none's step), quadratic {:.2} us ({:.2} %)\n",
+            own[0] * 1e6,
+            100.0 * own[0] / step[0],
+            own[1] * 1e6,
+            100.0 * own[1] / step[0],
+        );
         out.push_str(&format!(
             "  {label} ({ds} + {da}): terms linear {} quadratic {}; encoding none {:.3} s, linear {:.3} s, quadratic {:.3} s, auto {:.3} s (chose {}); \
              batch-1 step none {:.3} ms, linear {:.3} ms ({:+.1} %), quadratic {:.3} ms ({:+.1} %)\n",
@@ -417,9 +442,13 @@ pub fn baseline_lines(model: &Model) -> Result<String> {
             step[2] * 1e3,
             100.0 * (step[2] / step[0] - 1.0),
         ));
+        out.push_str(&own_line);
     }
     Ok(out)
 }
+
+/// Baseline evaluations per timed sample: one takes well under a microsecond.
+const BASELINE_REPEATS: usize = 1000;
 
 /// Random transitions of a smooth system of `ds` states and `da` actions.
 fn wide_transitions(n: usize, ds: usize, da: usize, seed: u64) -> Transitions {

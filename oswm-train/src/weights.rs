@@ -26,21 +26,21 @@ pub fn mean_of(net: &Network, a: &[f32], b: &[f32]) -> Result<Vec<f32>, TrainErr
 
 /// A network of `nlayers` transformer layers and its parameters, warm-started from `net`'s
 /// (`params`): layer `l` of the new one is layer `l mod L` of the old one's `L` (the stack
-/// repeated, as progressive stacking trains deep transformers from shallow ones), every
-/// encoder and decoder tensor copied. The result is not the old function (a post-norm
-/// layer is not the identity); training goes on from it.
+/// repeated, as progressive stacking trains deep transformers from shallow ones; a depth
+/// that is not a multiple ends part-way through a repeat, one under `L` keeps the first
+/// layers), every encoder and decoder tensor copied. The result is not the old function (a
+/// post-norm layer is not the identity); training goes on from it.
 ///
-/// Errors: `nlayers` is not a positive multiple of `net`'s layers, or the new configuration
-/// is out of range.
+/// Errors: `nlayers` is 0, or the new configuration is out of range (over 256 layers).
 pub fn stack_layers(
     net: &Network,
     params: &[f32],
     nlayers: usize,
 ) -> Result<(Network, Vec<f32>), TrainError> {
     let old = net.config.nlayers;
-    if nlayers == 0 || !nlayers.is_multiple_of(old) {
+    if nlayers == 0 {
         return Err(TrainError::Config(format!(
-            "stacking {old} layers into {nlayers}: the new depth must be a positive multiple"
+            "stacking {old} layers into 0: the new depth must be positive"
         )));
     }
     if params.len() != net.n_params {
@@ -112,26 +112,24 @@ mod tests {
     fn stacked_layers_repeat_the_stack_and_keep_the_rest() {
         let net = small();
         let params = init_params(&net, Init::NonZero, 7);
-        let (deep, p4) = stack_layers(&net, &params, 4).unwrap();
-        assert_eq!(deep.config.nlayers, 4);
-        assert!(deep.n_params > net.n_params);
         let find = |n: &Network, name: &str| n.layout.iter().position(|t| t.name == name).unwrap();
-        for (i, spec) in deep.layout.iter().enumerate() {
-            let got = deep.tensor(&p4, i);
-            let source = match spec.module {
-                TensorModule::Layer(l) => spec.name.replace(
-                    &format!("layers.{l}."),
-                    &format!("layers.{}.", [0, 1, 0, 1][l]),
-                ),
-                _ => spec.name.clone(),
-            };
-            assert_eq!(
-                got,
-                net.tensor(&params, find(&net, &source)),
-                "{}",
-                spec.name
-            );
+        // Each depth with the source layer of each new layer, written out.
+        for (depth, sources) in [(4, &[0, 1, 0, 1][..]), (3, &[0, 1, 0]), (1, &[0])] {
+            let (deep, p) = stack_layers(&net, &params, depth).unwrap();
+            assert_eq!(deep.config.nlayers, depth);
+            for (i, spec) in deep.layout.iter().enumerate() {
+                let source = match spec.module {
+                    TensorModule::Layer(l) => spec
+                        .name
+                        .replace(&format!("layers.{l}."), &format!("layers.{}.", sources[l])),
+                    _ => spec.name.clone(),
+                };
+                let want = net.tensor(&params, find(&net, &source));
+                assert_eq!(deep.tensor(&p, i), want, "{depth}: {}", spec.name);
+            }
         }
+        let (deep, _) = stack_layers(&net, &params, 4).unwrap();
+        assert!(deep.n_params > net.n_params);
         // Layers 0 and 1 differ, so a wrong mapping cannot pass by accident.
         let a = find(&net, "transformer.layers.0.linear1.weight");
         let b = find(&net, "transformer.layers.1.linear1.weight");
@@ -139,15 +137,18 @@ mod tests {
     }
 
     #[test]
-    fn stacking_refuses_a_depth_that_is_not_a_multiple() {
+    fn stacking_refuses_no_layers_too_many_and_a_short_parameter_vector() {
         let net = small();
         let params = init_params(&net, Init::NonZero, 7);
-        for n in [0, 3, 5] {
-            assert!(matches!(
-                stack_layers(&net, &params, n),
-                Err(TrainError::Config(_))
-            ));
-        }
+        assert!(matches!(
+            stack_layers(&net, &params, 0),
+            Err(TrainError::Config(_))
+        ));
+        // Refused by the configuration's range before anything is allocated.
+        assert!(matches!(
+            stack_layers(&net, &params, 1 << 40),
+            Err(TrainError::Model(_))
+        ));
         assert!(stack_layers(&net, &params[1..], 4).is_err());
     }
 

@@ -22,10 +22,7 @@ fn run() -> Result<(), String> {
     let [a, b, out] = args.as_slice() else {
         return Err("usage: average_models MODEL_A MODEL_B OUT".into());
     };
-    let same = |p: &PathBuf| {
-        out.exists() && std::fs::canonicalize(out).ok() == std::fs::canonicalize(p).ok()
-    };
-    if same(a) || same(b) {
+    if oswm_files::output_among_inputs(out, &[a, b]).is_some() {
         return Err(format!("{} is an input: write elsewhere", out.display()));
     }
     let load = |p: &PathBuf| ModelFile::load(p).map_err(|e| format!("{}: {e}", p.display()));

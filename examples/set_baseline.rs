@@ -26,7 +26,7 @@ fn run() -> Result<(), String> {
         "unknown baseline `{baseline}` (none, linear, quadratic or auto)"
     ))?;
     let (model, out) = (PathBuf::from(model), PathBuf::from(out));
-    if out.exists() && std::fs::canonicalize(&out).ok() == std::fs::canonicalize(&model).ok() {
+    if oswm_files::output_among_inputs(&out, &[&model]).is_some() {
         return Err(format!("{} is the input: write elsewhere", out.display()));
     }
     let file = ModelFile::load(&model)

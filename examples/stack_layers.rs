@@ -26,7 +26,7 @@ fn run() -> Result<(), String> {
     let nlayers: usize = nlayers
         .parse()
         .map_err(|_| format!("NLAYERS {nlayers:?} is not a whole number"))?;
-    if out.exists() && std::fs::canonicalize(&out).ok() == std::fs::canonicalize(&model).ok() {
+    if oswm_files::output_among_inputs(&out, &[&model]).is_some() {
         return Err(format!("{} is the input: write elsewhere", out.display()));
     }
     let file = ModelFile::load(&model).map_err(|e| format!("{}: {e}", model.display()))?;

@@ -99,6 +99,17 @@ pub fn safetensors_bytes(
     out
 }
 
+/// The first of `inputs` that is the same file as `out` (through any path or link), if
+/// any: writing `out` would replace that input. An `out` that does not exist yet (or is a
+/// dangling link) is none of the inputs, which exist.
+pub fn output_among_inputs<'a>(out: &Path, inputs: &[&'a Path]) -> Option<&'a Path> {
+    let target = std::fs::canonicalize(out).ok()?;
+    inputs
+        .iter()
+        .copied()
+        .find(|input| std::fs::canonicalize(input).is_ok_and(|p| p == target))
+}
+
 /// Writes `bytes` to `path` atomically: a temporary file in the same directory, synced,
 /// then renamed over the target, so a reader sees the old file or the new one and never
 /// half of one. The temporary file is removed on every failure path (a full disk

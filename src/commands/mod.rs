@@ -111,18 +111,12 @@ pub fn run(cli: Cli) -> Result<()> {
 /// any path or link), before anything is read: writing it would replace an input with
 /// the output.
 pub(crate) fn refuse_overwriting_inputs(out: &Path, inputs: &[&Path]) -> Result<()> {
-    let Ok(target) = std::fs::canonicalize(out) else {
-        // No such file yet (or a dangling link): it is none of the inputs, which exist.
-        return Ok(());
-    };
-    for input in inputs {
-        if std::fs::canonicalize(input).is_ok_and(|p| p == target) {
-            return Err(CliError::usage(format!(
-                "{}: the output is also an input ({}); write it elsewhere",
-                out.display(),
-                input.display()
-            )));
-        }
+    match oswm_files::output_among_inputs(out, inputs) {
+        Some(input) => Err(CliError::usage(format!(
+            "{}: the output is also an input ({}); write it elsewhere",
+            out.display(),
+            input.display()
+        ))),
+        None => Ok(()),
     }
-    Ok(())
 }

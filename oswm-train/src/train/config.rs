@@ -201,6 +201,10 @@ pub struct TrainConfig {
     /// 20 rows is trained about as often as one of 200 or 1,000.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub min_context_rows: Option<usize>,
+    /// A teacher whose predictions the query targets are mixed with (`distill.rs`);
+    /// absent: the prior's targets alone.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub distill: Option<DistillSpec>,
     /// The model.
     pub model: ModelSpec,
     /// The prior.
@@ -349,6 +353,9 @@ impl TrainConfig {
             }
         }
         c.check_ranges()?;
+        if let Some(d) = &c.distill {
+            d.check()?;
+        }
         if c.schedule == Schedule::Constant {
             if !c.restarts.is_empty() {
                 return bad("restarts belong to the cosine schedule, not to `constant`");

@@ -27,9 +27,11 @@ use std::time::Instant;
 
 mod checkpoint;
 mod config;
+mod distill;
 mod run_dir;
 
 pub use config::*;
+pub use distill::*;
 pub use run_dir::*;
 
 /// One row of the loss history.
@@ -62,6 +64,7 @@ pub struct Trainer {
     /// Loss history.
     pub history: Vec<HistoryRow>,
     val_batch: Batch,
+    teacher: Option<Teacher>,
 }
 
 /// Stream tags of the trainer's random numbers.
@@ -192,6 +195,10 @@ impl Trainer {
         let params = init_params(&net, Init::Reference, config.seed);
         let adam = AdamState::new(net.n_params);
         let val_batch = config.validation_batch(mc.target);
+        let teacher = match &config.distill {
+            Some(spec) => Some(Teacher::load(spec, &mc)?),
+            None => None,
+        };
         Ok(Trainer {
             config,
             net,
@@ -200,6 +207,7 @@ impl Trainer {
             step: 0,
             history: Vec::new(),
             val_batch,
+            teacher,
         })
     }
 
@@ -216,8 +224,11 @@ impl Trainer {
     /// error and leaves the parameters and the optimiser as they were.
     pub fn train_step(&mut self, grad: &mut Gradients) -> Result<HistoryRow, TrainError> {
         let c = &self.config;
-        let batch = c.training_batch(self.net.config.target, self.step);
+        let mut batch = c.training_batch(self.net.config.target, self.step);
         let pos = c.eval_pos(self.step);
+        if let Some(teacher) = &self.teacher {
+            teacher.mix_into(&mut batch, pos);
+        }
         let loss = batch_loss(&self.net, &self.params, &batch, pos, Some(grad));
         if !loss.is_finite() {
             return Err(TrainError::NonFiniteLoss { step: self.step });

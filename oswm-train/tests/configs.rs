@@ -104,3 +104,29 @@ fn the_small_model_trains_short_and_long_contexts_for_the_baseline() {
     let err = TrainConfig::from_toml(&bad).unwrap_err().to_string();
     assert!(err.contains("min_context_rows"), "{err}");
 }
+
+/// The distilled small-model candidates start from the shipped small model and learn
+/// from the shipped default, which is a teacher their configuration accepts.
+#[test]
+fn the_distilled_candidates_teacher_is_the_default_and_fits_them() {
+    let root = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
+    for (name, weight) in [
+        ("small-e96-l3-distilled.toml", 1.0),
+        ("small-e96-l3-distilled-half.toml", 0.5),
+    ] {
+        let cfg = TrainConfig::from_toml(&read(name)).unwrap();
+        let spec = cfg.distill.clone().unwrap();
+        assert_eq!(spec.teacher, "models/default/model.safetensors");
+        assert_eq!(spec.weight, weight);
+        assert_eq!(
+            cfg.init_from.as_deref(),
+            Some("models/small/model.safetensors")
+        );
+        let student = cfg.model.to_config(&cfg.prior).unwrap();
+        let spec = oswm_train::train::DistillSpec {
+            teacher: format!("{root}/{}", spec.teacher),
+            ..spec
+        };
+        oswm_train::train::Teacher::load(&spec, &student).unwrap();
+    }
+}

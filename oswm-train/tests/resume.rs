@@ -423,3 +423,46 @@ fn a_warm_start_begins_from_the_other_runs_parameters_under_its_own_prior() {
         .to_string();
     assert!(e.contains("none.safetensors"), "{e}");
 }
+
+/// A distilled run (its teacher another run's export) resumes bit for bit too, and its
+/// steps differ from the same run without the teacher.
+#[test]
+fn a_distilled_run_resumes_bit_for_bit_and_differs_from_a_plain_one() {
+    let dir_tmp = tempfile::tempdir().unwrap();
+    let dir = dir_tmp.path().to_path_buf();
+    let mut teacher_cfg = TrainConfig::from_toml(CONFIG).unwrap();
+    teacher_cfg.seed = 9;
+    teacher_cfg.steps = 2;
+    run(teacher_cfg, &dir.join("teacher"), false, None).unwrap();
+    let teacher = dir.join("teacher/model.safetensors");
+    let text = format!(
+        "{CONFIG}\n[distill]\nteacher = {:?}\nweight = 0.75\n",
+        teacher.to_str().unwrap()
+    );
+    let cfg = TrainConfig::from_toml(&text).unwrap();
+    let straight = run(cfg.clone(), &dir.join("a"), false, None).unwrap();
+    run(cfg.clone(), &dir.join("b"), false, Some(3)).unwrap();
+    let resumed = run(cfg, &dir.join("b"), true, None).unwrap();
+    assert_eq!(straight.params, resumed.params);
+    assert_eq!(straight.history, resumed.history);
+    let plain = run(
+        TrainConfig::from_toml(CONFIG).unwrap(),
+        &dir.join("c"),
+        false,
+        None,
+    )
+    .unwrap();
+    assert_ne!(plain.history[0].train_loss, straight.history[0].train_loss);
+    assert_ne!(plain.params, straight.params);
+    // A teacher file that is not there stops the run before its first step.
+    let missing = format!("{CONFIG}\n[distill]\nteacher = \"/nonexistent.safetensors\"\n");
+    let cfg = TrainConfig::from_toml(&missing).unwrap();
+    assert!(matches!(
+        run(cfg, &dir.join("d"), false, None),
+        Err(oswm_train::error::TrainError::Io { .. })
+    ));
+    // The weight is checked with the rest of the configuration.
+    let heavy = format!("{CONFIG}\n[distill]\nteacher = \"t\"\nweight = 2.0\n");
+    let err = TrainConfig::from_toml(&heavy).unwrap_err().to_string();
+    assert!(err.contains("distill.weight"), "{err}");
+}

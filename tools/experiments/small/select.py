@@ -23,7 +23,11 @@ def cells(folder, seeds, name):
         for line in (folder / f"compare-seed-{seed}{suffix}.md").read_text().splitlines():
             m = RATIO.match(line)
             if m:
-                out.append(((m.group(1), int(m.group(2))), float(m.group(3)), float(m.group(5))))
+                err, ratio = float(m.group(3)), float(m.group(5))
+                # A ratio printed as 0.00 (the default far worse) is taken from the errors.
+                if ratio == 0:
+                    ratio = err / float(m.group(4))
+                out.append(((m.group(1), int(m.group(2))), err, ratio))
     return out
 
 

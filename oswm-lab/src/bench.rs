@@ -280,6 +280,89 @@ pub fn measure(name: &str, model: &Model, naive_reps: usize) -> Report {
     }
 }
 
+/// One model's batch-1 step, ready to time: its context of [`CONTEXT`] transitions
+/// encoded (no baseline, as [`measure`]) and one query.
+struct BatchOneStep<'m> {
+    model: &'m Model,
+    ctx: Context,
+    ws: Workspace,
+    query: Transitions,
+    out: ([f32; STATE_DIMS], [f32; 1]),
+}
+
+impl<'m> BatchOneStep<'m> {
+    fn new(model: &'m Model) -> Self {
+        let ctx = Context::encode_with(
+            model,
+            &transitions(CONTEXT, 1),
+            oswm_infer::BaselineMode::None,
+        )
+        .expect("valid context");
+        let ws = Workspace::with_capacity(model, &ctx, 1);
+        BatchOneStep {
+            model,
+            ctx,
+            ws,
+            query: transitions(1, 2),
+            out: ([0.0; STATE_DIMS], [0.0]),
+        }
+    }
+
+    fn step(&mut self) {
+        let (ns, r) = &mut self.out;
+        self.ws
+            .predict(
+                self.model,
+                &self.ctx,
+                Queries::new(self.query.state(0), self.query.action(0)),
+                Predictions::new(ns, r),
+            )
+            .expect("valid query");
+    }
+}
+
+/// `other`'s batch-1 step over `base`'s, measured in alternation so that a drift of the
+/// host (a neighbour's load, the memory bandwidth it leaves) falls on both: each of
+/// `rounds` rounds times the median of 31 steps of each model, in the order of the round
+/// before reversed, and gives one ratio.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PairedStep {
+    /// The median of the rounds' ratios.
+    pub median: f64,
+    /// The least round's ratio.
+    pub low: f64,
+    /// The greatest round's ratio.
+    pub high: f64,
+    /// Rounds timed.
+    pub rounds: usize,
+}
+
+/// [`PairedStep`] of `other` against `base` over `rounds` rounds (at least one).
+pub fn paired_step(base: &Model, other: &Model, rounds: usize) -> PairedStep {
+    let (mut a, mut b) = (BatchOneStep::new(base), BatchOneStep::new(other));
+    let rounds = rounds.max(1);
+    let ratios: Vec<f64> = (0..rounds)
+        .map(|i| {
+            let (ta, tb) = if i % 2 == 0 {
+                let ta = median_seconds(31, || a.step());
+                (ta, median_seconds(31, || b.step()))
+            } else {
+                let tb = median_seconds(31, || b.step());
+                (median_seconds(31, || a.step()), tb)
+            };
+            tb / ta
+        })
+        .collect();
+    let low = ratios.iter().copied().fold(f64::INFINITY, f64::min);
+    let high = ratios.iter().copied().fold(0.0, f64::max);
+    PairedStep {
+        median: median(ratios),
+        low,
+        high,
+        rounds,
+    }
+}
+
 /// The report as text lines, with the ratios.
 pub fn format(r: &Report) -> String {
     format!(
@@ -709,5 +792,20 @@ mod tests {
         });
         assert!(rate > 0.0 && rate.is_finite(), "{rate}");
         assert!((0.33..3.0).contains(&share), "{share}");
+    }
+
+    /// The paired ratio's parts are consistent whatever the host's noise: the median lies
+    /// between the least and the greatest round, every one positive and finite.
+    #[test]
+    fn a_paired_step_ratio_lies_within_its_rounds() {
+        let path = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../models/small/model.safetensors"
+        );
+        let m = Model::from_safetensors(&std::fs::read(path).unwrap()).unwrap();
+        let r = paired_step(&m, &m, 3);
+        assert_eq!(r.rounds, 3);
+        assert!(r.low > 0.0 && r.high.is_finite(), "{r:?}");
+        assert!(r.low <= r.median && r.median <= r.high, "{r:?}");
     }
 }

@@ -159,6 +159,15 @@ fn run(b: &BenchRun) -> Result<()> {
                 ro.qps64 / r.qps64,
                 ro.encode_s / r.encode_s
             )?;
+            let paired = oswm_lab::bench::paired_step(&m, &o, 11);
+            crate::outln!(
+                "  against {}, the two timed in alternation: batch-1 step {:.2}x its time (median of {} rounds, {:.2}x-{:.2}x)",
+                model.display(),
+                paired.median,
+                paired.rounds,
+                paired.low,
+                paired.high
+            )?;
             others.push((other.display().to_string(), o));
         }
         crate::out!("\n{}", oswm_lab::bench::ensemble_lines(&m, &[1, 4, 8])?)?;

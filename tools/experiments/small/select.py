@@ -2,7 +2,8 @@
 within 2x of the default's one-step error, the geometric mean and the worst of the
 ratios, over FOLDER/compare-seed-SEED[-NAME].md (run.sh's tables; NAME small has no
 suffix); then each cell's one-step error, the geometric mean over the seeds, per
-candidate. Writes FOLDER/summary.md and prints it.
+candidate; then each environment's geometric mean of the ratios. Writes FOLDER/summary.md
+and prints it.
 
 Usage: python3 tools/experiments/small/select.py FOLDER "100 101 102" NAME [NAME...]
 """
@@ -53,6 +54,15 @@ def main():
     for env, rows in keys:
         errs = [geometric_mean([e for k, e, _ in by_name[n] if k == (env, rows)]) for n in names]
         lines.append(f"| {env} | {rows} | {' | '.join(f'{e:.2e}' for e in errs)} |")
+    lines += ["", "Each environment's geometric mean of the ratios over its cells (sizes and seeds), "
+              "and its cells within 2x:", "",
+              f"| env | {' | '.join(names)} |", f"|---|{'---|' * len(names)}"]
+    for env in sorted({k[0] for k in keys}):
+        row = []
+        for n in names:
+            r = [ratio for k, _, ratio in by_name[n] if k[0] == env]
+            row.append(f"{geometric_mean(r):.2f} ({sum(x <= 2 for x in r)} of {len(r)})")
+        lines.append(f"| {env} | {' | '.join(row)} |")
     text = "\n".join(lines) + "\n"
     (folder / "summary.md").write_text(text)
     print(text, end="")

@@ -122,11 +122,10 @@ fn the_distilled_candidates_teacher_is_the_default_and_fits_them() {
             cfg.init_from.as_deref(),
             Some("models/small/model.safetensors")
         );
-        let student = cfg.model.to_config(&cfg.prior).unwrap();
         let spec = oswm_train::train::DistillSpec {
             teacher: format!("{root}/{}", spec.teacher),
             ..spec
         };
-        oswm_train::train::Teacher::load(&spec, &student).unwrap();
+        oswm_train::train::Teacher::load(&spec, &cfg).unwrap();
     }
 }

@@ -212,6 +212,9 @@ pub struct TrainConfig {
     pub prior: PriorConfig,
 }
 
+/// The most bytes a training run may plan to allocate.
+pub const MEMORY_LIMIT: u64 = 64 << 30;
+
 /// The bytes a training run allocates, by what holds them ([`TrainConfig::memory_estimate`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct TrainMemory {
@@ -408,14 +411,13 @@ impl TrainConfig {
             }
         }
         let m = self.memory_estimate()?;
-        const LIMIT: u64 = 64 << 30;
-        if m.total() > LIMIT {
+        if m.total() > MEMORY_LIMIT {
             return fail(format!(
                 "this configuration would allocate about {} ({}): more than the trainer's \
                  limit of {}; reduce the model, prior.seq_len or the batch",
                 gib(m.total()),
                 m.parts(),
-                gib(LIMIT)
+                gib(MEMORY_LIMIT)
             ));
         }
         Ok(())
@@ -427,20 +429,26 @@ impl TrainConfig {
     /// attention scores of every head, `[n, n]` each, and a few `[n, E]` and `[n, nhid]`
     /// rows) times the worker threads, and the prior batches of a step and of validation.
     pub fn memory_estimate(&self) -> Result<TrainMemory, TrainError> {
-        let m = &self.model;
-        let params = m.to_config(&self.prior)?.parameter_count() as u64;
+        let c = self.model.to_config(&self.prior)?;
         let n = self.prior.seq_len as u64;
-        let per_layer = (m.nhead as u64)
-            .saturating_mul(n * n)
-            .saturating_add(12 * n * (m.emsize + m.nhid) as u64);
-        let workers = rayon::current_num_threads().min(self.batch_size.max(self.val_batch_size));
         let features = (self.prior.max_state_dims + self.prior.max_action_dims) as u64;
         let rows = (self.batch_size + self.val_batch_size) as u64 * n;
         Ok(TrainMemory {
-            parameters: params.saturating_mul(16),
-            activations: per_layer.saturating_mul(4 * m.nlayers as u64 * workers as u64),
+            parameters: (c.parameter_count() as u64).saturating_mul(16),
+            activations: self.activation_bytes(&c),
             batches: 4 * 2 * features * rows,
         })
+    }
+
+    /// The activations the forward passes of a model of configuration `c` keep on this
+    /// run's sequences, all worker threads together (see [`TrainConfig::memory_estimate`]).
+    pub fn activation_bytes(&self, c: &ModelConfig) -> u64 {
+        let n = self.prior.seq_len as u64;
+        let per_layer = (c.nhead as u64)
+            .saturating_mul(n.saturating_mul(n))
+            .saturating_add(12 * n * (c.emsize + c.nhid) as u64);
+        let workers = rayon::current_num_threads().min(self.batch_size.max(self.val_batch_size));
+        per_layer.saturating_mul(4 * c.nlayers as u64 * workers as u64)
     }
 
     /// Learning rate of the update at `step` (0-based): warm-up then cosine decay within

@@ -61,20 +61,44 @@ thread_local! {
 }
 
 impl Teacher {
-    /// Reads `spec.teacher` and checks it against the student's configuration.
-    pub fn load(spec: &DistillSpec, student: &ModelConfig) -> Result<Self, TrainError> {
+    /// Reads `spec.teacher` and checks it against the run's configuration: its model
+    /// (see [`Teacher::new`]) and the memory its file, its weights and its forward
+    /// passes add to the run's, each before it is allocated.
+    pub fn load(spec: &DistillSpec, run: &TrainConfig) -> Result<Self, TrainError> {
         spec.check()?;
         let path = &spec.teacher;
-        let bytes = std::fs::read(path).map_err(|source| TrainError::Io {
+        let io = |source| TrainError::Io {
             path: path.into(),
             source,
-        })?;
+        };
+        let bad = |m: String| TrainError::Config(format!("distill.teacher {path}: {m}"));
+        let student = run.model.to_config(&run.prior)?;
+        let planned = run.memory_estimate()?.total();
+        // The file's bytes and its f32 weights (at most as many bytes as the file again).
+        let file = std::fs::metadata(path).map_err(io)?.len();
+        let over = |extra: u64| planned.saturating_add(extra) > MEMORY_LIMIT;
+        let too_much = |extra: u64, what: &str| {
+            bad(format!(
+                "{what} would bring the run to about {} of the trainer's limit of {}",
+                gib(planned.saturating_add(extra)),
+                gib(MEMORY_LIMIT)
+            ))
+        };
+        if over(file.saturating_mul(2)) {
+            return Err(too_much(file.saturating_mul(2), "the file and its weights"));
+        }
+        let bytes = std::fs::read(path).map_err(io)?;
         let (net, params) = from_safetensors(&bytes).map_err(|e| match e {
-            TrainError::Model(m) => TrainError::Config(format!("distill.teacher {path}: {m}")),
+            TrainError::Model(m) => bad(m.to_string()),
             other => other,
         })?;
-        Self::new(net, params, spec.weight, student)
-            .map_err(|m| TrainError::Config(format!("distill.teacher {path}: {m}")))
+        let extra = file
+            .saturating_mul(2)
+            .saturating_add(run.activation_bytes(&net.config));
+        if over(extra) {
+            return Err(too_much(extra, "its forward passes"));
+        }
+        Self::new(net, params, spec.weight, &student).map_err(bad)
     }
 
     /// A teacher of `net` with `params`, for a student of configuration `student`.
@@ -298,13 +322,63 @@ mod tests {
         }
     }
 
+    fn run_config(seq_len: usize, student_heads: usize) -> TrainConfig {
+        TrainConfig::from_toml(&format!(
+            r#"
+seed = 1
+steps = 1
+batch_size = 1
+eval_every = 1
+val_batch_size = 1
+checkpoint_every = 1
+[model]
+emsize = 8
+nhead = {student_heads}
+nlayers = 1
+nhid = 8
+target = "delta"
+encoder = {{ width = 16, depth = 1, activation = "gelu", bias = true, residual = true }}
+decoder = {{ width = 16, depth = 1, activation = "gelu", bias = true, residual = true }}
+[prior]
+seq_len = {seq_len}
+"#
+        ))
+        .unwrap()
+    }
+
     #[test]
     fn a_missing_teacher_file_is_an_io_error() {
         let spec = DistillSpec {
             teacher: "/nonexistent/teacher.safetensors".into(),
             weight: 1.0,
         };
-        let r = Teacher::load(&spec, &config(8, BaselineMode::None));
+        let r = Teacher::load(&spec, &run_config(24, 2));
         assert!(matches!(r, Err(TrainError::Io { .. })));
+    }
+
+    /// A teacher whose forward passes on the run's sequences would take the run over the
+    /// trainer's memory limit is refused before its first forward pass: 100,000-token
+    /// sequences, a one-head student (40 GB of scores, within the limit), a two-head
+    /// teacher (80 GB more).
+    #[test]
+    fn a_teacher_whose_activations_do_not_fit_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("teacher.safetensors");
+        let net = Network::new(config(16, BaselineMode::None));
+        let p = init_params(&net, Init::Reference, 1);
+        let bytes = crate::export::to_safetensors(&net, &p, crate::export::ExportDtype::F32);
+        std::fs::write(&path, bytes).unwrap();
+        let spec = DistillSpec {
+            teacher: path.to_str().unwrap().into(),
+            weight: 1.0,
+        };
+        assert!(Teacher::load(&spec, &run_config(24, 2)).is_ok());
+        let err = Teacher::load(&spec, &run_config(100_000, 1))
+            .expect_err("refused")
+            .to_string();
+        assert!(
+            err.contains("forward passes") && err.contains("limit"),
+            "{err}"
+        );
     }
 }

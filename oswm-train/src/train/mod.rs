@@ -196,7 +196,7 @@ impl Trainer {
         let adam = AdamState::new(net.n_params);
         let val_batch = config.validation_batch(mc.target);
         let teacher = match &config.distill {
-            Some(spec) => Some(Teacher::load(spec, &mc)?),
+            Some(spec) => Some(Teacher::load(spec, &config)?),
             None => None,
         };
         Ok(Trainer {

@@ -229,20 +229,8 @@ pub fn measure(name: &str, model: &Model, naive_reps: usize) -> Report {
         Context::from_snapshot(model, &snapshot).expect("its own snapshot");
     });
     const MAX_BATCH: usize = 256;
-    let q = transitions(MAX_BATCH, 2);
-    let states: Vec<f32> = (0..MAX_BATCH).flat_map(|i| q.state(i).to_vec()).collect();
-    let actions: Vec<f32> = (0..MAX_BATCH).flat_map(|i| q.action(i).to_vec()).collect();
-    let mut ws = Workspace::with_capacity(model, &ctx, MAX_BATCH);
-    let (mut ns, mut r) = (vec![0.0; MAX_BATCH * STATE_DIMS], vec![0.0; MAX_BATCH]);
-    let mut step = |b: usize| {
-        ws.predict(
-            model,
-            &ctx,
-            Queries::new(&states[..b * STATE_DIMS], &actions[..b]),
-            Predictions::new(&mut ns[..b * STATE_DIMS], &mut r[..b]),
-        )
-        .expect("valid queries");
-    };
+    let mut stepper = Stepper::new(model, ctx, MAX_BATCH);
+    let mut step = |b: usize| stepper.step(b);
     let step1_s = median_seconds(51, || step(1));
     let qps8 = 8.0 / median_seconds(21, || step(8));
     let mut probe = PeakProbe::new();
@@ -250,6 +238,14 @@ pub fn measure(name: &str, model: &Model, naive_reps: usize) -> Report {
     let (flops64, peak_share64) = beside_peak(&mut probe, 11, 64.0 * flops, || step(64));
     let batch = MAX_BATCH as f64;
     let (flops256, peak_share256) = beside_peak(&mut probe, 5, batch * flops, || step(MAX_BATCH));
+    let Stepper {
+        ctx,
+        states,
+        actions,
+        mut ns,
+        mut r,
+        ..
+    } = stepper;
     let naive_s = median_seconds(naive_reps, || {
         predict_naive(
             model,
@@ -280,44 +276,53 @@ pub fn measure(name: &str, model: &Model, naive_reps: usize) -> Report {
     }
 }
 
-/// One model's batch-1 step, ready to time: its context of [`CONTEXT`] transitions
-/// encoded (no baseline, as [`measure`]) and one query.
-struct BatchOneStep<'m> {
+/// A model's cached step, ready to time at any batch up to its capacity: its context,
+/// a workspace, the benchmark's queries and the buffers of their predictions.
+struct Stepper<'m> {
     model: &'m Model,
     ctx: Context,
     ws: Workspace,
-    query: Transitions,
-    out: ([f32; STATE_DIMS], [f32; 1]),
+    /// `[capacity, STATE_DIMS]`
+    states: Vec<f32>,
+    /// `[capacity]` (one action dimension)
+    actions: Vec<f32>,
+    ns: Vec<f32>,
+    r: Vec<f32>,
 }
 
-impl<'m> BatchOneStep<'m> {
-    fn new(model: &'m Model) -> Self {
-        let ctx = Context::encode_with(
+impl<'m> Stepper<'m> {
+    fn new(model: &'m Model, ctx: Context, capacity: usize) -> Self {
+        let q = transitions(capacity, 2);
+        Stepper {
             model,
-            &transitions(CONTEXT, 1),
-            oswm_infer::BaselineMode::None,
-        )
-        .expect("valid context");
-        let ws = Workspace::with_capacity(model, &ctx, 1);
-        BatchOneStep {
-            model,
+            ws: Workspace::with_capacity(model, &ctx, capacity),
             ctx,
-            ws,
-            query: transitions(1, 2),
-            out: ([0.0; STATE_DIMS], [0.0]),
+            states: (0..capacity).flat_map(|i| q.state(i).to_vec()).collect(),
+            actions: (0..capacity).flat_map(|i| q.action(i).to_vec()).collect(),
+            ns: vec![0.0; capacity * STATE_DIMS],
+            r: vec![0.0; capacity],
         }
     }
 
-    fn step(&mut self) {
-        let (ns, r) = &mut self.out;
+    /// The context of [`CONTEXT`] transitions, encoded as [`measure`] encodes it (no
+    /// baseline), with room for one query.
+    fn batch_one(model: &'m Model) -> Self {
+        let tr = transitions(CONTEXT, 1);
+        let ctx = Context::encode_with(model, &tr, oswm_infer::BaselineMode::None)
+            .expect("valid context");
+        Self::new(model, ctx, 1)
+    }
+
+    /// One step of the first `b` queries.
+    fn step(&mut self, b: usize) {
         self.ws
             .predict(
                 self.model,
                 &self.ctx,
-                Queries::new(self.query.state(0), self.query.action(0)),
-                Predictions::new(ns, r),
+                Queries::new(&self.states[..b * STATE_DIMS], &self.actions[..b]),
+                Predictions::new(&mut self.ns[..b * STATE_DIMS], &mut self.r[..b]),
             )
-            .expect("valid query");
+            .expect("valid queries");
     }
 }
 
@@ -339,16 +344,16 @@ pub struct PairedStep {
 
 /// [`PairedStep`] of `other` against `base` over `rounds` rounds (at least one).
 pub fn paired_step(base: &Model, other: &Model, rounds: usize) -> PairedStep {
-    let (mut a, mut b) = (BatchOneStep::new(base), BatchOneStep::new(other));
+    let (mut a, mut b) = (Stepper::batch_one(base), Stepper::batch_one(other));
     let rounds = rounds.max(1);
     let ratios: Vec<f64> = (0..rounds)
         .map(|i| {
             let (ta, tb) = if i % 2 == 0 {
-                let ta = median_seconds(31, || a.step());
-                (ta, median_seconds(31, || b.step()))
+                let ta = median_seconds(31, || a.step(1));
+                (ta, median_seconds(31, || b.step(1)))
             } else {
-                let tb = median_seconds(31, || b.step());
-                (median_seconds(31, || a.step()), tb)
+                let tb = median_seconds(31, || b.step(1));
+                (median_seconds(31, || a.step(1)), tb)
             };
             tb / ta
         })
